@@ -1,0 +1,41 @@
+# Two commands for users: `make demo` and `make test`. Both set everything up first:
+# the system library open3d needs, a virtual environment in .venv, and the package with
+# its extras. The set-up is idempotent: the second run only checks and goes straight on.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test bench setup sysdeps clean
+
+demo: setup
+	$(PY) -m toolkit
+
+test: setup
+	TOOLKIT_TEST=1 MPLBACKEND=Agg $(PY) -m pytest
+
+bench: setup
+	@for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+setup: sysdeps $(STAMP)
+
+# open3d imports libusb-1.0 at load time; Debian ships it as libusb-1.0-0.
+sysdeps:
+	@if ! /sbin/ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then \
+	  if command -v apt-get >/dev/null 2>&1; then \
+	    echo "Installing libusb-1.0-0 (needed by open3d)"; \
+	    SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	    $$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0 >/dev/null; \
+	  else \
+	    echo "warning: libusb-1.0 not found and apt-get unavailable; install it for open3d" >&2; \
+	  fi; \
+	fi
+
+$(STAMP): pyproject.toml
+	@[ -x $(PY) ] || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q -e '.[test]'
+	@touch $@
+
+clean:
+	rm -rf $(VENV) out

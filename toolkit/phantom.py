@@ -1,0 +1,612 @@
+"""The ground-truth phantom: a surgical cavity with brain-like texture and green tumor residues.
+
+After thesis section 6.1.1: a concave spherical cap of about 20 mm curvature radius and 7 mm
+depth (a debulked cavity of ping-pong-ball size), lined with a brain image, with residues of
+green lotion painted on its wall. Here the cap is centred on the world origin with its rim at
+z = 0 and its deepest point at (0, 0, -7); its wall carries seeded sub-millimetre bumps; the
+texture is procedural (pink-grey tissue, sulci, a branching vessel network) and is mapped onto
+the surface by top-down projection, so texture pixel ``(col, row)`` covers world ``(x, y)``.
+
+Residue shapes (see :mod:`toolkit.shapes`) are drawn in the plane tangent to the wall at their
+anchor and projected along its normal onto the wall, so their outline projected back onto that
+guidance plane is exactly the designed shape.
+
+Phantom definitions are JSON files in the repository's ``phantoms/`` folder; ``load_phantom``
+reads them by name and ``make_phantom`` draws random ones from a seed.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from functools import lru_cache
+from pathlib import Path
+
+import cv2
+import numpy as np
+import shapely
+import shapely.affinity
+from scipy import ndimage
+from shapely.geometry import Polygon
+from skimage.draw import polygon as fill_polygon
+
+from ._validate import as_array, as_finite_float, as_positive_float
+from .geometry import Plane
+from .residue import Residue
+from .shapes import SHAPES, make_shape
+
+__all__ = ["Phantom", "Residue", "load_phantom", "make_phantom", "phantom_names", "PHANTOM_DIR"]
+
+PHANTOM_DIR = Path(__file__).resolve().parent.parent / "phantoms"
+
+TISSUE_RGB = np.array([0.80, 0.63, 0.62])
+VESSEL_RGB = np.array([0.42, 0.09, 0.13])
+CAPILLARY_RGB = np.array([0.66, 0.30, 0.32])
+RESIDUE_RGB = np.array([0.22, 0.80, 0.33])
+
+_DEFAULT_CAVITY = {"curvature_radius_mm": 20.0, "depth_mm": 7.0, "roughness_mm": 0.06}
+_DEFAULT_TEXTURE = {"px_per_mm": 40.0, "half_extent_mm": 18.0}
+_INTERIOR_SPACING_MM = 0.2
+
+
+class Phantom:
+    """A cavity phantom built from a definition (see ``phantoms/default.json``).
+
+    Use :func:`load_phantom` or :func:`make_phantom` rather than building one directly.
+
+    Attributes
+    ----------
+    name : str
+    seed : int
+        Seeds the wall's roughness and the texture.
+    spec : dict
+        The definition it was built from (JSON-serialisable; ``to_json`` writes it).
+    curvature_radius_mm, depth_mm, rim_radius_mm, roughness_mm : float
+        The cap's sphere radius, depth below the rim, rim radius and RMS roughness [mm].
+    residues : list of Residue
+        Ground-truth residues, ids 1, 2, ...
+    texture : (H, W, 3) uint8 ndarray
+        RGB texture; row 0 is the largest world y.
+    labels : (H, W) int16 ndarray
+        Residue id per texture pixel, 0 for healthy tissue.
+    texture_extent : tuple of float
+        ``(xmin, xmax, ymin, ymax)`` in mm covered by the texture.
+    px_per_mm : float
+        Texture resolution.
+    """
+
+    def __init__(self, spec: dict):
+        spec = _normalise_spec(spec)
+        self.spec = spec
+        self.name = spec["name"]
+        self.seed = int(spec["seed"])
+        cav = spec["cavity"]
+        self.curvature_radius_mm = float(cav["curvature_radius_mm"])
+        self.depth_mm = float(cav["depth_mm"])
+        self.roughness_mm = float(cav["roughness_mm"])
+        R, d = self.curvature_radius_mm, self.depth_mm
+        self._centre_z = R - d
+        self.rim_radius_mm = float(np.sqrt(R**2 - (R - d) ** 2))
+        self._waves = _rough_waves(np.random.default_rng([self.seed, 1]), self.roughness_mm)
+
+        tex = spec["texture"]
+        self.px_per_mm = float(tex["px_per_mm"])
+        half = float(tex["half_extent_mm"])
+        self.texture_extent = (-half, half, -half, half)
+        self._n_px = int(round(2 * half * self.px_per_mm))
+
+        self.residues = [self._build_residue(i + 1, r) for i, r in enumerate(spec["residues"])]
+        texture, labels = _make_texture(np.random.default_rng([self.seed, 2]), self._n_px, self.px_per_mm)
+        for res in self.residues:
+            rows, cols = fill_polygon(*self._texture_rc(res.polygon).T, shape=labels.shape)
+            labels[rows, cols] = res.id
+        tumor = labels > 0
+        mottle = 1.0 + 0.06 * _smooth_noise(np.random.default_rng([self.seed, 3]), labels.shape, 0.4 * self.px_per_mm)
+        green = RESIDUE_RGB[None, :] * mottle[tumor][:, None]
+        texture[tumor] = 0.85 * green + 0.15 * texture[tumor]
+        self.texture = np.clip(texture * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        self.labels = labels
+        self.texture.setflags(write=False)
+        self.labels.setflags(write=False)
+
+    # ---------------------------------------------------------------- surface
+
+    def __repr__(self) -> str:
+        return (f"Phantom(name={self.name!r}, seed={self.seed}, residues={len(self.residues)}, "
+                f"R={self.curvature_radius_mm} mm, depth={self.depth_mm} mm)")
+
+    def height(self, x, y) -> np.ndarray:
+        """Surface height z [mm] at world ``(x, y)`` [mm]; 0 outside the rim. Vectorised, broadcasts.
+
+        Examples
+        --------
+        >>> p = load_phantom()
+        >>> bool(abs(p.height(0.0, 0.0) + 7.0) < 0.3), float(p.height(20.0, 0.0))
+        (True, 0.0)
+        """
+        x, y = _xy(x, y)
+        z, _, _ = self._surface(x, y, gradient=False)
+        return z
+
+    def normal(self, x, y) -> np.ndarray:
+        """Unit surface normal ``(..., 3)`` at world ``(x, y)``, pointing up out of the tissue."""
+        x, y = _xy(x, y)
+        _, gx, gy = self._surface(x, y, gradient=True)
+        n = np.stack([-gx, -gy, np.ones_like(gx)], axis=-1)
+        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+    def is_inside_rim(self, x, y) -> np.ndarray:
+        """True where world ``(x, y)`` lies inside the cavity's rim."""
+        x, y = _xy(x, y)
+        return x * x + y * y < self.rim_radius_mm**2
+
+    def _surface(self, x, y, *, gradient: bool):
+        """Height (and its gradient) of the rough spherical cap."""
+        R, rr = self.curvature_radius_mm, self.rim_radius_mm
+        r2 = x * x + y * y
+        inside = r2 < rr * rr
+        root = np.sqrt(np.maximum(R * R - np.where(inside, r2, 0.0), 1e-12))
+        cap = self._centre_z - root
+        r = np.sqrt(r2)
+        t = np.clip((r - 0.8 * rr) / (0.2 * rr), 0.0, 1.0)
+        taper = 1.0 - t * t * (3.0 - 2.0 * t)
+        rough = np.zeros_like(x)
+        rx = np.zeros_like(x) if gradient else None
+        ry = np.zeros_like(x) if gradient else None
+        for kx, ky, phase, amp in self._waves:
+            arg = kx * x + ky * y + phase
+            rough += amp * np.sin(arg)
+            if gradient:
+                c = amp * np.cos(arg)
+                rx += c * kx
+                ry += c * ky
+        z = np.where(inside, cap + taper * rough, 0.0)
+        if not gradient:
+            return z, None, None
+        dtaper = -6.0 * t * (1.0 - t) / (0.2 * rr)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ux = np.where(r > 0, x / r, 0.0)
+            uy = np.where(r > 0, y / r, 0.0)
+        gx = x / root + taper * rx + rough * dtaper * ux
+        gy = y / root + taper * ry + rough * dtaper * uy
+        return z, np.where(inside, gx, 0.0), np.where(inside, gy, 0.0)
+
+    def sample_surface(self, n: int, *, seed: int | None = None) -> np.ndarray:
+        """``n`` points ``(n, 3)`` spread uniformly by area over the cavity wall (inside the rim).
+
+        Examples
+        --------
+        >>> pts = load_phantom().sample_surface(1000, seed=0)
+        >>> pts.shape, bool(np.all(pts[:, 2] <= 1e-9))
+        ((1000, 3), True)
+        """
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"n must be a positive int, got {n!r}")
+        rng = np.random.default_rng(self.seed if seed is None else seed)
+        rr = self.rim_radius_mm
+        # area element sqrt(1 + |grad z|^2) is largest at the rim; bound it generously
+        bound = 1.05 * np.sqrt(1.0 + (rr / (self._centre_z + 1e-9)) ** 2) + 0.5
+        out = []
+        have = 0
+        while have < n:
+            m = 2 * (n - have) + 64
+            r = rr * np.sqrt(rng.random(m))
+            a = rng.random(m) * 2 * np.pi
+            x, y = r * np.cos(a), r * np.sin(a)
+            _, gx, gy = self._surface(x, y, gradient=True)
+            keep = rng.random(m) * bound < np.sqrt(1.0 + gx * gx + gy * gy)
+            x, y = x[keep], y[keep]
+            out.append(np.column_stack([x, y, self.height(x, y)]))
+            have += x.shape[0]
+        return np.vstack(out)[:n]
+
+    # ---------------------------------------------------------------- residues
+
+    def _build_residue(self, rid: int, spec: dict) -> Residue:
+        outline = make_shape(spec["shape"], **spec.get("params", {}))
+        angle = float(spec.get("angle_rad", 0.0))
+        c, s = np.cos(angle), np.sin(angle)
+        outline = outline @ np.array([[c, s], [-s, c]])
+        x0, y0 = (float(v) for v in spec["center_mm"])
+        anchor = np.array([x0, y0, float(self.height(x0, y0))])
+        plane = Plane.from_point_normal(anchor, self.normal(x0, y0))
+        contour = self._lift_along_normal(plane, outline)
+        poly2d = Polygon(outline)
+        xmin, ymin, xmax, ymax = poly2d.bounds
+        gx, gy = np.meshgrid(np.arange(xmin, xmax, _INTERIOR_SPACING_MM), np.arange(ymin, ymax, _INTERIOR_SPACING_MM))
+        inside = shapely.contains_xy(poly2d, gx, gy)
+        interior = self._lift_along_normal(plane, np.column_stack([gx[inside], gy[inside]]))
+        residue = Residue(rid, contour, interior, normal=plane.normal, label=spec["shape"])
+        r = np.hypot(contour[:, 0], contour[:, 1])
+        if r.max() >= self.rim_radius_mm - 0.25:
+            raise ValueError(
+                f"residue {rid} ({spec['shape']} at {spec['center_mm']}) reaches the rim "
+                f"(r = {r.max():.2f} mm, rim at {self.rim_radius_mm:.2f} mm): move it inwards"
+            )
+        return residue
+
+    def _lift_along_normal(self, plane: Plane, uv: np.ndarray) -> np.ndarray:
+        """Project plane points onto the wall along the plane normal (Newton on the ray parameter)."""
+        if len(uv) == 0:
+            return np.empty((0, 3))
+        p0 = plane.world_from_plane(uv)
+        n = plane.normal
+        t = np.zeros(len(p0))
+        for _ in range(30):
+            p = p0 + t[:, None] * n
+            z, gx, gy = self._surface(p[:, 0], p[:, 1], gradient=True)
+            g = p[:, 2] - z
+            dg = n[2] - (gx * n[0] + gy * n[1])
+            step = g / dg
+            t -= step
+            if np.max(np.abs(step)) < 1e-10:
+                break
+        p = p0 + t[:, None] * n
+        p[:, 2] = self.height(p[:, 0], p[:, 1])
+        return p
+
+    def label_at(self, x, y) -> np.ndarray:
+        """Residue id (0 for healthy tissue) of the texture pixel under world ``(x, y)``."""
+        x, y = _xy(x, y)
+        col, row = self._texture_colrow(x, y)
+        col = np.clip(np.floor(col + 0.5).astype(int), 0, self._n_px - 1)
+        row = np.clip(np.floor(row + 0.5).astype(int), 0, self._n_px - 1)
+        return self.labels[row, col]
+
+    # ---------------------------------------------------------------- texture mapping
+
+    def _texture_colrow(self, x, y):
+        """Continuous texture pixel coordinates (pixel centres at integers) of world ``(x, y)``."""
+        xmin, _, _, ymax = self.texture_extent
+        return (x - xmin) * self.px_per_mm - 0.5, (ymax - y) * self.px_per_mm - 0.5
+
+    def _texture_rc(self, xy: np.ndarray) -> np.ndarray:
+        col, row = self._texture_colrow(xy[:, 0], xy[:, 1])
+        return np.column_stack([row, col])
+
+    def uv_from_xy(self, x, y) -> np.ndarray:
+        """OBJ texture coordinates ``(..., 2)`` in [0, 1] (v up) of world ``(x, y)``."""
+        x, y = _xy(x, y)
+        xmin, xmax, ymin, ymax = self.texture_extent
+        return np.stack([(x - xmin) / (xmax - xmin), (y - ymin) / (ymax - ymin)], axis=-1)
+
+    def sample_texture(self, x, y) -> np.ndarray:
+        """Bilinearly sampled RGB colour ``(..., 3)`` in [0, 255] at world ``(x, y)``."""
+        x, y = _xy(x, y)
+        col, row = self._texture_colrow(x, y)
+        coords = np.stack([row.ravel(), col.ravel()])
+        chans = [ndimage.map_coordinates(self.texture[..., c], coords, order=1, mode="nearest") for c in range(3)]
+        return np.stack(chans, axis=-1).reshape(*x.shape, 3).astype(np.float64)
+
+    # ---------------------------------------------------------------- mesh export
+
+    def mesh(self, *, spacing_mm: float = 0.25):
+        """Triangle mesh of the wall and its flat surroundings over the texture extent.
+
+        Returns
+        -------
+        vertices : (V, 3) ndarray [mm]
+        faces : (F, 3) int ndarray
+            Counter-clockwise seen from above (normals point up, out of the tissue).
+        uvs : (V, 2) ndarray
+            Texture coordinates in [0, 1].
+        """
+        step = as_positive_float(spacing_mm, "spacing_mm")
+        xmin, xmax, ymin, ymax = self.texture_extent
+        nx = int(np.ceil((xmax - xmin) / step)) + 1
+        xs = np.linspace(xmin, xmax, nx)
+        ys = np.linspace(ymin, ymax, nx)
+        gx, gy = np.meshgrid(xs, ys)  # row i: y = ys[i]
+        vertices = np.column_stack([gx.ravel(), gy.ravel(), self.height(gx, gy).ravel()])
+        uvs = self.uv_from_xy(gx.ravel(), gy.ravel())
+        idx = np.arange(nx * nx).reshape(nx, nx)
+        a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+        c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+        faces = np.vstack([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+        return vertices, faces, uvs
+
+    def to_obj(self, directory, *, spacing_mm: float = 0.25) -> Path:
+        """Write ``<name>.obj`` (mm), ``<name>.mtl`` and ``<name>_texture.png`` into ``directory``.
+
+        Returns the path of the OBJ file. Renderers that work in metres (pybullet) scale the
+        mesh by 1e-3 when loading it.
+        """
+        out = Path(directory)
+        out.mkdir(parents=True, exist_ok=True)
+        vertices, faces, uvs = self.mesh(spacing_mm=spacing_mm)
+        stem = self.name
+        png = out / f"{stem}_texture.png"
+        if not cv2.imwrite(str(png), cv2.cvtColor(np.ascontiguousarray(self.texture), cv2.COLOR_RGB2BGR)):
+            raise OSError(f"could not write {png}")
+        (out / f"{stem}.mtl").write_text(
+            f"newmtl {stem}\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\nmap_Kd {png.name}\n"
+        )
+        f1 = faces + 1
+        lines = [f"# {self!r}; units: mm", f"mtllib {stem}.mtl", f"o {stem}"]
+        lines += [f"v {x:.5f} {y:.5f} {z:.5f}" for x, y, z in vertices]
+        lines += [f"vt {u:.6f} {v:.6f}" for u, v in uvs]
+        lines.append(f"usemtl {stem}")
+        lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in f1]
+        path = out / f"{stem}.obj"
+        path.write_text("\n".join(lines) + "\n")
+        return path
+
+    def to_json(self, path) -> Path:
+        """Write the phantom's definition, from which :func:`load_phantom` rebuilds it exactly."""
+        p = Path(path)
+        p.write_text(json.dumps(self.spec, indent=2) + "\n")
+        return p
+
+
+# -------------------------------------------------------------------- helpers
+
+
+def _xy(x, y):
+    x = as_array(x, "x")
+    y = as_array(y, "y")
+    try:
+        x, y = np.broadcast_arrays(x, y)
+    except ValueError:
+        raise ValueError(f"x and y must broadcast together, got shapes {x.shape} and {y.shape}") from None
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        raise ValueError("x and y must be finite, got NaN or inf")
+    return x.astype(np.float64, copy=False), y.astype(np.float64, copy=False)
+
+
+def _rough_waves(rng: np.random.Generator, rms_mm: float, n_waves: int = 32):
+    """Random plane waves (wavelengths 1.2-5 mm) whose sum has the given RMS height."""
+    if rms_mm == 0:
+        return []
+    wavelength = rng.uniform(1.2, 5.0, n_waves)
+    heading = rng.uniform(0, 2 * np.pi, n_waves)
+    k = 2 * np.pi / wavelength
+    amp = rng.normal(0, 1, n_waves)
+    amp *= rms_mm / np.sqrt(np.sum(amp**2) / 2.0)
+    phase = rng.uniform(0, 2 * np.pi, n_waves)
+    return [(float(k[i] * np.cos(heading[i])), float(k[i] * np.sin(heading[i])), float(phase[i]), float(amp[i]))
+            for i in range(n_waves)]
+
+
+def _smooth_noise(rng: np.random.Generator, shape, sigma_px: float) -> np.ndarray:
+    """Gaussian-filtered white noise with unit standard deviation (coarse grid, then resized)."""
+    factor = max(1.0, sigma_px / 3.0)
+    small = (max(4, int(np.ceil(shape[0] / factor))), max(4, int(np.ceil(shape[1] / factor))))
+    field = ndimage.gaussian_filter(rng.standard_normal(small), sigma_px / factor, mode="wrap")
+    field = cv2.resize(field.astype(np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_CUBIC)
+    return (field - field.mean()) / (field.std() + 1e-12)
+
+
+def _make_texture(rng: np.random.Generator, n_px: int, ppm: float):
+    """Brain-like RGB texture in [0, 1]: mottled pink-grey tissue, sulci, vessels, capillaries."""
+    shape = (n_px, n_px)
+    grey = 0.55 + 0.45 * (0.5 + 0.5 * np.tanh(_smooth_noise(rng, shape, 5.0 * ppm)))  # saturation
+    bright = 1.0 + 0.07 * _smooth_noise(rng, shape, 2.0 * ppm) + 0.05 * _smooth_noise(rng, shape, 0.5 * ppm)
+    bright += 0.03 * _smooth_noise(rng, shape, 0.06 * ppm)
+    mean_grey = TISSUE_RGB.mean()
+    tissue = mean_grey + (TISSUE_RGB[None, None, :] - mean_grey) * grey[..., None]
+    # sulci: meandering dark lines along zero crossings of band-pass noise
+    band = _smooth_noise(rng, shape, 1.1 * ppm)
+    sulci = np.exp(-((band / 0.09) ** 2))
+    bright *= 1.0 - 0.18 * sulci
+    img = tissue * bright[..., None]
+
+    alpha = np.zeros(shape, np.float32)  # vessel opacity
+    shade = np.zeros(shape, np.float32)  # 1: large vessel colour, 0: capillary colour
+    half = n_px / ppm / 2.0
+    segments = []
+    for _ in range(9):  # large vessels entering from outside the field
+        a = rng.uniform(0, 2 * np.pi)
+        start = 1.05 * half * np.array([np.cos(a), np.sin(a)])
+        _tx_grow(rng, segments, start, a + np.pi + rng.normal(0, 0.35), rng.uniform(0.3, 0.45), half)
+    for _ in range(36):  # medium trees
+        _tx_grow(rng, segments, rng.uniform(-half, half, 2), rng.uniform(0, 2 * np.pi), rng.uniform(0.12, 0.22), half)
+    for _ in range(260):  # capillaries
+        _tx_grow(rng, segments, rng.uniform(-half, half, 2), rng.uniform(0, 2 * np.pi), rng.uniform(0.04, 0.08), half)
+    segments.sort(key=lambda s: s[2])
+    shift = 4
+    scale = ppm * (1 << shift)
+    for p, q, w in segments:
+        w_px = w * ppm
+        thick = max(1, int(round(w_px)))
+        a = float(min(1.0, 0.25 + 2.5 * w))
+        p_px = (int(round((p[0] + half) * scale)), int(round((half - p[1]) * scale)))
+        q_px = (int(round((q[0] + half) * scale)), int(round((half - q[1]) * scale)))
+        cv2.line(alpha, p_px, q_px, a, thick, cv2.LINE_AA, shift)
+        cv2.line(shade, p_px, q_px, float(min(1.0, w / 0.25)), thick, cv2.LINE_AA, shift)
+    alpha = cv2.GaussianBlur(alpha, (0, 0), 0.6)
+    shade = cv2.GaussianBlur(shade, (0, 0), 0.6)
+    colour = shade[..., None] * VESSEL_RGB + (1 - shade[..., None]) * CAPILLARY_RGB
+    img = img * (1 - alpha[..., None]) + colour * alpha[..., None]
+    labels = np.zeros(shape, np.int16)
+    return np.clip(img, 0.0, 1.0), labels
+
+
+def _tx_grow(rng, segments, start, heading, width, half):
+    """Grow one branching vessel tree by a random walk with bifurcations; append segments."""
+    stack = [(np.asarray(start, float), float(heading), float(width))]
+    step = 0.25
+    while stack and len(segments) < 60000:
+        p, h, w = stack.pop()
+        travelled = 0.0
+        max_len = 2.0 + 40.0 * w
+        while w > 0.03 and travelled < max_len and np.all(np.abs(p) < 1.1 * half):
+            h += rng.normal(0, 0.16)
+            q = p + step * np.array([np.cos(h), np.sin(h)])
+            segments.append((p, q, w))
+            travelled += step
+            if rng.random() < 0.06 + 0.1 * (w < 0.15):
+                side = 1.0 if rng.random() < 0.5 else -1.0
+                stack.append((q.copy(), h + side * rng.uniform(0.5, 1.1), w * rng.uniform(0.5, 0.75)))
+                w *= rng.uniform(0.85, 0.95)
+                h -= side * rng.uniform(0.1, 0.3)
+            w *= 0.996
+            p = q
+
+
+def _normalise_spec(spec: dict) -> dict:
+    """Validate a phantom definition and fill in its defaults; return a deep copy."""
+    if not isinstance(spec, dict):
+        raise TypeError(f"spec must be a dict, got {type(spec).__name__}")
+    out = copy.deepcopy(spec)
+    out.setdefault("name", "phantom")
+    out.setdefault("seed", 0)
+    out.setdefault("description", "")
+    out["cavity"] = {**_DEFAULT_CAVITY, **out.get("cavity", {})}
+    out["texture"] = {**_DEFAULT_TEXTURE, **out.get("texture", {})}
+    cav = out["cavity"]
+    R = as_positive_float(cav["curvature_radius_mm"], "cavity.curvature_radius_mm")
+    d = as_positive_float(cav["depth_mm"], "cavity.depth_mm")
+    if d >= R:
+        raise ValueError(f"cavity.depth_mm must be < curvature_radius_mm (a cap, not more than a hemisphere), got {d} >= {R}")
+    rough = as_finite_float(cav["roughness_mm"], "cavity.roughness_mm")
+    if not 0 <= rough < 0.5:
+        raise ValueError(f"cavity.roughness_mm must be in [0, 0.5) (sub-millimetre bumps), got {rough}")
+    as_positive_float(out["texture"]["px_per_mm"], "texture.px_per_mm")
+    rim = np.sqrt(R**2 - (R - d) ** 2)
+    half = as_positive_float(out["texture"]["half_extent_mm"], "texture.half_extent_mm")
+    if half < rim:
+        raise ValueError(f"texture.half_extent_mm must cover the rim ({rim:.2f} mm), got {half}")
+    residues = out.setdefault("residues", [])
+    if not isinstance(residues, list) or not 1 <= len(residues) <= 3:
+        raise ValueError(f"residues must be a list of 1 to 3 residues, got {residues!r:.80}")
+    for i, r in enumerate(residues):
+        if not isinstance(r, dict) or "shape" not in r or "center_mm" not in r:
+            raise ValueError(f"residues[{i}] must be a dict with 'shape' and 'center_mm', got {r!r:.80}")
+        if r["shape"] not in SHAPES:
+            raise ValueError(f"residues[{i}].shape must be one of {sorted(SHAPES)}, got {r['shape']!r}")
+    return out
+
+
+# -------------------------------------------------------------------- public constructors
+
+
+def phantom_names() -> list[str]:
+    """Names of the phantom definitions shipped in ``phantoms/``."""
+    return sorted(p.stem for p in PHANTOM_DIR.glob("*.json"))
+
+
+@lru_cache(maxsize=8)
+def _cached(spec_text: str) -> Phantom:
+    return Phantom(json.loads(spec_text))
+
+
+def load_phantom(name: str = "default") -> Phantom:
+    """Load a phantom by name from ``phantoms/`` or from a path to a JSON definition.
+
+    Phantoms are immutable (their arrays are read-only), so repeated loads share one object.
+
+    Examples
+    --------
+    >>> p = load_phantom("default")
+    >>> [r.label for r in p.residues]
+    ['dot', 'tendril_blob']
+    """
+    if not isinstance(name, (str, Path)):
+        raise TypeError(f"name must be a str or Path, got {type(name).__name__}")
+    path = Path(name)
+    if path.suffix != ".json":
+        path = PHANTOM_DIR / f"{name}.json"
+    if not path.is_file():
+        raise ValueError(f"name must be one of {phantom_names()} or a path to a .json definition, got {str(name)!r}")
+    spec = json.loads(path.read_text())
+    spec.setdefault("name", path.stem)
+    return _cached(json.dumps(spec, sort_keys=True))
+
+
+_RANDOM_SHAPES = ("dot", "ellipse", "serrated_blob", "star", "tendril_blob", "spot")
+
+
+def _random_params(rng: np.random.Generator, shape: str) -> dict:
+    if shape == "dot":
+        return {"diameter_mm": round(float(rng.uniform(4.0, 7.0)), 3)}
+    if shape == "spot":
+        return {"diameter_mm": round(float(rng.uniform(1.0, 2.6)), 3)}
+    if shape == "ellipse":
+        return {"a_mm": round(float(rng.uniform(2.5, 5.0)), 3), "b_mm": round(float(rng.uniform(1.2, 2.4)), 3)}
+    if shape == "star":
+        ro = float(rng.uniform(3.0, 5.0))
+        return {"n_points": int(rng.integers(4, 8)), "r_outer_mm": round(ro, 3),
+                "r_inner_mm": round(ro * float(rng.uniform(0.35, 0.6)), 3)}
+    if shape == "serrated_blob":
+        return {"radius_mm": round(float(rng.uniform(2.5, 4.0)), 3), "teeth": int(rng.integers(10, 21)),
+                "depth": round(float(rng.uniform(0.1, 0.3)), 3), "seed": int(rng.integers(2**31))}
+    if shape == "tendril_blob":
+        return {"radius_mm": round(float(rng.uniform(1.8, 3.0)), 3), "n_tendrils": int(rng.integers(1, 5)),
+                "tendril_length_mm": round(float(rng.uniform(2.0, 5.0)), 3),
+                "tendril_width_mm": round(float(rng.uniform(0.6, 1.5)), 3), "seed": int(rng.integers(2**31))}
+    raise ValueError(f"shape must be one of {_RANDOM_SHAPES}, got {shape!r}")
+
+
+def make_phantom(seed: int, *, n_residues: int | None = None, shapes=None, name: str | None = None,
+                 curvature_radius_mm: float = 20.0, depth_mm: float = 7.0, roughness_mm: float = 0.06,
+                 texture_px_per_mm: float = 40.0) -> Phantom:
+    """A random phantom: 1 to 3 residues of random shapes, placed apart inside the rim.
+
+    Parameters
+    ----------
+    seed : int
+        Seeds everything; the same seed gives an identical phantom.
+    n_residues : int, optional
+        1, 2 or 3; random when omitted.
+    shapes : sequence of str, optional
+        Shapes to draw from (default: dot, ellipse, serrated_blob, star, tendril_blob, spot).
+    name : str, optional
+        Defaults to ``"random-<seed>"``.
+    curvature_radius_mm, depth_mm, roughness_mm, texture_px_per_mm : float
+        Cavity and texture parameters.
+
+    Examples
+    --------
+    >>> p = make_phantom(3)
+    >>> 1 <= len(p.residues) <= 3
+    True
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"seed must be an int, got {type(seed).__name__}")
+    rng = np.random.default_rng([int(seed), 0])
+    if n_residues is None:
+        n_residues = int(rng.integers(1, 4))
+    if isinstance(n_residues, bool) or not isinstance(n_residues, (int, np.integer)) or not 1 <= n_residues <= 3:
+        raise ValueError(f"n_residues must be 1, 2 or 3, got {n_residues!r}")
+    pool = tuple(_RANDOM_SHAPES if shapes is None else shapes)
+    for s in pool:
+        if s not in _RANDOM_SHAPES:
+            raise ValueError(f"shapes must be drawn from {_RANDOM_SHAPES}, got {s!r}")
+    R = as_positive_float(curvature_radius_mm, "curvature_radius_mm")
+    d = as_positive_float(depth_mm, "depth_mm")
+    if d >= R:
+        raise ValueError(f"depth_mm must be < curvature_radius_mm, got {d} >= {R}")
+    rim = float(np.sqrt(R**2 - (R - d) ** 2))
+    placed: list[Polygon] = []
+    residues = []
+    for _ in range(n_residues):
+        for _attempt in range(400):
+            shape = pool[int(rng.integers(len(pool)))]
+            params = _random_params(rng, shape)
+            angle = float(rng.uniform(0, 2 * np.pi))
+            outline = shapely.affinity.rotate(Polygon(make_shape(shape, **params)), angle, origin=(0, 0),
+                                              use_radians=True)
+            reach = float(np.max(np.hypot(*np.asarray(outline.exterior.coords).T)))
+            limit = 0.72 * rim - reach
+            if limit <= 0:
+                continue
+            r = limit * np.sqrt(rng.random())
+            a = rng.uniform(0, 2 * np.pi)
+            centre = (round(float(r * np.cos(a)), 3), round(float(r * np.sin(a)), 3))
+            footprint = shapely.affinity.translate(outline.buffer(1.5), *centre)
+            if all(not footprint.intersects(o) for o in placed):
+                placed.append(footprint)
+                residues.append({"shape": shape, "params": params, "center_mm": list(centre),
+                                 "angle_rad": round(angle, 4)})
+                break
+        else:
+            raise RuntimeError(f"could not place residue {len(residues) + 1} of {n_residues} (seed {seed})")
+    spec = {
+        "name": name or f"random-{int(seed)}",
+        "description": f"random phantom drawn by make_phantom(seed={int(seed)})",
+        "seed": int(seed),
+        "cavity": {"curvature_radius_mm": R, "depth_mm": d, "roughness_mm": float(roughness_mm)},
+        "texture": {"px_per_mm": float(texture_px_per_mm), "half_extent_mm": max(18.0, rim + 2.5)},
+        "residues": residues,
+    }
+    return Phantom(spec)
