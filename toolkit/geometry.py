@@ -408,7 +408,7 @@ def look_at(eye, target, *, up=None) -> np.ndarray:
     Examples
     --------
     >>> T = look_at([0, 0, 10], [0, 0, 0])
-    >>> T[:3, :3].round(12).tolist()  # x_cam = +x, y_cam = -y, z_cam = -z
+    >>> (T[:3, :3].round(12) + 0.0).tolist()  # x_cam = +x, y_cam = -y, z_cam = -z
     [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
     """
     e = as_array(eye, "eye").reshape(-1)
@@ -639,23 +639,33 @@ def undistort_normalized(xy, distortion, *, max_iter: int = 30, tol: float = 1e-
     if not np.any(k):
         return target.copy()
     est = target.copy()
-    converged = np.zeros(target.shape[0], dtype=bool)
+    active = np.arange(target.shape[0])  # Newton steps only on points not yet converged
     for _ in range(max_iter):
-        residual = _distort(est, k) - target
-        converged = np.all(np.abs(residual) <= tol * np.maximum(1.0, np.abs(target)), axis=1)
-        if converged.all():
+        if active.size == 0:
             break
-        J = _distort_jacobian(est, k)
+        e, t = est[active], target[active]
+        residual = _distort(e, k) - t
+        done = np.all(np.abs(residual) <= tol * np.maximum(1.0, np.abs(t)), axis=1)
+        e, t, residual, active = e[~done], t[~done], residual[~done], active[~done]
+        J = _distort_jacobian(e, k)
         det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
         safe = np.abs(det) > 1e-12
         det = np.where(safe, det, 1.0)
-        dx = (J[:, 1, 1] * residual[:, 0] - J[:, 0, 1] * residual[:, 1]) / det
-        dy = (-J[:, 1, 0] * residual[:, 0] + J[:, 0, 0] * residual[:, 1]) / det
-        step = np.column_stack([dx, dy])
+        step = np.column_stack([(J[:, 1, 1] * residual[:, 0] - J[:, 0, 1] * residual[:, 1]) / det,
+                                (-J[:, 1, 0] * residual[:, 0] + J[:, 0, 0] * residual[:, 1]) / det])
         step[~safe] = residual[~safe]  # fall back to a fixed-point step
-        est = est - step
+        est[active] = e - step
     residual = _distort(est, k) - target
     ok = np.all(np.abs(residual) <= 1e-9 * np.maximum(1.0, np.abs(target)), axis=1) & np.all(np.isfinite(est), axis=1)
+    # A physical inverse lies on the same sheet as the image centre: positive radial factor and
+    # positive Jacobian determinant. Roots beyond a fold of the model are rejected, not returned.
+    with np.errstate(invalid="ignore", over="ignore"):
+        k1, k2, _, _, k3, k4, k5, k6 = k
+        r2 = np.sum(est * est, axis=1)
+        radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        J = _distort_jacobian(np.nan_to_num(est), k)
+        det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
+    ok &= (radial > 0) & (det > 0)
     est[~ok] = np.nan
     return est
 

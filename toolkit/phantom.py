@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from functools import lru_cache
 from pathlib import Path
 
@@ -28,7 +29,6 @@ import shapely
 import shapely.affinity
 from scipy import ndimage
 from shapely.geometry import Polygon
-from skimage.draw import polygon as fill_polygon
 
 from ._validate import as_array, as_finite_float, as_positive_float
 from .geometry import Plane
@@ -41,7 +41,7 @@ PHANTOM_DIR = Path(__file__).resolve().parent.parent / "phantoms"
 
 TISSUE_RGB = np.array([0.80, 0.63, 0.62])
 VESSEL_RGB = np.array([0.42, 0.09, 0.13])
-CAPILLARY_RGB = np.array([0.66, 0.30, 0.32])
+CAPILLARY_RGB = np.array([0.60, 0.24, 0.27])
 RESIDUE_RGB = np.array([0.22, 0.80, 0.33])
 
 _DEFAULT_CAVITY = {"curvature_radius_mm": 20.0, "depth_mm": 7.0, "roughness_mm": 0.06}
@@ -98,8 +98,7 @@ class Phantom:
         self.residues = [self._build_residue(i + 1, r) for i, r in enumerate(spec["residues"])]
         texture, labels = _make_texture(np.random.default_rng([self.seed, 2]), self._n_px, self.px_per_mm)
         for res in self.residues:
-            rows, cols = fill_polygon(*self._texture_rc(res.polygon).T, shape=labels.shape)
-            labels[rows, cols] = res.id
+            self._paint(labels, res)
         tumor = labels > 0
         mottle = 1.0 + 0.06 * _smooth_noise(np.random.default_rng([self.seed, 3]), labels.shape, 0.4 * self.px_per_mm)
         green = RESIDUE_RGB[None, :] * mottle[tumor][:, None]
@@ -260,9 +259,20 @@ class Phantom:
         xmin, _, _, ymax = self.texture_extent
         return (x - xmin) * self.px_per_mm - 0.5, (ymax - y) * self.px_per_mm - 0.5
 
-    def _texture_rc(self, xy: np.ndarray) -> np.ndarray:
-        col, row = self._texture_colrow(xy[:, 0], xy[:, 1])
-        return np.column_stack([row, col])
+    def _paint(self, labels: np.ndarray, res: Residue) -> None:
+        """Label the texture pixels whose centres lie inside the residue's XY outline."""
+        poly = Polygon(res.polygon)
+        xmin, ymin, xmax, ymax = poly.bounds
+        tx0, _, _, ty1 = self.texture_extent
+        c0 = max(0, int(np.floor((xmin - tx0) * self.px_per_mm)))
+        c1 = min(self._n_px, int(np.ceil((xmax - tx0) * self.px_per_mm)) + 1)
+        r0 = max(0, int(np.floor((ty1 - ymax) * self.px_per_mm)))
+        r1 = min(self._n_px, int(np.ceil((ty1 - ymin) * self.px_per_mm)) + 1)
+        cols, rows = np.meshgrid(np.arange(c0, c1), np.arange(r0, r1))
+        x = tx0 + (cols + 0.5) / self.px_per_mm
+        y = ty1 - (rows + 0.5) / self.px_per_mm
+        inside = shapely.contains_xy(poly, x, y)
+        labels[rows[inside], cols[inside]] = res.id
 
     def uv_from_xy(self, x, y) -> np.ndarray:
         """OBJ texture coordinates ``(..., 2)`` in [0, 1] (v up) of world ``(x, y)``."""
@@ -398,21 +408,23 @@ def _make_texture(rng: np.random.Generator, n_px: int, ppm: float):
         a = rng.uniform(0, 2 * np.pi)
         start = 1.05 * half * np.array([np.cos(a), np.sin(a)])
         _tx_grow(rng, segments, start, a + np.pi + rng.normal(0, 0.35), rng.uniform(0.3, 0.45), half)
-    for _ in range(36):  # medium trees
-        _tx_grow(rng, segments, rng.uniform(-half, half, 2), rng.uniform(0, 2 * np.pi), rng.uniform(0.12, 0.22), half)
-    for _ in range(260):  # capillaries
-        _tx_grow(rng, segments, rng.uniform(-half, half, 2), rng.uniform(0, 2 * np.pi), rng.uniform(0.04, 0.08), half)
-    segments.sort(key=lambda s: s[2])
+    # medium trees and capillaries start on jittered grids, so no region is left bare
+    for start in _jittered_grid(rng, 6, half):
+        _tx_grow(rng, segments, start, rng.uniform(0, 2 * np.pi), rng.uniform(0.12, 0.22), half)
+    for start in _jittered_grid(rng, 16, half):
+        _tx_grow(rng, segments, start, rng.uniform(0, 2 * np.pi), rng.uniform(0.04, 0.08), half)
+    seg = np.array(segments)  # (S, 5): x0, y0, x1, y1, width [mm]
+    seg = seg[np.argsort(seg[:, 4], kind="stable")]  # thin first, so large vessels lie on top
     shift = 4
     scale = ppm * (1 << shift)
-    for p, q, w in segments:
-        w_px = w * ppm
-        thick = max(1, int(round(w_px)))
-        a = float(min(1.0, 0.25 + 2.5 * w))
-        p_px = (int(round((p[0] + half) * scale)), int(round((half - p[1]) * scale)))
-        q_px = (int(round((q[0] + half) * scale)), int(round((half - q[1]) * scale)))
-        cv2.line(alpha, p_px, q_px, a, thick, cv2.LINE_AA, shift)
-        cv2.line(shade, p_px, q_px, float(min(1.0, w / 0.25)), thick, cv2.LINE_AA, shift)
+    ends = np.rint(np.column_stack([(seg[:, 0] + half), (half - seg[:, 1]), (seg[:, 2] + half), (half - seg[:, 3])])
+                   * scale).astype(int).tolist()
+    thick = np.maximum(1, np.rint(seg[:, 4] * ppm)).astype(int).tolist()
+    opacity = np.minimum(1.0, 0.4 + 2.5 * seg[:, 4]).tolist()
+    tone = np.minimum(1.0, seg[:, 4] / 0.25).tolist()
+    for (x0, y0, x1, y1), th, a, t in zip(ends, thick, opacity, tone):
+        cv2.line(alpha, (x0, y0), (x1, y1), a, th, cv2.LINE_AA, shift)
+        cv2.line(shade, (x0, y0), (x1, y1), t, th, cv2.LINE_AA, shift)
     alpha = cv2.GaussianBlur(alpha, (0, 0), 0.6)
     shade = cv2.GaussianBlur(shade, (0, 0), 0.6)
     colour = shade[..., None] * VESSEL_RGB + (1 - shade[..., None]) * CAPILLARY_RGB
@@ -421,26 +433,38 @@ def _make_texture(rng: np.random.Generator, n_px: int, ppm: float):
     return np.clip(img, 0.0, 1.0), labels
 
 
+def _jittered_grid(rng, n: int, half: float) -> np.ndarray:
+    """One random point in each cell of an n x n grid over [-half, half]^2."""
+    cell = 2 * half / n
+    i, j = np.meshgrid(np.arange(n), np.arange(n))
+    corner = np.column_stack([i.ravel(), j.ravel()]) * cell - half
+    return corner + rng.uniform(0, cell, (n * n, 2))
+
+
 def _tx_grow(rng, segments, start, heading, width, half):
     """Grow one branching vessel tree by a random walk with bifurcations; append segments."""
-    stack = [(np.asarray(start, float), float(heading), float(width))]
+    stack = [(float(start[0]), float(start[1]), float(heading), float(width))]
     step = 0.25
+    bound = 1.1 * half
     while stack and len(segments) < 60000:
-        p, h, w = stack.pop()
+        x, y, h, w = stack.pop()
         travelled = 0.0
         max_len = 2.0 + 40.0 * w
-        while w > 0.03 and travelled < max_len and np.all(np.abs(p) < 1.1 * half):
-            h += rng.normal(0, 0.16)
-            q = p + step * np.array([np.cos(h), np.sin(h)])
-            segments.append((p, q, w))
+        n_steps = int(max_len / step) + 2  # the walk ends by then
+        turns = iter(rng.normal(0, 0.16, n_steps).tolist())
+        draws = iter(rng.random(n_steps).tolist())
+        while w > 0.03 and travelled < max_len and abs(x) < bound and abs(y) < bound:
+            h += next(turns)
+            nx, ny = x + step * math.cos(h), y + step * math.sin(h)
+            segments.append((x, y, nx, ny, w))
             travelled += step
-            if rng.random() < 0.06 + 0.1 * (w < 0.15):
+            if next(draws) < 0.06 + 0.1 * (w < 0.15):
                 side = 1.0 if rng.random() < 0.5 else -1.0
-                stack.append((q.copy(), h + side * rng.uniform(0.5, 1.1), w * rng.uniform(0.5, 0.75)))
+                stack.append((nx, ny, h + side * rng.uniform(0.5, 1.1), w * rng.uniform(0.5, 0.75)))
                 w *= rng.uniform(0.85, 0.95)
                 h -= side * rng.uniform(0.1, 0.3)
             w *= 0.996
-            p = q
+            x, y = nx, ny
 
 
 def _normalise_spec(spec: dict) -> dict:

@@ -1,0 +1,16 @@
+"""Presentation: matplotlib figures, meshcat scenes and result tables.
+
+Nothing in the algorithm modules imports this package; it imports them.
+"""
+
+from .figures import phantom_figure, plot_cross_section, plot_height_map, plot_residue_outlines, plot_texture
+from .tables import residue_table
+
+__all__ = [
+    "phantom_figure",
+    "plot_cross_section",
+    "plot_height_map",
+    "plot_residue_outlines",
+    "plot_texture",
+    "residue_table",
+]

@@ -1,0 +1,91 @@
+"""meshcat scenes: the phantom as a textured 3D mesh, residue contours, point clouds.
+
+The scene is in millimetres under the path ``/toolkit``, which is scaled by ``SCENE_SCALE`` so
+the 36 mm phantom fills meshcat's default view.
+
+meshcat starts its server as a separate process that outlives a notebook kernel; use
+:func:`open_visualizer` and :func:`close_visualizer` (or the context manager
+:func:`visualizer`) so the server is stopped when you are done.
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import tempfile
+from pathlib import Path
+
+import cv2
+import meshcat
+import meshcat.geometry as g
+import numpy as np
+
+__all__ = ["SCENE_SCALE", "open_visualizer", "close_visualizer", "visualizer", "add_phantom", "add_polyline",
+           "add_points"]
+
+SCENE_SCALE = 0.025  # scene units per mm
+
+
+def _stop(proc) -> None:
+    if proc is not None and proc.poll() is None:
+        proc.kill()
+        proc.wait(timeout=10)
+
+
+def open_visualizer(zmq_url: str | None = None) -> meshcat.Visualizer:
+    """A meshcat visualizer; starts a server unless ``zmq_url`` names a running one.
+
+    A server started here is stopped at interpreter exit at the latest.
+    """
+    vis = meshcat.Visualizer(zmq_url=zmq_url)
+    proc = getattr(vis.window, "server_proc", None)
+    if proc is not None:
+        atexit.register(_stop, proc)
+    vis["toolkit"].set_transform(np.diag([SCENE_SCALE, SCENE_SCALE, SCENE_SCALE, 1.0]))
+    return vis
+
+
+def close_visualizer(vis: meshcat.Visualizer) -> None:
+    """Stop the server that :func:`open_visualizer` started (if any)."""
+    _stop(getattr(vis.window, "server_proc", None))
+
+
+@contextlib.contextmanager
+def visualizer(zmq_url: str | None = None):
+    """Context manager around :func:`open_visualizer` / :func:`close_visualizer`."""
+    vis = open_visualizer(zmq_url)
+    try:
+        yield vis
+    finally:
+        close_visualizer(vis)
+
+
+def add_phantom(vis: meshcat.Visualizer, phantom, *, spacing_mm: float = 0.5, texture_px: int = 720,
+                contours: bool = True) -> None:
+    """Add the phantom as a textured mesh (and its residue contours) under ``/toolkit/phantom``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        obj = phantom.to_obj(tmp, spacing_mm=spacing_mm)
+        png = Path(tmp) / "scene_texture.png"
+        small = cv2.resize(np.ascontiguousarray(phantom.texture), (texture_px, texture_px), interpolation=cv2.INTER_AREA)
+        cv2.imwrite(str(png), cv2.cvtColor(small, cv2.COLOR_RGB2BGR))
+        material = g.MeshLambertMaterial(map=g.ImageTexture(image=g.PngImage.from_file(str(png))))
+        vis["toolkit/phantom/wall"].set_object(g.ObjMeshGeometry.from_file(str(obj)), material)
+    if contours:
+        for res in phantom.residues:
+            add_polyline(vis, f"toolkit/phantom/residue_{res.id}", res.contour + [0, 0, 0.05], closed=True,
+                         color=0xffd700)
+
+
+def add_polyline(vis: meshcat.Visualizer, path: str, points, *, closed: bool = False, color: int = 0xffffff) -> None:
+    """A polyline through ``(N, 3)`` points [mm]."""
+    pts = np.asarray(points, dtype=np.float64)
+    if closed:
+        pts = np.vstack([pts, pts[:1]])
+    vis[path].set_object(g.Line(g.PointsGeometry(pts.T.astype(np.float32)), g.LineBasicMaterial(color=color)))
+
+
+def add_points(vis: meshcat.Visualizer, path: str, points, *, colors=None, size_mm: float = 0.15) -> None:
+    """A point cloud of ``(N, 3)`` points [mm], optionally with ``(N, 3)`` RGB colours in [0, 1]."""
+    pts = np.asarray(points, dtype=np.float32)
+    col = None if colors is None else np.asarray(colors, dtype=np.float32).T
+    vis[path].set_object(g.Points(g.PointsGeometry(pts.T, color=col), g.PointsMaterial(size=size_mm)))
