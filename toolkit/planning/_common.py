@@ -1,0 +1,372 @@
+"""Shared pieces of the coverage planner: input checks, targets, offsets, coverage and rest passes."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pyclipper
+import shapely
+from shapely.geometry import LineString, MultiPolygon, Point, Polygon
+
+from .._validate import as_points, as_positive_float
+
+# Clipper works on integers: coordinates are scaled to 10 nm and arcs are flattened to 5 um.
+CLIPPER_SCALE = 1e5  # integer units per mm
+ARC_TOLERANCE_MM = 0.005
+# Shapely buffers approximate circles by inscribed polygons; a checker using quad_segs = 8 (32-gon)
+# sees a disc of this relative inscribed radius. Planning against it keeps coverage >= 99.5 % for
+# any checker at quad_segs >= 8.
+INSCRIBED = math.cos(math.pi / 32)
+METRIC_QUAD_SEGS = 16
+
+
+def grid_pixel(tool_radius: float) -> float:
+    """Pixel size [mm] of the coverage raster."""
+    return min(0.03, tool_radius / 30.0)
+
+
+def edge_offset(tool_radius: float) -> float:
+    """How far inside the outline a pass must run for its disc to reach the outline, as the
+    conservative coverage raster sees it: the inscribed radius less four raster pixels (the
+    raster's margins: target pixels touching the outline, drawn discs 1.5 px short). Passes
+    that follow the contour use this, so the disc overlaps the outline by about 0.13 mm."""
+    return tool_radius * INSCRIBED - 4.0 * grid_pixel(tool_radius)
+
+
+# ------------------------------------------------------------------ inputs
+
+
+def check_tool_radius(tool_radius) -> float:
+    return as_positive_float(tool_radius, "tool_radius")
+
+
+def check_stepover(stepover, tool_radius: float) -> float:
+    """Distance between neighbouring passes; the thesis' d_offset = sqrt(A_t / pi) = r by default."""
+    if stepover is None:
+        return tool_radius
+    s = as_positive_float(stepover, "stepover")
+    if s > 2 * tool_radius:
+        raise ValueError(f"stepover must be <= 2 * tool_radius ({2 * tool_radius:g} mm) to leave no strips, got {s:g}")
+    return s
+
+
+def as_target(polygon, name: str = "polygon"):
+    """A valid shapely (Multi)Polygon from an ``(N, 2)`` outline in either orientation.
+
+    Self-intersecting outlines are repaired (``make_valid``); every part of non-zero area is kept,
+    since all of it is tumor. Raises ``ValueError`` for fewer than 3 distinct points or zero area.
+    """
+    if isinstance(polygon, (Polygon, MultiPolygon)):
+        geom = polygon
+    else:
+        pts = as_points(polygon, name, dim=2, min_points=3)
+        if len(np.unique(pts, axis=0)) < 3:
+            raise ValueError(f"{name} must have at least 3 distinct points, got {len(np.unique(pts, axis=0))}")
+        geom = Polygon(pts)
+    if not geom.is_valid:
+        geom = shapely.make_valid(geom)
+    parts = [g for g in _polygons(geom) if g.area > 0]
+    if not parts:
+        raise ValueError(f"{name} must enclose a non-zero area, got a degenerate outline")
+    return parts[0] if len(parts) == 1 else MultiPolygon(parts)
+
+
+def _polygons(geom):
+    if geom.is_empty:
+        return []
+    if isinstance(geom, Polygon):
+        return [geom]
+    return [g for sub in getattr(geom, "geoms", []) for g in _polygons(sub)]
+
+
+def parts(geom) -> list[Polygon]:
+    """The polygons of a (Multi)Polygon or collection, largest first."""
+    return sorted(_polygons(geom), key=lambda g: -g.area)
+
+
+# ------------------------------------------------------------------ offsets (Clipper)
+
+
+def _to_clipper(poly: Polygon) -> list:
+    ext = np.asarray(poly.exterior.coords)[:-1]
+    if shapely.LinearRing(ext).is_ccw is False:
+        ext = ext[::-1]
+    paths = [pyclipper.scale_to_clipper(ext.tolist(), CLIPPER_SCALE)]
+    for ring in poly.interiors:
+        hole = np.asarray(ring.coords)[:-1]
+        if shapely.LinearRing(hole).is_ccw:
+            hole = hole[::-1]
+        paths.append(pyclipper.scale_to_clipper(hole.tolist(), CLIPPER_SCALE))
+    return paths
+
+
+def offset(geom, distance: float) -> list[Polygon]:
+    """Inward (negative) or outward offset of a (Multi)Polygon with round joins, via Clipper.
+
+    Coordinates are scaled to integers (``CLIPPER_SCALE``) and arcs flattened to
+    ``ARC_TOLERANCE_MM``, set explicitly: at Clipper's defaults round joins explode in vertex count.
+    """
+    out: list[Polygon] = []
+    for part in _polygons(geom):
+        # Clipper's cost grows fast with vertex count; dropping vertices within the arc tolerance
+        # (5 um) changes nothing that matters and speeds dense outlines up about tenfold.
+        simple = part.simplify(ARC_TOLERANCE_MM)
+        pco = pyclipper.PyclipperOffset(2.0, ARC_TOLERANCE_MM * CLIPPER_SCALE)
+        pco.AddPaths(_to_clipper(simple if simple.area > 0 else part), pyclipper.JT_ROUND, pyclipper.ET_CLOSEDPOLYGON)
+        tree = pco.Execute2(distance * CLIPPER_SCALE)
+        out.extend(_polytree_polygons(tree))
+    return sorted(out, key=lambda g: -g.area)
+
+
+def _polytree_polygons(node) -> list[Polygon]:
+    polys = []
+    for child in node.Childs:  # outer rings; their children are holes, whose children are outers again
+        ext = np.asarray(pyclipper.scale_from_clipper(child.Contour, CLIPPER_SCALE))
+        holes = [np.asarray(pyclipper.scale_from_clipper(h.Contour, CLIPPER_SCALE)) for h in child.Childs]
+        if len(ext) >= 3:
+            poly = Polygon(ext, [h for h in holes if len(h) >= 3])
+            if poly.area > 0:
+                polys.append(poly if poly.is_valid else shapely.make_valid(poly))
+        for h in child.Childs:
+            polys.extend(_polytree_polygons(h))
+    return [p for g in polys for p in _polygons(g)]
+
+
+# ------------------------------------------------------------------ segments
+
+
+def as_segment(points) -> np.ndarray:
+    """A tool-down segment as a float (K, 2) array, consecutive duplicates removed."""
+    seg = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(seg) > 1:
+        keep = np.r_[True, np.any(np.abs(np.diff(seg, axis=0)) > 1e-12, axis=1)]
+        seg = seg[keep]
+    return seg
+
+
+def segment_geometry(seg: np.ndarray):
+    return Point(seg[0]) if len(seg) == 1 else LineString(seg)
+
+
+def swept_area(segments, tool_radius: float):
+    """Union of the tool's treatment discs along the segments (shapely buffers)."""
+    geoms = [segment_geometry(s).buffer(tool_radius, quad_segs=METRIC_QUAD_SEGS) for s in segments]
+    return shapely.union_all(geoms) if geoms else Polygon()
+
+
+def coverage_of(segments, target, tool_radius: float) -> tuple[float, float]:
+    """(covered fraction of the target's area, healthy area swept outside it [mm^2])."""
+    swept = swept_area(segments, tool_radius)
+    covered = swept.intersection(target).area
+    return covered / target.area, swept.difference(target).area
+
+
+def link_checker(region, tolerance: float):
+    """A predicate ``inside(a, b)``: does the straight tool-down move a -> b stay inside ``region``?
+
+    ``tolerance`` [mm] forgives moves that graze the boundary (e.g. between two boundary points).
+    """
+    grown = region.buffer(tolerance, quad_segs=4)
+    shapely.prepare(grown)
+
+    def inside(a, b) -> bool:
+        if np.allclose(a, b):
+            return bool(grown.covers(Point(a)))
+        return bool(grown.covers(LineString([a, b])))
+
+    return inside
+
+
+def order_segments(segments, start=None) -> list[np.ndarray]:
+    """Greedy nearest-neighbour order of segments, reversing a segment when its end is closer."""
+    remaining = [s for s in segments if len(s)]
+    if not remaining:
+        return []
+    out = []
+    pos = remaining[0][0] if start is None else np.asarray(start, float)
+    while remaining:
+        d_start = [np.linalg.norm(s[0] - pos) for s in remaining]
+        d_end = [np.linalg.norm(s[-1] - pos) for s in remaining]
+        i_s, i_e = int(np.argmin(d_start)), int(np.argmin(d_end))
+        if d_end[i_e] < d_start[i_s]:
+            seg = remaining.pop(i_e)[::-1]
+        else:
+            seg = remaining.pop(i_s)
+        out.append(seg)
+        pos = seg[-1]
+    return out
+
+
+# ------------------------------------------------------------------ complete coverage (rest passes)
+
+
+class _CoverageGrid:
+    """A conservative raster of what the tool has swept, to find what it missed.
+
+    Target pixels are those touching the target (pixel centres inside, dilated by one pixel);
+    a pixel counts as swept only when all of it lies within the inscribed tool radius. So the
+    raster never reports coverage that the exact geometry would not confirm.
+    """
+
+    def __init__(self, target, tool_radius: float, pixel_mm: float | None = None):
+        self.r_eff = tool_radius * INSCRIBED
+        self.px = float(pixel_mm or grid_pixel(tool_radius))
+        xmin, ymin, xmax, ymax = target.bounds
+        pad = tool_radius + 3 * self.px
+        self.x0, self.y0 = xmin - pad, ymin - pad
+        self.w = int(math.ceil((xmax - xmin + 2 * pad) / self.px))
+        self.h = int(math.ceil((ymax - ymin + 2 * pad) / self.px))
+        inside = np.zeros((self.h, self.w), np.uint8)
+        for part in _polygons(target):
+            cv2.fillPoly(inside, [self._fixed(np.asarray(part.exterior.coords))], 1, cv2.LINE_8, 4)
+            for hole in part.interiors:
+                cv2.fillPoly(inside, [self._fixed(np.asarray(hole.coords))], 0, cv2.LINE_8, 4)
+        self.target = cv2.dilate(inside, np.ones((3, 3), np.uint8)).astype(bool)
+        self.covered = np.zeros((self.h, self.w), np.uint8)
+        self.draw_radius_px = self.r_eff / self.px - 1.5  # margin: pixel half-diagonal + rasterisation
+        if self.draw_radius_px < 2:
+            raise ValueError(f"tool_radius {tool_radius:g} mm is too small for the coverage raster")
+
+    def _fixed(self, xy: np.ndarray) -> np.ndarray:
+        """Fixed-point (4 fractional bits) pixel coordinates with pixel centres at integers."""
+        col = (xy[:, 0] - self.x0) / self.px - 0.5
+        row = (xy[:, 1] - self.y0) / self.px - 0.5
+        return np.rint(np.column_stack([col, row]) * 16).astype(np.int32)
+
+    def centres(self, rows, cols) -> np.ndarray:
+        return np.column_stack([self.x0 + (cols + 0.5) * self.px, self.y0 + (rows + 0.5) * self.px])
+
+    def add(self, segments) -> None:
+        thick = max(1, int(2 * self.draw_radius_px))
+        radius = int(self.draw_radius_px * 16)
+        for seg in segments:
+            pts = self._fixed(seg)
+            if len(pts) == 1:
+                cv2.circle(self.covered, tuple(int(v) for v in pts[0]), radius, 1, -1, cv2.LINE_8, 4)
+            else:
+                cv2.polylines(self.covered, [pts], False, 1, thick, cv2.LINE_8, 4)
+                for p in (pts[0], pts[-1]):  # round caps of exactly the drawn radius
+                    cv2.circle(self.covered, tuple(int(v) for v in p), radius, 1, -1, cv2.LINE_8, 4)
+
+    def missing(self) -> np.ndarray:
+        return self.target & (self.covered == 0)
+
+
+def _spot_for(pts: np.ndarray, reach: float, depth_of) -> np.ndarray | None:
+    """One disc covering all ``pts``, placed as deep inside the target as the slack allows."""
+    (cx, cy), rho = cv2.minEnclosingCircle(pts.astype(np.float32))
+    rho = float(np.max(np.hypot(pts[:, 0] - cx, pts[:, 1] - cy))) if len(pts) else 0.0
+    if rho > reach:
+        return None
+    slack = reach - rho
+    ang = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    cand = np.vstack([[cx, cy]] + [np.column_stack([cx + f * slack * np.cos(ang), cy + f * slack * np.sin(ang)])
+                                   for f in (0.5, 0.95)])
+    ok = [np.max(np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1])) <= reach for c in cand]
+    cand = cand[np.asarray(ok)]
+    return cand[int(np.argmax(depth_of(cand)))]
+
+
+def _greedy_discs(pts: np.ndarray, reach: float, depth_of, max_points: int = 600,
+                  max_candidates: int = 150) -> list[np.ndarray]:
+    """Greedy set cover of ``pts`` by discs of radius ``reach`` centred on candidate points.
+
+    Each step takes the candidate covering most of what is left, the deepest inside the tumor
+    on ties. Points the subsampling skips are caught by the next round of ``complete_coverage``.
+    """
+    if len(pts) > max_points:
+        pts = pts[np.linspace(0, len(pts) - 1, max_points).astype(int)]
+    cand = pts[np.linspace(0, len(pts) - 1, min(len(pts), max_candidates)).astype(int)]
+    depth = depth_of(cand)
+    d2 = (cand[:, None, 0] - pts[None, :, 0]) ** 2 + (cand[:, None, 1] - pts[None, :, 1]) ** 2
+    within = (d2 <= reach * reach).astype(np.float32)
+    left = np.ones(len(pts), np.float32)
+    centres = []
+    while left.any():
+        gain = within @ left
+        if gain.max() < 0.5:  # what is left is out of every candidate's reach: centre a disc on it
+            k = int(np.flatnonzero(left)[0])
+            centres.append(pts[k])
+            left *= ((pts[:, 0] - pts[k, 0]) ** 2 + (pts[:, 1] - pts[k, 1]) ** 2 > reach * reach)
+            continue
+        best = np.flatnonzero(gain >= gain.max() - 0.5)
+        pick = best[int(np.argmax(depth[best]))]
+        centres.append(cand[pick])
+        left *= 1.0 - within[pick]
+    return centres
+
+
+def _chain(centres, inside, start) -> list[np.ndarray]:
+    """Order disc centres nearest-first and join neighbours whose link stays inside the tumor."""
+    remaining = list(centres)
+    pos = np.asarray(start, float) if start is not None else remaining[0]
+    segments: list[list] = []
+    while remaining:
+        i = int(np.argmin([np.linalg.norm(c - pos) for c in remaining]))
+        c = remaining.pop(i)
+        if segments and inside(segments[-1][-1], c):
+            segments[-1].append(c)
+        else:
+            segments.append([c])
+        pos = c
+    return [as_segment(s) for s in segments]
+
+
+def complete_coverage(segments, target, tool_radius: float, *, max_rounds: int = 8,
+                      tolerance: float = 5e-4) -> list[np.ndarray]:
+    """Append rest passes until the tool has swept the whole target (complete coverage).
+
+    Each missed region that fits in one tool disc gets one spot, placed as deep inside the
+    tumor as possible so that little healthy tissue is swept. Larger missed regions (tendrils
+    narrower than the tool, sharp corners) get a greedy set of discs, chained into tool-down
+    segments wherever the move between them stays inside the tumor. Specks of the conservative
+    raster adding up to less than ``tolerance`` of the target's area are left alone (the exact
+    geometry almost always covers them); coverage stays above 1 - ``tolerance``.
+    """
+    segments = [as_segment(s) for s in segments if len(s)]
+    grid = _CoverageGrid(target, tool_radius)
+    grid.add(segments)
+    reach = grid.r_eff - 0.75 * grid.px
+    inside = None
+    depth_map = None
+
+    def depth_of(points: np.ndarray) -> np.ndarray:
+        """Signed distance into the tumor [mm] (negative outside), from the raster."""
+        col = np.clip(np.floor((points[:, 0] - grid.x0) / grid.px).astype(int), 0, grid.w - 1)
+        row = np.clip(np.floor((points[:, 1] - grid.y0) / grid.px).astype(int), 0, grid.h - 1)
+        return depth_map[row, col]
+
+    for _ in range(max_rounds):
+        miss = grid.missing()
+        if not miss.any():
+            break
+        if depth_map is None:  # only when rest passes are needed
+            mask = grid.target.astype(np.uint8)
+            depth_map = (cv2.distanceTransform(mask, cv2.DIST_L2, 3)
+                         - cv2.distanceTransform(1 - mask, cv2.DIST_L2, 3)) * grid.px
+            inside = link_checker(target, 0.05 * tool_radius)
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(miss.astype(np.uint8), connectivity=8)
+        areas = stats[1:, cv2.CC_STAT_AREA]
+        order = np.argsort(-areas)
+        allowed = tolerance * target.area / grid.px**2  # pixels that may stay unswept
+        tail = np.cumsum(areas[order][::-1])[::-1]  # pixels in this component and all smaller ones
+        todo = order[tail > allowed] + 1
+        if todo.size == 0:
+            break
+        centres_all: list[np.ndarray] = []
+        for k in todo:
+            x, y, w, h = stats[k, :4]
+            rows, cols = np.nonzero(labels[y:y + h, x:x + w] == k)
+            pts = grid.centres(rows + y, cols + x)
+            spot = _spot_for(pts, reach, depth_of)
+            if spot is not None:
+                centres_all.append(spot)
+            else:
+                centres_all.extend(_greedy_discs(pts, reach, depth_of))
+        end = segments[-1][-1] if segments else None
+        rest = _chain(centres_all, inside, end)
+        grid.add(rest)
+        segments.extend(rest)
+    return segments

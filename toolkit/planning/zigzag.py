@@ -1,0 +1,237 @@
+"""Zigzag (raster) coverage, thesis Algorithm 3.
+
+Parallel lines, ``stepover`` apart (the thesis' d_offset = sqrt(A_t / pi), the tool radius), are
+intersected with the outline through monotone chains. The "in"/"out" intersection points are
+sorted into boustrophedon sub-paths (the thesis' steps 1 to 5), and the tool retracts between
+sub-paths. Lines run along the polygon's minimum-width direction, which needs the fewest lines
+and turns. The first and last lines lie within one tool radius of the extreme boundary points,
+so no strip is left uncovered (Fields2Cover's missing last swath). Rest passes then cover what
+the discs miss at tips, tendrils and corners.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+
+from .._validate import as_finite_float
+from ._common import (
+    as_segment,
+    as_target,
+    check_stepover,
+    check_tool_radius,
+    complete_coverage,
+    link_checker,
+    offset,
+    parts,
+)
+
+__all__ = ["zigzag"]
+
+
+def zigzag(polygon, tool_radius, *, stepover=None, boundary_offset=None, angle=None, complete=True):
+    """Zigzag tool-down segments covering a polygon.
+
+    Parameters
+    ----------
+    polygon : (N, 2) array_like
+        Outline [mm] in either orientation; a self-intersecting outline is repaired.
+    tool_radius : float
+        Radius of the treatment disc [mm].
+    stepover : float, optional
+        Distance between neighbouring lines [mm], at most ``2 * tool_radius``. Default: the
+        tool radius, the thesis' d_offset = sqrt(A_t / pi).
+    boundary_offset : float, optional
+        How far inside the outline the lines end [mm]. 0 runs the tool centre up to the outline
+        (the thesis' zigzag: more healthy tissue swept). Default: half the tool radius.
+    angle : float, optional
+        Direction of the lines [rad]. Default: the minimum-width direction of the outline.
+    complete : bool
+        Add rest passes until the whole polygon is swept (default). ``False`` gives the bare
+        pattern, which under-covers as the thesis' Fig. 3.4 shows.
+
+    Returns
+    -------
+    list of (K, 2) ndarray
+        Tool-down segments in execution order; the tool retracts between them.
+
+    References
+    ----------
+    Thesis section 3.2.3, Algorithm 3.
+
+    Examples
+    --------
+    >>> square = [[0, 0], [6, 0], [6, 4], [0, 4]]
+    >>> segs = zigzag(square, 1.5, complete=False)
+    >>> len(segs), segs[0][:2].round(3).tolist()  # one boustrophedon path, lines along x
+    (1, [[0.75, 1.5], [5.25, 1.5]])
+    """
+    r = check_tool_radius(tool_radius)
+    s = check_stepover(stepover, r)
+    inset = 0.5 * r if boundary_offset is None else as_finite_float(boundary_offset, "boundary_offset")
+    if inset < 0:
+        raise ValueError(f"boundary_offset must be >= 0, got {inset}")
+    theta = None if angle is None else as_finite_float(angle, "angle")
+    target = as_target(polygon)
+    return _zigzag_target(target, r, s, inset, theta, complete)
+
+
+def _zigzag_target(target, r, s, inset, theta, complete):
+    """Zigzag over every part of a shapely target, then (optionally) rest passes."""
+    segments: list[np.ndarray] = []
+    regions = offset(target, -inset) if inset > 0 else parts(target)
+    for region in regions:
+        segments.extend(_zz_region(region, r, s, theta))
+    if complete:
+        segments = complete_coverage(segments, target, r)
+    return segments
+
+
+def _zz_min_width_angle(region) -> float:
+    """Direction [rad] of the hull edge that attains the minimum width (rotating calipers)."""
+    hull = np.asarray(region.convex_hull.exterior.coords)[:-1]
+    if len(hull) < 3:
+        return 0.0
+    edges = np.roll(hull, -1, axis=0) - hull
+    angles = np.arctan2(edges[:, 1], edges[:, 0])
+    normals = np.column_stack([-np.sin(angles), np.cos(angles)])
+    widths = np.ptp(hull @ normals.T, axis=0)
+    return float(angles[int(np.argmin(widths))])
+
+
+def _zz_region(region, r, s, theta) -> list[np.ndarray]:
+    """Algorithm 3 on one connected region; tries the min-width direction and its normal."""
+    if theta is not None:
+        return _zz_pattern(region, r, s, theta)
+    base = _zz_min_width_angle(region)
+    best = None
+    for cand in (base, base + np.pi / 2):
+        segs = _zz_pattern(region, r, s, cand)
+        length = sum(float(np.sum(np.linalg.norm(np.diff(g, axis=0), axis=1))) for g in segs)
+        key = (len(segs), length)
+        if best is None or key < best[0]:
+            best = (key, segs)
+    return best[1]
+
+
+def _zz_monotone_chains(ring: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Algorithm 3, step 2: split a closed ring into chains monotone in y, each as (ys, xs) increasing in y."""
+    y = ring[:, 1]
+    n = len(ring)
+    dy = np.sign(np.roll(y, -1) - y)  # direction of edge i -> i+1
+    # break at vertices where the y-direction changes (local extrema); flat edges join either side
+    nz = dy.copy()
+    for i in range(n):  # carry the last non-zero direction over flat edges
+        if nz[i] == 0:
+            nz[i] = nz[i - 1]
+    breaks = [i for i in range(n) if nz[i] != nz[i - 1]]
+    if not breaks:
+        return []
+    chains = []
+    for a, b in zip(breaks, breaks[1:] + [breaks[0] + n]):
+        idx = np.arange(a, b + 1) % n
+        cx, cy = ring[idx, 0], ring[idx, 1]
+        if cy[-1] < cy[0]:
+            cx, cy = cx[::-1], cy[::-1]
+        chains.append((cy, cx))
+    return chains
+
+
+def _zz_intersections(chains, ys: np.ndarray) -> list[np.ndarray]:
+    """Algorithm 3, step 3: x of every chain crossing at each line y (half-open edge rule)."""
+    hits: list[list[float]] = [[] for _ in ys]
+    for cy, cx in chains:
+        lo, hi = cy[0], cy[-1]
+        sel = np.flatnonzero((ys >= lo) & (ys < hi))
+        if sel.size == 0:
+            continue
+        yq = ys[sel]
+        j = np.searchsorted(cy, yq, side="right") - 1
+        j = np.clip(j, 0, len(cy) - 2)
+        y0, y1 = cy[j], cy[j + 1]
+        x0, x1 = cx[j], cx[j + 1]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = np.where(y1 > y0, (yq - y0) / (y1 - y0), 0.0)
+        xq = x0 + t * (x1 - x0)
+        for k, x in zip(sel.tolist(), xq.tolist()):
+            hits[k].append(x)
+    return [np.sort(np.asarray(h)) for h in hits]
+
+
+def _zz_valid(xs: np.ndarray, region, y: float) -> bool:
+    """Even count, and interval midpoints alternately inside and outside (the thesis' validity check)."""
+    if len(xs) % 2:
+        return False
+    if len(xs) == 0:
+        return True
+    mids = (xs[:-1] + xs[1:]) / 2
+    inside = shapely.contains_xy(region, mids, np.full_like(mids, y))
+    expect = np.arange(len(mids)) % 2 == 0
+    return bool(np.all(inside == expect))
+
+
+def _zz_pattern(region, r, s, theta) -> list[np.ndarray]:
+    """Lines along ``theta`` over ``region``, sorted into boustrophedon sub-paths (steps 1-5)."""
+    c, si = np.cos(theta), np.sin(theta)
+    rot = np.array([[c, -si], [si, c]])  # rotated frame: lines along +x
+    rings = [np.asarray(region.exterior.coords)[:-1]] + [np.asarray(h.coords)[:-1] for h in region.interiors]
+    rings = [ring @ rot for ring in rings]  # world -> rotated (row vectors times rot = R^T p)
+    local = shapely.Polygon(rings[0], rings[1:])
+    ymin, ymax = min(rg[:, 1].min() for rg in rings), max(rg[:, 1].max() for rg in rings)
+    height = ymax - ymin
+    edge = min(s / 2, height / 2)
+    n_lines = 1 if height <= 2 * edge + 1e-12 else int(np.ceil((height - 2 * edge) / s - 1e-9)) + 1
+    ys = np.array([ymin + height / 2]) if n_lines == 1 else np.linspace(ymin + edge, ymax - edge, n_lines)
+    chains = [ch for rg in rings for ch in _zz_monotone_chains(rg)]
+    rows = _zz_intersections(chains, ys)
+    eps = 1e-7 * max(1.0, height)
+    for k, xs in enumerate(rows):
+        tries = 0
+        while not _zz_valid(xs, local, ys[k]) and tries < 4:  # numerical trouble: use a neighbouring line
+            tries += 1
+            ys[k] += eps * (-1) ** tries * tries
+            xs = _zz_intersections(chains, ys[k:k + 1])[0]
+        if len(xs) % 2:
+            xs = xs[:-1]
+        keep = np.repeat(np.diff(xs)[::2] > 1e-9, 2) if len(xs) else np.zeros(0, bool)
+        rows[k] = xs[keep]
+    inside = link_checker(local, 0.02 * r)
+    subpaths = _zz_sort(rows, ys, inside)
+    return [as_segment(np.asarray(p) @ rot.T) for p in subpaths]
+
+
+def _zz_sort(rows, ys, inside) -> list[list]:
+    """Algorithm 3, step 4 (the thesis' steps 1-5): "in"/"out" points into zigzag sub-paths."""
+    intervals = [[(xs[2 * i], xs[2 * i + 1]) for i in range(len(xs) // 2)] for xs in rows]
+    used = [[False] * len(iv) for iv in intervals]
+    subpaths = []
+    while True:
+        # step 1: the "in" point of the lowest row with an unvisited interval
+        start = next(((j, i) for j in range(len(rows)) for i in range(len(intervals[j])) if not used[j][i]), None)
+        if start is None:  # step 2: nothing left
+            return subpaths
+        j, i = start
+        used[j][i] = True
+        x_in, x_out = intervals[j][i]
+        path = [(x_in, ys[j]), (x_out, ys[j])]  # step 3: in -> out
+        at_out = True
+        while j + 1 < len(rows):
+            # step 4: the closest point of the same group ("out" after "out", "in" after "in") in the next row
+            here = path[-1]
+            cands = [(abs((iv[1] if at_out else iv[0]) - here[0]), k) for k, iv in enumerate(intervals[j + 1])
+                     if not used[j + 1][k]]
+            nxt = None
+            for _, k in sorted(cands):
+                iv = intervals[j + 1][k]
+                entry = (iv[1], ys[j + 1]) if at_out else (iv[0], ys[j + 1])
+                if inside(here, entry):
+                    nxt = k
+                    break
+            if nxt is None:
+                break
+            j += 1
+            used[j][nxt] = True
+            iv = intervals[j][nxt]
+            path += [(iv[1], ys[j]), (iv[0], ys[j])] if at_out else [(iv[0], ys[j]), (iv[1], ys[j])]
+            at_out = not at_out
+        subpaths.append(path)  # step 5: visited points are marked; back to step 1
