@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 
 import cv2
@@ -202,6 +203,42 @@ def order_segments(segments, start=None) -> list[np.ndarray]:
 # ------------------------------------------------------------------ complete coverage (rest passes)
 
 
+class CoverageContext:
+    """What every pattern's rest passes share for one target: its raster and its depth map.
+
+    ``plan_residue`` builds one per residue so the three patterns do not rebuild them.
+    """
+
+    def __init__(self, target, tool_radius: float):
+        self.target = target
+        self.tool_radius = tool_radius
+        self.template = _CoverageGrid(target, tool_radius)
+        self._depth = None
+        self._inside = None
+
+    def grid(self) -> "_CoverageGrid":
+        g = copy.copy(self.template)
+        g.covered = np.zeros_like(self.template.covered)
+        return g
+
+    @property
+    def depth_map(self) -> np.ndarray:
+        """Signed distance into the tumor [mm] per raster pixel (negative outside)."""
+        if self._depth is None:
+            g = self.template
+            mask = g.target.astype(np.uint8)
+            self._depth = (cv2.distanceTransform(mask, cv2.DIST_L2, 3)
+                           - cv2.distanceTransform(1 - mask, cv2.DIST_L2, 3)) * g.px
+        return self._depth
+
+    @property
+    def inside(self):
+        """Predicate: does a tool-down move stay inside the tumor?"""
+        if self._inside is None:
+            self._inside = link_checker(self.target, 0.05 * self.tool_radius)
+        return self._inside
+
+
 class _CoverageGrid:
     """A conservative raster of what the tool has swept, to find what it missed.
 
@@ -264,20 +301,25 @@ def _spot_for(pts: np.ndarray, reach: float, depth_of) -> np.ndarray | None:
     ang = np.linspace(0, 2 * np.pi, 12, endpoint=False)
     cand = np.vstack([[cx, cy]] + [np.column_stack([cx + f * slack * np.cos(ang), cy + f * slack * np.sin(ang)])
                                    for f in (0.5, 0.95)])
-    ok = [np.max(np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1])) <= reach for c in cand]
-    cand = cand[np.asarray(ok)]
+    far = ((cand[:, None, 0] - pts[None, :, 0]) ** 2 + (cand[:, None, 1] - pts[None, :, 1]) ** 2).max(axis=1)
+    cand = cand[far <= reach * reach]
     return cand[int(np.argmax(depth_of(cand)))]
 
 
-def _greedy_discs(pts: np.ndarray, reach: float, depth_of, max_points: int = 600,
+def _greedy_discs(pts: np.ndarray, reach: float, depth_of, px: float, max_points: int = 600,
                   max_candidates: int = 150) -> list[np.ndarray]:
-    """Greedy set cover of ``pts`` by discs of radius ``reach`` centred on candidate points.
+    """Greedy set cover of the pixel centres ``pts`` by discs of radius ``reach``.
 
     Each step takes the candidate covering most of what is left, the deepest inside the tumor
-    on ties. Points the subsampling skips are caught by the next round of ``complete_coverage``.
+    on ties. The pixels are thinned to a coarser grid first; the discs are shrunk by that grid's
+    half-diagonal, so covering the thinned points covers every pixel.
     """
-    if len(pts) > max_points:
-        pts = pts[np.linspace(0, len(pts) - 1, max_points).astype(int)]
+    stride = max(1, int(np.ceil(np.sqrt(len(pts) / max_points))))
+    if stride > 1:
+        cell = np.floor(pts / (stride * px)).astype(np.int64)
+        _, first = np.unique(cell, axis=0, return_index=True)
+        pts = pts[np.sort(first)]
+        reach = reach - stride * px * 0.71
     cand = pts[np.linspace(0, len(pts) - 1, min(len(pts), max_candidates)).astype(int)]
     depth = depth_of(cand)
     d2 = (cand[:, None, 0] - pts[None, :, 0]) ** 2 + (cand[:, None, 1] - pts[None, :, 1]) ** 2
@@ -315,7 +357,7 @@ def _chain(centres, inside, start) -> list[np.ndarray]:
 
 
 def complete_coverage(segments, target, tool_radius: float, *, max_rounds: int = 8,
-                      tolerance: float = 5e-4) -> list[np.ndarray]:
+                      tolerance: float = 5e-4, context: CoverageContext | None = None) -> list[np.ndarray]:
     """Append rest passes until the tool has swept the whole target (complete coverage).
 
     Each missed region that fits in one tool disc gets one spot, placed as deep inside the
@@ -326,27 +368,22 @@ def complete_coverage(segments, target, tool_radius: float, *, max_rounds: int =
     geometry almost always covers them); coverage stays above 1 - ``tolerance``.
     """
     segments = [as_segment(s) for s in segments if len(s)]
-    grid = _CoverageGrid(target, tool_radius)
+    ctx = context if context is not None else CoverageContext(target, tool_radius)
+    grid = ctx.grid()
     grid.add(segments)
     reach = grid.r_eff - 0.75 * grid.px
-    inside = None
-    depth_map = None
 
     def depth_of(points: np.ndarray) -> np.ndarray:
         """Signed distance into the tumor [mm] (negative outside), from the raster."""
         col = np.clip(np.floor((points[:, 0] - grid.x0) / grid.px).astype(int), 0, grid.w - 1)
         row = np.clip(np.floor((points[:, 1] - grid.y0) / grid.px).astype(int), 0, grid.h - 1)
-        return depth_map[row, col]
+        return ctx.depth_map[row, col]
 
     for _ in range(max_rounds):
         miss = grid.missing()
         if not miss.any():
             break
-        if depth_map is None:  # only when rest passes are needed
-            mask = grid.target.astype(np.uint8)
-            depth_map = (cv2.distanceTransform(mask, cv2.DIST_L2, 3)
-                         - cv2.distanceTransform(1 - mask, cv2.DIST_L2, 3)) * grid.px
-            inside = link_checker(target, 0.05 * tool_radius)
+        inside = ctx.inside
         n, labels, stats, _ = cv2.connectedComponentsWithStats(miss.astype(np.uint8), connectivity=8)
         areas = stats[1:, cv2.CC_STAT_AREA]
         order = np.argsort(-areas)
@@ -364,7 +401,7 @@ def complete_coverage(segments, target, tool_radius: float, *, max_rounds: int =
             if spot is not None:
                 centres_all.append(spot)
             else:
-                centres_all.extend(_greedy_discs(pts, reach, depth_of))
+                centres_all.extend(_greedy_discs(pts, reach, depth_of, grid.px))
         end = segments[-1][-1] if segments else None
         rest = _chain(centres_all, inside, end)
         grid.add(rest)

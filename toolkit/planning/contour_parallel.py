@@ -71,13 +71,13 @@ def contour_parallel(polygon, tool_radius, *, stepover=None, complete=True):
     return _contour_parallel_target(target, r, s, complete)
 
 
-def _contour_parallel_target(target, r, s, complete):
+def _contour_parallel_target(target, r, s, complete, context=None):
     segments = []
     for part in parts(target):
         rings = _cp_ring_tree(part, r, s)
         segments.extend(_cp_link(rings, link_checker(part, 0.02 * r)))
     if complete:
-        segments = complete_coverage(segments, target, r)
+        segments = complete_coverage(segments, target, r, context=context)
     return segments
 
 

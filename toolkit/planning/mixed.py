@@ -77,7 +77,7 @@ def mixed(polygon, tool_radius, *, min_circularity=0.8, stepover=None, complete=
     return _mixed_target(target, r, s, fmin, complete)
 
 
-def _mixed_target(target, r, s, fmin, complete):
+def _mixed_target(target, r, s, fmin, complete, context=None):
     segments: list[np.ndarray] = []
     tool_area = math.pi * r * r
     for part in parts(target):
@@ -85,7 +85,7 @@ def _mixed_target(target, r, s, fmin, complete):
         for ring_region in offset(part, -edge_offset(r)):  # the first ring: the disc follows the outline
             segments.extend(_mx_region(ring_region, r, s, fmin, tool_area, inside))
     if complete:
-        segments = complete_coverage(segments, target, r)
+        segments = complete_coverage(segments, target, r, context=context)
     return segments
 
 

@@ -16,7 +16,7 @@ from shapely.geometry import LineString
 
 from .._validate import as_finite_float, as_points, as_positive_float
 from ..geometry import Plane, circularity
-from ._common import as_target, check_stepover, coverage_of, parts
+from ._common import CoverageContext, as_target, check_stepover, coverage_of, parts
 from .contour_parallel import _contour_parallel_target
 from .mixed import _mixed_target
 from .projection import guidance_plane, interpolate_on_surface, outline_region, reproject
@@ -161,6 +161,9 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     c3 = as_points(contour, "contour", dim=3, min_points=3)
     if len(np.unique(c3, axis=0)) < 3:
         raise ValueError("contour must have at least 3 distinct points")
+    spread = np.linalg.svd(c3 - c3.mean(axis=0), compute_uv=False)
+    if spread[1] <= 1e-9 * max(1.0, spread[0]):
+        raise ValueError("contour must enclose an area: its points lie on one line")
     s3 = as_points(surface, "surface", dim=3, min_points=1)
     At = as_positive_float(tool_area, "tool_area")
     n_max = _check_int(max_plans, "max_plans", 1)
@@ -191,8 +194,17 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
             if p not in PATTERNS:
                 raise ValueError(f"patterns must be drawn from {PATTERNS}, got {p!r}")
 
-    tree = cKDTree(plane.plane_from_world(s3))
+    # only surface points near the residue can matter to its via-points (which stay within two
+    # tool radii of the outline); a smaller tree is faster to build and to search
+    s2 = plane.plane_from_world(s3)
+    xmin, ymin, xmax, ymax = target.bounds
+    pad = 2 * r + radius + 1.0
+    near = (s2[:, 0] > xmin - pad) & (s2[:, 0] < xmax + pad) & (s2[:, 1] > ymin - pad) & (s2[:, 1] < ymax + pad)
+    if near.sum() >= 1:
+        s2, s3 = s2[near], s3[near]
+    tree = cKDTree(s2)
     depth = plane.signed_distance(s3)
+    ctx = CoverageContext(target, r)
 
     def project(uv):
         return reproject(uv, tree, depth, plane, radius=radius)
@@ -200,7 +212,7 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     outline = np.asarray(parts(target)[0].exterior.coords)[:-1]
     plans, seen = [], []
     for name in chosen:
-        segs2d = _pattern(name, target, r, s, fmin)
+        segs2d = _pattern(name, target, r, s, fmin, ctx)
         key = [np.round(g, 9).tobytes() for g in segs2d]
         if key in seen:
             continue
@@ -235,14 +247,14 @@ def _simplify(seg: np.ndarray, tolerance: float) -> np.ndarray:
     return out
 
 
-def _pattern(name, target, r, s, fmin):
+def _pattern(name, target, r, s, fmin, ctx):
     if name == "small_area":
-        return _small_area_target(target, r, 0.95, True)
+        return _small_area_target(target, r, 0.95, True, ctx)
     if name == "zigzag":
-        return _zigzag_target(target, r, s, 0.5 * r, None, True)
+        return _zigzag_target(target, r, s, 0.5 * r, None, True, ctx)
     if name == "contour_parallel":
-        return _contour_parallel_target(target, r, s, True)
-    return _mixed_target(target, r, s, fmin, True)
+        return _contour_parallel_target(target, r, s, True, ctx)
+    return _mixed_target(target, r, s, fmin, True, ctx)
 
 
 def outline_circularity(plan: Plan) -> float:

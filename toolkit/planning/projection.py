@@ -40,6 +40,8 @@ def guidance_plane(contour: np.ndarray, surface: np.ndarray) -> Plane:
     extent = float(np.max(np.linalg.norm(contour - centre, axis=1)))
     near = surface[np.linalg.norm(surface - centre, axis=1) <= extent + 0.5]
     pts = near if len(near) >= 8 else np.vstack([contour, surface])
+    if len(pts) > 3000:  # plenty for a mean normal
+        pts = pts[np.linspace(0, len(pts) - 1, 3000).astype(int)]
     up = fit_plane(pts if len(pts) >= 3 else contour).normal
     normal = surface_normals(pts, up=up, at=400).mean(axis=0)
     if not np.all(np.isfinite(normal)) or np.linalg.norm(normal) < 1e-9:
@@ -73,7 +75,10 @@ def outline_region(points: np.ndarray, smoothing_mm: float):
         rho = max(smoothing_mm, 1.5 * float(np.median(nn)), 0.6 * float(nn.max()))
         base = MultiPoint(pts)
     if rho > 0:
-        region = base.buffer(rho, quad_segs=8).buffer(-rho, quad_segs=8)
+        # dilate, fill what the dilated outline encloses, then erode: a closing of the filled
+        # residue (eroding the bare dilated band of boundary samples would leave nothing)
+        grown = [Polygon(p.exterior) for p in parts(base.buffer(rho, quad_segs=16))]
+        region = shapely.union_all(grown).buffer(-rho, quad_segs=16)
     else:
         region = base if base.is_valid else shapely.make_valid(base)
     polys = [Polygon(p.exterior) for p in parts(region)]  # holes are treated as tumor too

@@ -79,7 +79,7 @@ def _sa_outline_spots(part, r) -> list[np.ndarray]:
     return [as_segment(shapely.get_coordinates(p)) for p in pts]
 
 
-def _small_area_target(target, r, rate, complete):
+def _small_area_target(target, r, rate, complete, context=None):
     segments = []
     for part in parts(target):
         centre = np.asarray(part.centroid.coords[0])
@@ -89,5 +89,5 @@ def _small_area_target(target, r, rate, complete):
         else:
             segments.extend(_sa_outline_spots(part, r))
     if complete:
-        segments = complete_coverage(segments, target, r)
+        segments = complete_coverage(segments, target, r, context=context)
     return segments

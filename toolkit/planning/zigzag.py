@@ -76,14 +76,14 @@ def zigzag(polygon, tool_radius, *, stepover=None, boundary_offset=None, angle=N
     return _zigzag_target(target, r, s, inset, theta, complete)
 
 
-def _zigzag_target(target, r, s, inset, theta, complete):
+def _zigzag_target(target, r, s, inset, theta, complete, context=None):
     """Zigzag over every part of a shapely target, then (optionally) rest passes."""
     segments: list[np.ndarray] = []
     regions = offset(target, -inset) if inset > 0 else parts(target)
     for region in regions:
         segments.extend(_zz_region(region, r, s, theta))
     if complete:
-        segments = complete_coverage(segments, target, r)
+        segments = complete_coverage(segments, target, r, context=context)
     return segments
 
 
@@ -158,6 +158,25 @@ def _zz_intersections(chains, ys: np.ndarray) -> list[np.ndarray]:
     return [np.sort(np.asarray(h)) for h in hits]
 
 
+def _zz_avoid_saddles(ys: np.ndarray, chains, s: float) -> np.ndarray:
+    """Move lines off the heights where the region's topology changes (chain ends).
+
+    A line exactly through such a vertex (a horizontal edge, a saddle) cuts the region where
+    one interval becomes two, and the sub-paths break needlessly there.
+    """
+    ends = np.unique(np.concatenate([[cy[0], cy[-1]] for cy, _ in chains])) if chains else np.zeros(0)
+    if ends.size == 0:
+        return ys
+    guard = 0.05 * s
+    out = ys.copy()
+    for k, y in enumerate(ys):
+        d = y - ends
+        j = int(np.argmin(np.abs(d)))
+        if abs(d[j]) < guard:
+            out[k] = ends[j] + (guard if d[j] > 0 else -guard)
+    return out
+
+
 def _zz_valid(xs: np.ndarray, region, y: float) -> bool:
     """Even count, and interval midpoints alternately inside and outside (the thesis' validity check)."""
     if len(xs) % 2:
@@ -183,6 +202,7 @@ def _zz_pattern(region, r, s, theta) -> list[np.ndarray]:
     n_lines = 1 if height <= 2 * edge + 1e-12 else int(np.ceil((height - 2 * edge) / s - 1e-9)) + 1
     ys = np.array([ymin + height / 2]) if n_lines == 1 else np.linspace(ymin + edge, ymax - edge, n_lines)
     chains = [ch for rg in rings for ch in _zz_monotone_chains(rg)]
+    ys = _zz_avoid_saddles(ys, chains, s)
     rows = _zz_intersections(chains, ys)
     eps = 1e-7 * max(1.0, height)
     for k, xs in enumerate(rows):

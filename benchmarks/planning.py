@@ -1,0 +1,105 @@
+"""Planning time against outline vertex count (thesis Fig. 3.6), side by side with a baseline.
+
+For two residues like the thesis' (a long, narrow one and a serrated one), resampled to 100
+to 5000 outline vertices:
+
+* each 2D pattern (zigzag, contour-parallel, mixed), with complete coverage (rest passes);
+* ``plan_residue``: all plans, from noisy-free 3D contour and surface points, including the
+  guidance plane, smoothing, reverse projection and interpolation;
+* the baseline: plain shapely-buffer offsets (``buffer(-k r)`` until empty), the obvious way to
+  compute contour-parallel rings, with no linking and no rest passes. Its coverage is printed
+  too: it leaves corners and tendrils untreated.
+
+Goal: all plans of a 1000-vertex residue in <= 20 ms on one core (the thesis took about 1 s,
+Table 6.1). Run: ``.venv/bin/python benchmarks/planning.py``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Polygon
+
+from toolkit import shapes
+from toolkit.planning import contour_parallel, mixed, plan_residue, zigzag
+
+R = math.sqrt(7.07 / math.pi)
+VERTICES = (100, 250, 500, 1000, 2000, 5000)
+
+
+def resample(poly: np.ndarray, n: int) -> np.ndarray:
+    ring = Polygon(poly).exterior
+    return np.asarray(shapely.get_coordinates(
+        shapely.line_interpolate_point(ring, np.linspace(0, ring.length, n, endpoint=False))))
+
+
+def cap(x, y):
+    return 13.0 - np.sqrt(400.0 - x**2 - y**2)
+
+
+def on_cap(poly, centre=(3.0, -2.0)):
+    xy = poly + centre
+    contour = np.column_stack([xy, cap(*xy.T)])
+    lo, hi = xy.min(axis=0) - 4, xy.max(axis=0) + 4
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], 0.2), np.arange(lo[1], hi[1], 0.2))
+    return contour, np.column_stack([gx.ravel(), gy.ravel(), cap(gx, gy).ravel()])
+
+
+def best(fn, repeat=5):
+    fn()
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def shapely_baseline(poly, r):
+    """Contour-parallel rings by repeated shapely buffers: no links, no rest passes."""
+    region = Polygon(poly)
+    rings = []
+    k = 1
+    while True:
+        off = region.buffer(-k * r)
+        if off.is_empty:
+            return rings
+        for part in getattr(off, "geoms", [off]):
+            rings.append(np.asarray(part.exterior.coords))
+        k += 1
+
+
+def coverage(segs, poly, r):
+    swept = shapely.union_all([LineString(s).buffer(r) if len(s) > 1 else shapely.Point(s[0]).buffer(r) for s in segs])
+    return swept.intersection(Polygon(poly)).area / Polygon(poly).area if segs else 0.0
+
+
+def main():
+    residues = {
+        "long (ellipse 12x3.6 mm)": shapes.ellipse(6.0, 1.8),
+        "serrated (Ø8 mm, 16 teeth)": shapes.serrated_blob(4.0, teeth=16, depth=0.25, seed=4),
+    }
+    for name, base in residues.items():
+        print(f"\nresidue: {name}, tool radius {R:.2f} mm -- times in ms (best of 5)")
+        print(f"{'vertices':>8} {'zigzag':>8} {'contour':>8} {'mixed':>8} {'plan_residue':>13} "
+              f"{'shapely baseline':>17} {'ratio':>7} {'baseline coverage':>18}")
+        for n in VERTICES:
+            poly = resample(base, n)
+            t_zz = best(lambda: zigzag(poly, R))
+            t_cp = best(lambda: contour_parallel(poly, R))
+            t_mx = best(lambda: mixed(poly, R))
+            contour, surface = on_cap(poly)
+            t_plan = best(lambda: plan_residue(contour, surface))
+            t_base = best(lambda: shapely_baseline(poly, R))
+            cov_base = coverage(shapely_baseline(poly, R), poly, R)
+            print(f"{n:>8} {t_zz * 1e3:>8.2f} {t_cp * 1e3:>8.2f} {t_mx * 1e3:>8.2f} {t_plan * 1e3:>13.2f} "
+                  f"{t_base * 1e3:>17.2f} {t_base / t_cp:>6.2f}x {cov_base:>18.4f}")
+    print("\nratio = shapely baseline time / our contour-parallel time (ours also links rings and"
+          "\nadds rest passes to reach complete coverage; the baseline does neither).")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,521 @@
+"""Tests of the coverage planner (thesis chapter 3).
+
+Coverage is checked independently of the planner's own bookkeeping: shapely buffers of the
+segments at shapely's default resolution, intersected with the outline.
+"""
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from shapely.geometry import LineString, Point, Polygon
+
+from toolkit import shapes
+from toolkit.geometry import Plane, polygon_area
+from toolkit.planning import (
+    Plan,
+    PlanMetrics,
+    TimeModel,
+    centroid_coverage,
+    contour_parallel,
+    mixed,
+    plan_residue,
+    small_area,
+    zigzag,
+)
+from toolkit.planning._common import edge_offset, offset
+from toolkit.planning.projection import interpolate_on_surface, outline_region, reproject
+from toolkit.planning.zigzag import _zz_intersections, _zz_min_width_angle, _zz_monotone_chains
+
+R_TOOL = math.sqrt(7.07 / math.pi)  # 1.5 mm: the Ø3 mm suction disc
+PATTERNS = [zigzag, contour_parallel, mixed, small_area]
+
+
+def swept(segments, r):
+    """Independent oracle: union of shapely buffers (default resolution) of the segments."""
+    geoms = [Point(s[0]).buffer(r) if len(s) == 1 else LineString(s).buffer(r) for s in segments]
+    return shapely.union_all(geoms)
+
+
+def coverage(segments, polygon, r):
+    target = Polygon(polygon)
+    if not target.is_valid:
+        target = shapely.make_valid(target)
+    return swept(segments, r).intersection(target).area / target.area
+
+
+def assert_segments(segments):
+    assert isinstance(segments, list) and segments
+    for s in segments:
+        assert isinstance(s, np.ndarray) and s.ndim == 2 and s.shape[1] == 2 and len(s) >= 1
+        assert np.all(np.isfinite(s))
+
+
+# ------------------------------------------------------------------ zigzag (Algorithm 3)
+
+
+def test_monotone_chains_of_a_square():
+    square = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [0.0, 1.0]])
+    chains = _zz_monotone_chains(square)
+    assert len(chains) == 2
+    for ys, _ in chains:
+        assert np.all(np.diff(ys) >= 0)
+
+
+def test_intersections_by_hand():
+    square = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [0.0, 1.0]])
+    rows = _zz_intersections(_zz_monotone_chains(square), np.array([0.25, 0.5]))
+    np.testing.assert_allclose(rows[0], [0.0, 2.0])
+    np.testing.assert_allclose(rows[1], [0.0, 2.0])
+
+
+def test_zigzag_rectangle_by_hand():
+    segs = zigzag([[0, 0], [6, 0], [6, 4], [0, 4]], 1.5, complete=False)
+    assert len(segs) == 1  # one boustrophedon path, no retraction
+    path = segs[0]
+    # lines along the long side (minimum width 4 along y), ends half a radius inside
+    np.testing.assert_allclose(path[:, 0].min(), 0.75)
+    np.testing.assert_allclose(path[:, 0].max(), 5.25)
+    ys = np.unique(path[:, 1].round(9))
+    np.testing.assert_allclose(ys, [1.5, 2.5])  # within one tool radius of both far boundaries
+    assert coverage(zigzag([[0, 0], [6, 0], [6, 4], [0, 4]], 1.5), [[0, 0], [6, 0], [6, 4], [0, 4]], 1.5) == 1.0
+
+
+def test_zigzag_thesis_mode_runs_to_the_outline():
+    segs = zigzag([[0, 0], [6, 0], [6, 4], [0, 4]], 1.5, boundary_offset=0.0, complete=False)
+    np.testing.assert_allclose([segs[0][:, 0].min(), segs[0][:, 0].max()], [0.0, 6.0])
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.5, 1.2, 2.6])
+def test_zigzag_sweeps_along_the_minimum_width(angle):
+    rect = np.array([[-5.0, -1.5], [5.0, -1.5], [5.0, 1.5], [-5.0, 1.5]])
+    c, s = np.cos(angle), np.sin(angle)
+    poly = rect @ np.array([[c, s], [-s, c]])
+    assert abs(np.sin(_zz_min_width_angle(Polygon(poly)) - angle)) < 1e-9
+    path = zigzag(poly, 1.5, complete=False)[0]
+    d = np.diff(path, axis=0)
+    long_moves = d[np.linalg.norm(d, axis=1) > 5]
+    directions = np.arctan2(long_moves[:, 1], long_moves[:, 0])
+    # along the long side (to Clipper's 10 nm integer grid of the inset region)
+    assert np.allclose(np.abs(np.sin(directions - angle)), 0.0, atol=1e-5)
+
+
+def test_zigzag_sorts_u_shape_into_two_subpaths():
+    u = shapes.u_shape(8.0, 7.0, 2.5)  # arms point up: upper rows have two intervals
+    segs = zigzag(u, 1.0, angle=0.0, complete=False)
+    assert len(segs) == 2  # steps 1-5: one path through the base and one arm, one for the other arm
+    for seg in segs:  # tool-down moves never leave the U
+        assert Polygon(u).buffer(0.03).covers(LineString(seg))
+
+
+def test_zigzag_scanline_through_vertices_is_valid():
+    # an L whose inner step lies exactly on a scanline, and a diamond with vertices on lines
+    ell = [[0, 0], [6, 0], [6, 2.5], [3, 2.5], [3, 5], [0, 5]]
+    diamond = [[0, -3], [3, 0], [0, 3], [-3, 0]]
+    for poly in (ell, diamond):
+        segs = zigzag(poly, 1.0, stepover=1.0, boundary_offset=0.0, angle=0.0)
+        assert_segments(segs)
+        assert coverage(segs, poly, 1.0) >= 0.995
+
+
+def test_bare_zigzag_under_covers_and_complete_does_not():
+    """The thesis' zigzag leaves residue untreated at tendrils (Fig. 3.4); ours does not."""
+    poly = shapes.tendril_blob(2.5, n_tendrils=3, tendril_width_mm=1.0, seed=3)
+    bare = zigzag(poly, R_TOOL, boundary_offset=0.0, complete=False)
+    assert coverage(bare, poly, R_TOOL) < 0.99
+    assert coverage(zigzag(poly, R_TOOL), poly, R_TOOL) >= 0.995
+
+
+# ------------------------------------------------------------------ contour-parallel (Algorithm 4)
+
+
+def test_contour_parallel_rings_on_a_disc():
+    disc = shapes.dot(12.0, n=720)  # radius 6
+    segs = contour_parallel(disc, 1.0, complete=False)
+    assert len(segs) == 1  # nested rings linked into one tool-down segment
+    radii = np.hypot(segs[0][:, 0], segs[0][:, 1])
+    first = 6.0 - edge_offset(1.0)
+    for k in range(5):  # rings at first, first + 1, ..., while inside
+        expect = first - k
+        if expect > 0.05:
+            assert np.any(np.abs(radii - expect) < 0.01), expect
+    assert radii.max() == pytest.approx(first, abs=0.01)  # the disc reaches the outline, no further
+
+
+def test_contour_parallel_follows_the_outline_exactly():
+    """Little healthy tissue: the first ring keeps the disc on the outline (Fig. 3.4)."""
+    disc = shapes.dot(8.0)
+    segs = contour_parallel(disc, R_TOOL)
+    over = swept(segs, R_TOOL).difference(Polygon(disc)).area
+    assert over < 0.2 * Polygon(disc).length  # a thin safety band, under 0.2 mm wide
+    assert coverage(segs, disc, R_TOOL) >= 0.995
+
+
+def test_offset_uses_integer_clipper_and_round_joins():
+    square = Polygon([[0, 0], [4, 0], [4, 4], [0, 4]])
+    grown = offset(square, 1.0)[0]
+    assert grown.area == pytest.approx(16 + 4 * 4 + math.pi, rel=1e-3)  # rounded corners
+    assert len(grown.exterior.coords) < 200  # explicit arc tolerance: no vertex explosion
+    assert offset(square, -2.0) == []  # deflated away
+
+
+def test_contour_parallel_links_split_offsets():
+    # a dumbbell: two discs joined by a neck thinner than the tool; the offset splits in two
+    dumbbell = shapely.union_all([Point(-4, 0).buffer(3.0), Point(4, 0).buffer(3.0),
+                                  Polygon([[-4, -0.6], [4, -0.6], [4, 0.6], [-4, 0.6]])])
+    poly = np.asarray(dumbbell.exterior.coords)[:-1]
+    segs = contour_parallel(poly, 1.0, complete=False)
+    for seg in segs:
+        assert dumbbell.buffer(0.03).covers(LineString(seg) if len(seg) > 1 else Point(seg[0]))
+    assert coverage(contour_parallel(poly, 1.0), poly, 1.0) >= 0.995
+
+
+# ------------------------------------------------------------------ mixed (Algorithm 5)
+
+
+def test_mixed_on_a_star_rings_then_fills():
+    star = shapes.star(6, 7.0, 4.0)
+    segs = mixed(star, 1.0, complete=False)
+    assert_segments(segs)
+    cp = contour_parallel(star, 1.0, complete=False)
+    length = lambda ss: sum(np.linalg.norm(np.diff(s, axis=0), axis=1).sum() for s in ss)  # noqa: E731
+    assert length(segs) != pytest.approx(length(cp))  # not all rings: the inside is zigzag
+    assert coverage(mixed(star, 1.0), star, 1.0) >= 0.995
+
+
+def test_mixed_fallback_for_long_shapes():
+    """A long ellipse gets no rounder as it is offset; mixed stops ringing and fills."""
+    ellipse = shapes.ellipse(10.0, 3.0)
+    segs = mixed(ellipse, 1.0, min_circularity=0.99, complete=False)
+    cp = contour_parallel(ellipse, 1.0, complete=False)
+    n_vertices = lambda ss: sum(len(s) for s in ss)  # noqa: E731
+    assert n_vertices(segs) < n_vertices(cp)
+    assert coverage(mixed(ellipse, 1.0, min_circularity=0.99), ellipse, 1.0) >= 0.995
+
+
+def test_mixed_on_a_round_dot_is_one_ring_and_a_fill():
+    segs = mixed(shapes.dot(10.0), 1.0, complete=False)
+    assert len(segs) == 1  # ring linked to the zigzag inside
+    assert coverage(mixed(shapes.dot(10.0), 1.0), shapes.dot(10.0), 1.0) >= 0.995
+
+
+# ------------------------------------------------------------------ small area (Algorithm 2)
+
+
+def test_small_area_centroid_spot():
+    spot = shapes.dot(2.5)  # 4.9 mm^2 <= 7.07
+    assert centroid_coverage(spot, R_TOOL) == pytest.approx(1.0)
+    segs = small_area(spot, R_TOOL)
+    assert len(segs) == 1 and segs[0].shape == (1, 2)
+    np.testing.assert_allclose(segs[0][0], [0.0, 0.0], atol=1e-9)
+
+
+def test_small_area_spots_along_the_outline():
+    crescent = Point(0, 0).buffer(1.6).difference(Point(0.9, 0).buffer(1.4))  # small, centroid-poor
+    poly = np.asarray(crescent.exterior.coords)[:-1]
+    assert polygon_area(poly) <= 7.07
+    assert centroid_coverage(poly, 1.0) < 0.95
+    segs = small_area(poly, 1.0)
+    assert len(segs) >= 2
+    assert coverage(segs, poly, 1.0) >= 0.995
+
+
+# ------------------------------------------------------------------ complete coverage, every pattern
+
+
+HARD_SHAPES = {
+    "tendrils narrower than the tool": shapes.tendril_blob(2.5, n_tendrils=4, tendril_width_mm=0.8, seed=5),
+    "sharp convex corners": shapes.star(5, 5.0, 1.2),
+    "U with centroid outside": shapes.u_shape(8.0, 7.0, 2.0),
+    "larger than 20 mm": shapes.blob(11.0, irregularity=0.3, seed=2),
+    "serrated": shapes.serrated_blob(4.0, teeth=18, depth=0.3, seed=4),
+    "thin sliver": shapes.ellipse(6.0, 0.4),
+}
+
+
+@pytest.mark.parametrize("name", list(HARD_SHAPES))
+@pytest.mark.parametrize("pattern", PATTERNS, ids=lambda f: f.__name__)
+def test_every_pattern_covers_hard_shapes(pattern, name):
+    poly = HARD_SHAPES[name]
+    segs = pattern(poly, R_TOOL)
+    assert_segments(segs)
+    assert coverage(segs, poly, R_TOOL) >= 0.995
+
+
+@pytest.mark.parametrize("pattern", PATTERNS, ids=lambda f: f.__name__)
+def test_orientation_does_not_matter(pattern):
+    poly = shapes.serrated_blob(3.5, seed=2)
+    a = coverage(pattern(poly, R_TOOL), poly, R_TOOL)
+    b = coverage(pattern(poly[::-1], R_TOOL), poly, R_TOOL)
+    assert a >= 0.995 and b >= 0.995
+
+
+def test_self_intersecting_outline_is_repaired_and_covered():
+    bowtie = np.array([[0, 0], [6, 4], [6, 0], [0, 4]], float)  # two triangles meeting at (3, 2)
+    for pattern in PATTERNS:
+        segs = pattern(bowtie, 1.0)
+        lobes = shapely.make_valid(Polygon(bowtie))
+        assert swept(segs, 1.0).intersection(lobes).area / lobes.area >= 0.995
+
+
+# ------------------------------------------------------------------ bad input
+
+
+@pytest.mark.parametrize("pattern", PATTERNS, ids=lambda f: f.__name__)
+@pytest.mark.parametrize(
+    "polygon, radius, error, message",
+    [
+        ([[0, 0], [1, 1]], 1.0, ValueError, r"polygon must have shape \(N, 2\) with N >= 3, got \(2, 2\)"),
+        ([[0, 0], [1, 0], [1, 0], [0, 0]], 1.0, ValueError, "at least 3 distinct points"),
+        ([[0, 0], [1, np.nan], [0, 1]], 1.0, ValueError, "polygon must be finite"),
+        ([[0, 0], [1, np.inf], [0, 1]], 1.0, ValueError, "polygon must be finite"),
+        ([[0, 0], [1, 1], [2, 2]], 1.0, ValueError, "non-zero area"),
+        ([[0, 0], [1, 0], [0, 1]], 0.0, ValueError, "tool_radius must be > 0, got 0.0"),
+        ([[0, 0], [1, 0], [0, 1]], -1.0, ValueError, "tool_radius must be > 0"),
+        ([[0, 0], [1, 0], [0, 1]], "1", TypeError, "tool_radius must be a real number"),
+        ("square", 1.0, TypeError, "polygon must be array-like"),
+    ],
+)
+def test_patterns_reject_bad_input(pattern, polygon, radius, error, message):
+    with pytest.raises(error, match=message):
+        pattern(polygon, radius)
+
+
+def test_stepover_and_options_are_checked():
+    square = [[0, 0], [4, 0], [4, 4], [0, 4]]
+    with pytest.raises(ValueError, match=r"stepover must be <= 2 \* tool_radius"):
+        zigzag(square, 1.0, stepover=2.5)
+    with pytest.raises(ValueError, match="boundary_offset must be >= 0"):
+        zigzag(square, 1.0, boundary_offset=-1.0)
+    with pytest.raises(ValueError, match=r"min_circularity must be in \(0, 1\]"):
+        mixed(square, 1.0, min_circularity=1.5)
+    with pytest.raises(TypeError):
+        zigzag(square, 1.0, 0.5)  # options are keyword-only
+
+
+# ------------------------------------------------------------------ plan_residue
+
+
+def cap_height(x, y, R=20.0, depth=7.0):
+    return (R - depth) - np.sqrt(R**2 - x**2 - y**2)
+
+
+def residue_on_cap(poly, centre=(3.0, -2.0), spacing=0.2, margin=4.0, noise=0.0, seed=0):
+    """Contour and surface points of a 2D outline draped (top-down) on a spherical cap."""
+    rng = np.random.default_rng(seed)
+    xy = np.asarray(poly) + centre
+    contour = np.column_stack([xy, cap_height(xy[:, 0], xy[:, 1])])
+    lo, hi = xy.min(axis=0) - margin, xy.max(axis=0) + margin
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], spacing), np.arange(lo[1], hi[1], spacing))
+    surface = np.column_stack([gx.ravel(), gy.ravel(), cap_height(gx, gy).ravel()])
+    if noise:
+        contour = contour + rng.normal(0, noise, contour.shape)
+        surface = surface + rng.normal(0, noise, surface.shape)
+    return contour, surface
+
+
+def check_plan_geometry(plan, spacing=1.0, tol=0.05):
+    for seg in plan.segments:
+        assert seg.ndim == 2 and seg.shape[1] == 3
+        z = cap_height(seg[:, 0], seg[:, 1])
+        assert np.abs(seg[:, 2] - z).max() <= tol
+        if len(seg) > 1:
+            assert np.linalg.norm(np.diff(seg, axis=0), axis=1).max() <= spacing + 1e-9
+
+
+def test_plan_residue_big_area_gives_three_ranked_plans():
+    contour, surface = residue_on_cap(shapes.tendril_blob(2.6, n_tendrils=3, seed=11))
+    plans = plan_residue(contour, surface)
+    assert 1 <= len(plans) <= 3
+    assert {p.pattern for p in plans} <= {"zigzag", "contour_parallel", "mixed"}
+    assert len(plans) == 3 or any(p.pattern == "mixed" for p in plans) is False  # mixed may merge
+    costs = [p.metrics.est_time_s + 2.0 * p.metrics.over_cover_mm2 for p in plans]
+    assert costs == sorted(costs)
+    for plan in plans:
+        assert isinstance(plan, Plan) and isinstance(plan.metrics, PlanMetrics)
+        m = plan.metrics
+        assert m.coverage >= 0.995
+        assert m.n_retractions == len(plan.segments) - 1
+        assert m.n_via == sum(len(s) for s in plan.segments)
+        length = sum(np.linalg.norm(np.diff(s, axis=0), axis=1).sum() for s in plan.segments)
+        assert m.length_mm == pytest.approx(length)
+        check_plan_geometry(plan)
+        # independent coverage on the guidance plane
+        assert coverage(plan.segments_2d, plan.outline, plan.tool_radius) >= 0.995
+
+
+def test_plan_residue_small_area_gives_one_spot_plan():
+    contour, surface = residue_on_cap(shapes.spot(2.0))
+    plans = plan_residue(contour, surface)
+    assert [p.pattern for p in plans] == ["small_area"]
+    assert len(plans[0].segments) == 1 and len(plans[0].segments[0]) == 1
+    check_plan_geometry(plans[0])
+
+
+def test_plan_residue_max_plans_and_patterns():
+    contour, surface = residue_on_cap(shapes.ellipse(4.0, 2.5))
+    assert len(plan_residue(contour, surface, max_plans=1)) == 1
+    only = plan_residue(contour, surface, patterns=["contour_parallel"])
+    assert [p.pattern for p in only] == ["contour_parallel"]
+
+
+def test_guidance_plane_is_perpendicular_to_the_mean_normal():
+    contour, surface = residue_on_cap(shapes.dot(5.0), centre=(8.0, 0.0))
+    plan = plan_residue(contour, surface, max_plans=1)[0]
+    x, y = 8.0, 0.0  # the cap's normal at the residue centre
+    n = np.array([-x, -y, np.sqrt(20.0**2 - x**2 - y**2)])
+    n /= np.linalg.norm(n)
+    assert np.degrees(np.arccos(np.dot(plan.plane.normal, n))) < 2.0
+    # the dot keeps its size on the guidance plane (the XY shadow would be foreshortened)
+    assert Polygon(plan.outline).area == pytest.approx(np.pi * 2.5**2 / n[2], rel=0.03)
+
+
+def test_unordered_noisy_contour_plans_like_the_ordered_one():
+    poly = shapes.serrated_blob(3.0, seed=6)
+    contour, surface = residue_on_cap(poly, noise=0.03, seed=1)
+    shuffled = contour[np.random.default_rng(0).permutation(len(contour))]
+    a = plan_residue(contour, surface, max_plans=1)[0]
+    b = plan_residue(shuffled, surface, max_plans=1)[0]
+    assert Polygon(b.outline).area == pytest.approx(Polygon(a.outline).area, rel=0.05)
+    assert b.metrics.coverage >= 0.995
+
+
+def test_smoothing_does_not_erode_tumor():
+    poly = shapes.dot(6.0)
+    contour, surface = residue_on_cap(poly, noise=0.08, seed=2)
+    plan = plan_residue(contour, surface, max_plans=1)[0]
+    pts = plan.plane.plane_from_world(contour)
+    outline = Polygon(plan.outline).buffer(0.011)  # the 0.01 mm simplification
+    assert shapely.contains_xy(outline, pts[:, 0], pts[:, 1]).all()
+
+
+def test_outline_region_closing_is_extensive():
+    rng = np.random.default_rng(3)
+    pts = shapes.star(5, 4.0, 2.0) + rng.normal(0, 0.05, (len(shapes.star(5, 4.0, 2.0)), 2))
+    region = outline_region(pts, 0.5)
+    # closing never cuts a point off, to within the 5 um simplification of the smoothed outline
+    assert shapely.contains_xy(region.buffer(0.01), pts[:, 0], pts[:, 1]).all()
+    assert region.geom_type == "Polygon" and region.area > 0.9 * Polygon(shapes.star(5, 4.0, 2.0)).area
+
+
+def test_reproject_weighted_average_and_nearest_fallback():
+    plane = Plane.from_point_normal([0, 0, 0], [0, 0, 1])
+    from scipy.spatial import cKDTree
+
+    surf2d = np.array([[0.0, 0.0], [0.25, 0.0], [5.0, 5.0]])
+    depth = np.array([1.0, 3.0, -2.0])
+    tree = cKDTree(surf2d)
+    out = reproject(np.array([[0.125, 0.0], [4.0, 4.0]]), tree, depth, plane, radius=0.5)
+    # equidistant from the first two points: equal weights -> mean depth 2
+    np.testing.assert_allclose(out[0], [0.125, 0.0, 2.0])
+    # nothing within 0.5 mm: the nearest point's depth
+    np.testing.assert_allclose(out[1], [4.0, 4.0, -2.0])
+
+
+def test_interpolation_keeps_via_points_close():
+    seg = np.array([[0.0, 0.0], [5.0, 0.0]])
+    uv, pts = interpolate_on_surface(seg, lambda q: np.column_stack([q, 0.5 * q[:, 0]]), 1.0)
+    assert np.linalg.norm(np.diff(pts, axis=0), axis=1).max() <= 1.0
+    np.testing.assert_allclose(uv[[0, -1]], seg)
+
+
+def test_time_model_by_hand():
+    tm = TimeModel(speed_mm_s=0.5, via_dwell_s=1.0, retraction_s=4.0, spot_dwell_s=2.0, approach_s=3.0)
+    assert tm.estimate(length_mm=10.0, n_via=5, n_retractions=2, n_spots=1) == 3 + 20 + 5 + 8 + 2
+
+
+@pytest.mark.parametrize(
+    "kwargs, error, message",
+    [
+        ({"contour": [[0, 0, 0], [1, 1, 1]]}, ValueError, r"contour must have shape \(N, 3\) with N >= 3"),
+        ({"contour": [[0, 0, 0], [1, 0, np.nan], [0, 1, 0]]}, ValueError, "contour must be finite"),
+        ({"contour": [[0, 0, 0], [0, 0, 0], [0, 0, 0]]}, ValueError, "at least 3 distinct points"),
+        ({"surface": np.zeros((0, 3))}, ValueError, r"surface must have shape \(N, 3\) with N >= 1"),
+        ({"tool_area": 0.0}, ValueError, "tool_area must be > 0, got 0.0"),
+        ({"tool_area": -7.07}, ValueError, "tool_area must be > 0"),
+        ({"max_plans": 0}, ValueError, "max_plans must be an int >= 1"),
+        ({"patterns": ["spiral"]}, ValueError, "patterns must be drawn from"),
+        ({"time_model": "fast"}, TypeError, "time_model must be a TimeModel"),
+    ],
+)
+def test_plan_residue_rejects_bad_input(kwargs, error, message):
+    contour, surface = residue_on_cap(shapes.dot(5.0))
+    args = {"contour": contour, "surface": surface, **kwargs}
+    with pytest.raises(error, match=message):
+        plan_residue(args.pop("contour"), args.pop("surface"), **args)
+
+
+def test_plan_residue_rejects_collinear_contour():
+    line = np.column_stack([np.linspace(0, 5, 20), np.zeros(20), np.zeros(20)])
+    with pytest.raises(ValueError, match="contour"):
+        plan_residue(line, line)
+
+
+def test_plans_on_the_default_phantom():
+    from toolkit.phantom import load_phantom
+
+    phantom = load_phantom()
+    surface = phantom.sample_surface(30000, seed=0)
+    for res in phantom.residues:
+        plans = plan_residue(res.contour, np.vstack([res.interior, surface]))
+        assert len(plans) == 3
+        for plan in plans:
+            assert plan.metrics.coverage >= 0.995
+            for seg in plan.segments:
+                assert np.abs(seg[:, 2] - phantom.height(seg[:, 0], seg[:, 1])).max() <= 0.05
+
+
+# ------------------------------------------------------------------ properties (hypothesis)
+
+
+@st.composite
+def star_polygons(draw):
+    n = draw(st.integers(5, 40))
+    radii = np.array(draw(st.lists(st.floats(1.0, 7.0), min_size=n, max_size=n)))
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return np.column_stack([radii * np.cos(t), radii * np.sin(t)])
+
+
+@st.composite
+def tendril_polygons(draw):
+    return shapes.tendril_blob(draw(st.floats(1.5, 3.5)), n_tendrils=draw(st.integers(1, 5)),
+                               tendril_length_mm=draw(st.floats(1.0, 6.0)), tendril_width_mm=draw(st.floats(0.4, 2.0)),
+                               seed=draw(st.integers(0, 10_000)))
+
+
+@st.composite
+def u_polygons(draw):
+    w = draw(st.floats(4.0, 14.0))
+    h = draw(st.floats(3.0, 12.0))
+    t = draw(st.floats(0.5, min(w / 2, h) * 0.9))
+    poly = shapes.u_shape(w, h, t)
+    a = draw(st.floats(0, 2 * np.pi))
+    c, s = np.cos(a), np.sin(a)
+    return poly @ np.array([[c, s], [-s, c]])
+
+
+any_polygon = st.one_of(star_polygons(), tendril_polygons(), u_polygons())
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(poly=any_polygon, pattern=st.sampled_from(PATTERNS), radius=st.sampled_from([1.0, R_TOOL]))
+def test_property_every_pattern_covers_random_shapes(poly, pattern, radius):
+    segs = pattern(poly, radius)
+    assert_segments(segs)
+    assert coverage(segs, poly, radius) >= 0.995
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(poly=any_polygon, shuffle=st.booleans())
+def test_property_plan_residue_on_random_residues(poly, shuffle):
+    contour, surface = residue_on_cap(poly, centre=(2.0, 1.0))
+    if shuffle:
+        contour = contour[np.random.default_rng(0).permutation(len(contour))]
+    plans = plan_residue(contour, surface)
+    assert 1 <= len(plans) <= 3
+    for plan in plans:
+        assert plan.metrics.coverage >= 0.995
+        check_plan_geometry(plan)
