@@ -340,15 +340,19 @@ def _greedy_discs(pts: np.ndarray, reach: float, depth_of, px: float, max_points
     return centres
 
 
-def _chain(centres, inside, start) -> list[np.ndarray]:
-    """Order disc centres nearest-first and join neighbours whose link stays inside the tumor."""
+def _chain(centres, inside, start, max_link: float) -> list[np.ndarray]:
+    """Order disc centres nearest-first; join neighbours whose link is short and stays inside the tumor.
+
+    Longer hops retract instead: dragging the tool over treated tissue costs more time than a
+    retraction beyond a few millimetres.
+    """
     remaining = list(centres)
     pos = np.asarray(start, float) if start is not None else remaining[0]
     segments: list[list] = []
     while remaining:
         i = int(np.argmin([np.linalg.norm(c - pos) for c in remaining]))
         c = remaining.pop(i)
-        if segments and inside(segments[-1][-1], c):
+        if segments and np.linalg.norm(segments[-1][-1] - c) <= max_link and inside(segments[-1][-1], c):
             segments[-1].append(c)
         else:
             segments.append([c])
@@ -403,7 +407,7 @@ def complete_coverage(segments, target, tool_radius: float, *, max_rounds: int =
             else:
                 centres_all.extend(_greedy_discs(pts, reach, depth_of, grid.px))
         end = segments[-1][-1] if segments else None
-        rest = _chain(centres_all, inside, end)
+        rest = _chain(centres_all, inside, end, 2.0 * tool_radius)
         grid.add(rest)
         segments.extend(rest)
     return segments

@@ -37,8 +37,9 @@ class TimeModel:
 
     The thesis keeps ablation slow on purpose (thorough suction, small contact forces, time for
     the surgeon to halt, section 6.2.3), stops at every via-point for vision feedback, and
-    reports 136 s for a contour-parallel plan on the Ø6.35 mm dot (Table 6.1). These defaults
-    give about 110 s for that plan.
+    reports 136 s for a contour-parallel plan on the Ø6.35 mm dot (Table 6.1). With these
+    defaults that plan (51 via-points, 15 mm) comes out at about 170 s: the same order, a
+    little slower because our interpolation puts a via-point at least every millimetre.
     """
 
     speed_mm_s: float = 0.25  # tool-down speed

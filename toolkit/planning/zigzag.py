@@ -87,6 +87,11 @@ def _zigzag_target(target, r, s, inset, theta, complete, context=None):
     return segments
 
 
+# A turn is a via-point where the robot stops for feedback: about as costly as 0.5 mm of travel
+# (2 s of dwell at 0.25 mm/s in the default TimeModel).
+_ZZ_TURN_COST_MM = 0.5
+
+
 def _zz_min_width_angle(region) -> float:
     """Direction [rad] of the hull edge that attains the minimum width (rotating calipers)."""
     hull = np.asarray(region.convex_hull.exterior.coords)[:-1]
@@ -100,7 +105,7 @@ def _zz_min_width_angle(region) -> float:
 
 
 def _zz_region(region, r, s, theta) -> list[np.ndarray]:
-    """Algorithm 3 on one connected region; tries the min-width direction and its normal."""
+    """Algorithm 3 on one connected region: the min-width direction, or its normal if that is cheaper."""
     if theta is not None:
         return _zz_pattern(region, r, s, theta)
     base = _zz_min_width_angle(region)
@@ -108,7 +113,8 @@ def _zz_region(region, r, s, theta) -> list[np.ndarray]:
     for cand in (base, base + np.pi / 2):
         segs = _zz_pattern(region, r, s, cand)
         length = sum(float(np.sum(np.linalg.norm(np.diff(g, axis=0), axis=1))) for g in segs)
-        key = (len(segs), length)
+        turns = sum(len(g) for g in segs)
+        key = (len(segs), length + _ZZ_TURN_COST_MM * turns)  # retractions first, then length and turns
         if best is None or key < best[0]:
             best = (key, segs)
     return best[1]

@@ -21,7 +21,7 @@ import meshcat.geometry as g
 import numpy as np
 
 __all__ = ["SCENE_SCALE", "open_visualizer", "close_visualizer", "visualizer", "add_phantom", "add_polyline",
-           "add_points"]
+           "add_points", "add_plan"]
 
 SCENE_SCALE = 0.025  # scene units per mm
 
@@ -89,3 +89,18 @@ def add_points(vis: meshcat.Visualizer, path: str, points, *, colors=None, size_
     pts = np.asarray(points, dtype=np.float32)
     col = None if colors is None else np.asarray(colors, dtype=np.float32).T
     vis[path].set_object(g.Points(g.PointsGeometry(pts.T, color=col), g.PointsMaterial(size=size_mm)))
+
+
+PLAN_COLOURS = {"small_area": 0xff5cf4, "zigzag": 0x00e5ff, "contour_parallel": 0xffffff, "mixed": 0xff9100}
+
+
+def add_plan(vis: meshcat.Visualizer, path: str, plan, *, lift_mm: float = 0.1, color: int | None = None) -> None:
+    """A plan's tool-down segments on the surface (lifted slightly so they show above it)."""
+    colour = PLAN_COLOURS.get(plan.pattern, 0xffffff) if color is None else color
+    vis[path].delete()
+    for i, seg in enumerate(plan.segments):
+        pts = seg + lift_mm * plan.plane.normal
+        if len(pts) == 1:
+            add_points(vis, f"{path}/spot_{i}", pts, colors=np.tile(np.array([[1.0, 0.4, 0.9]]), (1, 1)), size_mm=0.6)
+        else:
+            add_polyline(vis, f"{path}/segment_{i}", pts, color=colour)
