@@ -1,10 +1,16 @@
 """The main job: ``python -m toolkit`` (``make demo``).
 
-It builds the phantom (the built-in default unless told otherwise), prints a table of its
-residues and writes an overview figure under ``out/``; then it plans the ablation of every
-residue from its ground-truth points and prints the plan table (via-points, retractions,
-estimated time, coverage) with a figure of the plans. Each stage of the procedure that the
-toolkit gains is added here, until the job runs the whole procedure.
+The job runs as a behavior tree (thesis chapter 2). A Recovery node sits over the sequence of
+steps, and its recovery side cleans the blackboard. The steps are:
+
+1. build the phantom (the built-in default unless told otherwise);
+2. print a table of its residues, and write an overview figure under ``out/``;
+3. plan the ablation of every residue from its ground-truth points, print the plan table
+   (via-points, retractions, estimated time, coverage), and write a figure of the plans.
+
+At the end it prints the tree with every node's status and saves the tick log. Each stage the
+toolkit gains is added here, until the job runs the whole procedure. A step that fails stops
+the job with its traceback and a non-zero exit code.
 """
 
 from __future__ import annotations
@@ -14,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["main"]
+__all__ = ["main", "job_tree"]
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -26,76 +32,124 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import pandas as pd
-
+def _build_phantom(bb) -> bool:
     from .phantom import load_phantom, make_phantom
-    from .viz import phantom_figure, residue_table
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    phantom = make_phantom(args.seed) if args.seed is not None else load_phantom(args.phantom)
-    t_build = time.perf_counter() - t0
+    phantom = make_phantom(bb["seed"]) if bb["seed"] is not None else load_phantom(bb["phantom_name"])
+    bb["phantom"] = phantom
     print(f"{phantom!r}")
     print(f"  rim radius {phantom.rim_radius_mm:.2f} mm, floor z = {float(phantom.height(0.0, 0.0)):.2f} mm, "
           f"texture {phantom.texture.shape[1]}x{phantom.texture.shape[0]} px ({phantom.px_per_mm:g} px/mm), "
-          f"built in {t_build:.2f} s")
-    print()
+          f"built in {time.perf_counter() - t0:.2f} s\n")
+    return True
+
+
+def _report_residues(bb) -> bool:
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    from .viz import phantom_figure, residue_table
+
+    phantom = bb["phantom"]
     table = residue_table(phantom.residues)[["shape", "area_mm2", "eq_diameter_mm", "circularity",
                                              "centre_x_mm", "centre_y_mm", "centre_z_mm"]]
     with pd.option_context("display.width", 120, "display.float_format", "{:.3f}".format):
         print("Residues (measured on each residue's guidance plane):")
         print(table.to_string())
-    print()
     fig = phantom_figure(phantom)
-    figure = out / f"phantom_{phantom.name}.png"
+    figure = bb["out"] / f"phantom_{phantom.name}.png"
     fig.savefig(figure, dpi=90)
     plt.close(fig)
-    print(f"figure: {figure}")
-    print()
-    _plan_step(phantom, out, pd, plt)
-    return 0
+    print(f"figure: {figure}\n")
+    return True
 
 
-def _plan_step(phantom, out, pd, plt) -> None:
-    """Plan every residue from its ground-truth points (thesis chapter 3) and report."""
+def _plan_residues(bb) -> bool:
+    """Thesis chapter 3: plans for every residue, from its ground-truth points."""
     import numpy as np
+    import pandas as pd
 
     from .planning import plan_residue
-    from .viz import plan_table, plot_plan
+    from .viz import plan_table
 
+    phantom = bb["phantom"]
     surface = phantom.sample_surface(40_000, seed=0)
-    tables, all_plans = [], []
+    plans, tables = {}, []
     for res in phantom.residues:
         t0 = time.perf_counter()
-        plans = plan_residue(res.contour, np.vstack([res.interior, surface]))
-        dt = time.perf_counter() - t0
+        plans[res.id] = plan_residue(res.contour, np.vstack([res.interior, surface]))
         print(f"Residue {res.id} ({res.label}, {res.area_mm2:.1f} mm^2, f_circ {res.circularity:.2f}): "
-              f"{len(plans)} plan(s) in {dt * 1e3:.0f} ms")
-        tables.append(plan_table(plans, residue_id=res.id))
-        all_plans.append((res, plans))
-    table = pd.concat(tables, ignore_index=True)
+              f"{len(plans[res.id])} plan(s) in {(time.perf_counter() - t0) * 1e3:.0f} ms")
+        tables.append(plan_table(plans[res.id], residue_id=res.id))
     with pd.option_context("display.width", 140, "display.float_format", "{:.3f}".format):
-        print(table.to_string(index=False))
-    n_cols = max(len(p) for _, p in all_plans)
-    fig, axes = plt.subplots(len(all_plans), n_cols, figsize=(4.4 * n_cols, 4.4 * len(all_plans)),
-                             layout="constrained", squeeze=False)
-    for row, (res, plans) in zip(axes, all_plans):
-        for ax, plan in zip(row, plans):
+        print(pd.concat(tables, ignore_index=True).to_string(index=False))
+    bb["plans"] = plans
+    return True
+
+
+def _plot_plans(bb) -> bool:
+    import matplotlib.pyplot as plt
+
+    from .viz import plot_plan
+
+    phantom, plans = bb["phantom"], bb["plans"]
+    n_cols = max(len(p) for p in plans.values())
+    fig, axes = plt.subplots(len(plans), n_cols, figsize=(4.4 * n_cols, 4.4 * len(plans)), layout="constrained",
+                             squeeze=False)
+    for row, (rid, ps) in zip(axes, plans.items()):
+        for ax, plan in zip(row, ps):
             plot_plan(plan, ax=ax)
-            ax.set_title(f"residue {res.id}: " + ax.get_title(), fontsize=8)
-        for ax in row[len(plans):]:
+            ax.set_title(f"residue {rid}: " + ax.get_title(), fontsize=8)
+        for ax in row[len(ps):]:
             ax.axis("off")
-    figure = out / f"plans_{phantom.name}.png"
+    figure = bb["out"] / f"plans_{phantom.name}.png"
     fig.savefig(figure, dpi=90)
     plt.close(fig)
-    print(f"figure: {figure}")
+    print(f"figure: {figure}\n")
+    return True
+
+
+def _clean_blackboard(bb) -> bool:
+    for key in ("plans",):
+        if key in bb:
+            del bb[key]
+    return True
+
+
+def job_tree(*, phantom: str = "default", seed: int | None = None, out="out"):
+    """The main job as a behavior tree (steps as actions, a Recovery node over them)."""
+    from .bt import Action, Blackboard, BehaviorTree, Recovery, Sequence
+
+    steps = Sequence("main job", [
+        Action("build phantom", _build_phantom),
+        Action("report residues", _report_residues),
+        Action("plan residues", _plan_residues),
+        Action("plot plans", _plot_plans),
+    ])
+    root = Recovery("procedure", steps, Action("clean blackboard", _clean_blackboard), max_retries=0)
+    out_dir = Path(out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return BehaviorTree(root, blackboard=Blackboard(phantom_name=phantom, seed=seed, out=out_dir))
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from .bt import Status
+
+    tree = job_tree(phantom=args.phantom, seed=args.seed, out=args.out)
+    status = tree.run()
+    log_path = tree.log.save(Path(args.out) / "main_job_ticks.jsonl")
+    print("The job as a behavior tree:")
+    print(tree.to_ascii())
+    print(f"tick log: {log_path} ({len(tree.log)} status changes over {tree.tick_count} tick(s))")
+    for node in tree.nodes:
+        if node.error:
+            print(f"\nstep {node.name!r} failed:\n{node.error}", file=sys.stderr)
+    return 0 if status is Status.SUCCESS else 1
 
 
 if __name__ == "__main__":

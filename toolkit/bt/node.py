@@ -1,0 +1,261 @@
+"""The node base class and the leaves: Action and Condition (thesis section 2.3.1).
+
+Lifecycle, as in py_trees: when a node is ticked and was not RUNNING, ``initialise`` runs
+first; then ``update`` returns the new status; when the node finishes (SUCCESS or FAILURE) or
+is abandoned while RUNNING (its parent moved on, a timeout fired, the tree was reset),
+``terminate(new_status)`` runs. Long actions (robot motion) start in ``initialise``, poll in
+``update`` and cancel in ``terminate``.
+
+An exception inside a hook never escapes: the node fails and keeps the traceback in
+``error`` (thesis section 5.4: the tree must not crash).
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+
+from .blackboard import Blackboard
+from .log import LogEntry
+from .status import Status, as_status
+
+__all__ = ["Node", "Action", "Condition", "Context"]
+
+SUCCESS, FAILURE, RUNNING, INVALID = Status.SUCCESS, Status.FAILURE, Status.RUNNING, Status.INVALID
+_entry = tuple.__new__  # builds a LogEntry without the Python-level NamedTuple constructor
+
+
+class Context:
+    """What the nodes of one tree share: the blackboard, the tick count, the log and the clock."""
+
+    __slots__ = ("blackboard", "tick", "log", "clock", "epoch", "now")
+
+    def __init__(self, blackboard: Blackboard | None = None, clock=time.monotonic):
+        self.blackboard = Blackboard() if blackboard is None else blackboard
+        self.tick = 0
+        self.log: list | None = None  # the tree's tick log (list of LogEntry), or None
+        self.clock = clock
+        self.epoch = time.time()
+        self.now = 0.0  # seconds since epoch at the start of the current tick
+
+
+class Node:
+    """Base class of every behavior-tree node.
+
+    Parameters
+    ----------
+    name : str
+        Shown in renderings and logs.
+    failure_probability : float, optional
+        Probability in [0, 1] that this node fails on its own (for :meth:`BehaviorTree.risk`,
+        thesis section 7.1.4).
+    severity : float, optional
+        How bad such a failure is (any non-negative scale).
+
+    Subclasses override ``update`` (and optionally ``initialise`` and ``terminate``).
+    """
+
+    kind = "action"  # "action" for leaves, "logic" for composites and decorators (Fig. 2.4)
+    symbol = "()"
+
+    __slots__ = ("name", "status", "children", "failure_probability", "severity", "error", "uid", "_ctx",
+                 "__dict__")
+
+    def __init__(self, name: str, *, failure_probability: float | None = None, severity: float | None = None):
+        if not isinstance(name, str) or not name:
+            raise TypeError(f"name must be a non-empty str, got {name!r}")
+        self.name = name
+        self.status = INVALID
+        self.children: list[Node] = []
+        self.failure_probability = _check_probability(failure_probability, "failure_probability")
+        if severity is not None and (not isinstance(severity, (int, float)) or severity < 0):
+            raise ValueError(f"severity must be a non-negative number, got {severity!r}")
+        self.severity = severity
+        self.error: str | None = None
+        self.uid: int | None = None
+        self._ctx: Context | None = None
+
+    # ---------------------------------------------------------------- hooks
+
+    def initialise(self) -> None:
+        """Called before the first ``update`` of a run (when the node was not RUNNING)."""
+
+    def update(self) -> Status:
+        """Do one step of work and return the new status."""
+        raise NotImplementedError(f"{type(self).__name__} must implement update()")
+
+    def terminate(self, new_status: Status) -> None:
+        """Called when the node finishes or is abandoned (``new_status`` INVALID): clean up, cancel."""
+
+    # ---------------------------------------------------------------- machinery
+
+    @property
+    def blackboard(self) -> Blackboard:
+        """The blackboard of the tree this node belongs to."""
+        if self._ctx is None:
+            self._ctx = Context()
+        return self._ctx.blackboard
+
+    def tick(self) -> Status:
+        """Tick the node once and return its new status."""
+        ctx = self._ctx
+        if ctx is None:
+            ctx = self._ctx = Context()
+        bb = ctx.blackboard
+        bb._node = self.name
+        log = ctx.log
+        if self.status is not RUNNING:
+            self.error = None
+            for child in self.children:  # a new run: what happened in the last one is gone
+                old = child.status
+                if old is not INVALID:
+                    if old is RUNNING or child.children:
+                        child.stop(INVALID)
+                    else:  # a finished leaf: just invalidate it (the hot path, inlined)
+                        if log is not None:
+                            log.append(_entry(LogEntry, (ctx.tick, child.uid, child.name, old, INVALID, ctx.now, None)))
+                        child.status = INVALID
+            try:
+                self.initialise()
+            except Exception:
+                return self._fail_with_traceback()
+        try:
+            new = self.update()
+            bb._node = self.name  # children may have changed it
+            if new.__class__ is not Status:
+                new = as_status(new, f"{type(self).__name__} {self.name!r}.update()")
+        except Exception:
+            return self._fail_with_traceback()
+        if new is not RUNNING:
+            try:
+                self.terminate(new)
+            except Exception:
+                return self._fail_with_traceback(terminated=True)
+        old = self.status
+        if new is not old:
+            if log is not None:
+                log.append(_entry(LogEntry, (ctx.tick, self.uid, self.name, old, new, ctx.now, None)))
+            self.status = new
+        return new
+
+    def _fail_with_traceback(self, *, terminated: bool = False) -> Status:
+        self.error = traceback.format_exc()
+        if not terminated:
+            try:
+                self.terminate(FAILURE)
+            except Exception:
+                self.error += "\nwhile terminating:\n" + traceback.format_exc()
+        self._record(FAILURE, message=self.error.strip().splitlines()[-1])
+        return FAILURE
+
+    def _record(self, new: Status, message: str | None = None) -> None:
+        ctx = self._ctx
+        if ctx is not None and ctx.log is not None:
+            ctx.log.append(_entry(LogEntry, (ctx.tick, self.uid, self.name, self.status, new, ctx.now, message)))
+        self.status = new
+
+    def stop(self, new_status: Status = INVALID) -> None:
+        """Set ``new_status``, calling ``terminate`` if the node was RUNNING.
+
+        Stopping to INVALID invalidates the whole subtree (RUNNING nodes in it are abandoned
+        and get ``terminate``); stopping to SUCCESS or FAILURE abandons RUNNING children only.
+        """
+        invalid = new_status is INVALID
+        for child in self.children:
+            st = child.status
+            if st is RUNNING or (invalid and st is not INVALID):
+                child.stop(INVALID)
+        old = self.status
+        if old is RUNNING:
+            try:
+                self.terminate(new_status)
+            except Exception:
+                self.error = traceback.format_exc()
+        if old is not new_status:
+            ctx = self._ctx
+            if ctx is not None and ctx.log is not None:
+                ctx.log.append(_entry(LogEntry, (ctx.tick, self.uid, self.name, old, new_status, ctx.now, None)))
+            self.status = new_status
+
+    def reset(self) -> None:
+        """Set this node and all below it to INVALID (abandoning any that are RUNNING)."""
+        for child in self.children:
+            child.reset()
+        self.stop(INVALID)
+
+    def iterate(self):
+        """This node and every node below it, depth first (pre-order)."""
+        yield self
+        for child in self.children:
+            yield from child.iterate()
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.name!r}, status={self.status.value})"
+
+
+def _check_probability(p, name):
+    if p is None:
+        return None
+    if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 <= p <= 1.0:
+        raise ValueError(f"{name} must be a probability in [0, 1], got {p!r}")
+    return float(p)
+
+
+class Action(Node):
+    """A leaf that calls ``fn(blackboard)`` each tick.
+
+    ``fn`` returns a Status, or a bool (True: SUCCESS, False: FAILURE). An exception inside it
+    makes the node fail, with the traceback kept in ``error``. For long, cancellable work pass
+    ``initialise(blackboard)`` (start it) and ``terminate(blackboard, new_status)`` (cancel it if
+    ``new_status`` is INVALID), and have ``fn`` poll it, returning RUNNING until done.
+
+    Examples
+    --------
+    >>> from toolkit.bt import BehaviorTree
+    >>> tree = BehaviorTree(Action("count", lambda bb: bb.update(n=bb.get("n", 0) + 1) or True))
+    >>> tree.tick(), tree.blackboard["n"]
+    (<Status.SUCCESS: 'SUCCESS'>, 1)
+    """
+
+    __slots__ = ("fn", "_on_initialise", "_on_terminate")
+
+    def __init__(self, name: str, fn, *, initialise=None, terminate=None, **kwargs):
+        super().__init__(name, **kwargs)
+        for label, f in (("fn", fn), ("initialise", initialise), ("terminate", terminate)):
+            if f is not None and not callable(f):
+                raise TypeError(f"{label} must be callable, got {type(f).__name__}")
+        if fn is None:
+            raise TypeError("fn must be callable, got None")
+        self.fn = fn
+        self._on_initialise = initialise
+        self._on_terminate = terminate
+
+    def initialise(self) -> None:
+        if self._on_initialise is not None:
+            self._on_initialise(self._ctx.blackboard)
+
+    def update(self) -> Status:
+        result = self.fn(self._ctx.blackboard)
+        if result.__class__ is Status:
+            return result
+        return as_status(result, f"Action {self.name!r}")
+
+    def terminate(self, new_status: Status) -> None:
+        if self._on_terminate is not None:
+            self._on_terminate(self._ctx.blackboard, new_status)
+
+
+class Condition(Node):
+    """A leaf that checks ``predicate(blackboard)``: SUCCESS when true, FAILURE when false."""
+
+    symbol = "[?]"
+    __slots__ = ("predicate",)
+
+    def __init__(self, name: str, predicate, **kwargs):
+        super().__init__(name, **kwargs)
+        if not callable(predicate):
+            raise TypeError(f"predicate must be callable, got {type(predicate).__name__}")
+        self.predicate = predicate
+
+    def update(self) -> Status:
+        return SUCCESS if self.predicate(self._ctx.blackboard) else FAILURE

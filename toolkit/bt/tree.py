@@ -1,0 +1,166 @@
+"""The tree: ticking, the tick log, renderings and risk."""
+
+from __future__ import annotations
+
+import time
+
+from .blackboard import Blackboard
+from .log import LogEntry, TickLog
+from .node import INVALID, RUNNING, Context, Node
+from .status import Status
+
+__all__ = ["BehaviorTree", "LogEntry", "TickLog"]
+
+
+class BehaviorTree:
+    """A behavior tree: a root node, one blackboard, a tick log.
+
+    Parameters
+    ----------
+    root : Node
+    blackboard : Blackboard, optional
+        A new empty one by default.
+    tick_hz : float, optional
+        ``run`` ticks at this rate (the thesis' root "generates enabling signal with a certain
+        frequency"); None ticks as fast as possible.
+    clock : callable
+        Monotonic clock in seconds, for Timeout nodes (injectable for tests).
+    log : bool
+        Keep the tick log (default). Long, fast runs that need no replay can turn it off.
+
+    Examples
+    --------
+    >>> from toolkit.bt import Action, Sequence
+    >>> tree = BehaviorTree(Sequence("procedure", [Action("scan", lambda bb: True), Action("plan", lambda bb: True)]))
+    >>> tree.run()
+    <Status.SUCCESS: 'SUCCESS'>
+    >>> print(tree.to_ascii())
+    -> procedure [SUCCESS]
+        () scan [SUCCESS]
+        () plan [SUCCESS]
+    """
+
+    def __init__(self, root: Node, *, blackboard: Blackboard | None = None, tick_hz: float | None = None,
+                 clock=time.monotonic, log: bool = True):
+        if not isinstance(root, Node):
+            raise TypeError(f"root must be a Node, got {type(root).__name__}")
+        if blackboard is not None and not isinstance(blackboard, Blackboard):
+            raise TypeError(f"blackboard must be a Blackboard, got {type(blackboard).__name__}")
+        if tick_hz is not None and (isinstance(tick_hz, bool) or not isinstance(tick_hz, (int, float)) or tick_hz <= 0):
+            raise ValueError(f"tick_hz must be > 0 or None, got {tick_hz!r}")
+        self.root = root
+        self.tick_hz = tick_hz
+        self._ctx = Context(blackboard, clock)
+        self.log = TickLog()
+        self._ctx.log = self.log if log else None
+        self.nodes: list[Node] = []
+        seen = set()
+        for uid, node in enumerate(root.iterate()):
+            if id(node) in seen:
+                raise ValueError(f"node {node.name!r} appears twice in the tree; build a new node for each place")
+            seen.add(id(node))
+            node.uid = uid
+            node._ctx = self._ctx
+            self.nodes.append(node)
+
+    @property
+    def blackboard(self) -> Blackboard:
+        return self._ctx.blackboard
+
+    @property
+    def tick_count(self) -> int:
+        return self._ctx.tick
+
+    @property
+    def status(self) -> Status:
+        return self.root.status
+
+    def tick(self) -> Status:
+        """Tick the root once."""
+        ctx = self._ctx
+        ctx.tick += 1
+        ctx.now = time.time() - ctx.epoch
+        bb = ctx.blackboard
+        bb._tick = ctx.tick
+        try:
+            return self.root.tick()
+        finally:
+            bb._tick = None
+            bb._node = None
+
+    def run(self, max_ticks: int | None = None) -> Status:
+        """Tick until the root is not RUNNING (or ``max_ticks`` ticks), at ``tick_hz``."""
+        if max_ticks is not None and (isinstance(max_ticks, bool) or not isinstance(max_ticks, int) or max_ticks < 1):
+            raise ValueError(f"max_ticks must be an int >= 1 or None, got {max_ticks!r}")
+        period = None if self.tick_hz is None else 1.0 / self.tick_hz
+        n = 0
+        next_time = time.monotonic()
+        while True:
+            status = self.tick()
+            n += 1
+            if status is not RUNNING or (max_ticks is not None and n >= max_ticks):
+                return status
+            if period is not None:
+                next_time += period
+                delay = next_time - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                else:
+                    next_time = time.monotonic()
+
+    def reset(self) -> None:
+        """Every node back to INVALID; RUNNING ones are abandoned (their ``terminate`` runs)."""
+        self._ctx.blackboard._node = None
+        self.root.reset()
+
+    def node(self, name: str) -> Node:
+        """The first node with this name."""
+        for n in self.nodes:
+            if n.name == name:
+                return n
+        raise KeyError(f"no node named {name!r}; nodes: {[n.name for n in self.nodes]}")
+
+    # ---------------------------------------------------------------- rendering
+
+    def _status_of(self, node: Node, statuses) -> Status:
+        if statuses is None:
+            return node.status
+        return statuses.get(node.uid, INVALID)
+
+    def to_ascii(self, statuses: dict | None = None) -> str:
+        """Indented text; ``statuses`` (uid -> Status, e.g. from ``log.statuses_at``) replays a past tick."""
+        from .render import ascii_tree
+
+        return ascii_tree(self, statuses)
+
+    def to_html(self, statuses: dict | None = None, *, tick: int | None = None) -> str:
+        """HTML for Jupyter: nodes coloured by status, action and logic nodes drawn apart (Fig. 2.4).
+
+        For a replay pass ``statuses`` (from ``log.statuses_at(t)``) and ``tick=t``.
+        """
+        from .render import html_tree
+
+        return html_tree(self, statuses, tick=tick)
+
+    def to_dot(self, statuses: dict | None = None) -> str:
+        """Graphviz DOT source."""
+        from .render import dot_tree
+
+        return dot_tree(self, statuses)
+
+    def _repr_html_(self) -> str:
+        return self.to_html()
+
+    # ---------------------------------------------------------------- risk
+
+    def risk(self) -> float:
+        """Probability that the root fails, from the nodes' failure probabilities (thesis 7.1.4)."""
+        from .risk import failure_probability
+
+        return failure_probability(self.root)
+
+    def risk_table(self) -> list[dict]:
+        """Per node: its subtree's failure probability, its severity, and their product."""
+        from .risk import risk_table
+
+        return risk_table(self)
