@@ -46,7 +46,6 @@ def _build_phantom(bb) -> bool:
 
 
 def _report_residues(bb) -> bool:
-    import matplotlib.pyplot as plt
     import pandas as pd
 
     from .viz import phantom_figure, residue_table
@@ -57,11 +56,7 @@ def _report_residues(bb) -> bool:
     with pd.option_context("display.width", 120, "display.float_format", "{:.3f}".format):
         print("Residues (measured on each residue's guidance plane):")
         print(table.to_string())
-    fig = phantom_figure(phantom)
-    figure = bb["out"] / f"phantom_{phantom.name}.png"
-    fig.savefig(figure, dpi=90)
-    plt.close(fig)
-    print(f"figure: {figure}\n")
+    _save(phantom_figure(phantom), bb["out"] / f"phantom_{phantom.name}.png")
     return True
 
 
@@ -103,11 +98,16 @@ def _plot_plans(bb) -> bool:
             ax.set_title(f"residue {rid}: " + ax.get_title(), fontsize=8)
         for ax in row[len(ps):]:
             ax.axis("off")
-    figure = bb["out"] / f"plans_{phantom.name}.png"
-    fig.savefig(figure, dpi=90)
-    plt.close(fig)
-    print(f"figure: {figure}\n")
+    _save(fig, bb["out"] / f"plans_{phantom.name}.png")
     return True
+
+
+def _save(fig, path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    print(f"figure: {path}\n")
 
 
 def _clean_blackboard(bb) -> bool:

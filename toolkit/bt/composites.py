@@ -42,6 +42,24 @@ class _Composite(Node):
             if child.status is RUNNING:
                 child.stop(INVALID)
 
+    def update(self) -> Status:
+        """Tick children from the remembered one while they return ``_go_on``; else stop there."""
+        go_on = self._go_on
+        children = self.children
+        i = self._index if self.memory else 0
+        n = len(children)
+        while i < n:
+            status = children[i].tick()
+            if status is go_on:
+                i += 1
+                continue
+            self._index = i
+            if not self.memory:
+                self._abandon_after(i)
+            return status
+        self._index = 0
+        return go_on  # every child returned it: SUCCESS for a sequence, FAILURE for a selector
+
     def _abandon_after(self, index: int) -> None:
         """Reactive mode: stop RUNNING children that this tick did not reach."""
         for child in self.children[index + 1:]:
@@ -62,22 +80,7 @@ class Sequence(_Composite):
 
     symbol = "->"
     __slots__ = ()
-
-    def update(self) -> Status:
-        children = self.children
-        i = self._index if self.memory else 0
-        n = len(children)
-        while i < n:
-            status = children[i].tick()
-            if status is SUCCESS:
-                i += 1
-                continue
-            self._index = i
-            if not self.memory:
-                self._abandon_after(i)
-            return status
-        self._index = 0
-        return SUCCESS
+    _go_on = SUCCESS  # a child with this status lets the sequence go on to the next
 
 
 class Selector(_Composite):
@@ -85,22 +88,7 @@ class Selector(_Composite):
 
     symbol = "?"
     __slots__ = ()
-
-    def update(self) -> Status:
-        children = self.children
-        i = self._index if self.memory else 0
-        n = len(children)
-        while i < n:
-            status = children[i].tick()
-            if status is FAILURE:
-                i += 1
-                continue
-            self._index = i
-            if not self.memory:
-                self._abandon_after(i)
-            return status
-        self._index = 0
-        return FAILURE
+    _go_on = FAILURE  # a child with this status lets the selector go on to the next
 
 
 class Parallel(Node):
