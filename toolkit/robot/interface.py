@@ -1,0 +1,50 @@
+"""The ``Robot`` interface: what the procedure asks of a robot, simulated or real.
+
+Positions are world-frame millimetres; poses are 4x4 ``world_from_tool`` matrices. A robot
+reports what it *believes*: the simulator knows the truth too, a real robot does not.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import numpy as np
+
+__all__ = ["Robot"]
+
+
+class Robot(abc.ABC):
+    """Operations the procedure needs from a robot arm carrying the SFE and the suction tool."""
+
+    @property
+    @abc.abstractmethod
+    def runlevel(self) -> int:
+        """RAVEN runlevel: 0 E_STOP, 1 INIT, 2 PEDAL_UP, 3 PEDAL_DN."""
+
+    @abc.abstractmethod
+    def tip_pose(self) -> np.ndarray:
+        """Believed ``world_from_tool`` pose of the tool tip (4x4, mm)."""
+
+    def tip_position(self) -> np.ndarray:
+        """Believed tool-tip position (3,) in mm."""
+        return self.tip_pose()[:3, 3].copy()
+
+    @abc.abstractmethod
+    def move_to(self, point, **options) -> None:
+        """Move the tool tip to a world point (mm), as the robot believes it."""
+
+    @abc.abstractmethod
+    def follow_path(self, points, *, speed_mm_s: float, **options) -> None:
+        """Follow a path of world points (N, 3) at a speed limit [mm/s]."""
+
+    @abc.abstractmethod
+    def stop(self) -> None:
+        """Stop any motion now."""
+
+    @abc.abstractmethod
+    def increment(self, arm: int, delta_mm) -> None:
+        """Move the commanded tip of ``arm`` by ``delta_mm`` (the ITP network command)."""
+
+    @abc.abstractmethod
+    def hold(self) -> None:
+        """Reset the commanded pose to the current pose (on engaging the pedal)."""
