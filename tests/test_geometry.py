@@ -356,3 +356,12 @@ def test_camera_functions_reject_bad_input():
         pixel_rays([[0, 0]], np.eye(3), K_PLAIN)
     with pytest.raises(ValueError, match="pixels must be finite"):
         pixel_rays([[np.nan, 0]], np.eye(4), K_PLAIN)
+
+
+def test_look_at_views_near_vertical_share_one_orientation():
+    """A scan's SFE views, straight down or tilted, all show world +y upwards in the image."""
+    K = Intrinsics(500.0, 500.0, 300.0, 300.0)
+    for eye in ([0.0, 0.0, 12.0], [2.0, 1.0, 12.0], [-6.0, 4.0, 10.0]):
+        T = look_at(eye, [0.0, 0.0, 0.0])
+        a, b = project_points([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]], T, K)
+        assert b[1] < a[1]  # +y is up (smaller row)

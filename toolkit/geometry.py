@@ -402,8 +402,8 @@ def look_at(eye, target, *, up=None) -> np.ndarray:
         Camera centre and a point on its optical axis [mm].
     up : (3,) array_like, optional
         World direction that should appear upwards in the image (image -y). Defaults to
-        world +z, or world +y when the camera looks (nearly) straight up or down, so that a
-        camera looking down shows world x to the right and world y up, like a map.
+        world +y when the camera looks within 45 degrees of straight down (or up), so that
+        such views all show world x to the right and world y up, like a map; otherwise world +z.
 
     Examples
     --------
@@ -416,7 +416,7 @@ def look_at(eye, target, *, up=None) -> np.ndarray:
         raise ValueError(f"eye must be a finite 3-vector, got {eye!r}")
     z = _unit(as_array(target, "target").reshape(-1) - e, "target - eye")
     if up is None:
-        up_vec = np.array([0.0, 1.0, 0.0]) if abs(z[2]) > 0.99 else np.array([0.0, 0.0, 1.0])
+        up_vec = np.array([0.0, 1.0, 0.0]) if abs(z[2]) > np.sqrt(0.5) else np.array([0.0, 0.0, 1.0])
     else:
         up_vec = _unit(up, "up")
     y = -(up_vec - np.dot(up_vec, z) * z)

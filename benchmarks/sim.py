@@ -1,0 +1,75 @@
+"""SFE rendering rate: our height-field ray caster against pybullet's CPU renderer, in one run.
+
+Both render the default phantom from the same pose, 12 mm above the Ø6.35 mm dot, at 600x600
+with the SFE's 60 degree field. pybullet's TinyRenderer (DIRECT mode, no GPU) rasterises the
+phantom's textured mesh, exported as an OBJ at 0.25 mm spacing (about 42k triangles). Ours
+intersects every pixel's ray with the height field (thesis Algorithm 6's problem) and
+samples the texture. Goal: <= 50 ms per frame. Run: ``.venv/bin/python benchmarks/sim.py``.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+
+import numpy as np
+import pybullet as pb
+
+from toolkit.geometry import Intrinsics, look_at
+from toolkit.phantom import load_phantom
+from toolkit.sim.render import HeightField, render_view
+
+
+def best(fn, repeat=10):
+    fn()
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times), float(np.median(times))
+
+
+def main():
+    phantom = load_phantom()
+    K = Intrinsics(520.0, 520.0, 299.5, 299.5, width=600, height=600)
+    target = phantom.residues[0].centroid
+    eye = target + np.array([0.0, 0.0, 12.0])
+    T = look_at(eye, target)
+
+    t0 = time.perf_counter()
+    field = HeightField(phantom)
+    t_field = time.perf_counter() - t0
+    ours_dry = best(lambda: render_view(field, T, K, fov_radius_px=300))
+    ours_wet = best(lambda: render_view(field, T, K, fov_radius_px=300, wet=True))
+
+    client = pb.connect(pb.DIRECT)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            obj = phantom.to_obj(tmp, spacing_mm=0.25)
+            vis = pb.createVisualShape(pb.GEOM_MESH, fileName=str(obj), meshScale=[1e-3] * 3,
+                                       rgbaColor=[1, 1, 1, 1], physicsClientId=client)
+            body = pb.createMultiBody(baseVisualShapeIndex=vis, physicsClientId=client)
+            tex = pb.loadTexture(str(obj.parent / f"{phantom.name}_texture.png"), physicsClientId=client)
+            pb.changeVisualShape(body, -1, textureUniqueId=tex, physicsClientId=client)
+            view = pb.computeViewMatrix((eye * 1e-3).tolist(), (target * 1e-3).tolist(), [0, 1, 0])
+            fov = float(np.degrees(2 * np.arctan(300 / 520.0)))
+            proj = pb.computeProjectionMatrixFOV(fov, 1.0, 0.001, 0.1)
+
+            def peer():
+                pb.getCameraImage(600, 600, view, proj, renderer=pb.ER_TINY_RENDERER, physicsClientId=client)
+
+            theirs = best(peer)
+    finally:
+        pb.disconnect(client)
+
+    print(f"height field built once per phantom: {t_field * 1e3:.0f} ms")
+    print(f"{'renderer (600x600)':<44} {'best ms':>8} {'median ms':>10} {'ratio':>7}")
+    for name, (b, m) in [("ours, dry", ours_dry), ("ours, wet (specular highlights)", ours_wet),
+                         ("pybullet TinyRenderer, textured mesh", theirs)]:
+        print(f"{name:<44} {b * 1e3:>8.1f} {m * 1e3:>10.1f} {theirs[0] / b:>6.2f}x")
+    print("ratio = pybullet time / this renderer's time (best of 10); goal <= 50 ms")
+
+
+if __name__ == "__main__":
+    main()

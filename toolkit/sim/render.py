@@ -1,0 +1,189 @@
+"""A fast SFE renderer: ray casting against the phantom's height field.
+
+The SFE sees only the cavity, which is a height field z = h(x, y). So instead of rasterising
+a 44k-triangle mesh (pybullet's CPU renderer needs about 87 ms for a frame the dome fills),
+every pixel's ray (eq. 4.16) is intersected with the surface by Newton's method on the ray
+parameter, the same ray-surface problem as thesis Algorithm 6. The lookups are bilinear
+``cv2.remap`` calls into a precomputed height map and its gradient.
+
+Shading follows the SFE's own light, which comes from its tip along the view direction:
+Lambertian, falling off with distance. ``wet=True`` adds the specular highlights of a wet
+surface: they saturate where the surface faces the SFE (thesis Fig. 4.1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .._validate import as_transform
+from ..geometry import Intrinsics
+
+__all__ = ["HeightField", "RenderResult", "render_view", "camera_rays"]
+
+
+class HeightField:
+    """The phantom's surface sampled on a regular grid, for fast bilinear lookups.
+
+    Parameters
+    ----------
+    phantom : Phantom
+    spacing_mm : float
+        Grid spacing; the default 0.05 mm keeps the interpolation error far below the
+        roughness (about 1 um).
+    """
+
+    def __init__(self, phantom, *, spacing_mm: float = 0.05):
+        xmin, xmax, ymin, ymax = phantom.texture_extent
+        self.spacing = float(spacing_mm)
+        self.x0, self.y0 = xmin, ymin
+        nx = int(np.ceil((xmax - xmin) / self.spacing)) + 1
+        ny = int(np.ceil((ymax - ymin) / self.spacing)) + 1
+        xs = xmin + np.arange(nx) * self.spacing
+        ys = ymin + np.arange(ny) * self.spacing
+        gx, gy = np.meshgrid(xs, ys)
+        z = phantom.height(gx, gy)
+        gy_, gx_ = np.gradient(z, self.spacing)
+        # height and gradient as one 3-channel image: one remap gives all three
+        self.zg = np.dstack([z, gx_, gy_]).astype(np.float32)
+        self.z = self.zg[..., 0]
+        self.shape = z.shape
+        # texture: pixel (col, row) centres at world x = xmin + (col + 0.5) / ppm, y = ymax - (row + 0.5) / ppm
+        self.texture = np.ascontiguousarray(phantom.texture)
+        self.tex_x0, self.tex_y1 = xmin, ymax
+        self.ppm = phantom.px_per_mm
+
+    def sample(self, x: np.ndarray, y: np.ndarray):
+        """Height and gradient at world (x, y) (float32 arrays of any 2D shape); NaN off the grid."""
+        mx = ((x - self.x0) * (1.0 / self.spacing)).astype(np.float32)
+        my = ((y - self.y0) * (1.0 / self.spacing)).astype(np.float32)
+        zg = cv2.remap(self.zg, mx, my, cv2.INTER_LINEAR, None, cv2.BORDER_CONSTANT, (np.nan, np.nan, np.nan))
+        return zg[..., 0], zg[..., 1], zg[..., 2]
+
+    def colour(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Bilinear texture colour (float32 RGB, 0..255) at world (x, y)."""
+        mx = ((x - self.tex_x0) * self.ppm - 0.5).astype(np.float32)
+        my = ((self.tex_y1 - y) * self.ppm - 0.5).astype(np.float32)
+        return cv2.remap(self.texture, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
+
+
+_RAY_CACHE: dict = {}
+_DISC_CACHE: dict = {}
+
+
+def _disc(intrinsics: Intrinsics, width: int, height: int, radius: float) -> np.ndarray:
+    """Pixels within ``radius`` of the principal point (the SFE's circular field), cached."""
+    key = (intrinsics.cx, intrinsics.cy, width, height, radius)
+    disc = _DISC_CACHE.get(key)
+    if disc is None:
+        u, v = np.meshgrid(np.arange(width), np.arange(height))
+        disc = (u - intrinsics.cx) ** 2 + (v - intrinsics.cy) ** 2 <= radius**2
+        if len(_DISC_CACHE) > 8:
+            _DISC_CACHE.clear()
+        _DISC_CACHE[key] = disc
+    return disc
+
+
+def camera_rays(intrinsics: Intrinsics, width: int, height: int) -> np.ndarray:
+    """Ideal pinhole ray directions in the camera frame, (H, W, 3) float32 with z = 1 (eq. 4.16)."""
+    key = (intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, width, height)
+    rays = _RAY_CACHE.get(key)
+    if rays is None:
+        u, v = np.meshgrid(np.arange(width, dtype=np.float32), np.arange(height, dtype=np.float32))
+        rays = np.dstack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy,
+                          np.ones_like(u)]).astype(np.float32)
+        if len(_RAY_CACHE) > 8:
+            _RAY_CACHE.clear()
+        _RAY_CACHE[key] = rays
+    return rays
+
+
+@dataclass(frozen=True, eq=False)
+class RenderResult:
+    """A rendered view: ``image`` (H, W, 3) uint8 RGB, ``depth`` (H, W) along the optical axis
+    [mm] (NaN where the ray misses), ``points`` (H, W, 3) world hit points, ``hit`` (H, W) bool,
+    and ``specular`` (H, W) float32, the specular intensity in [0, 1] (zero when dry)."""
+
+    image: np.ndarray
+    depth: np.ndarray
+    points: np.ndarray
+    hit: np.ndarray
+    specular: np.ndarray
+
+
+def render_view(field: HeightField, world_from_camera, intrinsics: Intrinsics, *, width: int | None = None,
+                height: int | None = None, fov_radius_px: float | None = None, wet: bool = False,
+                shininess: float = 1500.0, ambient: float = 0.3, reference_mm: float = 12.0,
+                iterations: int = 5) -> RenderResult:
+    """Render what a camera at ``world_from_camera`` sees of the phantom's cavity.
+
+    Parameters
+    ----------
+    field : HeightField
+    world_from_camera : (4, 4) array_like
+        Camera pose (OpenCV frame: z along the optical axis).
+    intrinsics : Intrinsics
+        Ideal pinhole intrinsics (distortion is applied elsewhere, to raw frames).
+    width, height : int, optional
+        Image size; default the intrinsics' own.
+    fov_radius_px : float, optional
+        Pixels farther than this from the principal point are black (the SFE's circular field).
+    wet : bool
+        Add specular highlights of a wet surface.
+    shininess, ambient, reference_mm : float
+        Phong exponent of the wet film; ambient light share; distance at which the SFE's light
+        gives full brightness.
+    iterations : int
+        Newton steps along each ray (5 converge to about 10 nm on the phantom).
+    """
+    T = as_transform(world_from_camera, "world_from_camera")
+    w = int(width or intrinsics.width or 600)
+    h = int(height or intrinsics.height or 600)
+    cam = camera_rays(intrinsics, w, h)
+    R = T[:3, :3].astype(np.float32)
+    o = T[:3, 3].astype(np.float32)
+    d = cam @ R.T  # world directions, camera-z component 1
+    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+    down = dz < -1e-6
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(down, (o[2] - 0.0) / -dz, np.nan).astype(np.float32)  # start on the rim plane z = 0
+        for _ in range(iterations):
+            x = o[0] + t * dx
+            y = o[1] + t * dy
+            zs, gx, gy = field.sample(x, y)
+            g = o[2] + t * dz - zs  # height of the ray point above the surface
+            dg = dz - (gx * dx + gy * dy)
+            step = np.where(dg < -1e-4, -g / dg, 0.0)
+            t += np.clip(step, -2.0, 5.0)
+        x = o[0] + t * dx
+        y = o[1] + t * dy
+        zs, gx, gy = field.sample(x, y)
+        z = o[2] + t * dz
+        hit = down & np.isfinite(t) & (t > 0) & (np.abs(z - zs) < 1e-2)
+    if fov_radius_px is not None:
+        hit &= _disc(intrinsics, w, h, fov_radius_px)
+
+    # shading: the SFE's light comes from its tip, along the ray
+    norm_n = np.sqrt(gx * gx + gy * gy + 1.0)
+    length = np.sqrt(dx * dx + dy * dy + dz * dz)
+    cos_i = np.clip((gx * dx + gy * dy - dz) / (norm_n * length), 0.0, 1.0)  # n . (-d/|d|)
+    falloff = np.clip((reference_mm / np.maximum(t * length, 1e-3)) ** 2, 0.0, 1.5)
+    shade = ambient + (1.0 - ambient) * cos_i * falloff
+    colour = field.colour(x, y)
+    colour *= shade[..., None]
+    if wet:
+        specular = np.zeros((h, w), np.float32)
+        # cos^n is negligible below cos = 1 - 25/n (e^-25): evaluate it only where it can shine
+        glint = hit & (cos_i > 1.0 - 25.0 / shininess)
+        specular[glint] = cos_i[glint] ** shininess
+        colour += 350.0 * specular[..., None]
+    else:
+        specular = np.zeros((h, w), np.float32)
+    colour[~hit] = 0.0
+    image = np.clip(colour, 0, 255).astype(np.uint8)
+    points = np.dstack([x, y, z])
+    points[~hit] = np.nan
+    depth = np.where(hit, t, np.nan).astype(np.float32)
+    return RenderResult(image, depth, points, hit, specular)
