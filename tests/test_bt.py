@@ -551,17 +551,25 @@ def random_trees(draw, depth=0):
 @settings(max_examples=300, deadline=None)
 @given(root=random_trees())
 def test_property_random_trees_never_raise_and_terminate(root):
+    """Random trees never raise; without reactive selectors they always finish.
+
+    A reactive selector may livelock by design: a higher-priority child that alternates
+    RUNNING and FAILURE preempts (and resets) a lower one every other tick, as in py_trees.
+    """
     clock = [0.0]
     tree = BehaviorTree(root, clock=lambda: clock[0])
+    reactive = any(isinstance(n, Selector) and not n.memory for n in tree.nodes)
     for _ in range(2000):
         clock[0] += 1.0  # time passes, so Timeout nodes fire
         status = tree.tick()
         assert status in (S, F, R)
         if status is not R:
             break
-    assert status is not R
-    for node in tree.nodes:  # nothing is left running below a finished root
-        assert node.status is not R
+    if not reactive:
+        assert status is not R
+    if status is not R:
+        for node in tree.nodes:  # nothing is left running below a finished root
+            assert node.status is not R
     tree.reset()
     assert all(n.status is I for n in tree.nodes)
 

@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 from shapely.geometry import LineString
 
 from .._validate import as_finite_float, as_points, as_positive_float
-from ..geometry import Plane, circularity
+from ..geometry import Plane
 from ._common import CoverageContext, as_target, check_stepover, coverage_of, parts
 from .contour_parallel import _contour_parallel_target
 from .mixed import _mixed_target
@@ -256,12 +256,3 @@ def _pattern(name, target, r, s, fmin, ctx):
     if name == "contour_parallel":
         return _contour_parallel_target(target, r, s, True, ctx)
     return _mixed_target(target, r, s, fmin, True, ctx)
-
-
-def outline_circularity(plan: Plan) -> float:
-    """Circularity of a plan's smoothed outline (eq. 3.2)."""
-    return circularity(plan.outline)
-
-
-__all__ += ["outline_circularity"]
-_ = Plane  # re-exported type in annotations

@@ -116,7 +116,7 @@ class RenderResult:
 def render_view(field: HeightField, world_from_camera, intrinsics: Intrinsics, *, width: int | None = None,
                 height: int | None = None, fov_radius_px: float | None = None, wet: bool = False,
                 shininess: float = 1500.0, ambient: float = 0.3, reference_mm: float = 12.0,
-                iterations: int = 5) -> RenderResult:
+                iterations: int = 5, rays: np.ndarray | None = None) -> RenderResult:
     """Render what a camera at ``world_from_camera`` sees of the phantom's cavity.
 
     Parameters
@@ -137,11 +137,20 @@ def render_view(field: HeightField, world_from_camera, intrinsics: Intrinsics, *
         gives full brightness.
     iterations : int
         Newton steps along each ray (5 converge to about 10 nm on the phantom).
+    rays : (H, W, 3) ndarray, optional
+        Camera-frame ray per pixel (z = 1), for cameras that are not ideal pinholes (the SFE's
+        raw, distorted and rotated VGA frame). Default: the ideal pinhole rays of ``intrinsics``.
     """
     T = as_transform(world_from_camera, "world_from_camera")
     w = int(width or intrinsics.width or 600)
     h = int(height or intrinsics.height or 600)
-    cam = camera_rays(intrinsics, w, h)
+    if rays is None:
+        cam = camera_rays(intrinsics, w, h)
+    else:
+        cam = np.asarray(rays, np.float32)
+        if cam.ndim != 3 or cam.shape[2] != 3:
+            raise ValueError(f"rays must have shape (H, W, 3), got {cam.shape}")
+        h, w = cam.shape[:2]
     R = T[:3, :3].astype(np.float32)
     o = T[:3, 3].astype(np.float32)
     d = cam @ R.T  # world directions, camera-z component 1
