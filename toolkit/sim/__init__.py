@@ -1,9 +1,16 @@
-"""The simulated bench (thesis chapters 5 and 6): the RAVEN II stand-in and its error model.
+"""The simulated bench (thesis chapters 5 and 6).
 
-The pybullet world, cameras and ablation arrive with the rest of the bench; what is here
-already runs without pybullet.
+What is here runs without pybullet: the RAVEN II stand-in (``SimRaven``) with its tool adapter
+and cable-driven error model, the SFE camera (ideal and raw frames, rendered by ray casting
+against the phantom's height field), and the raster scan. The pybullet world, stereo cameras
+and ablation arrive with the rest of the bench.
 """
 
+from .camera import SfeCamera, raster_scan, scan_positions
 from .error_model import CableState, ErrorModel
+from .raven import SimRaven, ToolAdapter
+from .render import HeightField, render_view
+from .sfe import SfeOptics
 
-__all__ = ["CableState", "ErrorModel"]
+__all__ = ["CableState", "ErrorModel", "HeightField", "SfeCamera", "SfeOptics", "SimRaven", "ToolAdapter",
+           "raster_scan", "render_view", "scan_positions"]

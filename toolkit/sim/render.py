@@ -33,10 +33,15 @@ class HeightField:
     spacing_mm : float
         Grid spacing; the default 0.05 mm keeps the interpolation error far below the
         roughness (about 1 um).
+    half_extent_mm : float
+        The grid covers [-half, half]^2 (at least the texture): z = 0 outside the rim.
     """
 
-    def __init__(self, phantom, *, spacing_mm: float = 0.05):
-        xmin, xmax, ymin, ymax = phantom.texture_extent
+    def __init__(self, phantom, *, spacing_mm: float = 0.05, half_extent_mm: float = 26.0):
+        # wider than the texture: SFE views at the raster's edge look past it, onto the flat surround
+        tx0, tx1, ty0, ty1 = phantom.texture_extent
+        half = max(float(half_extent_mm), tx1, ty1)
+        xmin, xmax, ymin, ymax = -half, half, -half, half
         self.spacing = float(spacing_mm)
         self.x0, self.y0 = xmin, ymin
         nx = int(np.ceil((xmax - xmin) / self.spacing)) + 1
@@ -52,7 +57,7 @@ class HeightField:
         self.shape = z.shape
         # texture: pixel (col, row) centres at world x = xmin + (col + 0.5) / ppm, y = ymax - (row + 0.5) / ppm
         self.texture = np.ascontiguousarray(phantom.texture)
-        self.tex_x0, self.tex_y1 = xmin, ymax
+        self.tex_x0, self.tex_y1 = tx0, ty1
         self.ppm = phantom.px_per_mm
 
     def sample(self, x: np.ndarray, y: np.ndarray):
@@ -66,7 +71,8 @@ class HeightField:
         """Bilinear texture colour (float32 RGB, 0..255) at world (x, y)."""
         mx = ((x - self.tex_x0) * self.ppm - 0.5).astype(np.float32)
         my = ((self.tex_y1 - y) * self.ppm - 0.5).astype(np.float32)
-        return cv2.remap(self.texture, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
+        # beyond the texture the surround is the texture mirrored (no streaks at the edge)
+        return cv2.remap(self.texture, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101).astype(np.float32)
 
 
 _RAY_CACHE: dict = {}
