@@ -12,7 +12,8 @@ def test_main_job_runs_and_writes_its_outputs(tmp_path, capsys):
     assert "Residues (measured on each residue's guidance plane):" in text
     assert "tendril_blob" in text and "contour_parallel" in text
     assert "(-) procedure C=0 [SUCCESS]" in text
-    for name in ("phantom_default.png", "plans_default.png", "main_job_ticks.jsonl"):
+    assert "Scan: 49 SFE frames" in text
+    for name in ("phantom_default.png", "plans_default.png", "scan_default.png", "main_job_ticks.jsonl"):
         assert (tmp_path / name).stat().st_size > 0
     entries = [json.loads(line) for line in (tmp_path / "main_job_ticks.jsonl").read_text().splitlines()]
     assert entries[-1]["node"] == "procedure" and entries[-1]["new"] == "SUCCESS"

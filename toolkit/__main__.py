@@ -5,7 +5,9 @@ steps, and its recovery side cleans the blackboard. The steps are:
 
 1. build the phantom (the built-in default unless told otherwise);
 2. print a table of its residues, and write an overview figure under ``out/``;
-3. plan the ablation of every residue from its ground-truth points, print the plan table
+3. scan the cavity with the SFE on the simulated RAVEN II (7x7 at 4 mm), and save a contact
+   sheet of the frames;
+4. plan the ablation of every residue from its ground-truth points, print the plan table
    (via-points, retractions, estimated time, coverage), and write a figure of the plans.
 
 At the end it prints the tree with every node's status and saves the tick log. Each stage the
@@ -60,6 +62,28 @@ def _report_residues(bb) -> bool:
     return True
 
 
+def _scan_cavity(bb) -> bool:
+    """Thesis Table 6.1: the 7x7 raster scan at 4 mm on the simulated RAVEN II (default error model)."""
+    import cv2
+    import numpy as np
+
+    from .sim import ErrorModel, HeightField, SfeCamera, SimRaven, raster_scan
+    from .viz import contact_sheet
+
+    t0 = time.perf_counter()
+    robot = SimRaven(error_model=ErrorModel(seed=0))
+    frames = raster_scan(robot, SfeCamera(HeightField(bb["phantom"]), robot))
+    errors = np.array([f.pose_error_mm for f in frames])
+    print(f"Scan: {len(frames)} SFE frames (7x7 at 4 mm) in {time.perf_counter() - t0:.1f} s "
+          f"({robot.time:.0f} s of robot time); believed camera poses off by {errors.mean():.2f} mm "
+          f"on average (max {errors.max():.2f}), as in the lab before stereo tracking")
+    sheet = bb["out"] / f"scan_{bb['phantom'].name}.png"
+    cv2.imwrite(str(sheet), cv2.cvtColor(contact_sheet(frames), cv2.COLOR_RGB2BGR))
+    print(f"contact sheet: {sheet}\n")
+    bb["frames"] = frames
+    return True
+
+
 def _plan_residues(bb) -> bool:
     """Thesis chapter 3: plans for every residue, from its ground-truth points."""
     import numpy as np
@@ -111,7 +135,7 @@ def _save(fig, path) -> None:
 
 
 def _clean_blackboard(bb) -> bool:
-    for key in ("plans",):
+    for key in ("plans", "frames"):
         if key in bb:
             del bb[key]
     return True
@@ -124,6 +148,7 @@ def job_tree(*, phantom: str = "default", seed: int | None = None, out="out"):
     steps = Sequence("main job", [
         Action("build phantom", _build_phantom),
         Action("report residues", _report_residues),
+        Action("scan cavity", _scan_cavity),
         Action("plan residues", _plan_residues),
         Action("plot plans", _plot_plans),
     ])

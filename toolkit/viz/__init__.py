@@ -3,11 +3,13 @@
 Nothing in the algorithm modules imports this package; it imports them.
 """
 
-from .figures import phantom_figure, plot_cross_section, plot_height_map, plot_residue_outlines, plot_texture
+from .figures import (contact_sheet, phantom_figure, plot_cross_section, plot_height_map, plot_residue_outlines,
+                      plot_texture)
 from .planning import plan_table, plot_plan, plot_plans, plot_segments
 from .tables import residue_table
 
 __all__ = [
+    "contact_sheet",
     "phantom_figure",
     "plan_table",
     "plot_plan",

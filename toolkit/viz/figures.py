@@ -7,7 +7,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
-__all__ = ["plot_texture", "plot_height_map", "plot_cross_section", "plot_residue_outlines", "phantom_figure"]
+__all__ = ["plot_texture", "plot_height_map", "plot_cross_section", "plot_residue_outlines", "phantom_figure",
+           "contact_sheet"]
 
 RESIDUE_COLOURS = ["#ffd700", "#00e5ff", "#ff5cf4", "#ffffff"]
 
@@ -106,3 +107,22 @@ def phantom_figure(phantom) -> Figure:
     plot_cross_section(phantom, ax=fig.add_subplot(grid[1, 0]))
     plot_residue_outlines(phantom.residues, ax=fig.add_subplot(grid[1, 1]))
     return fig
+
+
+def contact_sheet(frames, *, tile_px: int = 150) -> np.ndarray:
+    """The frames of a raster scan as one RGB image, laid out like a map.
+
+    Tiles sit where the frames' (believed) camera centres are: world +x to the right, +y up.
+    """
+    import cv2
+
+    centres = np.array([f.world_from_camera[:3, 3] for f in frames])
+    xs = np.unique(np.round(centres[:, 0], 1))
+    ys = np.unique(np.round(centres[:, 1], 1))
+    sheet = np.zeros((len(ys) * tile_px, len(xs) * tile_px, 3), np.uint8)
+    for f, c in zip(frames, centres):
+        col = int(np.argmin(np.abs(xs - c[0])))
+        row = len(ys) - 1 - int(np.argmin(np.abs(ys - c[1])))
+        img = f.image if f.image.ndim == 3 else np.dstack([f.image] * 3)
+        sheet[row * tile_px:(row + 1) * tile_px, col * tile_px:(col + 1) * tile_px] = cv2.resize(img, (tile_px, tile_px))
+    return sheet
