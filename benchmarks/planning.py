@@ -17,12 +17,11 @@ Table 6.1). Run: ``.venv/bin/python benchmarks/planning.py``.
 from __future__ import annotations
 
 import math
-import time
-
 import numpy as np
 import shapely
 from shapely.geometry import LineString, Polygon
 
+from _timing import best
 from toolkit import shapes
 from toolkit.planning import contour_parallel, mixed, plan_residue, zigzag
 
@@ -46,16 +45,6 @@ def on_cap(poly, centre=(3.0, -2.0)):
     lo, hi = xy.min(axis=0) - 4, xy.max(axis=0) + 4
     gx, gy = np.meshgrid(np.arange(lo[0], hi[0], 0.2), np.arange(lo[1], hi[1], 0.2))
     return contour, np.column_stack([gx.ravel(), gy.ravel(), cap(gx, gy).ravel()])
-
-
-def best(fn, repeat=5):
-    fn()
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def shapely_baseline(poly, r):
@@ -88,12 +77,12 @@ def main():
               f"{'shapely baseline':>17} {'ratio':>7} {'baseline coverage':>18}")
         for n in VERTICES:
             poly = resample(base, n)
-            t_zz = best(lambda: zigzag(poly, R))
-            t_cp = best(lambda: contour_parallel(poly, R))
-            t_mx = best(lambda: mixed(poly, R))
+            t_zz, _ = best(lambda: zigzag(poly, R))
+            t_cp, _ = best(lambda: contour_parallel(poly, R))
+            t_mx, _ = best(lambda: mixed(poly, R))
             contour, surface = on_cap(poly)
-            t_plan = best(lambda: plan_residue(contour, surface))
-            t_base = best(lambda: shapely_baseline(poly, R))
+            t_plan, _ = best(lambda: plan_residue(contour, surface))
+            t_base, _ = best(lambda: shapely_baseline(poly, R))
             cov_base = coverage(shapely_baseline(poly, R), poly, R)
             print(f"{n:>8} {t_zz * 1e3:>8.2f} {t_cp * 1e3:>8.2f} {t_mx * 1e3:>8.2f} {t_plan * 1e3:>13.2f} "
                   f"{t_base * 1e3:>17.2f} {t_base / t_cp:>6.2f}x {cov_base:>18.4f}")

@@ -15,19 +15,10 @@ import time
 import numpy as np
 import pybullet as pb
 
+from _timing import best
 from toolkit.geometry import Intrinsics, look_at
 from toolkit.phantom import load_phantom
 from toolkit.sim.render import HeightField, render_view
-
-
-def best(fn, repeat=10):
-    fn()
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), float(np.median(times))
 
 
 def main():
@@ -40,8 +31,8 @@ def main():
     t0 = time.perf_counter()
     field = HeightField(phantom)
     t_field = time.perf_counter() - t0
-    ours_dry = best(lambda: render_view(field, T, K, fov_radius_px=300))
-    ours_wet = best(lambda: render_view(field, T, K, fov_radius_px=300, wet=True))
+    ours_dry = best(lambda: render_view(field, T, K, fov_radius_px=300), repeat=10)
+    ours_wet = best(lambda: render_view(field, T, K, fov_radius_px=300, wet=True), repeat=10)
 
     client = pb.connect(pb.DIRECT)
     try:
@@ -59,7 +50,7 @@ def main():
             def peer():
                 pb.getCameraImage(600, 600, view, proj, renderer=pb.ER_TINY_RENDERER, physicsClientId=client)
 
-            theirs = best(peer)
+            theirs = best(peer, repeat=10)
     finally:
         pb.disconnect(client)
 
