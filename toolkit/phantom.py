@@ -67,6 +67,8 @@ class Phantom:
         Ground-truth residues, ids 1, 2, ...
     texture : (H, W, 3) uint8 ndarray
         RGB texture; row 0 is the largest world y.
+    base_texture : (H, W, 3) uint8 ndarray
+        The same tissue without the residues (what suction uncovers).
     labels : (H, W) int16 ndarray
         Residue id per texture pixel, 0 for healthy tissue.
     texture_extent : tuple of float
@@ -100,6 +102,8 @@ class Phantom:
         for res in self.residues:
             self._paint(labels, res)
         tumor = labels > 0
+        self.base_texture = np.clip(texture * 255.0 + 0.5, 0, 255).astype(np.uint8)  # the tissue under the residues
+        self.base_texture.setflags(write=False)
         mottle = 1.0 + 0.06 * _smooth_noise(np.random.default_rng([self.seed, 3]), labels.shape, 0.4 * self.px_per_mm)
         green = RESIDUE_RGB[None, :] * mottle[tumor][:, None]
         texture[tumor] = 0.85 * green + 0.15 * texture[tumor]

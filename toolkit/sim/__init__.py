@@ -2,8 +2,8 @@
 
 What is here runs without pybullet: the RAVEN II stand-in (``SimRaven``) with its tool adapter
 and cable-driven error model, the SFE camera (ideal and raw frames, rendered by ray casting
-against the phantom's height field), and the raster scan. The pybullet world, stereo cameras
-and ablation arrive with the rest of the bench.
+against the phantom's height field), the raster scan, and suction ablation (``Tissue``). The
+pybullet world and the stereo cameras arrive with the rest of the bench.
 """
 
 from .camera import SfeCamera, raster_scan, scan_positions
@@ -11,6 +11,7 @@ from .error_model import CableState, ErrorModel
 from .raven import SimRaven, ToolAdapter
 from .render import HeightField, render_view
 from .sfe import SfeOptics
+from .tissue import Collision, Outcome, Tissue
 
-__all__ = ["CableState", "ErrorModel", "HeightField", "SfeCamera", "SfeOptics", "SimRaven", "ToolAdapter",
-           "raster_scan", "render_view", "scan_positions"]
+__all__ = ["CableState", "Collision", "ErrorModel", "HeightField", "Outcome", "SfeCamera", "SfeOptics", "SimRaven",
+           "Tissue", "ToolAdapter", "raster_scan", "render_view", "scan_positions"]
