@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..frames import Frame
-from .render import HeightField, render_view
+from .render import Fluorescence, HeightField, render_view
 from .sfe import SfeOptics
 
 __all__ = ["SfeCamera", "raster_scan", "scan_positions"]
@@ -18,26 +18,36 @@ class SfeCamera:
     ``capture_raw()`` the 800x600 VGA frame with distortion and the power-up rotation.
     """
 
-    def __init__(self, field: HeightField, robot, *, optics: SfeOptics | None = None, wet: bool = False):
+    def __init__(self, field: HeightField, robot, *, optics: SfeOptics | None = None, wet: bool = False,
+                 fluorescence: Fluorescence | None = None):
         self.field = field
         self.robot = robot
         self.optics = optics or SfeOptics()
         self.wet = wet
+        self.fluorescence = fluorescence
 
-    def _render(self, raw: bool):
+    def _render(self, raw: bool, fluorescence: bool):
         rays = self.optics.raw_rays if raw else None
         fov = None if raw else self.optics.fov_radius_px
-        return render_view(self.field, self.robot.true_sfe_pose(), self.optics.intrinsics, rays=rays,
-                           fov_radius_px=fov, wet=self.wet)
+        fl = (self.fluorescence or Fluorescence()) if fluorescence else None
+        if fl is not None:  # fresh impulse noise in every frame
+            from dataclasses import replace
 
-    def capture(self) -> Frame:
-        """The ideal (preprocessed) frame, with the believed and the true pose."""
-        r = self._render(raw=False)
+            fl = replace(fl, seed=hash((fl.seed, round(self.robot.time * 1e3))) % 2**31)
+        return render_view(self.field, self.robot.true_sfe_pose(), self.optics.intrinsics, rays=rays,
+                           fov_radius_px=fov, wet=self.wet, fluorescence=fl)
+
+    def capture(self, *, fluorescence: bool = False) -> Frame:
+        """The ideal (preprocessed) frame, with the believed and the true pose.
+
+        ``fluorescence=True`` gives the mmSFE's fluorescence image (red: tumor fluorescence).
+        """
+        r = self._render(raw=False, fluorescence=fluorescence)
         return Frame(r.image, self.robot.sfe_pose(), self.optics.intrinsics, self.robot.time, self.robot.true_sfe_pose())
 
-    def capture_raw(self) -> Frame:
+    def capture_raw(self, *, fluorescence: bool = False) -> Frame:
         """The raw VGA frame; its intrinsics are the raw optics' (distortion, in the cropped frame)."""
-        r = self._render(raw=True)
+        r = self._render(raw=True, fluorescence=fluorescence)
         return Frame(r.image, self.robot.sfe_pose(), self.optics.raw_intrinsics, self.robot.time,
                      self.robot.true_sfe_pose())
 

@@ -21,7 +21,22 @@ import numpy as np
 from .._validate import as_transform
 from ..geometry import Intrinsics
 
-__all__ = ["HeightField", "RenderResult", "render_view", "camera_rays"]
+__all__ = ["HeightField", "Fluorescence", "RenderResult", "render_view", "camera_rays"]
+
+
+def _remap(src, mx: np.ndarray, my: np.ndarray, border: int, value) -> np.ndarray:
+    """``cv2.remap`` for maps of any shape (it takes 2D maps under 32767 per side)."""
+    shape = mx.shape
+    if mx.ndim == 2 and max(shape) < 32767:
+        return cv2.remap(src, mx, my, cv2.INTER_LINEAR, None, border, value)
+    n = mx.size
+    cols = 1024
+    rows = max(1, -(-n // cols))
+    pad = rows * cols - n
+    fx = np.concatenate([mx.ravel(), np.zeros(pad, np.float32)]).reshape(rows, cols)
+    fy = np.concatenate([my.ravel(), np.zeros(pad, np.float32)]).reshape(rows, cols)
+    out = cv2.remap(src, fx, fy, cv2.INTER_LINEAR, None, border, value)
+    return out.reshape((rows * cols,) + out.shape[2:])[:n].reshape(shape + out.shape[2:])
 
 
 class HeightField:
@@ -57,22 +72,36 @@ class HeightField:
         self.shape = z.shape
         # texture: pixel (col, row) centres at world x = xmin + (col + 0.5) / ppm, y = ymax - (row + 0.5) / ppm
         self.texture = np.ascontiguousarray(phantom.texture)
+        self.base_texture = np.ascontiguousarray(phantom.base_texture)  # reflectance seen in fluorescence mode
         self.tex_x0, self.tex_y1 = tx0, ty1
         self.ppm = phantom.px_per_mm
+        self.set_tumor(phantom.labels > 0)
+
+    def set_tumor(self, tumor: np.ndarray, *, margin_mm: float = 0.15) -> None:
+        """The fluorophore map from a tumor mask on the texture grid, with diffuse margins."""
+        conc = cv2.GaussianBlur(tumor.astype(np.float32), (0, 0), margin_mm * self.ppm)
+        self.fluorophore = np.ascontiguousarray(conc)
+
+    def fluorophore_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Fluorophore concentration in [0, 1] at world (x, y)."""
+        mx = ((x - self.tex_x0) * self.ppm - 0.5).astype(np.float32)
+        my = ((self.tex_y1 - y) * self.ppm - 0.5).astype(np.float32)
+        return _remap(self.fluorophore, mx, my, cv2.BORDER_CONSTANT, 0.0)
 
     def sample(self, x: np.ndarray, y: np.ndarray):
         """Height and gradient at world (x, y) (float32 arrays of any 2D shape); NaN off the grid."""
         mx = ((x - self.x0) * (1.0 / self.spacing)).astype(np.float32)
         my = ((y - self.y0) * (1.0 / self.spacing)).astype(np.float32)
-        zg = cv2.remap(self.zg, mx, my, cv2.INTER_LINEAR, None, cv2.BORDER_CONSTANT, (np.nan, np.nan, np.nan))
+        zg = _remap(self.zg, mx, my, cv2.BORDER_CONSTANT, (np.nan, np.nan, np.nan))
         return zg[..., 0], zg[..., 1], zg[..., 2]
 
-    def colour(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Bilinear texture colour (float32 RGB, 0..255) at world (x, y)."""
+    def colour(self, x: np.ndarray, y: np.ndarray, *, base: bool = False) -> np.ndarray:
+        """Bilinear texture colour (float32 RGB, 0..255) at world (x, y); ``base``: without the residues."""
         mx = ((x - self.tex_x0) * self.ppm - 0.5).astype(np.float32)
         my = ((self.tex_y1 - y) * self.ppm - 0.5).astype(np.float32)
+        tex = self.base_texture if base else self.texture
         # beyond the texture the surround is the texture mirrored (no streaks at the edge)
-        return cv2.remap(self.texture, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101).astype(np.float32)
+        return _remap(tex, mx, my, cv2.BORDER_REFLECT_101, 0).astype(np.float32)
 
 
 _RAY_CACHE: dict = {}
@@ -106,6 +135,46 @@ def camera_rays(intrinsics: Intrinsics, width: int, height: int) -> np.ndarray:
     return rays
 
 
+@dataclass(frozen=True)
+class Fluorescence:
+    """The mmSFE's fluorescence mode (thesis sections 4.2.3-4.2.4, Figs. 4.6-4.7).
+
+    Red is the PpIX emission: tumor at ``tb_ratio`` times the background autofluorescence,
+    which varies smoothly across the field by ``background_variation``. Blue and green collect
+    the reflectance. Laser reflections on the wet surface saturate blue and green and leak into
+    red by ``leak``. ``salt_pepper`` is the share of pixels hit by impulse noise.
+    """
+
+    tb_ratio: float = 3.0
+    background: float = 35.0
+    background_variation: float = 0.35
+    reflectance: float = 0.55
+    leak: float = 0.6
+    salt_pepper: float = 0.01
+    seed: int = 0
+
+
+def _fluorescence_image(colour, conc, specular, hit, fl: Fluorescence, w: int, h: int) -> np.ndarray:
+    """Red: fluorescence over autofluorescence; green and blue: reflectance; reflections leak; impulse noise."""
+    rng = np.random.default_rng([fl.seed, 31])
+    u, v = np.meshgrid(np.linspace(-1, 1, w, dtype=np.float32), np.linspace(-1, 1, h, dtype=np.float32))
+    a, b, c = rng.uniform(-1, 1, 3)
+    auto = fl.background * (1.0 + fl.background_variation * (a * u + b * v + c * (u * u + v * v - 0.66)))
+    grey = colour.mean(axis=2)
+    red = auto * (1.0 + (fl.tb_ratio - 1.0) * conc) * (0.6 + 0.4 * grey / 255.0)
+    glare = 400.0 * specular
+    out = np.empty((h, w, 3), np.float32)
+    out[..., 0] = red + fl.leak * glare
+    out[..., 1] = fl.reflectance * colour[..., 1] + glare
+    out[..., 2] = fl.reflectance * colour[..., 2] + glare
+    if fl.salt_pepper > 0:
+        noise = rng.random((h, w))
+        out[noise < fl.salt_pepper / 2] = 0.0
+        out[noise > 1 - fl.salt_pepper / 2] = 255.0
+    out[~hit] = 0.0
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
 @dataclass(frozen=True, eq=False)
 class RenderResult:
     """A rendered view: ``image`` (H, W, 3) uint8 RGB, ``depth`` (H, W) along the optical axis
@@ -122,7 +191,8 @@ class RenderResult:
 def render_view(field: HeightField, world_from_camera, intrinsics: Intrinsics, *, width: int | None = None,
                 height: int | None = None, fov_radius_px: float | None = None, wet: bool = False,
                 shininess: float = 1500.0, ambient: float = 0.3, reference_mm: float = 12.0,
-                iterations: int = 5, rays: np.ndarray | None = None) -> RenderResult:
+                iterations: int = 5, rays: np.ndarray | None = None,
+                fluorescence: Fluorescence | None = None) -> RenderResult:
     """Render what a camera at ``world_from_camera`` sees of the phantom's cavity.
 
     Parameters
@@ -146,6 +216,8 @@ def render_view(field: HeightField, world_from_camera, intrinsics: Intrinsics, *
     rays : (H, W, 3) ndarray, optional
         Camera-frame ray per pixel (z = 1), for cameras that are not ideal pinholes (the SFE's
         raw, distorted and rotated VGA frame). Default: the ideal pinhole rays of ``intrinsics``.
+    fluorescence : Fluorescence, optional
+        Render the mmSFE's fluorescence image instead of the colour one (implies wet glare).
     """
     T = as_transform(world_from_camera, "world_from_camera")
     w = int(width or intrinsics.width or 600)
@@ -186,18 +258,22 @@ def render_view(field: HeightField, world_from_camera, intrinsics: Intrinsics, *
     cos_i = np.clip((gx * dx + gy * dy - dz) / (norm_n * length), 0.0, 1.0)  # n . (-d/|d|)
     falloff = np.clip((reference_mm / np.maximum(t * length, 1e-3)) ** 2, 0.0, 1.5)
     shade = ambient + (1.0 - ambient) * cos_i * falloff
-    colour = field.colour(x, y)
+    colour = field.colour(x, y, base=fluorescence is not None)  # a fluorescence image shows no green paint
     colour *= shade[..., None]
-    if wet:
+    if wet or fluorescence is not None:
         specular = np.zeros((h, w), np.float32)
         # cos^n is negligible below cos = 1 - 25/n (e^-25): evaluate it only where it can shine
         glint = hit & (cos_i > 1.0 - 25.0 / shininess)
         specular[glint] = cos_i[glint] ** shininess
-        colour += 350.0 * specular[..., None]
+        if fluorescence is None:
+            colour += 350.0 * specular[..., None]
     else:
         specular = np.zeros((h, w), np.float32)
     colour[~hit] = 0.0
-    image = np.clip(colour, 0, 255).astype(np.uint8)
+    if fluorescence is not None:
+        image = _fluorescence_image(colour, field.fluorophore_at(x, y), specular, hit, fluorescence, w, h)
+    else:
+        image = np.clip(colour, 0, 255).astype(np.uint8)
     points = np.dstack([x, y, z])
     points[~hit] = np.nan
     depth = np.where(hit, t, np.nan).astype(np.float32)
