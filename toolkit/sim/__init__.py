@@ -7,11 +7,28 @@ pybullet world and the stereo cameras arrive with the rest of the bench.
 """
 
 from .camera import SfeCamera, raster_scan, scan_positions
+from .chessboard import Chessboard, render_chessboard
 from .error_model import CableState, ErrorModel
 from .raven import SimRaven, ToolAdapter
-from .render import HeightField, render_view
+from .render import Fluorescence, HeightField, render_view
 from .sfe import SfeOptics
 from .tissue import Collision, Outcome, Tissue
 
-__all__ = ["CableState", "Collision", "ErrorModel", "HeightField", "Outcome", "SfeCamera", "SfeOptics", "SimRaven",
-           "Tissue", "ToolAdapter", "raster_scan", "render_view", "scan_positions"]
+__all__ = [
+    "CableState",
+    "Chessboard",
+    "Collision",
+    "ErrorModel",
+    "Fluorescence",
+    "HeightField",
+    "Outcome",
+    "SfeCamera",
+    "SfeOptics",
+    "SimRaven",
+    "Tissue",
+    "ToolAdapter",
+    "raster_scan",
+    "render_chessboard",
+    "render_view",
+    "scan_positions",
+]

@@ -90,6 +90,17 @@ class SfeOptics:
         rays[~inside] = np.nan
         return rays.astype(np.float32)
 
+    @cached_property
+    def distorted_rays(self) -> np.ndarray:
+        """Camera-frame rays (z = 1) of the cropped, de-rotated but still distorted 600x600 frame.
+
+        That is the image the calibration of section 5.2.1, step 4, works on.
+        """
+        u, v = np.meshgrid(np.arange(self.size, dtype=np.float64), np.arange(self.size, dtype=np.float64))
+        xy = np.column_stack([(u.ravel() - self.cx) / self.fx, (v.ravel() - self.cx) / self.fx])
+        und = undistort_normalized(xy, self.distortion)
+        return np.dstack([und[:, 0].reshape(u.shape), und[:, 1].reshape(u.shape), np.ones(u.shape)]).astype(np.float32)
+
     def raw_pixel(self, ideal_px) -> np.ndarray:
         """Where an ideal-frame pixel (u, v) appears in the raw VGA frame (distort, rotate, offset)."""
         from ..geometry import distort_normalized
