@@ -2,8 +2,9 @@
 
 What is here runs without pybullet: the RAVEN II stand-in (``SimRaven``) with its tool adapter
 and cable-driven error model, the SFE camera (ideal and raw frames, rendered by ray casting
-against the phantom's height field), the raster scan, and suction ablation (``Tissue``). The
-pybullet world and the stereo cameras arrive with the rest of the bench.
+against the phantom's height field, plus fluorescence and chessboard targets), the raster scan,
+suction ablation (``Tissue``) and the stereo webcam pair (``StereoRig``). The pybullet world
+arrives with the rest of the bench.
 """
 
 from .camera import SfeCamera, raster_scan, scan_positions
@@ -12,6 +13,7 @@ from .error_model import CableState, ErrorModel
 from .raven import SimRaven, ToolAdapter
 from .render import Fluorescence, HeightField, render_view
 from .sfe import SfeOptics
+from .stereo import StereoRig
 from .tissue import Collision, Outcome, Tissue
 
 __all__ = [
@@ -25,6 +27,7 @@ __all__ = [
     "SfeCamera",
     "SfeOptics",
     "SimRaven",
+    "StereoRig",
     "Tissue",
     "ToolAdapter",
     "raster_scan",
