@@ -67,16 +67,18 @@ def _scan_cavity(bb) -> bool:
     import cv2
     import numpy as np
 
-    from .sim import ErrorModel, HeightField, SfeCamera, SimRaven, raster_scan
+    from .sim import World
     from .viz import contact_sheet
 
     t0 = time.perf_counter()
-    robot = SimRaven(error_model=ErrorModel(seed=0))
-    frames = raster_scan(robot, SfeCamera(HeightField(bb["phantom"]), robot))
+    with World(bb["phantom"], seed=0) as world:  # pybullet bench, default error model
+        t_build = time.perf_counter() - t0
+        frames = world.scan()
+        robot_time = world.robot.time
     errors = np.array([f.pose_error_mm for f in frames])
     print(f"Scan: {len(frames)} SFE frames (7x7 at 4 mm) in {time.perf_counter() - t0:.1f} s "
-          f"({robot.time:.0f} s of robot time); believed camera poses off by {errors.mean():.2f} mm "
-          f"on average (max {errors.max():.2f}), as in the lab before stereo tracking")
+          f"(bench built in {t_build:.1f} s; {robot_time:.0f} s of robot time); believed camera poses off by "
+          f"{errors.mean():.2f} mm on average (max {errors.max():.2f}), as in the lab before stereo tracking")
     sheet = bb["out"] / f"scan_{bb['phantom'].name}.png"
     cv2.imwrite(str(sheet), cv2.cvtColor(contact_sheet(frames), cv2.COLOR_RGB2BGR))
     print(f"contact sheet: {sheet}\n")

@@ -3,8 +3,8 @@
 What is here runs without pybullet: the RAVEN II stand-in (``SimRaven``) with its tool adapter
 and cable-driven error model, the SFE camera (ideal and raw frames, rendered by ray casting
 against the phantom's height field, plus fluorescence and chessboard targets), the raster scan,
-suction ablation (``Tissue``) and the stereo webcam pair (``StereoRig``). The pybullet world
-arrives with the rest of the bench.
+suction ablation (``Tissue``) and the stereo webcam pair (``StereoRig``). ``World`` puts them
+together in a pybullet DIRECT world with the phantom mesh and our own RAVEN II URDF.
 """
 
 from .camera import SfeCamera, raster_scan, scan_positions
@@ -15,6 +15,7 @@ from .render import Fluorescence, HeightField, render_view
 from .sfe import SfeOptics
 from .stereo import StereoRig
 from .tissue import Collision, Outcome, Tissue
+from .world import StereoCameras, World
 
 __all__ = [
     "CableState",
@@ -27,9 +28,11 @@ __all__ = [
     "SfeCamera",
     "SfeOptics",
     "SimRaven",
+    "StereoCameras",
     "StereoRig",
     "Tissue",
     "ToolAdapter",
+    "World",
     "raster_scan",
     "render_chessboard",
     "render_view",
