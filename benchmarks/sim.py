@@ -4,7 +4,9 @@ Both render the default phantom from the same pose, 12 mm above the Ø6.35 mm do
 with the SFE's 60 degree field. pybullet's TinyRenderer (DIRECT mode, no GPU) rasterises the
 phantom's textured mesh, exported as an OBJ at 0.25 mm spacing (about 42k triangles). Ours
 intersects every pixel's ray with the height field (thesis Algorithm 6's problem) and
-samples the texture. Goal: <= 50 ms per frame. Run: ``.venv/bin/python benchmarks/sim.py``.
+samples the texture. Goal: <= 50 ms per frame. It also reports how much faster than real time
+the bench runs: a scan, and the execution of a plan with pybullet sync and ablation at every
+motion step. Run: ``.venv/bin/python benchmarks/sim.py``.
 """
 
 from __future__ import annotations
@@ -60,6 +62,35 @@ def main():
                          ("pybullet TinyRenderer, textured mesh", theirs)]:
         print(f"{name:<44} {b * 1e3:>8.1f} {m * 1e3:>10.1f} {theirs[0] / b:>6.2f}x")
     print("ratio = pybullet time / this renderer's time (best of 10); goal <= 50 ms")
+    step_rates(phantom)
+
+
+def step_rates(phantom):
+    """Simulation speed: robot time against wall time, with pybullet sync and ablation every step."""
+    from toolkit.planning import plan_residue
+    from toolkit.sim import World
+
+    with World(phantom, seed=0) as world:
+        robot = world.robot
+        t0, s0 = time.perf_counter(), robot.time
+        frames = world.scan()
+        scan_wall, scan_sim = time.perf_counter() - t0, robot.time - s0
+        dot = phantom.residues[0]
+        plan = plan_residue(dot.contour, np.vstack([dot.interior, phantom.sample_surface(30000, seed=0)]),
+                            patterns=["contour_parallel"])[0]
+        steps = [0]
+        robot.listeners.append(lambda r: steps.__setitem__(0, steps[0] + 1))
+        t0, s0 = time.perf_counter(), robot.time
+        for seg in plan.segments:
+            path = seg + 0.5 * plan.plane.normal
+            robot.move_to(path[0] + [0, 0, 3.0])
+            robot.follow_path(path, speed_mm_s=1.0)
+        exec_wall, exec_sim = time.perf_counter() - t0, robot.time - s0
+    print(f"\n{'simulation':<44} {'robot s':>8} {'wall s':>8} {'faster than real time':>22}")
+    print(f"{'7x7 scan (49 SFE frames rendered)':<44} {scan_sim:>8.1f} {scan_wall:>8.2f} {scan_sim / scan_wall:>21.1f}x")
+    print(f"{'ablating the dot (' + str(steps[0]) + ' motion steps, pybullet + tissue)':<44} {exec_sim:>8.1f} "
+          f"{exec_wall:>8.2f} {exec_sim / exec_wall:>21.1f}x  ({steps[0] / exec_wall:,.0f} steps/s)")
+    assert len(frames) == 49
 
 
 if __name__ == "__main__":

@@ -51,3 +51,12 @@ def test_frame_validation(tmp_path):
         Frame(np.zeros((4, 4, 3), np.uint8), pose, K.matrix)
     with pytest.raises(ValueError, match="directory must hold a scan"):
         load_frames(tmp_path)
+
+
+def test_shipped_sample_scan_loads_without_the_simulator():
+    from pathlib import Path
+
+    frames = load_frames(Path(__file__).resolve().parent.parent / "data" / "scan_default_3x3")
+    assert len(frames) == 9
+    assert all(f.image.shape == (600, 600, 3) for f in frames)
+    assert all(0.3 < f.pose_error_mm < 3.0 for f in frames)  # recorded with the default error model
