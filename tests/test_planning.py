@@ -329,9 +329,8 @@ def check_plan_geometry(plan, spacing=1.0, tol=0.05):
 def test_plan_residue_big_area_gives_three_ranked_plans():
     contour, surface = residue_on_cap(shapes.tendril_blob(2.6, n_tendrils=3, seed=11))
     plans = plan_residue(contour, surface)
-    assert 1 <= len(plans) <= 3
-    assert {p.pattern for p in plans} <= {"zigzag", "contour_parallel", "mixed"}
-    assert len(plans) == 3 or any(p.pattern == "mixed" for p in plans) is False  # mixed may merge
+    # a big, irregular residue gets all three big-area patterns, each once
+    assert sorted(p.pattern for p in plans) == ["contour_parallel", "mixed", "zigzag"]
     costs = [p.metrics.est_time_s + 2.0 * p.metrics.over_cover_mm2 for p in plans]
     assert costs == sorted(costs)
     for plan in plans:

@@ -10,6 +10,7 @@ ideal pinhole frame, with a circular field of view.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -48,11 +49,37 @@ class SfeCalibration:
         if not isinstance(self.intrinsics, Intrinsics):
             raise TypeError(f"intrinsics must be an Intrinsics, got {type(self.intrinsics).__name__}")
         object.__setattr__(self, "rotation_rad", as_finite_float(self.rotation_rad, "rotation_rad"))
+        try:
+            col, row = (int(v) for v in self.crop_offset)
+        except (TypeError, ValueError):
+            raise ValueError(f"crop_offset must be (column, row), got {self.crop_offset!r}") from None
+        object.__setattr__(self, "crop_offset", (col, row))  # hashable: preprocessing caches its maps per calibration
 
     @property
     def ideal_intrinsics(self) -> Intrinsics:
         """The camera after preprocessing: the same pinhole, without distortion."""
         return self.intrinsics.without_distortion()
+
+
+@lru_cache(maxsize=8)
+def _pp_maps(calibration: SfeCalibration):
+    """Resampling maps and field-of-view mask of one calibration (computed once, not per frame).
+
+    One resampling does both steps: for each ideal pixel q the undistortion map gives the
+    distorted, de-rotated position p, and the crop holds that point at rot^-1 p.
+    """
+    K = calibration.intrinsics
+    n = calibration.size
+    rot = cv2.getRotationMatrix2D((K.cx, K.cy), float(np.degrees(calibration.rotation_rad)), 1.0)
+    mx, my = cv2.initUndistortRectifyMap(K.matrix, K.dist_coeffs, None, K.matrix, (n, n), cv2.CV_32FC1)
+    inv = cv2.invertAffineTransform(rot)
+    rx = (inv[0, 0] * mx + inv[0, 1] * my + inv[0, 2]).astype(np.float32)
+    ry = (inv[1, 0] * mx + inv[1, 1] * my + inv[1, 2]).astype(np.float32)
+    u, v = np.meshgrid(np.arange(n), np.arange(n))
+    outside = (u - K.cx) ** 2 + (v - K.cy) ** 2 > calibration.fov_radius_px**2
+    for a in (rx, ry, outside):
+        a.setflags(write=False)
+    return rx, ry, outside
 
 
 def preprocess_frame(raw, *, calibration: SfeCalibration) -> np.ndarray:
@@ -82,16 +109,7 @@ def preprocess_frame(raw, *, calibration: SfeCalibration) -> np.ndarray:
         raise ValueError(f"raw of shape {img.shape[:2]} is too small for a {n}x{n} crop at {calibration.crop_offset}")
     crop = np.ascontiguousarray(img[r0:r0 + n, c0:c0 + n])
     work = crop.astype(np.float32) if crop.dtype not in (np.uint8, np.float32) else crop
-    K = calibration.intrinsics
-    rot = cv2.getRotationMatrix2D((K.cx, K.cy), float(np.degrees(calibration.rotation_rad)), 1.0)
-    # One resampling for both steps. For each ideal pixel q the undistortion map gives the
-    # distorted, de-rotated position p; the crop holds that point at rot^-1 p.
-    mx, my = cv2.initUndistortRectifyMap(K.matrix, K.dist_coeffs, None, K.matrix, (n, n), cv2.CV_32FC1)
-    inv = cv2.invertAffineTransform(rot)
-    rx = (inv[0, 0] * mx + inv[0, 1] * my + inv[0, 2]).astype(np.float32)
-    ry = (inv[1, 0] * mx + inv[1, 1] * my + inv[1, 2]).astype(np.float32)
+    rx, ry, outside = _pp_maps(calibration)
     out = cv2.remap(work, rx, ry, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    u, v = np.meshgrid(np.arange(n), np.arange(n))
-    outside = (u - K.cx) ** 2 + (v - K.cy) ** 2 > calibration.fov_radius_px**2
     out[outside] = 0
     return out.astype(img.dtype) if out.dtype != img.dtype else out

@@ -221,10 +221,9 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         # drop vertices within 0.01 mm of the path (Clipper's arcs are flattened to 5 um) so that
         # via-points are where the path bends, then interpolate to max_spacing on the surface
         segs2d = [_simplify(g, 0.01) for g in segs2d]
-        segs3d, dense2d = [], []
+        segs3d = []
         for g in segs2d:
-            uv, pts = interpolate_on_surface(g, project, spacing)
-            dense2d.append(uv)
+            _, pts = interpolate_on_surface(g, project, spacing)
             segs3d.append(pts)
         coverage, over = coverage_of(segs2d, target, r)
         length = float(sum(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)) for p in segs3d))

@@ -71,6 +71,7 @@ class Tissue:
         ids = [r.id for r in phantom.residues]
         self._initial = {i: float(np.count_nonzero(self.labels == i)) * self.cell_mm2 for i in ids}
         self._dirty = False
+        self.version = 0  # bumped whenever the tissue changes
         self._texture = np.array(phantom.texture)
         xmin, _, _, ymax = phantom.texture_extent
         self._x0, self._y1 = xmin, ymax
@@ -105,6 +106,7 @@ class Tissue:
             self.remaining[r[tumor], c[tumor]] = False
             self.removed_healthy[r[healthy], c[healthy]] = True
             self._dirty = True
+            self.version += 1
         return True
 
     def on_robot_step(self, robot) -> None:

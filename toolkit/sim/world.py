@@ -95,6 +95,7 @@ class World:
         self.sfe = SfeCamera(self.field, self.robot, optics=SfeOptics.powered_up(seed), wet=wet)
         self.stereo = StereoCameras(StereoRig(scale=stereo_scale), self.field, self.robot)
         self.tissue = Tissue(self.phantom)
+        self._tissue_shown = self.tissue.version  # the field already shows the untouched tissue
         self.robot.listeners.append(self._on_step)
         self._tmp = tempfile.TemporaryDirectory(prefix="toolkit-world-")
         self.client = pb.connect(pb.DIRECT)
@@ -140,16 +141,21 @@ class World:
 
     # ---------------------------------------------------------------- the bench
 
+    def _refresh_tissue(self) -> None:
+        """Show the SFE the tissue as it now is (only when ablation changed it)."""
+        if self.tissue.version != self._tissue_shown:
+            self.field.texture = self.tissue.texture
+            self.field.set_tumor(self.tissue.remaining)
+            self._tissue_shown = self.tissue.version
+
     def capture(self, *, raw: bool = False, fluorescence: bool = False) -> Frame:
         """An SFE frame now, showing the tissue as it now is."""
-        self.field.texture = self.tissue.texture
-        self.field.set_tumor(self.tissue.remaining)
+        self._refresh_tissue()
         return self.sfe.capture_raw(fluorescence=fluorescence) if raw else self.sfe.capture(fluorescence=fluorescence)
 
     def scan(self, *, n: int = 7, spacing_mm: float = 4.0, height_mm: float = 5.0, raw: bool = False) -> list[Frame]:
         """Raster the SFE over the cavity (thesis Table 6.1) and return the frames with their poses."""
-        self.field.texture = self.tissue.texture
-        self.field.set_tumor(self.tissue.remaining)
+        self._refresh_tissue()
         return raster_scan(self.robot, self.sfe, n=n, spacing_mm=spacing_mm, height_mm=height_mm, raw=raw)
 
     def close(self) -> None:
