@@ -1,11 +1,17 @@
-"""SFE imaging (thesis chapter 4 and section 5.2.1): preprocessing, calibration, specular
-removal and fluorescence correction. Chan-Vese segmentation follows in the same package.
+"""SFE imaging (thesis chapter 4 and section 5.2.1): frame preprocessing and calibration,
+specular removal, fluorescence correction, Chan-Vese segmentation and T/B ratios, and a
+seeded generator of fluorescence images with ground truth.
 """
 
 from .calibration import calibrate_camera
+from .chan_vese import ChanVeseResult, chan_vese, initial_level_set
 from .fluorescence import correct_crosstalk, snr_db
 from .preprocess import SfeCalibration, preprocess_frame
+from .segmentation import Region, Segmentation, field_of_view, segment_color, segment_fluorescence, tb_ratio
 from .specular import remove_specular, specular_mask
+from .synthetic import FluorescenceModel, SyntheticFluorescence, dice, fluorescence_rgb, make_fluorescence_image
 
-__all__ = ["SfeCalibration", "calibrate_camera", "correct_crosstalk", "preprocess_frame", "remove_specular",
-           "snr_db", "specular_mask"]
+__all__ = ["ChanVeseResult", "FluorescenceModel", "Region", "Segmentation", "SfeCalibration", "SyntheticFluorescence",
+           "calibrate_camera", "chan_vese", "correct_crosstalk", "dice", "field_of_view", "fluorescence_rgb",
+           "initial_level_set", "make_fluorescence_image", "preprocess_frame", "remove_specular",
+           "segment_color", "segment_fluorescence", "snr_db", "specular_mask", "tb_ratio"]

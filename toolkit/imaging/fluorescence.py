@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from .._validate import as_finite_float
@@ -20,14 +21,19 @@ def correct_crosstalk(rgb, *, b: float = 0.7, g: float = 0.3) -> np.ndarray:
         raise ValueError(f"rgb must be an (H, W, 3) image, got shape {img.shape}")
     bw = as_finite_float(b, "b")
     gw = as_finite_float(g, "g")
-    f = img.astype(np.float32)
-    if not np.all(np.isfinite(f)):
+    f = img if img.dtype == np.float32 else img.astype(np.float32)
+    if not np.isfinite(float(f.sum(dtype=np.float64))):
         raise ValueError("rgb must be finite, got NaN or inf")
-    red, green, blue = f[..., 0], f[..., 1], f[..., 2]
-    cf = red / np.maximum(bw * blue + gw * green, 1.0)
-    out = red * cf
-    top = float(out.max())
-    return out * (float(red.max()) / top) if top > 0 else out
+    red, green, blue = cv2.split(f)
+    return _fl_crosstalk(red, green, blue, bw, gw)
+
+
+def _fl_crosstalk(red, green, blue, b: float, g: float) -> np.ndarray:
+    """Eqs. 4.13-4.14 on float32 channels, rescaled to the red channel's maximum."""
+    denom = cv2.max(cv2.addWeighted(blue, b, green, g, 0.0), 1.0)
+    out = cv2.divide(cv2.multiply(red, red), denom)  # f_R * f_CF with f_CF = f_R / (b f_B + g f_G)
+    top = cv2.minMaxLoc(out)[1]
+    return cv2.multiply(out, cv2.minMaxLoc(red)[1] / top) if top > 0 else out
 
 
 def snr_db(image, mask) -> float:

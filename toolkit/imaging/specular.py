@@ -11,22 +11,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from ._image import as_uint8
+
 __all__ = ["specular_mask", "remove_specular"]
-
-
-def _as_uint8_rgb(image, name="image") -> np.ndarray:
-    img = np.asarray(image)
-    if img.size == 0 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
-        raise ValueError(f"{name} must be an (H, W) or (H, W, 3) image, got shape {img.shape}")
-    if np.issubdtype(img.dtype, np.floating):
-        if not np.all(np.isfinite(img)):
-            raise ValueError(f"{name} must be finite, got NaN or inf")
-        img = np.clip(img * (255.0 if img.max() <= 1.0 else 1.0), 0, 255).astype(np.uint8)
-    elif img.dtype == np.uint16:
-        img = (img >> 8).astype(np.uint8)
-    elif img.dtype != np.uint8:
-        raise TypeError(f"{name} must be uint8, uint16 or float, got {img.dtype}")
-    return img if img.ndim == 3 else np.dstack([img] * 3)
 
 
 def specular_mask(image, *, value_threshold: int = 235, saturation_max: int = 60, grow_px: int = 6) -> np.ndarray:
@@ -35,7 +22,7 @@ def specular_mask(image, *, value_threshold: int = 235, saturation_max: int = 60
     The mask is grown by ``grow_px`` so the highlights' soft edges go too: with the defaults,
     inpainting leaves under 1 % of the ORB features that the highlights had (tested).
     """
-    img = _as_uint8_rgb(image)
+    img = as_uint8(image, rgb=True)
     hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)
     mask = ((hsv[..., 2] >= value_threshold) & (hsv[..., 1] <= saturation_max)).astype(np.uint8)
     if grow_px > 0:
@@ -46,7 +33,7 @@ def specular_mask(image, *, value_threshold: int = 235, saturation_max: int = 60
 
 def remove_specular(image, *, mask=None, radius_px: int = 8, method: str = "telea", **mask_options) -> np.ndarray:
     """The image with its highlights inpainted from their surroundings (uint8 RGB)."""
-    img = _as_uint8_rgb(image)
+    img = as_uint8(image, rgb=True)
     m = specular_mask(img, **mask_options) if mask is None else np.asarray(mask, bool)
     if m.shape != img.shape[:2]:
         raise ValueError(f"mask must have shape {img.shape[:2]}, got {m.shape}")

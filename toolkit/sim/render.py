@@ -20,6 +20,8 @@ import numpy as np
 
 from .._validate import as_transform
 from ..geometry import Intrinsics
+from ..imaging.synthetic import FluorescenceModel as Fluorescence
+from ..imaging.synthetic import fluorescence_rgb
 
 __all__ = ["HeightField", "Fluorescence", "RenderResult", "render_view", "camera_rays"]
 
@@ -135,46 +137,6 @@ def camera_rays(intrinsics: Intrinsics, width: int, height: int) -> np.ndarray:
     return rays
 
 
-@dataclass(frozen=True)
-class Fluorescence:
-    """The mmSFE's fluorescence mode (thesis sections 4.2.3-4.2.4, Figs. 4.6-4.7).
-
-    Red is the PpIX emission: tumor at ``tb_ratio`` times the background autofluorescence,
-    which varies smoothly across the field by ``background_variation``. Blue and green collect
-    the reflectance. Laser reflections on the wet surface saturate blue and green and leak into
-    red by ``leak``. ``salt_pepper`` is the share of pixels hit by impulse noise.
-    """
-
-    tb_ratio: float = 3.0
-    background: float = 35.0
-    background_variation: float = 0.35
-    reflectance: float = 0.55
-    leak: float = 0.6
-    salt_pepper: float = 0.01
-    seed: int = 0
-
-
-def _fluorescence_image(colour, conc, specular, hit, fl: Fluorescence, w: int, h: int) -> np.ndarray:
-    """Red: fluorescence over autofluorescence; green and blue: reflectance; reflections leak; impulse noise."""
-    rng = np.random.default_rng([fl.seed, 31])
-    u, v = np.meshgrid(np.linspace(-1, 1, w, dtype=np.float32), np.linspace(-1, 1, h, dtype=np.float32))
-    a, b, c = rng.uniform(-1, 1, 3)
-    auto = fl.background * (1.0 + fl.background_variation * (a * u + b * v + c * (u * u + v * v - 0.66)))
-    grey = colour.mean(axis=2)
-    red = auto * (1.0 + (fl.tb_ratio - 1.0) * conc) * (0.6 + 0.4 * grey / 255.0)
-    glare = 400.0 * specular
-    out = np.empty((h, w, 3), np.float32)
-    out[..., 0] = red + fl.leak * glare
-    out[..., 1] = fl.reflectance * colour[..., 1] + glare
-    out[..., 2] = fl.reflectance * colour[..., 2] + glare
-    if fl.salt_pepper > 0:
-        noise = rng.random((h, w))
-        out[noise < fl.salt_pepper / 2] = 0.0
-        out[noise > 1 - fl.salt_pepper / 2] = 255.0
-    out[~hit] = 0.0
-    return np.clip(out, 0, 255).astype(np.uint8)
-
-
 @dataclass(frozen=True, eq=False)
 class RenderResult:
     """A rendered view: ``image`` (H, W, 3) uint8 RGB, ``depth`` (H, W) along the optical axis
@@ -271,7 +233,7 @@ def render_view(field: HeightField, world_from_camera, intrinsics: Intrinsics, *
         specular = np.zeros((h, w), np.float32)
     colour[~hit] = 0.0
     if fluorescence is not None:
-        image = _fluorescence_image(colour, field.fluorophore_at(x, y), specular, hit, fluorescence, w, h)
+        image = fluorescence_rgb(colour, field.fluorophore_at(x, y), specular, hit, fluorescence)
     else:
         image = np.clip(colour, 0, 255).astype(np.uint8)
     points = np.dstack([x, y, z])

@@ -1,0 +1,257 @@
+"""Tumor segmentation of fluorescence and colour frames (thesis Fig. 4.4, section 6.1.1)."""
+
+import cv2
+import numpy as np
+import pytest
+
+from toolkit.imaging import (
+    correct_crosstalk,
+    dice,
+    field_of_view,
+    make_fluorescence_image,
+    segment_color,
+    segment_fluorescence,
+    snr_db,
+    tb_ratio,
+)
+from toolkit.sim import World, render_view
+from toolkit.sim.render import Fluorescence
+
+
+def far_from(mask, px):
+    return ~cv2.dilate(mask.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * px + 1,) * 2)).astype(bool)
+
+
+# ---------------------------------------------------------------- generated images
+
+
+@pytest.mark.parametrize("tb", [2.2, 3.0, 5.0, 7.0])
+def test_dice_at_least_0_9_from_tb_2_2(tb):
+    scores = [dice(segment_fluorescence(im.rgb).mask, im.tumor)
+              for im in (make_fluorescence_image(seed, tb_ratio=tb) for seed in range(6))]
+    assert min(scores) >= 0.9, scores
+
+
+def test_local_normalisation_beats_the_thesis_routine_on_dim_tumor():
+    imgs = [make_fluorescence_image(seed, tb_ratio=2.2) for seed in range(6)]
+    local = np.mean([dice(segment_fluorescence(i.rgb).mask, i.tumor) for i in imgs])
+    thesis = np.mean([dice(segment_fluorescence(i.rgb, method="thesis").mask, i.tumor) for i in imgs])
+    assert local > thesis + 0.1
+
+
+def test_reflections_are_not_tumor():
+    for seed in range(8):
+        im = make_fluorescence_image(seed, tb_ratio=2.5, n_reflections=4)
+        seg = segment_fluorescence(im.rgb)
+        lone = im.reflections & far_from(im.tumor, 15)  # reflections on healthy tissue
+        assert lone.sum() > 50
+        assert (seg.mask & lone).sum() <= 0.05 * lone.sum()
+
+
+def test_the_thesis_routine_does_take_reflections_for_tumor():
+    """Fig. 4.6: without masking, the red leak of reflections is segmented as tumor."""
+    share = []
+    for seed in range(4):
+        im = make_fluorescence_image(seed, tb_ratio=2.5, n_reflections=4)
+        lone = im.reflections & far_from(im.tumor, 15)
+        share.append((segment_fluorescence(im.rgb, method="thesis").mask & lone).sum() / lone.sum())
+    assert np.mean(share) > 0.2
+
+
+def test_no_tumor_gives_no_regions():
+    for seed in range(6):
+        im = make_fluorescence_image(seed, n_tumors=0)
+        assert not im.tumor.any()
+        assert segment_fluorescence(im.rgb).n_regions == 0
+
+
+def test_crosstalk_correction_raises_snr_on_images_with_reflections():
+    """At the thesis' typical T/B (2.87 on average) the correction gains SNR (5.89 to 7.50 dB there).
+
+    Eq. 4.14 squares the red signal, so it doubles the background's relative variation too:
+    below T/B of about 2 it costs SNR instead (the notebook shows both).
+    """
+    gains = []
+    for seed in range(5):
+        im = make_fluorescence_image(seed, tb_ratio=3.0, n_reflections=4)
+        gains.append(snr_db(correct_crosstalk(im.rgb), im.tumor) - snr_db(im.rgb[..., 0], im.tumor))
+    assert min(gains) > 0.5, gains
+
+
+def test_measured_tb_grows_with_the_true_ratio():
+    measured = []
+    for tb in (1.5, 2.2, 3.0, 5.0):
+        seg = segment_fluorescence(make_fluorescence_image(2, tb_ratio=tb).rgb, min_tb=None)
+        measured.append(seg.regions[0].tb_ratio)
+    assert np.all(np.diff(measured) > 0) and measured[0] > 1.0
+
+
+def test_nothing_is_segmented_along_the_black_border():
+    im = make_fluorescence_image(4, tb_ratio=3.0)
+    seg = segment_fluorescence(im.rgb)
+    assert seg.field.sum() == pytest.approx(im.field.sum(), rel=0.03)
+    assert not (seg.mask & ~im.field).any()
+    rim = im.field & ~cv2.erode(im.field.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
+    assert (seg.mask & rim).sum() <= (im.tumor & rim).sum() + 20
+    assert not (seg.band & ~im.field).any()
+
+
+def test_steps_are_kept_in_order():
+    seg = segment_fluorescence(make_fluorescence_image(0).rgb)
+    assert list(seg.steps) == ["corrected", "smoothed", "glare", "normalised", "chan_vese", "zero_crossing",
+                               "opened", "closed", "final"]
+    assert seg.steps["chan_vese"].n_iter <= 10
+    thesis = segment_fluorescence(make_fluorescence_image(0).rgb, method="thesis")
+    assert "normalised" not in thesis.steps and thesis.method == "thesis"
+
+
+def test_regions_carry_contour_area_centroid_and_tb():
+    im = make_fluorescence_image(1, tb_ratio=4.0, n_tumors=1, n_reflections=0)
+    seg = segment_fluorescence(im.rgb)
+    assert seg.n_regions == 1
+    r = seg.regions[0]
+    ys, xs = np.nonzero(im.tumor)
+    assert r.area_px == pytest.approx(im.tumor.sum(), rel=0.08)
+    assert r.centroid == pytest.approx([xs.mean(), ys.mean()], abs=3.0)
+    assert cv2.contourArea(r.contour.astype(np.float32)) == pytest.approx(r.area_px, rel=0.05)
+    assert r.tb_ratio > 1.5 and r.tb_ratio_corrected > r.tb_ratio  # correction raises contrast
+    table = seg.to_frame()
+    assert list(table.columns) == ["area_px", "centroid_x", "centroid_y", "tb_ratio", "tb_ratio_corrected"]
+    assert seg.areas_px.tolist() == [r.area_px] and seg.centroids.shape == (1, 2)
+    assert seg.band.any() and not (seg.band & seg.mask).any()
+
+
+def test_tb_ratio_by_hand():
+    img = np.full((60, 60), 10.0)
+    img[20:40, 20:40] = 30.0
+    assert tb_ratio(img, img > 20, band_px=5) == pytest.approx(3.0)
+    other = np.zeros_like(img, bool)
+    other[:, 45:] = True
+    img[:, 45:] = 1000.0  # excluded pixels do not count as background
+    assert tb_ratio(img, img == 30.0, band_px=10, exclude=other) == pytest.approx(3.0)
+    with pytest.raises(ValueError, match="mask must mark at least one pixel"):
+        tb_ratio(img, np.zeros_like(other))
+
+
+# ---------------------------------------------------------------- any kind of image
+
+
+@pytest.fixture(scope="module")
+def reference():
+    im = make_fluorescence_image(3, tb_ratio=3.0)
+    return im, segment_fluorescence(im.rgb)
+
+
+@pytest.mark.parametrize("convert", [
+    lambda rgb: rgb.astype(np.uint16) * 257,
+    lambda rgb: rgb.astype(np.float32) / 255.0,
+    lambda rgb: rgb.astype(np.float64),
+])
+def test_uint16_and_float_images_give_the_same_mask(reference, convert):
+    im, seg = reference
+    assert dice(segment_fluorescence(convert(im.rgb)).mask, seg.mask) >= 0.99
+
+
+def test_grey_and_odd_sized_images_work(reference):
+    im, _ = reference
+    grey = segment_fluorescence(im.rgb[..., 0])  # the fluorescence channel alone
+    assert dice(grey.mask, im.tumor) >= 0.8
+    crop = im.rgb[50:390, 80:537]  # no black corners: the whole frame is the field
+    seg = segment_fluorescence(crop)
+    assert seg.field.all()
+    assert dice(seg.mask, im.tumor[50:390, 80:537]) >= 0.85
+    small = cv2.resize(im.rgb, (300, 300), interpolation=cv2.INTER_AREA)
+    assert dice(segment_fluorescence(small).mask,
+                cv2.resize(im.tumor.astype(np.uint8), (300, 300)) > 0) >= 0.85
+
+
+@pytest.mark.parametrize("image, exc, message", [
+    (np.zeros((0, 0, 3), np.uint8), ValueError, "rgb must not be empty"),
+    (np.zeros((64, 64, 4), np.uint8), ValueError, r"rgb must be an \(H, W\) grey or \(H, W, 3\) RGB image, got shape \(64, 64, 4\)"),
+    (np.full((64, 64, 3), np.nan), ValueError, "rgb must be finite"),
+    (np.zeros((64, 64, 3), bool), TypeError, "rgb must be uint8, uint16 or float, got bool"),
+    (np.zeros((64, 64, 3), np.int32), TypeError, "got int32"),
+    (np.zeros((8, 8, 3), np.uint8), ValueError, "at least 16 x 16"),
+    (np.zeros((64, 64, 3), np.uint8), ValueError, "no field of view: the image is black"),
+    (None, TypeError, "rgb must be an image array, got None"),
+])
+def test_bad_images_get_clear_errors(image, exc, message):
+    with pytest.raises(exc, match=message):
+        segment_fluorescence(image)
+
+
+def test_bad_options_get_clear_errors():
+    rgb = make_fluorescence_image(0, size=64).rgb
+    with pytest.raises(ValueError, match="method must be 'local' or 'thesis', got 'otsu'"):
+        segment_fluorescence(rgb, method="otsu")
+    with pytest.raises(ValueError, match="median_px must be odd, got 4"):
+        segment_fluorescence(rgb, median_px=4)
+    with pytest.raises(ValueError, match="open_px must be a non-negative integer"):
+        segment_fluorescence(rgb, open_px=-1)
+    with pytest.raises(ValueError, match=r"fov must have shape \(64, 64\)"):
+        segment_fluorescence(rgb, fov=np.ones((10, 10), bool))
+
+
+def test_field_of_view():
+    im = make_fluorescence_image(0, size=200)
+    fov = field_of_view(im.rgb)
+    assert dice(fov, im.field) > 0.97 and not (fov & ~im.field).any()
+    assert field_of_view(np.full((50, 70), 90, np.uint8)).all()  # no black corners: no circle
+
+
+def test_generator_is_seeded():
+    a, b = make_fluorescence_image(9), make_fluorescence_image(9)
+    assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.tumor, b.tumor)
+    assert not np.array_equal(a.rgb, make_fluorescence_image(10).rgb)
+    with pytest.raises(ValueError, match="tb_ratio must be > 1, got 0.5"):
+        make_fluorescence_image(0, tb_ratio=0.5)
+    with pytest.raises(TypeError, match=r"unknown option\(s\) \['colour'\]"):
+        make_fluorescence_image(0, colour=3)
+
+
+# ---------------------------------------------------------------- simulator frames
+
+
+@pytest.fixture(scope="module")
+def bench():
+    w = World(seed=0)
+    yield w
+    w.close()
+
+
+def _view(w, residue, offset, **kwargs):
+    w.robot.move_to(residue.centroid + [offset[0], offset[1], 10.0])
+    T = w.robot.true_sfe_pose()
+    r = render_view(w.field, T, w.sfe.optics.intrinsics, fov_radius_px=299, **kwargs)
+    xy = r.points[r.hit][:, :2]
+    labels = np.zeros(r.hit.shape, int)
+    labels[r.hit] = w.phantom.label_at(xy[:, 0], xy[:, 1])
+    conc = np.zeros(r.hit.shape)
+    conc[r.hit] = w.field.fluorophore_at(xy[:, 0], xy[:, 1])
+    return r, labels, conc
+
+
+@pytest.mark.parametrize("rid, offset", [(0, (0.0, 0.0)), (0, (-3.0, 2.0)), (1, (0.0, 0.0)), (1, (2.5, 1.5))])
+def test_simulator_fluorescence_frames(bench, rid, offset):
+    r, _, conc = _view(bench, bench.phantom.residues[rid], offset, fluorescence=Fluorescence(tb_ratio=2.2, seed=3))
+    seg = segment_fluorescence(r.image)
+    assert dice(seg.mask, conc >= 0.5) >= 0.9
+    assert all(reg.tb_ratio > 1.3 for reg in seg.regions)
+
+
+@pytest.mark.parametrize("rid, offset", [(0, (0.0, 0.0)), (1, (1.0, -1.0)), (1, (-3.0, 2.0))])
+def test_segment_color_on_wet_simulator_frames(bench, rid, offset):
+    r, labels, _ = _view(bench, bench.phantom.residues[rid], offset, wet=True)
+    assert (r.specular > 0.5).any()  # highlights are present, and white
+    seg = segment_color(r.image)
+    assert dice(seg.mask, labels > 0) >= 0.95
+    assert np.isnan(seg.tb_ratios).all() and seg.method == "color"
+
+
+def test_segment_color_ignores_tissue_and_fluorescence_frames(bench):
+    w = bench
+    w.robot.move_to([8.0, -8.0, 8.0])  # far from both residues
+    r = render_view(w.field, w.robot.true_sfe_pose(), w.sfe.optics.intrinsics, fov_radius_px=299, wet=True)
+    assert segment_color(r.image).n_regions == 0
+    with pytest.raises(ValueError, match=r"rgb must be an \(H, W, 3\) colour image"):
+        segment_color(r.image[..., 1])
