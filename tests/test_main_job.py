@@ -13,7 +13,10 @@ def test_main_job_runs_and_writes_its_outputs(tmp_path, capsys):
     assert "tendril_blob" in text and "contour_parallel" in text
     assert "(-) procedure C=0 [SUCCESS]" in text
     assert "Scan: 49 SFE frames" in text
-    for name in ("phantom_default.png", "plans_default.png", "scan_default.png", "main_job_ticks.jsonl"):
+    assert "missed where >= 5 % in view: 0; seen with nothing in view: 0" in text
+    assert "Fluorescence frames 10 mm above each residue" in text
+    for name in ("phantom_default.png", "plans_default.png", "scan_default.png", "segmentation_default.png",
+                 "main_job_ticks.jsonl"):
         assert (tmp_path / name).stat().st_size > 0
     entries = [json.loads(line) for line in (tmp_path / "main_job_ticks.jsonl").read_text().splitlines()]
     assert entries[-1]["node"] == "procedure" and entries[-1]["new"] == "SUCCESS"
@@ -32,5 +35,26 @@ def test_job_tree_plans_a_random_phantom(tmp_path):
     assert tree.run() is Status.SUCCESS
     phantom = tree.blackboard["phantom"]
     assert set(tree.blackboard["plans"]) == {r.id for r in phantom.residues}
+    assert len(tree.blackboard["segmentations"]) == 49
     for plans in tree.blackboard["plans"].values():
         assert all(p.metrics.coverage >= 0.995 for p in plans)
+
+
+def test_contact_sheet_lays_jittered_scan_frames_on_the_grid():
+    import numpy as np
+
+    from toolkit.frames import Frame
+    from toolkit.geometry import Intrinsics
+    from toolkit.viz import contact_sheet
+
+    rng = np.random.default_rng(0)
+    frames = []
+    for y in (-4.0, 0.0, 4.0):
+        for x in (-4.0, 0.0, 4.0, 8.0):
+            T = np.eye(4)
+            T[:3, 3] = [x + rng.uniform(-0.6, 0.6), y + rng.uniform(-0.6, 0.6), 5.0]
+            img = np.full((20, 20, 3), int(10 * (x + 5) + (y + 5)), np.uint8)
+            frames.append(Frame(img, T, Intrinsics(10.0, 10.0, 9.5, 9.5)))
+    sheet = contact_sheet(frames, tile_px=10)
+    assert sheet.shape == (30, 40, 3)  # 3 rows x 4 columns despite the jitter
+    assert sheet[25, 5, 0] == int(10 * 1 + 1) and sheet[5, 35, 0] == int(10 * 13 + 9)  # +y up, +x right

@@ -7,7 +7,11 @@ steps, and its recovery side cleans the blackboard. The steps are:
 2. print a table of its residues, and write an overview figure under ``out/``;
 3. scan the cavity with the SFE on the simulated RAVEN II (7x7 at 4 mm), and save a contact
    sheet of the frames;
-4. plan the ablation of every residue from its ground-truth points, print the plan table
+4. segment the residues in every frame of the scan (the visible-light phantom's green lotion,
+   thesis §6.1.1), report the residues seen per frame against the ground truth in view, and
+   save the contact sheet with the contours drawn in; segment one fluorescence frame over each
+   residue too (Fig. 4.4) and report its T/B;
+5. plan the ablation of every residue from its ground-truth points, print the plan table
    (via-points, retractions, estimated time, coverage), and write a figure of the plans.
 
 At the end it prints the tree with every node's status and saves the tick log. Each stage the
@@ -86,6 +90,79 @@ def _scan_cavity(bb) -> bool:
     return True
 
 
+def _segment_frames(bb) -> bool:
+    """Thesis §6.1.1 and §4.2: residues seen in each scan frame, and a fluorescence check per residue."""
+    import cv2
+    import numpy as np
+    import pandas as pd
+
+    from .geometry import project_points
+    from .imaging import segment_color, segment_fluorescence
+    from .sim import World
+    from .viz import contact_sheet
+
+    phantom, frames = bb["phantom"], bb["frames"]
+    t0 = time.perf_counter()
+    segs = [segment_color(f.image) for f in frames]
+    ms = (time.perf_counter() - t0) / max(len(frames), 1) * 1e3
+    rows, shown = [], []
+    for k, (f, seg) in enumerate(zip(frames, segs)):
+        K = f.intrinsics
+        shares = {}
+        for res in phantom.residues:  # ground truth: the share of each residue's area inside the field
+            uv = project_points(np.vstack([res.contour, res.interior]), f.true_world_from_camera, K, distort=False)
+            share = float(np.mean(np.hypot(uv[:, 0] - K.cx, uv[:, 1] - K.cy) <= 0.98 * min(K.cx, K.cy)))
+            if share > 0:
+                shares[res.id] = share
+        centre = f.world_from_camera[:3, 3]
+        rows.append({"frame": k, "x_mm": centre[0], "y_mm": centre[1], "regions": seg.n_regions,
+                     "area_px": int(seg.mask.sum()),
+                     "true residues in view": ", ".join(f"#{i} ({s:.0%})" for i, s in shares.items()) or "-",
+                     "largest share": max(shares.values(), default=0.0)})
+        img = f.image.copy()
+        cv2.drawContours(img, [c.astype(np.int32)[:, None, :] for c in seg.contours], -1, (255, 255, 0), 3)
+        shown.append(type(f)(img, f.world_from_camera, f.intrinsics, f.timestamp, f.true_world_from_camera))
+    table = pd.DataFrame(rows)
+    for axis in ("x_mm", "y_mm"):  # snap the believed camera centres to the scan's 4 mm grid
+        v = table[axis].to_numpy()
+        table[axis] = np.round(v.min() + np.round((v - v.min()) / 4.0) * 4.0, 1)
+    seen = table["regions"] > 0
+    some = table["largest share"] > 0
+    much = table["largest share"] >= 0.05
+    print(f"Segmentation (segment_color, §6.1.1): {len(frames)} frames at {ms:.1f} ms per frame; "
+          f"residues seen in {int(seen.sum())} frames; a residue is in view in {int(some.sum())} "
+          f"({int(much.sum())} with >= 5 % of its area); missed where >= 5 % in view: {int((much & ~seen).sum())}; "
+          f"seen with nothing in view: {int((seen & ~some).sum())}")
+    grid = table.pivot_table(index="y_mm", columns="x_mm", values="regions", aggfunc="sum")
+    print("regions per frame, laid out like the scan (+y up; scan positions x, y in mm):")
+    print(grid.sort_index(ascending=False).fillna(0).astype(int).to_string())
+    with pd.option_context("display.width", 160, "display.float_format", "{:.1f}".format):
+        print(table[seen | some].drop(columns="largest share").to_string(index=False))
+    sheet = bb["out"] / f"segmentation_{phantom.name}.png"
+    cv2.imwrite(str(sheet), cv2.cvtColor(contact_sheet(shown), cv2.COLOR_RGB2BGR))
+    print(f"contact sheet with contours: {sheet}")
+
+    with World(phantom, seed=0, error_model=None) as world:  # one fluorescence frame over each residue
+        tb_rows = []
+        for res in phantom.residues:
+            world.robot.move_to(res.centroid + np.array([0.0, 0.0, 10.0]))
+            frame = world.capture(fluorescence=True)
+            segment_fluorescence(frame.image)  # the first call loads the compiled kernel; time the second
+            t1 = time.perf_counter()
+            seg = segment_fluorescence(frame.image)
+            tb_rows.append({"residue": res.id, "label": res.label, "regions": seg.n_regions,
+                            "area_px": int(seg.mask.sum()),
+                            "tb_ratio": max((r.tb_ratio for r in seg.regions), default=float("nan")),
+                            "ms": (time.perf_counter() - t1) * 1e3})
+    with pd.option_context("display.width", 140, "display.float_format", "{:.2f}".format):
+        print("Fluorescence frames 10 mm above each residue (segment_fluorescence, Fig. 4.4; simulated T/B 3, "
+              "measured against the 20 px band; neighbours in view count as regions too):")
+        print(pd.DataFrame(tb_rows).to_string(index=False))
+    print()
+    bb["segmentations"] = segs
+    return True
+
+
 def _plan_residues(bb) -> bool:
     """Thesis chapter 3: plans for every residue, from its ground-truth points."""
     import numpy as np
@@ -137,7 +214,7 @@ def _save(fig, path) -> None:
 
 
 def _clean_blackboard(bb) -> bool:
-    for key in ("plans", "frames"):
+    for key in ("plans", "segmentations", "frames"):
         if key in bb:
             del bb[key]
     return True
@@ -151,6 +228,7 @@ def job_tree(*, phantom: str = "default", seed: int | None = None, out="out"):
         Action("build phantom", _build_phantom),
         Action("report residues", _report_residues),
         Action("scan cavity", _scan_cavity),
+        Action("segment frames", _segment_frames),
         Action("plan residues", _plan_residues),
         Action("plot plans", _plot_plans),
     ])

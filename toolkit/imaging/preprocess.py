@@ -60,6 +60,28 @@ class SfeCalibration:
         """The camera after preprocessing: the same pinhole, without distortion."""
         return self.intrinsics.without_distortion()
 
+    def to_dict(self) -> dict:
+        """Plain dict for JSON."""
+        return {"intrinsics": self.intrinsics.to_dict(), "rotation_rad": self.rotation_rad,
+                "crop_offset": list(self.crop_offset), "size": self.size, "fov_radius_px": self.fov_radius_px}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "SfeCalibration":
+        """Inverse of :meth:`to_dict`.
+
+        Examples
+        --------
+        >>> cal = SfeCalibration(Intrinsics(520.0, 520.0, 299.5, 299.5, (-0.2, 0.05, 0.0, 0.0)), rotation_rad=0.4)
+        >>> SfeCalibration.from_dict(cal.to_dict()) == cal
+        True
+        """
+        try:
+            return cls(Intrinsics.from_dict(data["intrinsics"]), data.get("rotation_rad", 0.0),
+                       tuple(data.get("crop_offset", (100, 0))), int(data.get("size", 600)),
+                       float(data.get("fov_radius_px", 299.0)))
+        except KeyError as exc:
+            raise ValueError(f"data must hold intrinsics, missing {exc}") from None
+
 
 @lru_cache(maxsize=8)
 def _pp_maps(calibration: SfeCalibration):

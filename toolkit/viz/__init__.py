@@ -5,6 +5,7 @@ Nothing in the algorithm modules imports this package; it imports them.
 
 from .figures import (contact_sheet, phantom_figure, plot_cross_section, plot_height_map, plot_residue_outlines,
                       plot_texture)
+from .imaging import plot_segmentation, plot_segmentation_steps, segmentation_table
 from .planning import plan_table, plot_plan, plot_plans, plot_segments
 from .tables import residue_table
 
@@ -18,6 +19,9 @@ __all__ = [
     "plot_cross_section",
     "plot_height_map",
     "plot_residue_outlines",
+    "plot_segmentation",
+    "plot_segmentation_steps",
     "plot_texture",
     "residue_table",
+    "segmentation_table",
 ]

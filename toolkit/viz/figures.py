@@ -109,6 +109,17 @@ def phantom_figure(phantom) -> Figure:
     return fig
 
 
+def _grid_index(values: np.ndarray) -> tuple[np.ndarray, int]:
+    """Row or column index of scattered grid coordinates: values closer than a third of the
+    largest gap share an index (believed camera centres scatter by a millimetre or so)."""
+    order = np.sort(values)
+    gaps = np.diff(order)
+    if len(gaps) == 0 or gaps.max() <= 0:
+        return np.zeros(len(values), int), 1
+    breaks = order[1:][gaps > gaps.max() / 3.0]
+    return np.searchsorted(breaks, values, side="right"), len(breaks) + 1
+
+
 def contact_sheet(frames, *, tile_px: int = 150) -> np.ndarray:
     """The frames of a raster scan as one RGB image, laid out like a map.
 
@@ -116,13 +127,12 @@ def contact_sheet(frames, *, tile_px: int = 150) -> np.ndarray:
     """
     import cv2
 
-    centres = np.array([f.world_from_camera[:3, 3] for f in frames])
-    xs = np.unique(np.round(centres[:, 0], 1))
-    ys = np.unique(np.round(centres[:, 1], 1))
-    sheet = np.zeros((len(ys) * tile_px, len(xs) * tile_px, 3), np.uint8)
-    for f, c in zip(frames, centres):
-        col = int(np.argmin(np.abs(xs - c[0])))
-        row = len(ys) - 1 - int(np.argmin(np.abs(ys - c[1])))
+    centres = np.array([f.world_from_camera[:3, 3] for f in frames]).reshape(-1, 3)
+    cols, n_cols = _grid_index(centres[:, 0])
+    rows, n_rows = _grid_index(centres[:, 1])
+    sheet = np.zeros((n_rows * tile_px, n_cols * tile_px, 3), np.uint8)
+    for f, col, r in zip(frames, cols, rows):
+        row = n_rows - 1 - int(r)
         img = f.image if f.image.ndim == 3 else np.dstack([f.image] * 3)
         sheet[row * tile_px:(row + 1) * tile_px, col * tile_px:(col + 1) * tile_px] = cv2.resize(img, (tile_px, tile_px))
     return sheet
