@@ -1,0 +1,119 @@
+"""Reconstruction and surface-model speed and accuracy (thesis §4.1, §4.3), in one run.
+
+1. The surface model: ``fit_surface`` against scipy's ``RBFInterpolator(kernel=
+   "thin_plate_spline")`` at equal smoothing (scipy's smoothing = 8πλ), fitting 2,000 points of
+   the default phantom and evaluating on a 0.1 mm grid over the cavity. Goal: <= 0.2 s for
+   fit plus evaluation, accuracy no worse than scipy's. Also ours on 20,000 points.
+2. ``reconstruct`` on the default 7x7 scan (49 frames) with a perfect robot and with the
+   default error model: points, RMS distance to the true surface (world frame and after the
+   best rigid alignment), pose errors before and after bundle adjustment, and time per step.
+   Goals: >= 20,000 points in <= 2 s, <= 0.1 mm.
+
+The side-by-side comparison with pycolmap on the same frames is still to come.
+Run: ``.venv/bin/python benchmarks/reconstruction.py``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.interpolate import RBFInterpolator
+from scipy.spatial.transform import Rotation
+
+from _timing import best
+from toolkit.phantom import load_phantom
+from toolkit.reconstruction import fit_surface, reconstruct
+from toolkit.sim import World
+
+
+def _grid(spacing=0.1, radius=14.0):
+    xs = np.arange(-radius, radius + 1e-9, spacing)
+    X, Y = np.meshgrid(xs, xs)
+    inside = X**2 + Y**2 < radius**2
+    return X[inside], Y[inside]
+
+
+def _surface_distance(phantom, P):
+    n = phantom.normal(P[:, 0], P[:, 1])
+    return (P[:, 2] - phantom.height(P[:, 0], P[:, 1])) * n[:, 2]
+
+
+def _rigid_residual(phantom, P, iters=15):
+    """Point-to-surface distances after the best rigid motion of P onto the true surface."""
+    R, t = np.eye(3), np.zeros(3)
+    for _ in range(iters):
+        Q = P @ R.T + t
+        n = phantom.normal(Q[:, 0], Q[:, 1])
+        d = (Q[:, 2] - phantom.height(Q[:, 0], Q[:, 1])) * n[:, 2]
+        keep = np.abs(d) <= np.quantile(np.abs(d), 0.98)
+        A = np.hstack([np.cross(Q[keep], n[keep]), n[keep]])
+        x, *_ = np.linalg.lstsq(A, -d[keep], rcond=None)
+        dR = Rotation.from_rotvec(x[:3]).as_matrix()
+        R, t = dR @ R, dR @ t + x[3:]
+    return _surface_distance(phantom, P @ R.T + t)
+
+
+def surface_benchmark():
+    phantom = load_phantom()
+    gx, gy = _grid()
+    truth = phantom.height(gx, gy)
+    print(f"Surface model: fit, then evaluate {len(gx)} points (0.1 mm grid over the cavity)")
+    print(f"{'method':<38} {'fit+eval s':>10} {'RMS err mm':>11}")
+    for n in (2000, 20000):
+        pts = phantom.sample_surface(n, seed=1)
+        pts[:, 2] += np.random.default_rng(0).normal(0, 0.02, n)
+
+        def ours():
+            return fit_surface(pts, smoothing=1.0).height(gx, gy)
+
+        t_ours = best(ours, repeat=5)[0]
+        err = np.sqrt(np.mean((ours() - truth) ** 2))
+        print(f"{f'toolkit fit_surface, {n} points':<38} {t_ours:10.3f} {err:11.4f}")
+        if n == 2000:
+            def theirs():
+                return RBFInterpolator(pts[:, :2], pts[:, 2], kernel="thin_plate_spline",
+                                       smoothing=8 * np.pi)(np.column_stack([gx, gy]))
+
+            t0 = time.perf_counter()
+            z = theirs()
+            t_theirs = time.perf_counter() - t0
+            err_s = np.sqrt(np.mean((z - truth) ** 2))
+            print(f"{f'scipy RBFInterpolator TPS, {n} points':<38} {t_theirs:10.3f} {err_s:11.4f}")
+            print(f"ratio: {t_theirs / t_ours:.0f}x faster at {n} points")
+
+
+def reconstruction_benchmark():
+    print("\nreconstruct, default phantom, 7x7 scan (49 frames)")
+    for label, em in (("perfect robot", None), ("default error model", "default")):
+        with World(seed=0, error_model=em) as w:
+            frames = w.scan()
+            phantom = w.phantom
+        t0 = time.perf_counter()
+        r = reconstruct(frames)
+        total = time.perf_counter() - t0
+        d = _surface_distance(phantom, r.points)
+        shape = _rigid_residual(phantom, r.points)
+        prior = np.mean([np.linalg.norm(f.world_from_camera[:3, 3] - f.true_world_from_camera[:3, 3]) for f in frames])
+        refined = np.mean([np.linalg.norm(T[:3, 3] - f.true_world_from_camera[:3, 3]) for T, f in zip(r.poses, frames)])
+
+        def rel(poses):
+            errs = []
+            for i in range(len(frames) - 1):
+                j = i + 1
+                true = np.linalg.inv(frames[i].true_world_from_camera) @ frames[j].true_world_from_camera
+                est = np.linalg.inv(poses[i]) @ poses[j]
+                errs.append(np.linalg.norm(est[:3, 3] - true[:3, 3]))
+            return np.mean(errs)
+
+        print(f"  {label}: {len(r.points)} points ({int(r.is_dense.sum())} dense) in {total:.2f} s "
+              f"({', '.join(f'{k} {v:.2f}' for k, v in r.timings.items())})")
+        print(f"    RMS distance to the true surface {np.sqrt(np.mean(d**2)):.3f} mm (world frame); "
+              f"after the best rigid alignment {np.sqrt(np.mean(shape**2)):.3f} mm")
+        print(f"    camera position error: believed {prior:.3f} mm, refined {refined:.3f} mm; relative "
+              f"(consecutive frames) {rel([f.world_from_camera for f in frames]):.3f} -> {rel(r.poses):.3f} mm")
+
+
+if __name__ == "__main__":
+    surface_benchmark()
+    reconstruction_benchmark()

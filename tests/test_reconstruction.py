@@ -1,0 +1,234 @@
+"""3D reconstruction, the TPS surface, ray-surface intersection and tumor localization (§4.1, §4.3)."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from scipy.interpolate import RBFInterpolator
+from shapely.geometry import Point, Polygon
+
+from toolkit.frames import Frame
+from toolkit.geometry import Intrinsics, look_at, project_points
+from toolkit.phantom import load_phantom
+from toolkit.reconstruction import (fit_surface, intersect_rays, load_ply, localize_residues, reconstruct,
+                                    save_ply)
+
+
+class Sphere:
+    """The lower cap of a sphere: z = zc - sqrt(R² - r²); NaN outside."""
+
+    def __init__(self, zc=13.0, R=20.0):
+        self.zc, self.R = zc, R
+
+    def height(self, x, y):
+        r2 = np.asarray(x) ** 2 + np.asarray(y) ** 2
+        return np.where(r2 < self.R**2, self.zc - np.sqrt(np.maximum(self.R**2 - r2, 0)), np.nan)
+
+
+class Plane:
+    def __init__(self, z):
+        self.z = z
+
+    def height(self, x, y):
+        x = np.asarray(x, float)
+        return np.where(np.abs(x) < 50, self.z + 0 * x, np.nan)
+
+
+# ---------------------------------------------------------------- surface
+
+
+def test_surface_fits_a_plane_exactly_and_gives_its_normal():
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-5, 5, (300, 2))
+    s = fit_surface(np.column_stack([xy, 0.2 * xy[:, 0] - 0.1 * xy[:, 1] + 1.0]))
+    assert s.height(1.0, 2.0) == pytest.approx(0.2 - 0.2 + 1.0, abs=1e-6)
+    n = s.normal(0.0, 0.0)
+    assert n == pytest.approx(np.array([-0.2, 0.1, 1.0]) / np.linalg.norm([-0.2, 0.1, 1.0]), abs=1e-5)
+    assert np.isnan(s.height(40.0, 0.0))  # outside the fitted rectangle: unknown, not invented
+
+
+def test_surface_matches_scipy_thin_plate_spline_at_equal_smoothing():
+    """scipy's smoothing s is 8πλ in eq. 4.15's units (r² log r / 8π is the Green's function)."""
+    phantom = load_phantom()
+    pts = phantom.sample_surface(600, seed=2)
+    pts[:, 2] += np.random.default_rng(1).normal(0, 0.02, len(pts))
+    lam = 1.0
+    ours = fit_surface(pts, smoothing=lam, spacing_mm=0.25)
+    theirs = RBFInterpolator(pts[:, :2], pts[:, 2], kernel="thin_plate_spline", smoothing=8 * np.pi * lam)
+    xs = np.linspace(-12, 12, 60)
+    X, Y = np.meshgrid(xs, xs)
+    q = np.column_stack([X.ravel(), Y.ravel()])
+    q = q[np.hypot(q[:, 0], q[:, 1]) < 12]
+    diff = ours.height(q[:, 0], q[:, 1]) - theirs(q)
+    assert np.sqrt(np.mean(diff**2)) < 0.01 and np.abs(diff).max() < 0.05
+    truth = phantom.height(q[:, 0], q[:, 1])
+    err_ours = np.sqrt(np.mean((ours.height(q[:, 0], q[:, 1]) - truth) ** 2))
+    err_theirs = np.sqrt(np.mean((theirs(q) - truth) ** 2))
+    assert err_ours <= 1.1 * err_theirs  # no worse than scipy's TPS
+
+
+def test_surface_bad_input():
+    with pytest.raises(ValueError, match=r"points must have shape \(N, 3\) with N >= 3"):
+        fit_surface(np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="smoothing must be >= 0"):
+        fit_surface(np.random.default_rng(0).random((10, 3)), smoothing=-1.0)
+    with pytest.raises(ValueError, match="points must be finite"):
+        fit_surface(np.full((10, 3), np.nan))
+
+
+# ---------------------------------------------------------------- intersection
+
+
+def _down_rays(n, seed=0, z=8.0):
+    rng = np.random.default_rng(seed)
+    o = np.column_stack([rng.uniform(-3, 3, n), rng.uniform(-3, 3, n), np.full(n, z)])
+    d = np.column_stack([rng.uniform(-0.5, 0.5, n), rng.uniform(-0.5, 0.5, n), -np.ones(n)])
+    return o, d
+
+
+@pytest.mark.parametrize("method", ["false_position", "bisection"])
+def test_rays_hit_an_analytic_sphere_case_b(method):
+    """The cavity lies below the rim plane: p2 (on z = 0) is above the surface, case B."""
+    o, d = _down_rays(2000)
+    p = intersect_rays(Sphere(), o, d, method=method)
+    assert np.isfinite(p).all()
+    assert np.abs(np.linalg.norm(p - [0, 0, 13.0], axis=1) - 20.0).max() < 1e-5
+    t = (p - o) / d  # on the ray, in front of the camera
+    assert np.allclose(t[:, 0], t[:, 2], atol=1e-6) and (t[:, 2] > 0).all()
+
+
+@pytest.mark.parametrize("method", ["false_position", "bisection"])
+def test_rays_hit_a_plane_above_the_rim_case_a(method):
+    """A surface above z = 0: p1 is above and p2 below it, case A from the start."""
+    o, d = _down_rays(500, seed=1)
+    p = intersect_rays(Plane(1.5), o, d, method=method)
+    assert np.abs(p[:, 2] - 1.5).max() < 1e-6
+    t = (1.5 - o[:, 2]) / d[:, 2]
+    assert np.allclose(p, o + t[:, None] * d, atol=1e-5)
+
+
+def test_misses_are_reported_not_invented():
+    o = np.array([[0.0, 0.0, 8.0], [0.0, 0.0, 8.0], [30.0, 0.0, 8.0], [0.0, 0.0, -30.0]])
+    d = np.array([[0.0, 0.0, 1.0], [0.1, 0.0, -1.0], [1.0, 0.0, -0.01], [0.0, 0.0, -1.0]])
+    p = intersect_rays(Sphere(), o, d)
+    assert np.isnan(p[0]).all()        # points up
+    assert np.isfinite(p[1]).all()     # hits
+    assert np.isnan(p[2]).all()        # leaves the surface's domain
+    assert np.isnan(p[3]).all()        # starts below the surface
+    with pytest.raises(ValueError, match="origins and directions must have the same shape"):
+        intersect_rays(Sphere(), o, d[:2])
+    with pytest.raises(ValueError, match="method must be 'false_position' or 'bisection'"):
+        intersect_rays(Sphere(), o, d, method="newton")
+
+
+def test_intersection_on_a_fitted_surface():
+    phantom = load_phantom()
+    s = fit_surface(phantom.sample_surface(8000, seed=0), smoothing=0.01)
+    o, d = _down_rays(1000, seed=3)
+    p = intersect_rays(s, o, d)
+    assert np.isfinite(p).all()
+    assert np.abs(p[:, 2] - s.height(p[:, 0], p[:, 1])).max() < 1e-5  # on the model
+    assert np.abs(p[:, 2] - phantom.height(p[:, 0], p[:, 1])).max() < 0.05  # and near the truth
+
+
+# ---------------------------------------------------------------- localization
+
+
+def _camera_over(x, y, z=10.0):
+    return look_at([x, y, z], [x, y, -5.0])
+
+
+def test_overlapping_patches_cluster_into_one_residue_and_false_detections_are_outvoted():
+    """Three frames see one disc of radius 2 mm on the plane z = -5; one frame also 'sees' a
+    false spot that the other two, looking at the same place, do not."""
+    K = Intrinsics(300.0, 300.0, 199.5, 199.5, width=400, height=400)
+    plane_pts = np.column_stack([np.random.default_rng(0).uniform(-12, 12, (3000, 2)), np.full(3000, -5.0)])
+    surface = fit_surface(plane_pts)
+    frames, segs = [], []
+    u, v = np.meshgrid(np.arange(400), np.arange(400))
+    for k, (cx, cy) in enumerate(((-1.5, 0.0), (1.5, 0.0), (0.0, 1.5))):
+        T = _camera_over(cx, cy)
+        frame = Frame(np.full((400, 400, 3), 120, np.uint8), T, K)
+        # pixels whose ray meets the plane inside the disc
+        from toolkit.geometry import pixel_rays
+
+        rays = pixel_rays(np.column_stack([u.ravel(), v.ravel()]).astype(float), T, K)
+        hit = rays.origins + ((-5.0 - rays.origins[:, 2]) / rays.directions[:, 2])[:, None] * rays.directions
+        mask = (np.hypot(hit[:, 0], hit[:, 1]) <= 2.0).reshape(400, 400)
+        if k == 0:  # a false detection at (-3, 3), which frames 1 and 2 also see and call healthy
+            mask |= (np.hypot(hit[:, 0] + 3.0, hit[:, 1] - 3.0) <= 0.6).reshape(400, 400)
+        frames.append(frame)
+        segs.append(SimpleNamespace(mask=mask, field=np.ones((400, 400), bool)))
+    found = localize_residues(frames, segs, surface, min_share=0.5)
+    assert len(found) == 1
+    r = found[0]
+    assert r.area_mm2 == pytest.approx(np.pi * 4.0, rel=0.03)
+    assert r.centroid[:2] == pytest.approx([0.0, 0.0], abs=0.05)
+    assert np.abs(r.contour[:, 2] + 5.0).max() < 1e-3 and np.abs(r.interior[:, 2] + 5.0).max() < 1e-3
+    union = localize_residues(frames, segs, surface, min_share=0.0)  # the thesis' plain union
+    assert len(union) == 2
+
+
+def test_localize_checks_its_input():
+    K = Intrinsics(300.0, 300.0, 199.5, 199.5)
+    f = Frame(np.zeros((400, 400, 3), np.uint8), _camera_over(0, 0), K)
+    s = fit_surface(np.column_stack([np.random.default_rng(0).uniform(-5, 5, (100, 2)), np.zeros(100)]))
+    with pytest.raises(ValueError, match="one entry per frame"):
+        localize_residues([f], [], s)
+    with pytest.raises(ValueError, match=r"mask of shape \(400, 400\)"):
+        localize_residues([f], [SimpleNamespace(mask=np.zeros((10, 10), bool))], s)
+    with pytest.raises(TypeError, match="surface must be a Surface"):
+        localize_residues([f], [SimpleNamespace(mask=np.zeros((400, 400), bool))], object())
+    assert localize_residues([f], [SimpleNamespace(mask=np.zeros((400, 400), bool))], s) == []
+
+
+# ---------------------------------------------------------------- reconstruction
+
+
+@pytest.fixture(scope="module")
+def scan3():
+    from toolkit.sim import World
+
+    with World(seed=0, error_model=None) as w:
+        frames = w.scan(n=3)
+        yield frames, w.phantom
+
+
+def test_reconstruct_a_perfect_scan_to_a_tenth_of_a_millimetre(scan3):
+    frames, phantom = scan3
+    r = reconstruct(frames)
+    assert len(r.points) > 3000 and r.is_dense.sum() > 0 and (~r.is_dense).sum() > 0
+    n = phantom.normal(r.points[:, 0], r.points[:, 1])
+    d = (r.points[:, 2] - phantom.height(r.points[:, 0], r.points[:, 1])) * n[:, 2]
+    assert np.sqrt(np.mean(d**2)) <= 0.1
+    assert np.median(r.errors) < 2.0 and r.colors.shape == r.points.shape and r.colors.dtype == np.uint8
+    assert sorted(r.order) == list(range(len(frames)))
+    moved = [np.linalg.norm(T[:3, 3] - f.true_world_from_camera[:3, 3]) for T, f in zip(r.poses, frames)]
+    assert max(moved) < 0.15  # a perfect robot's poses stay where they were
+    assert len(r.matches) > 0 and all(m.shape[1:] == (2, 2) for m in r.matches.values())
+
+
+def test_reconstruct_checks_its_input(scan3):
+    frames, _ = scan3
+    with pytest.raises(ValueError, match="frames must hold at least 2 frames, got 1"):
+        reconstruct(frames[:1])
+    with pytest.raises(TypeError, match=r"frames\[1\] must be a Frame, got str"):
+        reconstruct([frames[0], "frame"])
+    raw = Frame(frames[0].image, frames[0].world_from_camera, Intrinsics(520.0, 520.0, 299.5, 299.5,
+                                                                          (-0.2, 0.0, 0.0, 0.0)))
+    with pytest.raises(ValueError, match="frames must share one camera"):
+        reconstruct([frames[0], raw])
+    blank = [Frame(np.zeros_like(f.image), f.world_from_camera, f.intrinsics) for f in frames[:3]]
+    with pytest.raises(ValueError, match="frames share no validated feature matches"):
+        reconstruct(blank)
+
+
+def test_ply_round_trip(tmp_path):
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-10, 10, (500, 3))
+    cols = rng.integers(0, 256, (500, 3)).astype(np.uint8)
+    path = save_ply(tmp_path / "cloud.ply", pts, cols)
+    p2, c2 = load_ply(path)
+    assert np.allclose(p2, pts, atol=1e-6) and np.array_equal(c2, cols)
+    with pytest.raises(ValueError, match="holds no points"):
+        load_ply(tmp_path / "missing.ply")

@@ -1,0 +1,309 @@
+"""The cavity's 3D model from an SFE scan (thesis section 4.1.2, Fig. 4.2, Table 4.1).
+
+``reconstruct`` chains the sparse structure from motion of :mod:`.sfm` (ORB, validated
+matches, frames in order of best triangulation, triangulation, global bundle adjustment with
+the robot's poses as priors) and the dense stereo of :mod:`.dense` (neighbouring frames,
+rectified with the refined poses, fused on a 0.1 mm grid).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import cv2
+import numpy as np
+
+from ..frames import Frame
+from . import dense as _dn
+from . import sfm as _sfm
+
+__all__ = ["Reconstruction", "reconstruct", "save_ply", "load_ply"]
+
+
+@dataclass(frozen=True, eq=False)
+class Reconstruction:
+    """A metric point cloud of the cavity in the world frame.
+
+    Attributes
+    ----------
+    points : (N, 3) ndarray
+        World points [mm].
+    colors : (N, 3) uint8 ndarray
+        RGB colour of each point.
+    errors : (N,) ndarray
+        Reprojection error of each point [px]: RMS over the views that made it.
+    poses : list of (4, 4) ndarray
+        Refined ``world_from_camera`` of every frame, in input order.
+    prior_poses : list of (4, 4) ndarray
+        The poses the frames came with (the robot's belief).
+    is_dense : (N,) bool ndarray
+        True for points from dense stereo, False for triangulated feature tracks.
+    order : list of int
+        The order in which frames were added (best triangulation first).
+    matches : dict
+        (i, j) -> (K, 2, 2) matched pixel pairs [[u_i, v_i], [u_j, v_j]] of each frame pair.
+    timings : dict
+        Seconds per step.
+    """
+
+    points: np.ndarray
+    colors: np.ndarray
+    errors: np.ndarray
+    poses: list
+    prior_poses: list
+    is_dense: np.ndarray
+    order: list
+    matches: dict = field(repr=False)
+    timings: dict = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        return (f"Reconstruction({len(self.points)} points ({int(self.is_dense.sum())} dense), "
+                f"{len(self.poses)} frames, median error {np.median(self.errors):.2f} px, "
+                f"{sum(self.timings.values()):.2f} s)")
+
+    @property
+    def sparse_points(self) -> np.ndarray:
+        return self.points[~self.is_dense]
+
+    def refined_frames(self, frames) -> list:
+        """``frames`` with their poses replaced by the refined ones."""
+        if len(frames) != len(self.poses):
+            raise ValueError(f"frames must be the {len(self.poses)} frames reconstructed, got {len(frames)}")
+        return [replace(f, world_from_camera=T) for f, T in zip(frames, self.poses)]
+
+    def to_ply(self, path):
+        """Write the points and colours as PLY (open3d)."""
+        return save_ply(path, self.points, self.colors)
+
+
+def save_ply(path, points, colors=None):
+    """Write ``points`` (N, 3) [mm] and optional uint8 ``colors`` (N, 3) as a PLY file via open3d."""
+    import open3d as o3d
+
+    from .._validate import as_points
+
+    pts = as_points(points, "points", dim=3)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    if colors is not None:
+        c = np.asarray(colors)
+        if c.shape != pts.shape:
+            raise ValueError(f"colors must have shape {pts.shape}, got {c.shape}")
+        pc.colors = o3d.utility.Vector3dVector(c.astype(float) / (255.0 if c.dtype == np.uint8 else 1.0))
+    if not o3d.io.write_point_cloud(str(path), pc):
+        raise OSError(f"could not write {path}")
+    return path
+
+
+def load_ply(path):
+    """Read a PLY point cloud: (points (N, 3), colors (N, 3) uint8 or None)."""
+    import open3d as o3d
+
+    pc = o3d.io.read_point_cloud(str(path))
+    if not pc.has_points():
+        raise ValueError(f"{path} holds no points (missing or not a point cloud)")
+    pts = np.asarray(pc.points, float)
+    cols = (np.clip(np.asarray(pc.colors) * 255.0 + 0.5, 0, 255).astype(np.uint8) if pc.has_colors() else None)
+    return pts, cols
+
+
+def _rc_inliers(points: np.ndarray, *, tol_mm: float, rounds: int = 2) -> np.ndarray:
+    """Points that lie on the cavity: within tol (or 6 robust sigmas) of a smooth TPS surface
+    through the points, refitted once without the outliers."""
+    from .surface import fit_surface
+
+    keep = np.ones(len(points), bool)
+    for _ in range(rounds):
+        s = fit_surface(points[keep], smoothing=1.0, spacing_mm=0.5)
+        resid = points[:, 2] - s.height(points[:, 0], points[:, 1])
+        resid = np.where(np.isfinite(resid), resid, np.inf)
+        mad = 1.4826 * np.median(np.abs(resid[keep]))
+        keep = np.abs(resid) <= max(tol_mm, 6.0 * mad)
+    return keep
+
+
+def _rc_check_frames(frames) -> list:
+    if isinstance(frames, (str, bytes)) or not hasattr(frames, "__len__"):
+        raise TypeError(f"frames must be a list of Frame, got {type(frames).__name__}")
+    frames = list(frames)
+    if len(frames) < 2:
+        raise ValueError(f"frames must hold at least 2 frames, got {len(frames)}")
+    for k, f in enumerate(frames):
+        if not isinstance(f, Frame):
+            raise TypeError(f"frames[{k}] must be a Frame, got {type(f).__name__}")
+    K0 = frames[0].intrinsics
+    if any(f.intrinsics != K0 for f in frames):
+        raise ValueError("frames must share one camera (the same intrinsics)")
+    if K0.distortion and any(abs(c) > 0 for c in K0.distortion):
+        raise ValueError("frames must be preprocessed (undistorted): preprocess_frame first")
+    return frames
+
+
+def reconstruct(frames, *, n_features: int = 1500, ratio: float = 0.8, ransac_px: float = 1.0,
+                specular: bool = True, border_px: int = 8, min_angle_deg: float = 2.0,
+                max_error_px: float = 2.0, prior_sigma_mm: float = 1.0, prior_sigma_deg: float = 1.0,
+                ba_points: int = 4000, dense: bool = True, dense_scale: float = 0.5, dense_block: int = 5,
+                dense_stride: int = 2, cell_mm: float = 0.1, fuse_tol_mm: float = 0.08,
+                min_support: int = 2, outlier_mm: float = 0.1) -> Reconstruction:
+    """Reconstruct the cavity's surface from a scan (thesis Fig. 4.2), in the world frame.
+
+    Parameters
+    ----------
+    frames : list of Frame
+        Preprocessed (undistorted) SFE frames with the robot's believed poses, all from one
+        camera; a raster scan (``World.scan()``) or frames loaded with ``load_frames``.
+    n_features, ratio, ransac_px
+        ORB features per frame, the matcher's ratio test, and the epipolar threshold [px] of
+        the robust fundamental-matrix fit that validates matches.
+    specular : bool
+        Take features, and dense matches, only away from specular highlights (§4.1.2).
+    border_px : int
+        Margin kept from the black border of the circular field [px].
+    min_angle_deg : float
+        Tracks narrower than this triangulation angle are not triangulated.
+    max_error_px : float
+        Points with a larger RMS reprojection error are dropped.
+    prior_sigma_mm, prior_sigma_deg : float
+        Uncertainty of the robot's believed camera positions and orientations: the weight of
+        the pose priors in bundle adjustment.
+    ba_points : int
+        Tracks used in bundle adjustment (the longest); all are re-triangulated afterwards.
+    dense : bool
+        Add dense stereo points from neighbouring frames.
+    dense_scale, dense_block, dense_stride
+        Resolution of the stereo matching (a share of the frame), SGBM block size [px], and
+        the step between the pixels turned into points.
+    cell_mm, fuse_tol_mm, min_support
+        Fusion of the dense points: grid cell [mm], how far from its cell's median height a
+        point may be [mm], and how many agreeing points a cell needs.
+    outlier_mm : float
+        Finally, points farther than this (or 6 robust standard deviations, whichever is more)
+        from a smooth surface through all points are dropped [mm].
+
+    Returns
+    -------
+    Reconstruction
+    """
+    frames = _rc_check_frames(frames)
+    t = {}
+    t0 = time.perf_counter()
+    K = frames[0].intrinsics.matrix
+    n = len(frames)
+    greys, masks, feats = [], [], []
+    for f in frames:
+        g, m = _sfm._sfm_masks(f.image, border_px=int(border_px), specular=bool(specular))
+        greys.append(g)
+        masks.append(m)
+        feats.append(_sfm._sfm_detect(g, m, int(n_features)))
+    t["features"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    priors_cw = [np.linalg.inv(f.world_from_camera) for f in frames]
+    centres = np.array([f.world_from_camera[:3, 3] for f in frames])
+    pairs = _sfm._sfm_neighbour_pairs(centres)
+    matches = {}
+    for i, j in pairs:
+        ab = _sfm._sfm_match(feats[i][1], feats[j][1], feats[i][0], feats[j][0], K, ratio=ratio,
+                             threshold_px=ransac_px)
+        if len(ab) >= 15:
+            matches[(i, j)] = ab
+    t["matching"] = time.perf_counter() - t0
+    if not matches:
+        raise ValueError("frames share no validated feature matches: is the scan overlapping and textured?")
+
+    t0 = time.perf_counter()
+    track, frame, kp = _sfm._sfm_tracks([len(p) for p, _ in feats], matches)
+    uv = np.array([feats[f][0][k] for f, k in zip(frame, kp)]).reshape(-1, 2)
+    order, poses0 = _sfm._sfm_register(track, frame, uv, priors_cw, K, matches, n,
+                                       min_angle_rad=np.radians(min_angle_deg))
+    n_tracks = int(track.max()) + 1
+    X, angle = _sfm._sfm_triangulate(track, frame, uv, poses0, K, n_tracks)
+    err = _sfm._sfm_errors(X, track, frame, uv, poses0, K)
+    obs_ok = err < 4 * max_error_px
+    length = np.bincount(track[obs_ok], minlength=n_tracks)
+    usable = (length >= 2) & (angle >= np.radians(min_angle_deg)) & np.isfinite(X[:, 0])
+    ranked = np.argsort(-(length + angle))  # long, wide tracks first
+    chosen = ranked[usable[ranked]][: int(ba_points)]
+    sel = np.isin(track, chosen) & obs_ok
+    t["triangulation"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    if sel.sum() >= 20:
+        poses_cw, _, _ = _sfm._sfm_bundle_adjust(X, track[sel], frame[sel], uv[sel], poses0, priors_cw, K,
+                                                 sigma_mm=prior_sigma_mm, sigma_rad=np.radians(prior_sigma_deg),
+                                                 f_scale_px=1.0)
+    else:
+        poses_cw = poses0
+    # every track again, with the refined poses
+    X, angle = _sfm._sfm_triangulate(track, frame, uv, poses_cw, K, n_tracks)
+    err = _sfm._sfm_errors(X, track, frame, uv, poses_cw, K)
+    rms = np.sqrt(np.bincount(track, weights=np.where(np.isfinite(err), err, 1e6) ** 2, minlength=n_tracks)
+                  / np.maximum(np.bincount(track, minlength=n_tracks), 1))
+    good = np.isfinite(X[:, 0]) & (angle >= np.radians(min_angle_deg)) & (rms <= max_error_px)
+    first = np.unique(track, return_index=True)[1]
+    colour_of = np.zeros((n_tracks, 3), np.uint8)
+    colour_of[track[first]] = [frames[frame[k]].image[int(uv[k, 1]), int(uv[k, 0])] for k in first]
+    sparse_pts, sparse_err, sparse_col = X[good], rms[good], colour_of[good]
+    t["bundle_adjustment"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    dense_pts = np.zeros((0, 3))
+    dense_err = np.zeros(0)
+    dense_col = np.zeros((0, 3), np.uint8)
+    if dense:
+        raw, raw_uv, raw_cam = [], [], []
+        seen = {f: set(track[frame == f].tolist()) for f in range(n)}
+        for i, j in matches:
+            shared = np.fromiter(seen[i] & seen[j], int)
+            shared = shared[good[shared]] if len(shared) else shared
+            for a, b in ((i, j), (j, i)):
+                out = _dn._dn_pair(greys[a], greys[b], masks[a], masks[b], poses_cw[a], poses_cw[b], K,
+                                   X[shared], scale=dense_scale, block=int(dense_block), stride=int(dense_stride),
+                                   margin_px=2)
+                if out is not None:
+                    raw.append(out[0])
+                    raw_uv.append(out[1])
+                    raw_cam.append(np.full(len(out[0]), a))
+                    break
+        if raw:
+            Xr, uvr, camr = np.vstack(raw), np.vstack(raw_uv), np.concatenate(raw_cam)
+            dense_pts, cell = _dn._dn_fuse(Xr, cell_mm=cell_mm, tol_mm=fuse_tol_mm, min_support=int(min_support))
+            used = cell >= 0
+            # reprojection error of each fused point in the views of the raw points it fused
+            e2 = np.zeros(len(dense_pts))
+            cnt = np.zeros(len(dense_pts))
+            cols = np.zeros((len(dense_pts), 3))
+            for a in np.unique(camr[used]):
+                s_ = used & (camr == a)
+                p = _sfm._sfm_project(dense_pts[cell[s_]], poses_cw[a], K)
+                np.add.at(e2, cell[s_], np.sum((p - uvr[s_]) ** 2, axis=1))
+                np.add.at(cnt, cell[s_], 1)
+                u = np.clip(np.round(uvr[s_]).astype(int), 0, [frames[a].image.shape[1] - 1, frames[a].image.shape[0] - 1])
+                img = frames[a].image if frames[a].image.ndim == 3 else np.dstack([frames[a].image] * 3)
+                np.add.at(cols, cell[s_], img[u[:, 1], u[:, 0]].astype(float))
+            dense_err = np.sqrt(e2 / np.maximum(cnt, 1))
+            dense_col = np.clip(cols / np.maximum(cnt, 1)[:, None] + 0.5, 0, 255).astype(np.uint8)
+            keep = dense_err <= max_error_px
+            dense_pts, dense_err, dense_col = dense_pts[keep], dense_err[keep], dense_col[keep]
+    t["dense"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    points = np.vstack([sparse_pts, dense_pts])
+    keep = _rc_inliers(points, tol_mm=outlier_mm) if len(points) >= 50 else np.ones(len(points), bool)
+    n_sparse = len(sparse_pts)
+    t["outliers"] = time.perf_counter() - t0
+
+    pair_px = {}
+    for (i, j), ab in matches.items():
+        pair_px[(i, j)] = np.stack([feats[i][0][ab[:, 0]], feats[j][0][ab[:, 1]]], axis=1)
+    return Reconstruction(
+        points=points[keep],
+        colors=np.vstack([sparse_col, dense_col])[keep],
+        errors=np.concatenate([sparse_err, dense_err])[keep],
+        poses=[np.linalg.inv(T) for T in poses_cw],
+        prior_poses=[f.world_from_camera.copy() for f in frames],
+        is_dense=(np.arange(len(points)) >= n_sparse)[keep],
+        order=[int(o) for o in order],
+        matches=pair_px,
+        timings=t,
+    )

@@ -1,0 +1,193 @@
+"""The cavity's surface model: a thin-plate-spline surface z = f(x, y) (thesis eq. 4.15).
+
+The thesis solves the TPS's (n + 3) x (n + 3) system by QR: O(n³), two seconds for 2000 points.
+Here the same energy,
+
+    E(f) = Σ_i (z_i - f(x_i, y_i))² + λ ∬ (f_xx² + 2 f_xy² + f_yy²) dx dy,
+
+is minimised over the values of f on a regular grid (0.25 mm by default), with f bilinear
+between nodes for the data term and second differences for the bending term. That is a sparse,
+banded linear system whose size depends on the area, not on the number of points. 20,000 points
+fit in about 0.1 s, and the grid is then evaluated by a bicubic spline, vectorised.
+
+For points spaced more widely than the grid this is the thin-plate spline itself, up to the
+grid's discretisation. The tests compare it with scipy's ``RBFInterpolator(kernel=
+"thin_plate_spline")`` at equal smoothing. scipy's ``smoothing`` is 8πλ in these units, because
+r² log r / 8π is the biharmonic Green's function.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.interpolate import RectBivariateSpline
+from scipy.sparse.linalg import spsolve
+
+from .._validate import as_finite_float, as_points, as_positive_float
+
+__all__ = ["Surface", "fit_surface"]
+
+
+@dataclass(frozen=True, eq=False)
+class Surface:
+    """A fitted height field z = f(x, y) over a rectangle of the world XY plane.
+
+    Attributes
+    ----------
+    x, y : (nx,), (ny,) ndarray
+        Grid node coordinates [mm].
+    z : (ny, nx) ndarray
+        Height at the nodes [mm].
+    smoothing : float
+        λ of eq. 4.15.
+    rms_residual_mm : float
+        RMS of z_i - f(x_i, y_i) over the fitted points.
+    n_points : int
+        Number of points fitted.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    smoothing: float
+    rms_residual_mm: float
+    n_points: int
+
+    def __post_init__(self):
+        object.__setattr__(self, "_spline", RectBivariateSpline(self.y, self.x, self.z, kx=3, ky=3, s=0))
+
+    @property
+    def extent(self) -> tuple:
+        """(x_min, x_max, y_min, y_max) [mm]."""
+        return float(self.x[0]), float(self.x[-1]), float(self.y[0]), float(self.y[-1])
+
+    def contains(self, x, y) -> np.ndarray:
+        """True where (x, y) lies inside the fitted rectangle (elsewhere the model is unknown)."""
+        x, y = np.asarray(x, float), np.asarray(y, float)
+        return (x >= self.x[0]) & (x <= self.x[-1]) & (y >= self.y[0]) & (y <= self.y[-1])
+
+    def height(self, x, y) -> np.ndarray:
+        """f(x, y) [mm], vectorised and broadcasting; NaN outside the fitted rectangle."""
+        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        out = self._spline.ev(y.ravel(), x.ravel()).reshape(x.shape)
+        return np.where(self.contains(x, y), out, np.nan)
+
+    def gradient(self, x, y) -> tuple:
+        """(∂f/∂x, ∂f/∂y), vectorised; NaN outside the fitted rectangle."""
+        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        inside = self.contains(x, y)
+        gx = self._spline.ev(y.ravel(), x.ravel(), dy=1).reshape(x.shape)
+        gy = self._spline.ev(y.ravel(), x.ravel(), dx=1).reshape(x.shape)
+        return np.where(inside, gx, np.nan), np.where(inside, gy, np.nan)
+
+    def normal(self, x, y) -> np.ndarray:
+        """Unit normal ``(..., 3)`` pointing up (out of the tissue), vectorised."""
+        gx, gy = self.gradient(x, y)
+        n = np.stack([-gx, -gy, np.ones_like(gx)], axis=-1)
+        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+    def grid(self, spacing_mm: float = 0.1):
+        """The surface sampled on a regular grid: (X, Y, Z) arrays [mm]."""
+        s = as_positive_float(spacing_mm, "spacing_mm")
+        xs = np.arange(self.x[0], self.x[-1] + 1e-9, s)
+        ys = np.arange(self.y[0], self.y[-1] + 1e-9, s)
+        Z = self._spline(ys, xs)
+        X, Y = np.meshgrid(xs, ys)
+        return X, Y, Z
+
+
+def _tps_second_differences(ny: int, nx: int):
+    """Unscaled second-difference operators D_xx, D_xy, D_yy on an (ny, nx) grid (row-major)."""
+    def d2(n):
+        return sp.diags([np.ones(n - 2), -2 * np.ones(n - 2), np.ones(n - 2)], [0, 1, 2], shape=(n - 2, n))
+
+    def d1(n):
+        return sp.diags([-np.ones(n - 1), np.ones(n - 1)], [0, 1], shape=(n - 1, n))
+
+    Dxx = sp.kron(sp.identity(ny), d2(nx))
+    Dyy = sp.kron(d2(ny), sp.identity(nx))
+    Dxy = sp.kron(d1(ny), d1(nx))
+    return Dxx.tocsr(), Dxy.tocsr(), Dyy.tocsr()
+
+
+def fit_surface(points, *, smoothing: float = 1.0, spacing_mm: float = 0.25, margin_mm: float = 1.0,
+                extent=None) -> Surface:
+    """Fit the thin-plate-spline surface z = f(x, y) of eq. 4.15 to a point cloud.
+
+    Parameters
+    ----------
+    points : (N, 3) array_like
+        Surface points P_s [mm], N >= 3.
+    smoothing : float
+        λ >= 0 of eq. 4.15; the thesis used 1. λ = 0 interpolates (up to the grid), and large λ
+        tends to the least-squares plane. (The thesis' text has the two ends the other way
+        round.)
+    spacing_mm : float
+        Grid spacing of the solution [mm].
+    margin_mm : float
+        The grid covers the points' bounding box plus this margin.
+    extent : (x_min, x_max, y_min, y_max), optional
+        Grid rectangle [mm] instead of the points' bounding box.
+
+    Returns
+    -------
+    Surface
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> xy = rng.uniform(-5, 5, (400, 2))
+    >>> s = fit_surface(np.column_stack([xy, 0.1 * xy[:, 0] - 2.0]))
+    >>> round(float(s.height(1.0, 3.0)), 6), (s.normal(0.0, 0.0).round(3) + 0.0).tolist()
+    (-1.9, [-0.1, 0.0, 0.995])
+    """
+    pts = as_points(points, "points", dim=3, min_points=3)
+    lam = as_finite_float(smoothing, "smoothing")
+    if lam < 0:
+        raise ValueError(f"smoothing must be >= 0, got {lam}")
+    h = as_positive_float(spacing_mm, "spacing_mm")
+    margin = as_finite_float(margin_mm, "margin_mm")
+    if extent is None:
+        x0, x1 = pts[:, 0].min() - margin, pts[:, 0].max() + margin
+        y0, y1 = pts[:, 1].min() - margin, pts[:, 1].max() + margin
+    else:
+        try:
+            x0, x1, y0, y1 = (float(v) for v in extent)
+        except (TypeError, ValueError):
+            raise ValueError(f"extent must be (x_min, x_max, y_min, y_max), got {extent!r}") from None
+        if not (x1 > x0 and y1 > y0):
+            raise ValueError(f"extent must have x_max > x_min and y_max > y_min, got {extent!r}")
+    nx = max(int(np.ceil((x1 - x0) / h)) + 1, 4)
+    ny = max(int(np.ceil((y1 - y0) / h)) + 1, 4)
+    if nx * ny > 4_000_000:
+        raise ValueError(f"the grid would have {nx} x {ny} nodes; raise spacing_mm (got {h} mm)")
+    xs = x0 + h * np.arange(nx)
+    ys = y0 + h * np.arange(ny)
+
+    inside = (pts[:, 0] >= xs[0]) & (pts[:, 0] <= xs[-1]) & (pts[:, 1] >= ys[0]) & (pts[:, 1] <= ys[-1])
+    p = pts[inside]
+    if len(p) < 3:
+        raise ValueError(f"points must have at least 3 points inside extent, got {len(p)}")
+    # bilinear weights of each point on its cell's four nodes
+    fx = (p[:, 0] - xs[0]) / h
+    fy = (p[:, 1] - ys[0]) / h
+    ix = np.clip(np.floor(fx).astype(int), 0, nx - 2)
+    iy = np.clip(np.floor(fy).astype(int), 0, ny - 2)
+    tx, ty = fx - ix, fy - iy
+    rows = np.repeat(np.arange(len(p)), 4)
+    cols = np.column_stack([iy * nx + ix, iy * nx + ix + 1, (iy + 1) * nx + ix, (iy + 1) * nx + ix + 1]).ravel()
+    vals = np.column_stack([(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty]).ravel()
+    A = sp.csr_matrix((vals, (rows, cols)), shape=(len(p), nx * ny))
+    Dxx, Dxy, Dyy = _tps_second_differences(ny, nx)
+    # ∬ (f_xx² + 2 f_xy² + f_yy²) ≈ Σ h² (D f / h²)²  =  (1 / h²) Σ (D f)²
+    bend = (Dxx.T @ Dxx + 2.0 * (Dxy.T @ Dxy) + Dyy.T @ Dyy) * (1.0 / h**2)
+    M = (A.T @ A + max(lam, 1e-9) * bend).tocsc()
+    # a tiny pull to the mean keeps nodes far from every point (and from any bending) defined
+    M = M + sp.identity(nx * ny, format="csc") * 1e-10
+    rhs = A.T @ p[:, 2] + 1e-10 * float(p[:, 2].mean())
+    z = spsolve(M, rhs, permc_spec="MMD_AT_PLUS_A").reshape(ny, nx)  # symmetric ordering: SPD system
+    fitted = (A @ z.ravel())
+    rms = float(np.sqrt(np.mean((fitted - p[:, 2]) ** 2)))
+    return Surface(x=xs, y=ys, z=z, smoothing=lam, rms_residual_mm=rms, n_points=int(len(p)))
