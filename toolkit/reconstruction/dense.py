@@ -108,9 +108,13 @@ def _dn_pair(grey_l, grey_r, mask_l, mask_r, T_l, T_r, K, sparse_world, *, scale
     return Xw, uv
 
 
-def _dn_fuse(X: np.ndarray, *, cell_mm: float, tol_mm: float, min_support: int):
-    """Median-height fusion on an XY grid; returns fused points and, per input point, its cell
-    (-1 where it was dropped as disagreeing with its cell)."""
+def _dn_fuse(X: np.ndarray, source: np.ndarray, *, cell_mm: float, tol_mm: float, min_sources: int):
+    """Median-height fusion on an XY grid.
+
+    A cell is kept when points from at least ``min_sources`` different stereo pairs (``source``)
+    agree with its median height to ``tol_mm``: one pair's mismatch cannot make a point alone.
+    Returns the fused points and, per input point, its fused cell (-1 where it was dropped).
+    """
     if len(X) == 0:
         return np.zeros((0, 3)), np.zeros(0, int)
     ix = np.floor(X[:, 0] / cell_mm).astype(np.int64)
@@ -123,8 +127,12 @@ def _dn_fuse(X: np.ndarray, *, cell_mm: float, tol_mm: float, min_support: int):
     med = X[order[starts + counts // 2], 2]  # sorted by z within a cell: the middle one
     cell_of = np.repeat(np.arange(len(starts)), counts)
     agree = np.abs(X[order, 2] - med[cell_of]) <= tol_mm
+    # distinct sources among the agreeing points of each cell
+    pair_key = cell_of[agree].astype(np.int64) * (int(source.max()) + 1) + source[order][agree]
+    distinct_cells = np.unique(pair_key) // (int(source.max()) + 1)
+    n_sources = np.bincount(distinct_cells, minlength=len(starts))
     support = np.bincount(cell_of, weights=agree, minlength=len(starts))
-    keep_cell = support >= min_support
+    keep_cell = n_sources >= min_sources
     use = agree & keep_cell[cell_of]
     sums = np.zeros((len(starts), 3))
     np.add.at(sums, cell_of[use], X[order[use]])

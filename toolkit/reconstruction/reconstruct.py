@@ -32,7 +32,8 @@ class Reconstruction:
     colors : (N, 3) uint8 ndarray
         RGB colour of each point.
     errors : (N,) ndarray
-        Reprojection error of each point [px]: RMS over the views that made it.
+        Reprojection error of each point [px]: RMS over the views that made it. For a dense
+        point, each contributing pixel's ray point moved to the fused height, reprojected.
     poses : list of (4, 4) ndarray
         Refined ``world_from_camera`` of every frame, in input order.
     prior_poses : list of (4, 4) ndarray
@@ -144,7 +145,7 @@ def reconstruct(frames, *, n_features: int = 1500, ratio: float = 0.8, ransac_px
                 max_error_px: float = 2.0, prior_sigma_mm: float = 1.0, prior_sigma_deg: float = 1.0,
                 ba_points: int = 4000, dense: bool = True, dense_scale: float = 0.5, dense_block: int = 5,
                 dense_stride: int = 2, cell_mm: float = 0.1, fuse_tol_mm: float = 0.08,
-                min_support: int = 2, outlier_mm: float = 0.1) -> Reconstruction:
+                min_pairs: int = 2, outlier_mm: float = 0.1) -> Reconstruction:
     """Reconstruct the cavity's surface from a scan (thesis Fig. 4.2), in the world frame.
 
     Parameters
@@ -173,9 +174,10 @@ def reconstruct(frames, *, n_features: int = 1500, ratio: float = 0.8, ransac_px
     dense_scale, dense_block, dense_stride
         Resolution of the stereo matching (a share of the frame), SGBM block size [px], and
         the step between the pixels turned into points.
-    cell_mm, fuse_tol_mm, min_support
+    cell_mm, fuse_tol_mm, min_pairs
         Fusion of the dense points: grid cell [mm], how far from its cell's median height a
-        point may be [mm], and how many agreeing points a cell needs.
+        point may be [mm], and from how many different stereo pairs a cell needs agreeing
+        points (1 keeps what only one pair saw).
     outlier_mm : float
         Finally, points farther than this (or 6 robust standard deviations, whichever is more)
         from a smooth surface through all points are dropped [mm].
@@ -251,7 +253,7 @@ def reconstruct(frames, *, n_features: int = 1500, ratio: float = 0.8, ransac_px
     dense_err = np.zeros(0)
     dense_col = np.zeros((0, 3), np.uint8)
     if dense:
-        raw, raw_uv, raw_cam = [], [], []
+        raw, raw_uv, raw_cam, raw_pair = [], [], [], []
         seen = {f: set(track[frame == f].tolist()) for f in range(n)}
         for i, j in matches:
             shared = np.fromiter(seen[i] & seen[j], int)
@@ -264,18 +266,23 @@ def reconstruct(frames, *, n_features: int = 1500, ratio: float = 0.8, ransac_px
                     raw.append(out[0])
                     raw_uv.append(out[1])
                     raw_cam.append(np.full(len(out[0]), a))
+                    raw_pair.append(np.full(len(out[0]), len(raw_pair)))
                     break
         if raw:
             Xr, uvr, camr = np.vstack(raw), np.vstack(raw_uv), np.concatenate(raw_cam)
-            dense_pts, cell = _dn._dn_fuse(Xr, cell_mm=cell_mm, tol_mm=fuse_tol_mm, min_support=int(min_support))
+            dense_pts, cell = _dn._dn_fuse(Xr, np.concatenate(raw_pair), cell_mm=cell_mm, tol_mm=fuse_tol_mm,
+                                           min_sources=int(min_pairs))
             used = cell >= 0
-            # reprojection error of each fused point in the views of the raw points it fused
+            # reprojection error of each fused cell in the views of the raw points it fused: the
+            # raw point moved to the cell's fused height, projected, against the pixel it came from
             e2 = np.zeros(len(dense_pts))
             cnt = np.zeros(len(dense_pts))
             cols = np.zeros((len(dense_pts), 3))
             for a in np.unique(camr[used]):
                 s_ = used & (camr == a)
-                p = _sfm._sfm_project(dense_pts[cell[s_]], poses_cw[a], K)
+                moved = Xr[s_].copy()
+                moved[:, 2] = dense_pts[cell[s_], 2]
+                p = _sfm._sfm_project(moved, poses_cw[a], K)
                 np.add.at(e2, cell[s_], np.sum((p - uvr[s_]) ** 2, axis=1))
                 np.add.at(cnt, cell[s_], 1)
                 u = np.clip(np.round(uvr[s_]).astype(int), 0, [frames[a].image.shape[1] - 1, frames[a].image.shape[0] - 1])

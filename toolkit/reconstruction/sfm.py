@@ -17,6 +17,7 @@ The steps:
 from __future__ import annotations
 
 import cv2
+import numba
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
@@ -225,6 +226,90 @@ def _sfm_register(track, frame, uv, poses_cw, K, matches, n_frames, *, min_angle
 # --------------------------------------------------------------------------- bundle adjustment
 
 
+@numba.njit(cache=True)
+def _ba_linearize(R, t, P, frame, ti, uv, fx, fy, cx, cy, f_scale, n_cam, n_pts):
+    """Gauss-Newton blocks of the reprojection terms (Huber-IRLS weighted): Hcc, bc, Hpp, bp, Hcp."""
+    n = len(frame)
+    Hcc = np.zeros((n_cam, 6, 6))
+    bc = np.zeros((n_cam, 6))
+    Hpp = np.zeros((n_pts, 3, 3))
+    bp = np.zeros((n_pts, 3))
+    Hcp = np.zeros((n, 6, 3))
+    Jc = np.zeros((2, 6))
+    Jp = np.zeros((2, 3))
+    for k in range(n):
+        c, q = frame[k], ti[k]
+        X = np.empty(3)
+        for i in range(3):
+            X[i] = R[c, i, 0] * P[q, 0] + R[c, i, 1] * P[q, 1] + R[c, i, 2] * P[q, 2]
+        x, y, z = X[0] + t[c, 0], X[1] + t[c, 1], X[2] + t[c, 2]
+        if z <= 1e-3:
+            continue  # behind the camera: no gradient (a fixed penalty in the cost)
+        ru = fx * x / z + cx - uv[k, 0]
+        rv = fy * y / z + cy - uv[k, 1]
+        a = np.sqrt(ru * ru + rv * rv)
+        w = 1.0 if a <= f_scale else f_scale / a
+        # d(pi)/d(Xc)
+        j00, j02 = fx / z, -fx * x / (z * z)
+        j11, j12 = fy / z, -fy * y / (z * z)
+        # d(Xc)/d(dw) = -[R X]x ;  columns: dw0, dw1, dw2
+        # -[v]x = [[0, v2, -v1], [-v2, 0, v0], [v1, -v0, 0]]
+        v0, v1, v2 = X[0], X[1], X[2]
+        Jc[0, 0] = j02 * v1
+        Jc[0, 1] = j00 * v2 - j02 * v0
+        Jc[0, 2] = -j00 * v1
+        Jc[1, 0] = -j11 * v2 + j12 * v1
+        Jc[1, 1] = -j12 * v0
+        Jc[1, 2] = j11 * v0
+        Jc[0, 3], Jc[0, 4], Jc[0, 5] = j00, 0.0, j02
+        Jc[1, 3], Jc[1, 4], Jc[1, 5] = 0.0, j11, j12
+        for i in range(3):
+            Jp[0, i] = j00 * R[c, 0, i] + j02 * R[c, 2, i]
+            Jp[1, i] = j11 * R[c, 1, i] + j12 * R[c, 2, i]
+        for i in range(6):
+            bc[c, i] -= w * (Jc[0, i] * ru + Jc[1, i] * rv)
+            for j in range(6):
+                Hcc[c, i, j] += w * (Jc[0, i] * Jc[0, j] + Jc[1, i] * Jc[1, j])
+            for j in range(3):
+                Hcp[k, i, j] = w * (Jc[0, i] * Jp[0, j] + Jc[1, i] * Jp[1, j])
+        for i in range(3):
+            bp[q, i] -= w * (Jp[0, i] * ru + Jp[1, i] * rv)
+            for j in range(3):
+                Hpp[q, i, j] += w * (Jp[0, i] * Jp[0, j] + Jp[1, i] * Jp[1, j])
+    return Hcc, bc, Hpp, bp, Hcp
+
+
+@numba.njit(cache=True)
+def _ba_schur(Hcc_d, bc, Hpp_inv, bp, Hcp, frame, by_pt, pt_starts, n_cam):
+    """The reduced camera system S dc = rhs: S = Hcc - sum Hcp Hpp^-1 Hpc over shared points."""
+    S = np.zeros((6 * n_cam, 6 * n_cam))
+    rhs = np.zeros(6 * n_cam)
+    for c in range(n_cam):
+        for i in range(6):
+            rhs[6 * c + i] = bc[c, i]
+            for j in range(6):
+                S[6 * c + i, 6 * c + j] = Hcc_d[c, i, j]
+    n_pts = len(pt_starts) - 1
+    Y = np.zeros((6, 3))
+    for q in range(n_pts):
+        Hi = Hpp_inv[q]
+        for ia in range(pt_starts[q], pt_starts[q + 1]):
+            a = by_pt[ia]
+            ca = frame[a]
+            for i in range(6):
+                for j in range(3):
+                    Y[i, j] = Hcp[a, i, 0] * Hi[0, j] + Hcp[a, i, 1] * Hi[1, j] + Hcp[a, i, 2] * Hi[2, j]
+            for i in range(6):
+                rhs[6 * ca + i] -= Y[i, 0] * bp[q, 0] + Y[i, 1] * bp[q, 1] + Y[i, 2] * bp[q, 2]
+            for ib in range(pt_starts[q], pt_starts[q + 1]):
+                b = by_pt[ib]
+                cb = frame[b]
+                for i in range(6):
+                    for j in range(6):
+                        S[6 * ca + i, 6 * cb + j] -= Y[i, 0] * Hcp[b, j, 0] + Y[i, 1] * Hcp[b, j, 1] + Y[i, 2] * Hcp[b, j, 2]
+    return S, rhs
+
+
 def _sfm_skew(v: np.ndarray) -> np.ndarray:
     """[v]x for every row of v: (N, 3) -> (N, 3, 3)."""
     z = np.zeros(len(v))
@@ -233,7 +318,7 @@ def _sfm_skew(v: np.ndarray) -> np.ndarray:
 
 
 def _sfm_bundle_adjust(X, track, frame, uv, poses_cw, priors_cw, K, *, sigma_mm: float, sigma_rad: float,
-                       f_scale_px: float, max_iter: int = 30):
+                       f_scale_px: float, max_iter: int = 15):
     """Global bundle adjustment with soft pose priors: Levenberg-Marquardt on the Schur complement.
 
     Residuals: every observation's reprojection error [px] (Huber-weighted beyond
@@ -274,74 +359,51 @@ def _sfm_bundle_adjust(X, track, frame, uv, poses_cw, priors_cw, K, *, sigma_mm:
         huber = np.where(a <= f_scale_px, 0.5 * a * a, f_scale_px * (a - 0.5 * f_scale_px))
         return float(huber.sum() + 0.5 * (rc**2).sum() + 0.5 * (rr**2).sum())
 
+    # fixed sparsity: observations sorted by camera and by point, built once
+    by_cam = np.argsort(frame, kind="stable")
+    cam_starts = np.searchsorted(frame[by_cam], np.arange(n_cam))
+    has_cam = np.bincount(frame, minlength=n_cam) > 0
+    by_pt = np.argsort(ti, kind="stable")
+    pt_starts = np.searchsorted(ti[by_pt], np.arange(n_pts))
+    pt_bounds = np.concatenate([pt_starts, [n_obs]])
+
+    def sum_by_cam(v):
+        out = np.zeros((n_cam,) + v.shape[1:])
+        out[has_cam] = np.add.reduceat(v[by_cam], cam_starts[has_cam], axis=0)
+        return out
+
+    def sum_by_pt(v):
+        return np.add.reduceat(v[by_pt], pt_starts, axis=0)
+
     Xc, r, rc, rr = evaluate(R, t, P)
     current = cost(r, rc, rr)
     start = current
     lam = 1e-3
     it = 0
+    eye3, eye6 = np.eye(3), np.eye(6)
     for it in range(1, max_iter + 1):
-        a = np.linalg.norm(r, axis=1)
-        w = np.where(a <= f_scale_px, 1.0, f_scale_px / np.maximum(a, 1e-12))  # IRLS Huber weights
-        z = np.where(Xc[:, 2] > 1e-3, Xc[:, 2], 1.0)
-        w = np.where(Xc[:, 2] > 1e-3, w, 0.0)
-        Jpi = np.zeros((n_obs, 2, 3))
-        Jpi[:, 0, 0] = fx / z
-        Jpi[:, 0, 2] = -fx * Xc[:, 0] / z**2
-        Jpi[:, 1, 1] = fy / z
-        Jpi[:, 1, 2] = -fy * Xc[:, 1] / z**2
-        RX = Xc - t[frame]
-        Jc = np.concatenate([-Jpi @ _sfm_skew(RX), Jpi], axis=2)  # (n, 2, 6): d/d(dw), d/dt
-        Jp = Jpi @ R[frame]  # (n, 2, 3)
-        wJc, wJp = Jc * w[:, None, None], Jp * w[:, None, None]
-        Hcc = np.zeros((n_cam, 6, 6))
-        np.add.at(Hcc, frame, np.einsum("nki,nkj->nij", wJc, Jc))
-        bc = np.zeros((n_cam, 6))
-        np.add.at(bc, frame, -np.einsum("nki,nk->ni", wJc, r))
-        Hpp = np.zeros((n_pts, 3, 3))
-        np.add.at(Hpp, ti, np.einsum("nki,nkj->nij", wJp, Jp))
-        bp = np.zeros((n_pts, 3))
-        np.add.at(bp, ti, -np.einsum("nki,nk->ni", wJp, r))
-        Hcp = np.einsum("nki,nkj->nij", wJc, Jp)  # (n, 6, 3)
+        Hcc, bc, Hpp, bp, Hcp = _ba_linearize(R, t, P, frame, ti, uv, fx, fy, cx, cy, f_scale_px, n_cam, n_pts)
         # priors: dC/d(dw) = -R^T [t]x, dC/dt = -R^T; d(log R R0^T)/d(dw) ~ I
         Rt = np.transpose(R, (0, 2, 1))
-        JC = np.concatenate([-Rt @ _sfm_skew(t), -Rt], axis=2) / sigma_mm
-        JR = np.concatenate([np.broadcast_to(np.eye(3), (n_cam, 3, 3)), np.zeros((n_cam, 3, 3))], axis=2) / sigma_rad
-        Hcc += np.einsum("nki,nkj->nij", JC, JC) + np.einsum("nki,nkj->nij", JR, JR)
-        bc -= np.einsum("nki,nk->ni", JC, rc) + np.einsum("nki,nk->ni", JR, rr)
+        JC = np.concatenate([-(Rt @ _sfm_skew(t)), -Rt], axis=2) / sigma_mm
+        JR = np.concatenate([np.broadcast_to(eye3, (n_cam, 3, 3)), np.zeros((n_cam, 3, 3))], axis=2) / sigma_rad
+        JCT, JRT = np.transpose(JC, (0, 2, 1)), np.transpose(JR, (0, 2, 1))
+        Hcc = Hcc + JCT @ JC + JRT @ JR
+        bc = bc - (JCT @ rc[:, :, None])[:, :, 0] - (JRT @ rr[:, :, None])[:, :, 0]
 
         improved = False
         for _ in range(8):  # Levenberg-Marquardt: raise the damping until the cost falls
-            Hpp_d = Hpp + lam * (np.einsum("nii->ni", Hpp)[:, :, None] * np.eye(3) + 1e-9 * np.eye(3))
+            Hpp_d = Hpp + (lam * np.einsum("nii->ni", Hpp) + 1e-9)[:, :, None] * eye3
             Hpp_inv = np.linalg.inv(Hpp_d)
-            Y = Hcp @ Hpp_inv[ti]  # (n, 6, 3)
-            S = np.zeros((6 * n_cam, 6 * n_cam))
-            Hcc_d = Hcc + lam * np.einsum("nii->ni", Hcc)[:, :, None] * np.eye(6)
-            for c in range(n_cam):
-                S[6 * c:6 * c + 6, 6 * c:6 * c + 6] = Hcc_d[c]
-            # S -= sum over observation pairs sharing a point of Y_k Hcp_l^T
-            by_point = np.argsort(ti, kind="stable")
-            tp = ti[by_point]
-            starts = np.concatenate([[0], np.nonzero(np.diff(tp))[0] + 1, [len(tp)]])
-            lengths = np.diff(starts)
-            for m in np.unique(lengths):
-                grp = starts[:-1][lengths == m]
-                idx = by_point[grp[:, None] + np.arange(m)]  # (g, m) observations of each point
-                blocks = np.einsum("gaij,gbkj->gabik", Y[idx], Hcp[idx])  # (g, m, m, 6, 6)
-                ca, cb = frame[idx][:, :, None], frame[idx][:, None, :]
-                rows = (6 * np.broadcast_to(ca, (len(grp), m, m)))[..., None, None] + np.arange(6)[:, None]
-                cols = (6 * np.broadcast_to(cb, (len(grp), m, m)))[..., None, None] + np.arange(6)[None, :]
-                np.add.at(S, (rows, cols), -blocks)
-            rhs = bc.ravel().copy()
-            Yb = np.einsum("nij,nj->ni", Hpp_inv[ti], bp[ti])
-            np.add.at(rhs, (6 * frame[:, None] + np.arange(6)).ravel(), -np.einsum("nij,nj->ni", Hcp, Yb).ravel())
+            Hcc_d = Hcc + (lam * np.einsum("nii->ni", Hcc))[:, :, None] * eye6
+            S, rhs = _ba_schur(Hcc_d, bc, Hpp_inv, bp, Hcp, frame, by_pt, pt_bounds, n_cam)
             try:
                 dc = np.linalg.solve(S, rhs).reshape(n_cam, 6)
             except np.linalg.LinAlgError:
                 lam *= 10
                 continue
-            rhs_p = bp.copy()
-            np.add.at(rhs_p, ti, -np.einsum("nji,nj->ni", Hcp, dc[frame]))
-            dp = np.einsum("nij,nj->ni", Hpp_inv, rhs_p)
+            rhs_p = bp - sum_by_pt((np.transpose(Hcp, (0, 2, 1)) @ dc[frame][:, :, None])[:, :, 0])
+            dp = (Hpp_inv @ rhs_p[:, :, None])[:, :, 0]
             R_new = Rotation.from_rotvec(dc[:, :3]).as_matrix() @ R
             t_new, P_new = t + dc[:, 3:], P + dp
             Xc_n, r_n, rc_n, rr_n = evaluate(R_new, t_new, P_new)
@@ -349,7 +411,7 @@ def _sfm_bundle_adjust(X, track, frame, uv, poses_cw, priors_cw, K, *, sigma_mm:
             if new < current:
                 step = float(np.abs(dc).max())
                 R, t, P, Xc, r, rc, rr = R_new, t_new, P_new, Xc_n, r_n, rc_n, rr_n
-                improved = current - new > 1e-7 * current and step > 1e-9
+                improved = current - new > 1e-6 * current and step > 1e-8
                 current = new
                 lam = max(lam / 3.0, 1e-7)
                 break
