@@ -15,8 +15,10 @@ def test_main_job_runs_and_writes_its_outputs(tmp_path, capsys):
     assert "Scan: 49 SFE frames" in text
     assert "missed where >= 5 % in view: 0; seen with nothing in view: 0" in text
     assert "Fluorescence frames 10 mm above each residue" in text
+    assert "Localization: 2 residue(s) found on the surface, 2 in the phantom (0 missed, 0 extra)" in text
+    assert "Time per step (as in thesis Table 6.1):" in text and "reconstruct cavity" in text
     for name in ("phantom_default.png", "plans_default.png", "scan_default.png", "segmentation_default.png",
-                 "main_job_ticks.jsonl"):
+                 "reconstruction_default.png", "main_job_ticks.jsonl"):
         assert (tmp_path / name).stat().st_size > 0
     entries = [json.loads(line) for line in (tmp_path / "main_job_ticks.jsonl").read_text().splitlines()]
     assert entries[-1]["node"] == "procedure" and entries[-1]["new"] == "SUCCESS"
@@ -34,7 +36,9 @@ def test_job_tree_plans_a_random_phantom(tmp_path):
     tree = job_tree(seed=3, out=tmp_path)
     assert tree.run() is Status.SUCCESS
     phantom = tree.blackboard["phantom"]
-    assert set(tree.blackboard["plans"]) == {r.id for r in phantom.residues}
+    found = tree.blackboard["residues"]
+    assert len(found) == len(phantom.residues)  # every residue found, none invented
+    assert set(tree.blackboard["plans"]) == {r.id for r in found}
     assert len(tree.blackboard["segmentations"]) == 49
     for plans in tree.blackboard["plans"].values():
         assert all(p.metrics.coverage >= 0.995 for p in plans)

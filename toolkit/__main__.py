@@ -1,22 +1,22 @@
 """The main job: ``python -m toolkit`` (``make demo``).
 
 The job runs as a behavior tree (thesis chapter 2). A Recovery node sits over the sequence of
-steps, and its recovery side cleans the blackboard. The steps are:
+steps, and its recovery side cleans the blackboard. The steps run the perception and planning
+chain of the thesis end to end on the simulated bench:
 
-1. build the phantom (the built-in default unless told otherwise);
-2. print a table of its residues, and write an overview figure under ``out/``;
-3. scan the cavity with the SFE on the simulated RAVEN II (7x7 at 4 mm), and save a contact
-   sheet of the frames;
-4. segment the residues in every frame of the scan (the visible-light phantom's green lotion,
-   thesis §6.1.1), report the residues seen per frame against the ground truth in view, and
-   save the contact sheet with the contours drawn in; segment one fluorescence frame over each
-   residue too (Fig. 4.4) and report its T/B;
-5. plan the ablation of every residue from its ground-truth points, print the plan table
-   (via-points, retractions, estimated time, coverage), and write a figure of the plans.
+1. build the phantom (the built-in default unless told otherwise), and report its residues;
+2. scan the cavity with the SFE on the simulated RAVEN II (7x7 at 4 mm, default error model);
+3. reconstruct the cavity from the scan (structure from motion with the robot's poses as
+   priors, plus dense stereo), and fit the TPS surface model (thesis §4.1, eq. 4.15);
+4. segment the residues in every frame (the visible-light phantom's green lotion, §6.1.1), and
+   one fluorescence frame over each residue (Fig. 4.4) for its T/B;
+5. localize the residues on the surface (§4.3), and compare them with the ground truth;
+6. plan the ablation of every localized residue (chapter 3), print the plan table, and write
+   the figures: the point cloud with the residues (Fig. 6.6) and the plans.
 
-At the end it prints the tree with every node's status and saves the tick log. Each stage the
-toolkit gains is added here, until the job runs the whole procedure. A step that fails stops
-the job with its traceback and a non-zero exit code.
+At the end it prints the time per step (as in Table 6.1), the tree with every node's status,
+and saves the tick log. A step that fails stops the job with its traceback and a non-zero exit
+code.
 """
 
 from __future__ import annotations
@@ -88,6 +88,74 @@ def _scan_cavity(bb) -> bool:
     print(f"contact sheet: {sheet}\n")
     bb["frames"] = frames
     return True
+
+
+def _timed(name, fn):
+    """An action body that records its duration on the blackboard (the Table 6.1 column)."""
+    def run(bb):
+        t0 = time.perf_counter()
+        ok = fn(bb)
+        bb["timings"][name] = time.perf_counter() - t0
+        return ok
+    return run
+
+
+def _reconstruct(bb) -> bool:
+    """Thesis §4.1: the cavity's point cloud from the scan, and its TPS surface (eq. 4.15)."""
+    import numpy as np
+
+    from .reconstruction import fit_surface, reconstruct
+
+    phantom, frames = bb["phantom"], bb["frames"]
+    rec = reconstruct(frames)
+    t0 = time.perf_counter()
+    surface = fit_surface(rec.points, smoothing=1.0)
+    t_fit = time.perf_counter() - t0
+    n = phantom.normal(rec.points[:, 0], rec.points[:, 1])
+    d = (rec.points[:, 2] - phantom.height(rec.points[:, 0], rec.points[:, 1])) * n[:, 2]
+    before = np.mean([np.linalg.norm(f.world_from_camera[:3, 3] - f.true_world_from_camera[:3, 3]) for f in frames])
+    after = np.mean([np.linalg.norm(T[:3, 3] - f.true_world_from_camera[:3, 3]) for T, f in zip(rec.poses, frames)])
+    print(f"Reconstruction: {len(rec.points)} points ({int(rec.is_dense.sum())} from dense stereo), median "
+          f"reprojection error {np.median(rec.errors):.2f} px; "
+          + ", ".join(f"{k} {v:.2f} s" for k, v in rec.timings.items()))
+    print(f"  against the true surface: RMS {np.sqrt(np.mean(d ** 2)):.3f} mm in the world frame (camera poses "
+          f"{before:.2f} mm off before bundle adjustment, {after:.2f} mm after: the absolute offset needs the "
+          f"stereo tracker)")
+    print(f"  TPS surface (lambda = 1): {surface.z.shape[1]}x{surface.z.shape[0]} grid at "
+          f"{surface.x[1] - surface.x[0]:.2f} mm, fitted in {t_fit:.2f} s, RMS residual "
+          f"{surface.rms_residual_mm:.3f} mm\n")
+    bb["reconstruction"], bb["surface"] = rec, surface
+    return True
+
+
+def _localize(bb) -> bool:
+    """Thesis §4.3: residues on the surface from every frame's segmentation."""
+    import numpy as np
+    import pandas as pd
+    from shapely.geometry import Point, Polygon
+
+    from .reconstruction import localize_residues
+
+    phantom, rec = bb["phantom"], bb["reconstruction"]
+    residues = localize_residues(rec.refined_frames(bb["frames"]), bb["segmentations"], bb["surface"])
+    rows = []
+    for r in residues:
+        true = min(phantom.residues, key=lambda t: np.linalg.norm(t.centroid[:2] - r.centroid[:2]))
+        outline = Polygon(true.polygon)
+        dist = np.array([outline.exterior.distance(Point(p)) for p in r.contour[:, :2]])
+        rows.append({"residue": r.id, "true residue": f"#{true.id} {true.label}", "area_mm2": r.area_mm2,
+                     "true area_mm2": true.area_mm2, "eq_diameter_mm": r.equivalent_diameter_mm,
+                     "true eq_diameter_mm": true.equivalent_diameter_mm,
+                     "centroid offset mm": float(np.linalg.norm(r.centroid - true.centroid)),
+                     "mean contour distance mm": float(dist.mean())})
+    matched = {row["true residue"] for row in rows}
+    print(f"Localization: {len(residues)} residue(s) found on the surface, {len(phantom.residues)} in the phantom "
+          f"({len(phantom.residues) - len(matched)} missed, {len(rows) - len(matched)} extra)")
+    with pd.option_context("display.width", 160, "display.float_format", "{:.3f}".format):
+        print(pd.DataFrame(rows).to_string(index=False))
+    print("  (with the default error model the whole map is offset by the camera poses' absolute error)\n")
+    bb["residues"] = residues
+    return bool(residues)
 
 
 def _segment_frames(bb) -> bool:
@@ -164,19 +232,19 @@ def _segment_frames(bb) -> bool:
 
 
 def _plan_residues(bb) -> bool:
-    """Thesis chapter 3: plans for every residue, from its ground-truth points."""
+    """Thesis chapter 3: plans for every localized residue, on the reconstructed surface."""
     import numpy as np
     import pandas as pd
 
     from .planning import plan_residue
     from .viz import plan_table
 
-    phantom = bb["phantom"]
-    surface = phantom.sample_surface(40_000, seed=0)
+    residues = bb.get("residues") or bb["phantom"].residues
+    surface_pts = bb["reconstruction"].points if "reconstruction" in bb else bb["phantom"].sample_surface(40_000, seed=0)
     plans, tables = {}, []
-    for res in phantom.residues:
+    for res in residues:
         t0 = time.perf_counter()
-        plans[res.id] = plan_residue(res.contour, np.vstack([res.interior, surface]))
+        plans[res.id] = plan_residue(res.contour, np.vstack([res.interior, surface_pts]))
         print(f"Residue {res.id} ({res.label}, {res.area_mm2:.1f} mm^2, f_circ {res.circularity:.2f}): "
               f"{len(plans[res.id])} plan(s) in {(time.perf_counter() - t0) * 1e3:.0f} ms")
         tables.append(plan_table(plans[res.id], residue_id=res.id))
@@ -189,9 +257,14 @@ def _plan_residues(bb) -> bool:
 def _plot_plans(bb) -> bool:
     import matplotlib.pyplot as plt
 
-    from .viz import plot_plan
+    from .viz import plot_plan, plot_point_cloud
 
     phantom, plans = bb["phantom"], bb["plans"]
+    if "reconstruction" in bb:
+        rec = bb["reconstruction"]
+        axes = plot_point_cloud(rec.points, rec.colors, residues=bb.get("residues", ()), truth=phantom.residues,
+                                title=f"reconstruction: {len(rec.points)} points; localized (yellow), true (cyan)")
+        _save(axes[0].figure, bb["out"] / f"reconstruction_{phantom.name}.png")
     n_cols = max(len(p) for p in plans.values())
     fig, axes = plt.subplots(len(plans), n_cols, figsize=(4.4 * n_cols, 4.4 * len(plans)), layout="constrained",
                              squeeze=False)
@@ -214,7 +287,7 @@ def _save(fig, path) -> None:
 
 
 def _clean_blackboard(bb) -> bool:
-    for key in ("plans", "segmentations", "frames"):
+    for key in ("plans", "residues", "segmentations", "surface", "reconstruction", "frames"):
         if key in bb:
             del bb[key]
     return True
@@ -225,17 +298,19 @@ def job_tree(*, phantom: str = "default", seed: int | None = None, out="out"):
     from .bt import Action, Blackboard, BehaviorTree, Recovery, Sequence
 
     steps = Sequence("main job", [
-        Action("build phantom", _build_phantom),
-        Action("report residues", _report_residues),
-        Action("scan cavity", _scan_cavity),
-        Action("segment frames", _segment_frames),
-        Action("plan residues", _plan_residues),
-        Action("plot plans", _plot_plans),
+        Action("build phantom", _timed("build phantom", _build_phantom)),
+        Action("report residues", _timed("report residues", _report_residues)),
+        Action("scan cavity", _timed("scan cavity", _scan_cavity)),
+        Action("reconstruct cavity", _timed("reconstruct cavity", _reconstruct)),
+        Action("segment frames", _timed("segment frames", _segment_frames)),
+        Action("localize residues", _timed("localize residues", _localize)),
+        Action("plan residues", _timed("plan residues", _plan_residues)),
+        Action("plot plans", _timed("plot plans", _plot_plans)),
     ])
     root = Recovery("procedure", steps, Action("clean blackboard", _clean_blackboard), max_retries=0)
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    return BehaviorTree(root, blackboard=Blackboard(phantom_name=phantom, seed=seed, out=out_dir))
+    return BehaviorTree(root, blackboard=Blackboard(phantom_name=phantom, seed=seed, out=out_dir, timings={}))
 
 
 def main(argv=None) -> int:
@@ -248,6 +323,12 @@ def main(argv=None) -> int:
     tree = job_tree(phantom=args.phantom, seed=args.seed, out=args.out)
     status = tree.run()
     log_path = tree.log.save(Path(args.out) / "main_job_ticks.jsonl")
+    timings = tree.blackboard["timings"]
+    if timings:
+        print("Time per step (as in thesis Table 6.1):")
+        for name, sec in timings.items():
+            print(f"  {name:<20} {sec:7.2f} s")
+        print(f"  {'total':<20} {sum(timings.values()):7.2f} s\n")
     print("The job as a behavior tree:")
     print(tree.to_ascii())
     print(f"tick log: {log_path} ({len(tree.log)} status changes over {tree.tick_count} tick(s))")

@@ -23,7 +23,76 @@ from ..geometry import pixel_rays, project_points
 from ..residue import Residue
 from .intersect import intersect_rays
 
-__all__ = ["localize_residues"]
+__all__ = ["localize_residues", "tumor_grid_map"]
+
+
+def tumor_grid_map(frames, segmentations, surface, *, grid_mm: float = 0.1, pixel_step: int = 2,
+                   min_share: float = 0.5):
+    """The 2D binary map of tumor on the world XY plane (thesis Fig. 4.14), steps 1-3 of
+    :func:`localize_residues`: (grid (ny, nx) uint8, extent (x0, x1, y0, y1)), row i at
+    y0 + i * grid_mm and column j at x0 + j * grid_mm."""
+    frames = list(frames)
+    segs = list(segmentations)
+    if len(frames) != len(segs):
+        raise ValueError(f"segmentations must have one entry per frame ({len(frames)}), got {len(segs)}")
+    for k, f in enumerate(frames):
+        if not isinstance(f, Frame):
+            raise TypeError(f"frames[{k}] must be a Frame, got {type(f).__name__}")
+        m = getattr(segs[k], "mask", None)
+        if m is None or np.shape(m) != f.image.shape[:2]:
+            raise ValueError(f"segmentations[{k}] must have a mask of shape {f.image.shape[:2]}, "
+                             f"got {None if m is None else np.shape(m)}")
+    if not hasattr(surface, "height") or not hasattr(surface, "extent"):
+        raise TypeError(f"surface must be a Surface (fit_surface), got {type(surface).__name__}")
+    g = as_positive_float(grid_mm, "grid_mm")
+    share = as_finite_float(min_share, "min_share")
+    if isinstance(pixel_step, bool) or not isinstance(pixel_step, (int, np.integer)) or pixel_step < 1:
+        raise ValueError(f"pixel_step must be a positive integer, got {pixel_step!r}")
+
+    x0, x1, y0, y1 = surface.extent
+    nx, ny = int(np.floor((x1 - x0) / g)) + 1, int(np.floor((y1 - y0) / g)) + 1
+    grid = np.zeros((ny, nx), np.uint8)  # row = y index (world +y down the rows), col = x index
+    for f, seg in zip(frames, segs):
+        mask = np.asarray(seg.mask, bool)
+        if not mask.any():
+            continue
+        v, u = np.nonzero(mask[::pixel_step, ::pixel_step])
+        px = np.column_stack([u * pixel_step, v * pixel_step]).astype(float)
+        rays = pixel_rays(px, f.world_from_camera, f.intrinsics)
+        hits = intersect_rays(surface, rays.origins, rays.directions)
+        hits = hits[np.isfinite(hits[:, 0])]
+        ix = np.round((hits[:, 0] - x0) / g).astype(int)
+        iy = np.round((hits[:, 1] - y0) / g).astype(int)
+        ok = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        grid[iy[ok], ix[ok]] = 1
+    if not grid.any():
+        return grid, (x0, x0 + (nx - 1) * g, y0, y0 + (ny - 1) * g)
+    # close the gaps between neighbouring rays' hits
+    gap = max(1, int(np.ceil(0.15 / g)))
+    grid = cv2.morphologyEx(grid, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * gap + 1,) * 2))
+
+    if share > 0:
+        iy, ix = np.nonzero(grid)
+        cx, cy = x0 + ix * g, y0 + iy * g
+        cells = np.column_stack([cx, cy, surface.height(cx, cy)])
+        seen = np.zeros(len(cells))
+        votes = np.zeros(len(cells))
+        for f, seg in zip(frames, segs):
+            uv = project_points(cells, f.world_from_camera, f.intrinsics)
+            h, w = f.image.shape[:2]
+            ui, vi = np.round(uv[:, 0]), np.round(uv[:, 1])
+            inside = np.isfinite(ui) & (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+            field = getattr(seg, "field", None)
+            idx = np.nonzero(inside)[0]
+            uu, vv = ui[idx].astype(int), vi[idx].astype(int)
+            if field is not None:
+                in_field = np.asarray(field, bool)[vv, uu]
+                idx, uu, vv = idx[in_field], uu[in_field], vv[in_field]
+            seen[idx] += 1
+            votes[idx] += np.asarray(seg.mask, bool)[vv, uu]
+        keep = votes >= share * np.maximum(seen, 1)
+        grid[iy[~keep], ix[~keep]] = 0
+    return grid, (x0, x0 + (nx - 1) * g, y0, y0 + (ny - 1) * g)
 
 
 def localize_residues(frames, segmentations, surface, *, grid_mm: float = 0.1, pixel_step: int = 2,
@@ -54,69 +123,12 @@ def localize_residues(frames, segmentations, surface, *, grid_mm: float = 0.1, p
         Ordered contour P_c and interior points, both (N, 3) on the surface; ids 1, 2, ... by
         decreasing area.
     """
-    frames = list(frames)
-    segs = list(segmentations)
-    if len(frames) != len(segs):
-        raise ValueError(f"segmentations must have one entry per frame ({len(frames)}), got {len(segs)}")
-    for k, f in enumerate(frames):
-        if not isinstance(f, Frame):
-            raise TypeError(f"frames[{k}] must be a Frame, got {type(f).__name__}")
-        m = getattr(segs[k], "mask", None)
-        if m is None or np.shape(m) != f.image.shape[:2]:
-            raise ValueError(f"segmentations[{k}] must have a mask of shape {f.image.shape[:2]}, "
-                             f"got {None if m is None else np.shape(m)}")
-    if not hasattr(surface, "height") or not hasattr(surface, "extent"):
-        raise TypeError(f"surface must be a Surface (fit_surface), got {type(surface).__name__}")
-    g = as_positive_float(grid_mm, "grid_mm")
-    share = as_finite_float(min_share, "min_share")
     min_area = as_finite_float(min_area_mm2, "min_area_mm2")
-    if isinstance(pixel_step, bool) or not isinstance(pixel_step, (int, np.integer)) or pixel_step < 1:
-        raise ValueError(f"pixel_step must be a positive integer, got {pixel_step!r}")
-
-    x0, x1, y0, y1 = surface.extent
-    nx, ny = int(np.floor((x1 - x0) / g)) + 1, int(np.floor((y1 - y0) / g)) + 1
-    grid = np.zeros((ny, nx), np.uint8)  # row = y index (world +y down the rows), col = x index
-    for f, seg in zip(frames, segs):
-        mask = np.asarray(seg.mask, bool)
-        if not mask.any():
-            continue
-        v, u = np.nonzero(mask[::pixel_step, ::pixel_step])
-        px = np.column_stack([u * pixel_step, v * pixel_step]).astype(float)
-        rays = pixel_rays(px, f.world_from_camera, f.intrinsics)
-        hits = intersect_rays(surface, rays.origins, rays.directions)
-        hits = hits[np.isfinite(hits[:, 0])]
-        ix = np.round((hits[:, 0] - x0) / g).astype(int)
-        iy = np.round((hits[:, 1] - y0) / g).astype(int)
-        ok = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-        grid[iy[ok], ix[ok]] = 1
+    grid, (x0, _, y0, _) = tumor_grid_map(frames, segmentations, surface, grid_mm=grid_mm, pixel_step=pixel_step,
+                                          min_share=min_share)
+    g = float(grid_mm)
     if not grid.any():
         return []
-    # close the gaps between neighbouring rays' hits
-    gap = max(1, int(np.ceil(0.15 / g)))
-    grid = cv2.morphologyEx(grid, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * gap + 1,) * 2))
-
-    if share > 0:
-        iy, ix = np.nonzero(grid)
-        cx, cy = x0 + ix * g, y0 + iy * g
-        cells = np.column_stack([cx, cy, surface.height(cx, cy)])
-        seen = np.zeros(len(cells))
-        votes = np.zeros(len(cells))
-        for f, seg in zip(frames, segs):
-            uv = project_points(cells, f.world_from_camera, f.intrinsics)
-            h, w = f.image.shape[:2]
-            ui, vi = np.round(uv[:, 0]), np.round(uv[:, 1])
-            inside = np.isfinite(ui) & (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
-            field = getattr(seg, "field", None)
-            idx = np.nonzero(inside)[0]
-            uu, vv = ui[idx].astype(int), vi[idx].astype(int)
-            if field is not None:
-                in_field = np.asarray(field, bool)[vv, uu]
-                idx, uu, vv = idx[in_field], uu[in_field], vv[in_field]
-            seen[idx] += 1
-            votes[idx] += np.asarray(seg.mask, bool)[vv, uu]
-        keep = votes >= share * np.maximum(seen, 1)
-        grid[iy[~keep], ix[~keep]] = 0
-
     contours, _ = cv2.findContours(grid, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     found = []
     for c in contours:
