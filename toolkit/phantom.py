@@ -99,6 +99,8 @@ class Phantom:
 
         self.residues = [self._build_residue(i + 1, r) for i, r in enumerate(spec["residues"])]
         texture, labels = _make_texture(np.random.default_rng([self.seed, 2]), self._n_px, self.px_per_mm)
+        for region in tex.get("bland_regions", []):  # feature-sparse patches (thesis trial #7)
+            texture = _blur_region(texture, region, self.px_per_mm, half)
         for res in self.residues:
             self._paint(labels, res)
         tumor = labels > 0
@@ -471,6 +473,24 @@ def _tx_grow(rng, segments, start, heading, width, half):
             x, y = nx, ny
 
 
+def _blur_region(texture: np.ndarray, region: dict, ppm: float, half: float) -> np.ndarray:
+    """The texture with a disc washed out: blurred to its local mean, so no feature survives there.
+
+    ``region``: ``{"center_mm": [x, y], "radius_mm": r}``; the edge fades over 1 mm.
+    """
+    import cv2
+
+    cx, cy = (float(v) for v in region["center_mm"])
+    r = float(region["radius_mm"])
+    n = texture.shape[0]
+    coords = (np.arange(n) + 0.5) / ppm - half
+    X, Y = np.meshgrid(coords, -coords)  # rows run from +y (top) to -y, as the texture does
+    dist = np.hypot(X - cx, Y - cy)
+    weight = np.clip((r + 0.5 - dist) / 1.0, 0.0, 1.0)[..., None].astype(np.float32)
+    blurred = cv2.GaussianBlur(texture.astype(np.float32), (0, 0), 1.5 * ppm)
+    return texture * (1.0 - weight) + blurred * weight
+
+
 def _normalise_spec(spec: dict) -> dict:
     """Validate a phantom definition and fill in its defaults; return a deep copy."""
     if not isinstance(spec, dict):
@@ -490,6 +510,12 @@ def _normalise_spec(spec: dict) -> dict:
     if not 0 <= rough < 0.5:
         raise ValueError(f"cavity.roughness_mm must be in [0, 0.5) (sub-millimetre bumps), got {rough}")
     as_positive_float(out["texture"]["px_per_mm"], "texture.px_per_mm")
+    for k, region in enumerate(out["texture"].get("bland_regions", [])):
+        try:
+            _ = [float(v) for v in region["center_mm"]], as_positive_float(region["radius_mm"], "radius_mm")
+        except (KeyError, TypeError, ValueError):
+            raise ValueError(f"texture.bland_regions[{k}] must be {{'center_mm': [x, y], 'radius_mm': r > 0}}, "
+                             f"got {region!r}") from None
     rim = np.sqrt(R**2 - (R - d) ** 2)
     half = as_positive_float(out["texture"]["half_extent_mm"], "texture.half_extent_mm")
     if half < rim:
