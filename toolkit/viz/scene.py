@@ -21,7 +21,7 @@ import meshcat.geometry as g
 import numpy as np
 
 __all__ = ["SCENE_SCALE", "open_visualizer", "close_visualizer", "visualizer", "add_phantom", "add_polyline",
-           "add_points", "add_plan"]
+           "add_points", "add_plan", "add_surface"]
 
 SCENE_SCALE = 0.025  # scene units per mm
 
@@ -89,6 +89,23 @@ def add_points(vis: meshcat.Visualizer, path: str, points, *, colors=None, size_
     pts = np.asarray(points, dtype=np.float32)
     col = None if colors is None else np.asarray(colors, dtype=np.float32).T
     vis[path].set_object(g.Points(g.PointsGeometry(pts.T, color=col), g.PointsMaterial(size=size_mm)))
+
+
+def add_surface(vis: meshcat.Visualizer, path: str, surface, *, spacing_mm: float = 0.5, radius_mm: float | None = None,
+                color: int = 0x88aaff, opacity: float = 0.5) -> None:
+    """A fitted ``Surface`` (TPS) as a translucent triangle mesh, optionally clipped to a disc."""
+    X, Y, Z = surface.grid(spacing_mm)
+    ny, nx = Z.shape
+    verts = np.column_stack([X.ravel(), Y.ravel(), Z.ravel()]).astype(np.float32)
+    idx = np.arange(nx * ny).reshape(ny, nx)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    faces = np.vstack([np.column_stack([a, b, d]), np.column_stack([a, d, c])])
+    if radius_mm is not None:
+        r = np.hypot(verts[:, 0], verts[:, 1])
+        faces = faces[(r[faces] <= radius_mm).all(axis=1)]
+    faces = faces[np.isfinite(verts[faces][:, :, 2]).all(axis=1)]
+    vis[path].set_object(g.TriangularMeshGeometry(verts, faces.astype(np.uint32)),
+                         g.MeshLambertMaterial(color=color, opacity=opacity, transparent=opacity < 1))
 
 
 PLAN_COLOURS = {"small_area": 0xff5cf4, "zigzag": 0x00e5ff, "contour_parallel": 0xffffff, "mixed": 0xff9100}
