@@ -16,6 +16,7 @@ test: setup
 	TOOLKIT_TEST=1 MPLBACKEND=Agg $(PY) -m pytest
 
 bench: setup
+	$(PY) -m pip install -q -e '.[test,bench]'
 	@for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 setup: sysdeps $(STAMP)

@@ -9,8 +9,13 @@
    best rigid alignment), pose errors before and after bundle adjustment, and time per step.
    Goals: >= 20,000 points in <= 2 s, <= 0.1 mm.
 
-The side-by-side comparison with pycolmap on the same frames is still to come.
-Run: ``.venv/bin/python benchmarks/reconstruction.py``.
+3. pycolmap (SIFT, exhaustive matching, incremental mapping, with the calibrated intrinsics
+   held fixed) on the same 49 frames of the default error model, aligned to the world by the
+   similarity between its camera centres and the robot's believed ones. Points, accuracy and
+   time side by side. pycolmap is in the ``bench`` extra (``make bench`` installs it). It runs
+   single-threaded here, for a one-core comparison.
+
+Run: ``make bench`` or ``.venv/bin/python benchmarks/reconstruction.py``.
 """
 
 from __future__ import annotations
@@ -83,8 +88,101 @@ def surface_benchmark():
             print(f"ratio: {t_theirs / t_ours:.0f}x faster at {n} points")
 
 
+def _similarity(A, B):
+    """s, R, t with B ~ s R A + t (Umeyama)."""
+    ma, mb = A.mean(0), B.mean(0)
+    U, S, Vt = np.linalg.svd((B - mb).T @ (A - ma) / len(A))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    s = np.trace(np.diag(S) @ D) / ((A - ma) ** 2).sum(1).mean()
+    return s, R, mb - s * R @ ma
+
+
+def pycolmap_benchmark(frames, phantom, ours_points, ours_time):
+    import tempfile
+    from pathlib import Path
+
+    import cv2
+
+    try:
+        import pycolmap
+    except ImportError:
+        print("\npycolmap is not installed (pip install '.[bench]'): comparison skipped")
+        return
+    import contextlib
+    import os
+
+    @contextlib.contextmanager
+    def quiet():  # COLMAP logs every step to stderr through glog
+        saved = os.dup(2)
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            try:
+                yield
+            finally:
+                os.dup2(saved, 2)
+                os.close(saved)
+
+    K = frames[0].intrinsics
+    with tempfile.TemporaryDirectory() as tmp, quiet():
+        tmp = Path(tmp)
+        (tmp / "images").mkdir()
+        for k, f in enumerate(frames):
+            cv2.imwrite(str(tmp / "images" / f"{k:03d}.png"), cv2.cvtColor(f.image, cv2.COLOR_RGB2BGR))
+        reader = pycolmap.ImageReaderOptions()
+        reader.camera_model = "PINHOLE"
+        reader.camera_params = f"{K.fx},{K.fy},{K.cx},{K.cy}"
+        extraction = pycolmap.FeatureExtractionOptions()
+        extraction.num_threads = 1
+        db = tmp / "db.db"
+        t0 = time.perf_counter()
+        pycolmap.extract_features(db, tmp / "images", camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
+                                  extraction_options=extraction, device=pycolmap.Device.cpu)
+        t_ext = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        pycolmap.match_exhaustive(db, device=pycolmap.Device.cpu)
+        t_match = time.perf_counter() - t0
+        opts = pycolmap.IncrementalPipelineOptions()
+        opts.ba_refine_focal_length = False
+        opts.ba_refine_principal_point = False
+        opts.ba_refine_extra_params = False
+        opts.num_threads = 1
+        t0 = time.perf_counter()
+        maps = pycolmap.incremental_mapping(db, tmp / "images", tmp, options=opts)
+        t_map = time.perf_counter() - t0
+    if not maps:
+        print("\npycolmap registered no model")
+        return
+    rec = max(maps.values(), key=lambda r: r.num_reg_images())
+    names, centres = [], []
+    for img in rec.images.values():
+        names.append(int(Path(img.name).stem))
+        centres.append(img.projection_center())
+    believed = np.array([frames[k].world_from_camera[:3, 3] for k in names])
+    s, R, t = _similarity(np.array(centres), believed)
+    pts = np.array([p.xyz for p in rec.points3D.values()])
+    pts = s * pts @ R.T + t
+    d = _surface_distance(phantom, pts)
+    inside = np.isfinite(d)
+    d, pts = d[inside], pts[inside]
+    shape = _rigid_residual(phantom, pts)
+    do = _surface_distance(phantom, ours_points)
+    so = _rigid_residual(phantom, ours_points)
+    total = t_ext + t_match + t_map
+    print(f"\nSide by side on the 49 frames of the default error model (pycolmap {pycolmap.__version__}, one thread)")
+    print(f"{'':<22} {'points':>8} {'RMS world mm':>13} {'median mm':>10} {'shape RMS mm':>13} {'time s':>8}")
+    print(f"{'toolkit reconstruct':<22} {len(ours_points):8d} {np.sqrt(np.mean(do**2)):13.3f} "
+          f"{np.median(np.abs(do)):10.3f} {np.sqrt(np.mean(so**2)):13.3f} {ours_time:8.2f}")
+    print(f"{'pycolmap (SIFT)':<22} {len(pts):8d} {np.sqrt(np.mean(d**2)):13.3f} {np.median(np.abs(d)):10.3f} "
+          f"{np.sqrt(np.mean(shape**2)):13.3f} {total:8.2f}")
+    print(f"pycolmap: {rec.num_reg_images()} of {len(frames)} frames registered; extraction {t_ext:.1f} s, "
+          f"matching {t_match:.1f} s, mapping {t_map:.1f} s; ratio {total / ours_time:.0f}x slower, "
+          f"{len(ours_points) / max(len(pts), 1):.1f}x fewer points")
+
+
 def reconstruction_benchmark():
     print("\nreconstruct, default phantom, 7x7 scan (49 frames)")
+    kept = None
     for label, em in (("perfect robot", None), ("default error model", "default")):
         with World(seed=0, error_model=em) as w:
             frames = w.scan()
@@ -112,8 +210,11 @@ def reconstruction_benchmark():
               f"after the best rigid alignment {np.sqrt(np.mean(shape**2)):.3f} mm")
         print(f"    camera position error: believed {prior:.3f} mm, refined {refined:.3f} mm; relative "
               f"(consecutive frames) {rel([f.world_from_camera for f in frames]):.3f} -> {rel(r.poses):.3f} mm")
+        kept = (frames, phantom, r.points, total)
+    return kept
 
 
 if __name__ == "__main__":
     surface_benchmark()
-    reconstruction_benchmark()
+    frames, phantom, points, seconds = reconstruction_benchmark()
+    pycolmap_benchmark(frames, phantom, points, seconds)
