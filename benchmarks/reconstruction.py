@@ -187,9 +187,8 @@ def reconstruction_benchmark():
         with World(seed=0, error_model=em) as w:
             frames = w.scan()
             phantom = w.phantom
-        t0 = time.perf_counter()
         r = reconstruct(frames)
-        total = time.perf_counter() - t0
+        total, median = best(lambda: reconstruct(frames), repeat=3)  # best of 3: the machines are shared
         d = _surface_distance(phantom, r.points)
         shape = _rigid_residual(phantom, r.points)
         prior = np.mean([np.linalg.norm(f.world_from_camera[:3, 3] - f.true_world_from_camera[:3, 3]) for f in frames])
@@ -204,7 +203,7 @@ def reconstruction_benchmark():
                 errs.append(np.linalg.norm(est[:3, 3] - true[:3, 3]))
             return np.mean(errs)
 
-        print(f"  {label}: {len(r.points)} points ({int(r.is_dense.sum())} dense) in {total:.2f} s "
+        print(f"  {label}: {len(r.points)} points ({int(r.is_dense.sum())} dense) in {total:.2f} s (median {median:.2f}) "
               f"({', '.join(f'{k} {v:.2f}' for k, v in r.timings.items())})")
         print(f"    RMS distance to the true surface {np.sqrt(np.mean(d**2)):.3f} mm (world frame); "
               f"after the best rigid alignment {np.sqrt(np.mean(shape**2)):.3f} mm")

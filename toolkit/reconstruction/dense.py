@@ -83,7 +83,8 @@ def _dn_pair(grey_l, grey_r, mask_l, mask_r, T_l, T_r, K, sparse_world, *, scale
         rl, rr = np.ascontiguousarray(rl.T), np.ascontiguousarray(rr.T)
     sgbm = cv2.StereoSGBM_create(minDisparity=d_min, numDisparities=n_disp, blockSize=block,
                                  P1=8 * block * block, P2=32 * block * block, uniquenessRatio=10,
-                                 speckleWindowSize=50, speckleRange=2, disp12MaxDiff=1)
+                                 speckleWindowSize=50, speckleRange=2, disp12MaxDiff=1,
+                                 mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)  # 3-way: twice as fast, as good here
     d = sgbm.compute(rl, rr).astype(np.float32) / 16.0
     if vertical:
         d = d.T

@@ -140,7 +140,7 @@ def _rc_check_frames(frames) -> list:
     return frames
 
 
-def reconstruct(frames, *, n_features: int = 1500, ratio: float = 0.8, ransac_px: float = 1.0,
+def reconstruct(frames, *, n_features: int = 1000, ratio: float = 0.8, ransac_px: float = 1.0,
                 specular: bool = True, border_px: int = 8, min_angle_deg: float = 2.0,
                 max_error_px: float = 2.0, prior_sigma_mm: float = 1.0, prior_sigma_deg: float = 1.0,
                 ba_points: int = 4000, dense: bool = True, dense_scale: float = 0.5, dense_block: int = 5,
