@@ -10,6 +10,9 @@ Run: ``.venv/bin/python data/make_samples.py``. Everything it writes is determin
   simulated bench, a fluorescence frame over the tendril residue (T/B 2.5), the raw 800x600 VGA
   frame of the same view, and a wet colour frame. Each ``<name>.png`` has its true tumor mask
   ``<name>_truth.png``; ``index.json`` lists them.
+- ``cavity_default.ply``: the point cloud ``reconstruct`` makes of the default phantom's 7x7
+  scan with a perfect robot (world frame, mm, with colours), for trying the surface model and
+  localization without running the simulator.
 """
 
 import json
@@ -32,6 +35,16 @@ def main():
     out = save_frames(frames, HERE / "scan_default_3x3")
     print(f"wrote {len(frames)} frames to {out}")
     write_fluorescence(HERE / "fluorescence")
+    write_cloud(HERE / "cavity_default.ply")
+
+
+def write_cloud(path: Path) -> None:
+    from toolkit.reconstruction import reconstruct
+
+    with World(seed=0, error_model=None) as world:
+        rec = reconstruct(world.scan())
+    rec.to_ply(path)
+    print(f"wrote {len(rec.points)} points to {path}")
 
 
 def _save(folder: Path, name: str, rgb: np.ndarray, truth: np.ndarray | None) -> None:

@@ -232,3 +232,17 @@ def test_ply_round_trip(tmp_path):
     assert np.allclose(p2, pts, atol=1e-6) and np.array_equal(c2, cols)
     with pytest.raises(ValueError, match="holds no points"):
         load_ply(tmp_path / "missing.ply")
+
+
+def test_the_sample_cloud_in_data_lies_on_the_default_phantom():
+    from pathlib import Path
+
+    pts, cols = load_ply(Path(__file__).resolve().parents[1] / "data" / "cavity_default.ply")
+    phantom = load_phantom()
+    assert len(pts) >= 20_000 and cols is not None and cols.shape == pts.shape
+    n = phantom.normal(pts[:, 0], pts[:, 1])
+    d = (pts[:, 2] - phantom.height(pts[:, 0], pts[:, 1])) * n[:, 2]
+    assert np.sqrt(np.mean(d**2)) <= 0.1
+    surface = fit_surface(pts)
+    dot = phantom.residues[0]
+    assert np.abs(surface.height(dot.interior[:, 0], dot.interior[:, 1]) - dot.interior[:, 2]).max() < 0.15
