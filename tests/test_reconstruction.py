@@ -246,3 +246,54 @@ def test_the_sample_cloud_in_data_lies_on_the_default_phantom():
     surface = fit_surface(pts)
     dot = phantom.residues[0]
     assert np.abs(surface.height(dot.interior[:, 0], dot.interior[:, 1]) - dot.interior[:, 2]).max() < 0.15
+
+
+def test_bundle_adjustment_matches_scipy_least_squares():
+    """Our Schur-complement Levenberg-Marquardt against scipy's least_squares on the same problem
+    (reprojection residuals plus pose priors; small noise, so the robust weights stay at 1)."""
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    from toolkit.reconstruction.sfm import _sfm_bundle_adjust, _sfm_project
+
+    rng = np.random.default_rng(4)
+    K = np.array([[520.0, 0, 299.5], [0, 520.0, 299.5], [0, 0, 1]])
+    X = np.column_stack([rng.uniform(-4, 4, 80), rng.uniform(-4, 4, 80), rng.uniform(-7, -4, 80)])
+    true_cw = [np.linalg.inv(look_at([x, y, 6.0], [x, y, -6.0])) for x, y in ((-2, -2), (2, -2), (-2, 2), (2, 2))]
+    track, frame, uv = [], [], []
+    for c, T in enumerate(true_cw):
+        p = _sfm_project(X, T, K) + rng.normal(0, 0.2, (80, 2))
+        track += list(range(80))
+        frame += [c] * 80
+        uv.append(p)
+    track, frame, uv = np.array(track), np.array(frame), np.vstack(uv)
+
+    def perturbed(T, s):
+        P = T.copy()
+        P[:3, :3] = Rotation.from_rotvec(rng.normal(0, 0.004, 3)).as_matrix() @ T[:3, :3]
+        P[:3, 3] += rng.normal(0, s, 3)
+        return P
+
+    priors = [perturbed(T, 0.3) for T in true_cw]
+    X0 = X + rng.normal(0, 0.05, X.shape)
+    sig_mm, sig_rad = 1.0, np.radians(1.0)
+    poses, Xo, info = _sfm_bundle_adjust(X0, track, frame, uv, priors, priors, K, sigma_mm=sig_mm, sigma_rad=sig_rad,
+                                         f_scale_px=100.0, max_iter=50)
+    R0 = Rotation.from_matrix(np.array([T[:3, :3] for T in priors]))
+    C0 = np.array([-T[:3, :3].T @ T[:3, 3] for T in priors])
+
+    def residuals(x):
+        cams, P = x[:24].reshape(4, 6), x[24:].reshape(80, 3)
+        R = Rotation.from_rotvec(cams[:, :3])
+        Xc = R[frame].apply(P[track]) + cams[frame, 3:]
+        r = np.column_stack([520 * Xc[:, 0] / Xc[:, 2] + 299.5, 520 * Xc[:, 1] / Xc[:, 2] + 299.5]) - uv
+        C = -R.inv().apply(cams[:, 3:])
+        return np.concatenate([r.ravel(), ((C - C0) / sig_mm).ravel(), ((R * R0.inv()).as_rotvec() / sig_rad).ravel()])
+
+    x0 = np.concatenate([np.hstack([Rotation.from_matrix(T[:3, :3]).as_rotvec(), T[:3, 3]]) for T in priors] + [X0.ravel()])
+    ref = least_squares(residuals, x0, method="lm", xtol=1e-12, ftol=1e-12)
+    cams = ref.x[:24].reshape(4, 6)
+    C_ref = -Rotation.from_rotvec(cams[:, :3]).inv().apply(cams[:, 3:])
+    C_ours = np.array([-T[:3, :3].T @ T[:3, 3] for T in poses])
+    assert np.abs(C_ours - C_ref).max() < 1e-3
+    assert info["final_cost"] == pytest.approx(ref.cost, rel=1e-3)
