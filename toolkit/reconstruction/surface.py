@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from scipy.interpolate import RectBivariateSpline
-from scipy.sparse.linalg import spsolve
+from scipy.sparse.linalg import splu
 
 from .._validate import as_finite_float, as_points, as_positive_float
 
@@ -187,7 +187,9 @@ def fit_surface(points, *, smoothing: float = 1.0, spacing_mm: float = 0.25, mar
     # a tiny pull to the mean keeps nodes far from every point (and from any bending) defined
     M = M + sp.identity(nx * ny, format="csc") * 1e-10
     rhs = A.T @ p[:, 2] + 1e-10 * float(p[:, 2].mean())
-    z = spsolve(M, rhs, permc_spec="MMD_AT_PLUS_A").reshape(ny, nx)  # symmetric ordering: SPD system
+    # symmetric positive definite: a symmetric ordering, and no pivoting needed
+    z = splu(M, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+             options={"SymmetricMode": True}).solve(rhs).reshape(ny, nx)
     fitted = (A @ z.ravel())
     rms = float(np.sqrt(np.mean((fitted - p[:, 2]) ** 2)))
     return Surface(x=xs, y=ys, z=z, smoothing=lam, rms_residual_mm=rms, n_points=int(len(p)))
