@@ -24,9 +24,9 @@ import time
 
 import numpy as np
 from scipy.interpolate import RBFInterpolator
-from scipy.spatial.transform import Rotation
 
 from _timing import best
+from toolkit.geometry import fit_similarity
 from toolkit.phantom import load_phantom
 from toolkit.reconstruction import fit_surface, reconstruct
 from toolkit.sim import World
@@ -37,26 +37,6 @@ def _grid(spacing=0.1, radius=14.0):
     X, Y = np.meshgrid(xs, xs)
     inside = X**2 + Y**2 < radius**2
     return X[inside], Y[inside]
-
-
-def _surface_distance(phantom, P):
-    n = phantom.normal(P[:, 0], P[:, 1])
-    return (P[:, 2] - phantom.height(P[:, 0], P[:, 1])) * n[:, 2]
-
-
-def _rigid_residual(phantom, P, iters=15):
-    """Point-to-surface distances after the best rigid motion of P onto the true surface."""
-    R, t = np.eye(3), np.zeros(3)
-    for _ in range(iters):
-        Q = P @ R.T + t
-        n = phantom.normal(Q[:, 0], Q[:, 1])
-        d = (Q[:, 2] - phantom.height(Q[:, 0], Q[:, 1])) * n[:, 2]
-        keep = np.abs(d) <= np.quantile(np.abs(d), 0.98)
-        A = np.hstack([np.cross(Q[keep], n[keep]), n[keep]])
-        x, *_ = np.linalg.lstsq(A, -d[keep], rcond=None)
-        dR = Rotation.from_rotvec(x[:3]).as_matrix()
-        R, t = dR @ R, dR @ t + x[3:]
-    return _surface_distance(phantom, P @ R.T + t)
 
 
 def surface_benchmark():
@@ -86,16 +66,6 @@ def surface_benchmark():
             err_s = np.sqrt(np.mean((z - truth) ** 2))
             print(f"{f'scipy RBFInterpolator TPS, {n} points':<38} {t_theirs:10.3f} {err_s:11.4f}")
             print(f"ratio: {t_theirs / t_ours:.0f}x faster at {n} points")
-
-
-def _similarity(A, B):
-    """s, R, t with B ~ s R A + t (Umeyama)."""
-    ma, mb = A.mean(0), B.mean(0)
-    U, S, Vt = np.linalg.svd((B - mb).T @ (A - ma) / len(A))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ D @ Vt
-    s = np.trace(np.diag(S) @ D) / ((A - ma) ** 2).sum(1).mean()
-    return s, R, mb - s * R @ ma
 
 
 def pycolmap_benchmark(frames, phantom, ours_points, ours_time):
@@ -159,15 +129,15 @@ def pycolmap_benchmark(frames, phantom, ours_points, ours_time):
         names.append(int(Path(img.name).stem))
         centres.append(img.projection_center())
     believed = np.array([frames[k].world_from_camera[:3, 3] for k in names])
-    s, R, t = _similarity(np.array(centres), believed)
+    s, R, t = fit_similarity(np.array(centres), believed)
     pts = np.array([p.xyz for p in rec.points3D.values()])
     pts = s * pts @ R.T + t
-    d = _surface_distance(phantom, pts)
+    d = phantom.surface_distance(pts)
     inside = np.isfinite(d)
     d, pts = d[inside], pts[inside]
-    shape = _rigid_residual(phantom, pts)
-    do = _surface_distance(phantom, ours_points)
-    so = _rigid_residual(phantom, ours_points)
+    shape = phantom.align_to_surface(pts)[2]
+    do = phantom.surface_distance(ours_points)
+    so = phantom.align_to_surface(ours_points)[2]
     total = t_ext + t_match + t_map
     print(f"\nSide by side on the 49 frames of the default error model (pycolmap {pycolmap.__version__}, one thread)")
     print(f"{'':<22} {'points':>8} {'RMS world mm':>13} {'median mm':>10} {'shape RMS mm':>13} {'time s':>8}")
@@ -189,8 +159,8 @@ def reconstruction_benchmark():
             phantom = w.phantom
         r = reconstruct(frames)
         total, median = best(lambda: reconstruct(frames), repeat=3)  # best of 3: the machines are shared
-        d = _surface_distance(phantom, r.points)
-        shape = _rigid_residual(phantom, r.points)
+        d = phantom.surface_distance(r.points)
+        shape = phantom.align_to_surface(r.points)[2]
         prior = np.mean([np.linalg.norm(f.world_from_camera[:3, 3] - f.true_world_from_camera[:3, 3]) for f in frames])
         refined = np.mean([np.linalg.norm(T[:3, 3] - f.true_world_from_camera[:3, 3]) for T, f in zip(r.poses, frames)])
 

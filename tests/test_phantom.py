@@ -283,3 +283,19 @@ def test_spec_validation():
         Phantom({"residues": [{"shape": "dot", "center_mm": [14.0, 0.0]}]})
     with pytest.raises(ValueError, match=r"cavity.roughness_mm must be in \[0, 0.5\)"):
         Phantom({**base, "cavity": {"roughness_mm": 2.0}})
+
+
+def test_surface_distance_and_rigid_alignment_against_the_wall():
+    from scipy.spatial.transform import Rotation
+
+    p = load_phantom()
+    floor = np.array([[0.0, 0.0, float(p.height(0.0, 0.0)) + 0.1]])
+    assert p.surface_distance(floor)[0] == pytest.approx(0.1, abs=1e-3)  # near-flat floor: about the height
+    pts = p.sample_surface(4000, seed=3)
+    R = Rotation.from_rotvec([0.01, -0.02, 0.015]).as_matrix()
+    moved = pts @ R.T + [0.4, -0.3, 0.6]
+    assert np.sqrt(np.mean(p.surface_distance(moved) ** 2)) > 0.3
+    R_fit, t_fit, d = p.align_to_surface(moved)
+    assert np.sqrt(np.mean(d**2)) < 1e-3  # the shape is exact once the motion is undone
+    with pytest.raises(ValueError, match=r"points must have shape \(N, 3\)"):
+        p.surface_distance(np.zeros((4, 2)))

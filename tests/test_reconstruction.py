@@ -5,10 +5,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from scipy.interpolate import RBFInterpolator
-from shapely.geometry import Point, Polygon
 
 from toolkit.frames import Frame
-from toolkit.geometry import Intrinsics, look_at, project_points
+from toolkit.geometry import Intrinsics, look_at
 from toolkit.phantom import load_phantom
 from toolkit.reconstruction import (fit_surface, intersect_rays, load_ply, localize_residues, reconstruct,
                                     save_ply)
@@ -198,8 +197,7 @@ def test_reconstruct_a_perfect_scan_to_a_tenth_of_a_millimetre(scan3):
     frames, phantom = scan3
     r = reconstruct(frames)
     assert len(r.points) > 3000 and r.is_dense.sum() > 0 and (~r.is_dense).sum() > 0
-    n = phantom.normal(r.points[:, 0], r.points[:, 1])
-    d = (r.points[:, 2] - phantom.height(r.points[:, 0], r.points[:, 1])) * n[:, 2]
+    d = phantom.surface_distance(r.points)
     assert np.sqrt(np.mean(d**2)) <= 0.1
     assert np.median(r.errors) < 2.0 and r.colors.shape == r.points.shape and r.colors.dtype == np.uint8
     assert sorted(r.order) == list(range(len(frames)))
@@ -240,8 +238,7 @@ def test_the_sample_cloud_in_data_lies_on_the_default_phantom():
     pts, cols = load_ply(Path(__file__).resolve().parents[1] / "data" / "cavity_default.ply")
     phantom = load_phantom()
     assert len(pts) >= 20_000 and cols is not None and cols.shape == pts.shape
-    n = phantom.normal(pts[:, 0], pts[:, 1])
-    d = (pts[:, 2] - phantom.height(pts[:, 0], pts[:, 1])) * n[:, 2]
+    d = phantom.surface_distance(pts)
     assert np.sqrt(np.mean(d**2)) <= 0.1
     surface = fit_surface(pts)
     dot = phantom.residues[0]

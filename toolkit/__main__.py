@@ -111,8 +111,7 @@ def _reconstruct(bb) -> bool:
     t0 = time.perf_counter()
     surface = fit_surface(rec.points, smoothing=1.0)
     t_fit = time.perf_counter() - t0
-    n = phantom.normal(rec.points[:, 0], rec.points[:, 1])
-    d = (rec.points[:, 2] - phantom.height(rec.points[:, 0], rec.points[:, 1])) * n[:, 2]
+    d = phantom.surface_distance(rec.points)
     before = np.mean([np.linalg.norm(f.world_from_camera[:3, 3] - f.true_world_from_camera[:3, 3]) for f in frames])
     after = np.mean([np.linalg.norm(T[:3, 3] - f.true_world_from_camera[:3, 3]) for T, f in zip(rec.poses, frames)])
     print(f"Reconstruction: {len(rec.points)} points ({int(rec.is_dense.sum())} from dense stereo), median "
@@ -130,29 +129,19 @@ def _reconstruct(bb) -> bool:
 
 def _localize(bb) -> bool:
     """Thesis §4.3: residues on the surface from every frame's segmentation."""
-    import numpy as np
     import pandas as pd
-    from shapely.geometry import Point, Polygon
 
     from .reconstruction import localize_residues
+    from .viz import residue_comparison
 
     phantom, rec = bb["phantom"], bb["reconstruction"]
     residues = localize_residues(rec.refined_frames(bb["frames"]), bb["segmentations"], bb["surface"])
-    rows = []
-    for r in residues:
-        true = min(phantom.residues, key=lambda t: np.linalg.norm(t.centroid[:2] - r.centroid[:2]))
-        outline = Polygon(true.polygon)
-        dist = np.array([outline.exterior.distance(Point(p)) for p in r.contour[:, :2]])
-        rows.append({"residue": r.id, "true residue": f"#{true.id} {true.label}", "area_mm2": r.area_mm2,
-                     "true area_mm2": true.area_mm2, "eq_diameter_mm": r.equivalent_diameter_mm,
-                     "true eq_diameter_mm": true.equivalent_diameter_mm,
-                     "centroid offset mm": float(np.linalg.norm(r.centroid - true.centroid)),
-                     "mean contour distance mm": float(dist.mean())})
-    matched = {row["true residue"] for row in rows}
+    table = residue_comparison(residues, phantom.residues)
+    matched = set(table["true residue"]) if len(table) else set()
     print(f"Localization: {len(residues)} residue(s) found on the surface, {len(phantom.residues)} in the phantom "
-          f"({len(phantom.residues) - len(matched)} missed, {len(rows) - len(matched)} extra)")
-    with pd.option_context("display.width", 160, "display.float_format", "{:.3f}".format):
-        print(pd.DataFrame(rows).to_string(index=False))
+          f"({len(phantom.residues) - len(matched)} missed, {len(residues) - len(matched)} extra)")
+    with pd.option_context("display.width", 180, "display.float_format", "{:.3f}".format):
+        print(table.to_string())
     print("  (with the default error model the whole map is offset by the camera poses' absolute error)\n")
     bb["residues"] = residues
     return bool(residues)

@@ -39,6 +39,7 @@ __all__ = [
     "apply_transform",
     "rotation_about",
     "look_at",
+    "fit_similarity",
     # pinhole camera
     "Intrinsics",
     "Rays",
@@ -428,6 +429,35 @@ def look_at(eye, target, *, up=None) -> np.ndarray:
     T[:3, :3] = np.column_stack([x, y, z])
     T[:3, 3] = e
     return T
+
+
+def fit_similarity(source, target):
+    """Scale, rotation and translation with ``target ~ scale * R @ source + t`` (Umeyama 1991).
+
+    Least squares over corresponding points, e.g. camera layouts, where a scan reconstructed
+    from images alone is fixed only up to a similarity.
+
+    Examples
+    --------
+    >>> a = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> s, R, t = fit_similarity(a, 2.0 * a + [1.0, 2.0, 3.0])
+    >>> round(s, 9), np.allclose(R, np.eye(3)), t.round(9).tolist()
+    (2.0, True, [1.0, 2.0, 3.0])
+    """
+    A = as_points(source, "source", dim=3, min_points=3)
+    B = as_points(target, "target", dim=3, min_points=3)
+    if A.shape != B.shape:
+        raise ValueError(f"source and target must have the same shape, got {A.shape} and {B.shape}")
+    ma, mb = A.mean(axis=0), B.mean(axis=0)
+    A0, B0 = A - ma, B - mb
+    U, S, Vt = np.linalg.svd(B0.T @ A0 / len(A))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
+    R = U @ D @ Vt
+    var = float((A0**2).sum(axis=1).mean())
+    if var <= 0:
+        raise ValueError("source must not be a single repeated point")
+    scale = float(np.trace(np.diag(S) @ D) / var)
+    return scale, R, mb - scale * R @ ma
 
 
 # --------------------------------------------------------------------------------------------

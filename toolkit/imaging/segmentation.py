@@ -147,6 +147,25 @@ def _seg_odd(value, name: str, *, allow_zero: bool = True) -> int:
     return int(value)
 
 
+def _seg_sizes(median_px, open_px, close_px, min_area_px):
+    """The filter and morphology sizes, checked: an odd median window, non-negative sizes."""
+    median_px = _seg_odd(median_px, "median_px")
+    if median_px > 1 and median_px % 2 == 0:
+        raise ValueError(f"median_px must be odd, got {median_px}")
+    return (median_px, _seg_odd(open_px, "open_px"), _seg_odd(close_px, "close_px"),
+            _seg_odd(min_area_px, "min_area_px"))
+
+
+def _seg_open_close(mask: np.ndarray, open_px: int, close_px: int, steps: dict) -> np.ndarray:
+    """Fig. 4.4's outlier removal: an opening, then a closing (sizes 0 or 1 skip a step)."""
+    if open_px > 1:
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _seg_disc(open_px))
+    steps["opened"] = mask.astype(bool)
+    if close_px > 1:
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _seg_disc(close_px))
+    return mask.astype(bool)
+
+
 def field_of_view(image, *, threshold: float = 4.0) -> np.ndarray:
     """The SFE's circular field of view in a frame, or every pixel when there is none.
 
@@ -246,27 +265,10 @@ def tb_ratio(image, mask, *, band_px: int = 20, exclude=None) -> float:
     if not m.any():
         raise ValueError("mask must mark at least one pixel, got none")
     band_px = _seg_odd(band_px, "band_px", allow_zero=False)
-    band = _seg_band(m, band_px, np.zeros_like(m) if exclude is None else np.asarray(exclude, bool))
+    band = _seg_ring(m, band_px)
+    if exclude is not None:
+        band &= ~np.asarray(exclude, bool)
     return _seg_ratio(img, m, band)
-
-
-def _seg_band(region: np.ndarray, band_px: int, exclude: np.ndarray) -> np.ndarray:
-    """Fig. 4.9's background band: ``band_px`` outside ``region``, minus ``exclude``."""
-    ys, xs = np.nonzero(region)
-    box = (int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1))
-    y0, x0, crop_band = _seg_crop_band(region, box, band_px, exclude)
-    band = np.zeros_like(region)
-    band[y0:y0 + crop_band.shape[0], x0:x0 + crop_band.shape[1]] = crop_band
-    return band
-
-
-def _seg_crop_band(region: np.ndarray, box, band_px: int, exclude: np.ndarray):
-    """The band of :func:`_seg_band` on the region's bounding box grown by the band: (y0, x0, band)."""
-    x, y, w, h = box
-    H, W = region.shape
-    y0, y1 = max(y - band_px - 1, 0), min(y + h + band_px + 1, H)
-    x0, x1 = max(x - band_px - 1, 0), min(x + w + band_px + 1, W)
-    return y0, x0, _seg_ring(region[y0:y1, x0:x1], band_px) & ~exclude[y0:y1, x0:x1]
 
 
 def _seg_ring(region: np.ndarray, width: int) -> np.ndarray:
@@ -485,13 +487,8 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
     if method not in ("local", "thesis"):
         raise ValueError(f"method must be 'local' or 'thesis', got {method!r}")
     img = as_image(rgb, "rgb", min_size=16)
-    median_px = _seg_odd(median_px, "median_px")
-    if median_px > 1 and median_px % 2 == 0:
-        raise ValueError(f"median_px must be odd, got {median_px}")
-    open_px = _seg_odd(open_px, "open_px")
-    close_px = _seg_odd(close_px, "close_px")
+    median_px, open_px, close_px, min_area_px = _seg_sizes(median_px, open_px, close_px, min_area_px)
     band_px = _seg_odd(band_px, "band_px", allow_zero=False)
-    min_area_px = _seg_odd(min_area_px, "min_area_px")
     if min_tb is not None:
         min_tb = as_finite_float(min_tb, "min_tb")
     glare_level = as_finite_float(glare_level, "glare_level")
@@ -552,14 +549,8 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
     zero = cv.mask
     if cv.c1 < cv.c2:  # the level set settled with the dim phase inside: tumor is the bright one
         zero = valid & ~zero
-    mask = zero.astype(np.uint8)
     steps["zero_crossing"] = zero
-    if open_px > 1:
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _seg_disc(open_px))
-    steps["opened"] = mask.astype(bool)
-    if close_px > 1:
-        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _seg_disc(close_px))
-    closed = mask.astype(bool) & valid
+    closed = _seg_open_close(zero.astype(np.uint8), open_px, close_px, steps) & valid
     if exclude.any():
         closed = _seg_fill_glare(closed, exclude)
     steps["closed"] = closed
@@ -618,12 +609,7 @@ def segment_color(rgb, *, hue_deg=(80.0, 170.0), min_saturation: float = 0.3, mi
         raise TypeError(f"hue_deg must be a pair of numbers (degrees), got {hue_deg!r}") from None
     smin = as_finite_float(min_saturation, "min_saturation")
     vmin = as_finite_float(min_value, "min_value")
-    median_px = _seg_odd(median_px, "median_px")
-    if median_px > 1 and median_px % 2 == 0:
-        raise ValueError(f"median_px must be odd, got {median_px}")
-    open_px = _seg_odd(open_px, "open_px")
-    close_px = _seg_odd(close_px, "close_px")
-    min_area_px = _seg_odd(min_area_px, "min_area_px")
+    median_px, open_px, close_px, min_area_px = _seg_sizes(median_px, open_px, close_px, min_area_px)
     field = _seg_field(fov, img.shape[:2])
     if field is None:
         field = _seg_fov(img)
@@ -635,12 +621,7 @@ def segment_color(rgb, *, hue_deg=(80.0, 170.0), min_saturation: float = 0.3, mi
     steps: dict = {"hsv": hsv, "hue_mask": mask.astype(bool)}
     if median_px > 1:
         mask = cv2.medianBlur(mask, median_px)
-    if open_px > 1:
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _seg_disc(open_px))
-    steps["opened"] = mask.astype(bool)
-    if close_px > 1:
-        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _seg_disc(close_px))
-    closed = mask.astype(bool) & field
+    closed = _seg_open_close(mask, open_px, close_px, steps) & field
     steps["closed"] = closed
     return _seg_finish(closed, field, red_s=None, corrected=None, exclude=np.zeros_like(closed), band_px=1,
                        min_area_px=min_area_px, min_tb=None, method="color", steps=steps)

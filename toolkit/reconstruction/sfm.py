@@ -352,30 +352,19 @@ def _sfm_bundle_adjust(X, track, frame, uv, poses_cw, priors_cw, K, *, sigma_mm:
         C = -np.einsum("nji,nj->ni", R, t)
         rc = (C - C0) / sigma_mm
         rr = Rotation.from_matrix(np.einsum("nij,nkj->nik", R, R0)).as_rotvec() / sigma_rad
-        return Xc, r, rc, rr
+        return r, rc, rr
 
     def cost(r, rc, rr):
         a = np.linalg.norm(r, axis=1)
         huber = np.where(a <= f_scale_px, 0.5 * a * a, f_scale_px * (a - 0.5 * f_scale_px))
         return float(huber.sum() + 0.5 * (rc**2).sum() + 0.5 * (rr**2).sum())
 
-    # fixed sparsity: observations sorted by camera and by point, built once
-    by_cam = np.argsort(frame, kind="stable")
-    cam_starts = np.searchsorted(frame[by_cam], np.arange(n_cam))
-    has_cam = np.bincount(frame, minlength=n_cam) > 0
+    # fixed sparsity: the observations of each point, built once
     by_pt = np.argsort(ti, kind="stable")
     pt_starts = np.searchsorted(ti[by_pt], np.arange(n_pts))
     pt_bounds = np.concatenate([pt_starts, [n_obs]])
 
-    def sum_by_cam(v):
-        out = np.zeros((n_cam,) + v.shape[1:])
-        out[has_cam] = np.add.reduceat(v[by_cam], cam_starts[has_cam], axis=0)
-        return out
-
-    def sum_by_pt(v):
-        return np.add.reduceat(v[by_pt], pt_starts, axis=0)
-
-    Xc, r, rc, rr = evaluate(R, t, P)
+    r, rc, rr = evaluate(R, t, P)
     current = cost(r, rc, rr)
     start = current
     lam = 1e-3
@@ -402,15 +391,16 @@ def _sfm_bundle_adjust(X, track, frame, uv, poses_cw, priors_cw, K, *, sigma_mm:
             except np.linalg.LinAlgError:
                 lam *= 10
                 continue
-            rhs_p = bp - sum_by_pt((np.transpose(Hcp, (0, 2, 1)) @ dc[frame][:, :, None])[:, :, 0])
+            Hpc_dc = (np.transpose(Hcp, (0, 2, 1)) @ dc[frame][:, :, None])[:, :, 0]
+            rhs_p = bp - np.add.reduceat(Hpc_dc[by_pt], pt_starts, axis=0)
             dp = (Hpp_inv @ rhs_p[:, :, None])[:, :, 0]
             R_new = Rotation.from_rotvec(dc[:, :3]).as_matrix() @ R
             t_new, P_new = t + dc[:, 3:], P + dp
-            Xc_n, r_n, rc_n, rr_n = evaluate(R_new, t_new, P_new)
+            r_n, rc_n, rr_n = evaluate(R_new, t_new, P_new)
             new = cost(r_n, rc_n, rr_n)
             if new < current:
                 step = float(np.abs(dc).max())
-                R, t, P, Xc, r, rc, rr = R_new, t_new, P_new, Xc_n, r_n, rc_n, rr_n
+                R, t, P, r, rc, rr = R_new, t_new, P_new, r_n, rc_n, rr_n
                 improved = current - new > 1e-6 * current and step > 1e-8
                 current = new
                 lam = max(lam / 3.0, 1e-7)

@@ -8,7 +8,7 @@ from .figures import (contact_sheet, phantom_figure, plot_cross_section, plot_he
 from .imaging import plot_segmentation, plot_segmentation_steps, segmentation_table
 from .reconstruction import plot_grid_map, plot_point_cloud
 from .planning import plan_table, plot_plan, plot_plans, plot_segments
-from .tables import residue_table
+from .tables import residue_comparison, residue_table
 
 __all__ = [
     "contact_sheet",
@@ -25,6 +25,7 @@ __all__ = [
     "plot_segmentation",
     "plot_segmentation_steps",
     "plot_texture",
+    "residue_comparison",
     "residue_table",
     "segmentation_table",
 ]

@@ -72,12 +72,13 @@ def segmentation_table(segmentations, names=None):
     """One row per region of each segmentation: frame, region, area, centroid and T/B (pandas)."""
     import pandas as pd
 
-    rows = []
+    tables = []
     for k, seg in enumerate(segmentations):
-        name = names[k] if names is not None else k
-        for r in seg.regions:
-            rows.append({"frame": name, "region": r.label, "area_px": r.area_px,
-                         "centroid_x": round(float(r.centroid[0]), 1), "centroid_y": round(float(r.centroid[1]), 1),
-                         "tb_ratio": round(r.tb_ratio, 2), "tb_ratio_corrected": round(r.tb_ratio_corrected, 2)})
-    return pd.DataFrame(rows, columns=["frame", "region", "area_px", "centroid_x", "centroid_y", "tb_ratio",
-                                       "tb_ratio_corrected"])
+        t = seg.to_frame().reset_index()
+        t.insert(0, "frame", names[k] if names is not None else k)
+        tables.append(t)
+    columns = ["frame", "region", "area_px", "centroid_x", "centroid_y", "tb_ratio", "tb_ratio_corrected"]
+    if not tables:
+        return pd.DataFrame(columns=columns)
+    return pd.concat(tables, ignore_index=True)[columns].round(
+        {"centroid_x": 1, "centroid_y": 1, "tb_ratio": 2, "tb_ratio_corrected": 2})
