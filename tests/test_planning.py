@@ -27,7 +27,8 @@ from toolkit.planning import (
     zigzag,
 )
 from toolkit.planning._common import edge_offset, offset
-from toolkit.planning.projection import interpolate_on_surface, outline_region, reproject
+from toolkit.planning.outline import outline_region
+from toolkit.planning.projection import interpolate_on_surface, reproject
 from toolkit.planning.zigzag import _zz_intersections, _zz_min_width_angle, _zz_monotone_chains
 
 R_TOOL = math.sqrt(7.07 / math.pi)  # 1.5 mm: the Ø3 mm suction disc
@@ -327,7 +328,7 @@ def check_plan_geometry(plan, spacing=1.0, tol=0.05):
 
 
 def test_plan_residue_big_area_gives_three_ranked_plans():
-    contour, surface = residue_on_cap(shapes.tendril_blob(2.6, n_tendrils=3, seed=11))
+    contour, surface = residue_on_cap(shapes.tendril_blob(3.0, n_tendrils=3, seed=11))
     plans = plan_residue(contour, surface)
     # a big, irregular residue gets all three big-area patterns, each once
     assert sorted(p.pattern for p in plans) == ["contour_parallel", "mixed", "zigzag"]
@@ -378,7 +379,10 @@ def test_unordered_noisy_contour_plans_like_the_ordered_one():
     shuffled = contour[np.random.default_rng(0).permutation(len(contour))]
     a = plan_residue(contour, surface, max_plans=1)[0]
     b = plan_residue(shuffled, surface, max_plans=1)[0]
-    assert Polygon(b.outline).area == pytest.approx(Polygon(a.outline).area, rel=0.05)
+    # without the order the outline is read conservatively: it contains the ordered one, and is
+    # wider by about half the largest gap between neighbouring points (0.17 mm here)
+    assert Polygon(b.outline).buffer(1e-6).contains(Polygon(a.outline))
+    assert Polygon(a.outline).area < Polygon(b.outline).area < 1.2 * Polygon(a.outline).area
     assert b.metrics.coverage >= 0.995
 
 
@@ -460,7 +464,8 @@ def test_plans_on_the_default_phantom():
     surface = phantom.sample_surface(30000, seed=0)
     for res in phantom.residues:
         plans = plan_residue(res.contour, np.vstack([res.interior, surface]))
-        assert len(plans) == 3
+        # identical plans are merged: on the small tendril blob, mixed rings once and is contour-parallel
+        assert 2 <= len(plans) <= 3 and len({p.pattern for p in plans}) == len(plans)
         for plan in plans:
             assert plan.metrics.coverage >= 0.995
             for seg in plan.segments:
@@ -518,3 +523,137 @@ def test_property_plan_residue_on_random_residues(poly, shuffle):
     for plan in plans:
         assert plan.metrics.coverage >= 0.995
         check_plan_geometry(plan)
+
+
+# ------------------------------------------------------------------ the outline never loses input (issue 11)
+
+from toolkit.evaluation import planner_case, residue_surface_points, surface_coverage  # noqa: E402
+from toolkit.phantom import load_phantom  # noqa: E402
+from toolkit.planning.outline import is_ordered_contour, read_outline, spanning_gap  # noqa: E402
+
+
+def dome_case(poly_xy, phantom=None):
+    """The contour, surface and truth points of an XY outline draped on the default dome."""
+    ph = phantom or load_phantom()
+    xy = np.asarray(poly_xy, float)
+    contour = np.column_stack([xy, ph.height(*xy.T)])
+    lo, hi = xy.min(axis=0) - 4, xy.max(axis=0) + 4
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], 0.2), np.arange(lo[1], hi[1], 0.2))
+    surface = np.column_stack([gx.ravel(), gy.ravel(), ph.height(gx, gy).ravel()])
+    return contour, surface, residue_surface_points(xy, ph.height)
+
+
+def input_on_plane(plan, xy, phantom=None):
+    """The input XY polygon, its edges followed on the wall, on the plan's guidance plane."""
+    ph = phantom or load_phantom()
+    dense = np.asarray(shapely.segmentize(Polygon(xy), 0.02).exterior.coords)[:-1]
+    return Polygon(plan.plane.plane_from_world(np.column_stack([dense, ph.height(*dense.T)])))
+
+
+def assert_outline_contains(plan, xy):
+    # 20 um: the planner reads the wall's height between contour vertices from the surface
+    # points (0.2 mm apart, 0.06 mm roughness), and a height error moves a point on the tilted plane
+    lost = input_on_plane(plan, xy).difference(Polygon(plan.outline).buffer(0.02))
+    assert lost.area <= 1e-6, lost.area
+
+
+def uneven_star():
+    """Spikes joined by long straight edges, with one dense arc: the spacing fooled the old reader."""
+    t = np.array([0.0, 0.7, 1.1, 2.0, 2.6, 3.3, 4.1, 4.6, 5.5])
+    r = np.array([5.0, 1.5, 4.8, 1.8, 5.2, 1.2, 4.5, 2.0, 4.9])
+    pts = np.column_stack([r * np.cos(t), r * np.sin(t)])
+    arc_t = np.linspace(5.6, 6.2, 120)
+    arc = np.column_stack([2.2 * np.cos(arc_t), 2.2 * np.sin(arc_t)])
+    return np.vstack([pts, arc]) + [2.0, -1.0]
+
+
+def necked_blobs():
+    """Two blobs joined by a 0.4 mm neck, vertices where the shapes meet only."""
+    a = Point(-3.5, 0).buffer(2.5, quad_segs=4)
+    b = Point(3.5, 0).buffer(2.0, quad_segs=4)
+    neck = shapely.box(-1.5, -0.2, 1.8, 0.2)
+    return np.asarray(shapely.union_all([a, b, neck]).exterior.coords)[:-1] + [1.0, 2.0]
+
+
+@pytest.mark.parametrize("make", [uneven_star, necked_blobs], ids=["uneven_star", "necked_blobs"])
+def test_plans_cover_the_input_residue_on_the_surface(make):
+    poly = make()
+    assert Polygon(poly).is_valid
+    contour, surface, truth = dome_case(poly)
+    plans = plan_residue(contour, surface)
+    assert plans
+    for plan in plans:
+        judged = surface_coverage(plan.segments, truth, plan.tool_radius)
+        assert judged >= 0.995, (plan.pattern, judged)
+        assert plan.metrics.coverage == pytest.approx(judged, abs=0.003)
+        assert_outline_contains(plan, poly)  # the outline the patterns cover contains the input
+
+
+def test_ordered_flag():
+    poly = uneven_star()
+    contour, surface, truth = dome_case(poly)
+    auto = plan_residue(contour, surface, max_plans=1)[0]
+    told = plan_residue(contour, surface, max_plans=1, ordered=True)[0]
+    assert Polygon(auto.outline).area == pytest.approx(Polygon(told.outline).area)
+    # read as unordered points, the 9 spikes and an arc are only a cloud: a region that
+    # contains every point, which here is not the star (the caller said so)
+    cloud = plan_residue(contour, surface, max_plans=1, ordered=False)[0]
+    pts = cloud.plane.plane_from_world(contour)
+    assert shapely.contains_xy(Polygon(cloud.outline).buffer(1e-6), pts[:, 0], pts[:, 1]).all()
+    with pytest.raises(TypeError, match="ordered must be True, False or None, got str"):
+        plan_residue(contour, surface, ordered="yes")
+
+
+def test_eight_vertex_u_shape_is_read_not_refused():
+    """A valid 8-vertex polygon with long edges (the old reader refused some as zero-area)."""
+    poly = shapes.u_shape(8.0, 6.0, 2.0, max_edge_mm=50.0)
+    assert len(poly) == 8
+    contour, surface, truth = dome_case(poly + [-3.0, 2.0])
+    for plan in plan_residue(contour, surface):
+        assert surface_coverage(plan.segments, truth, plan.tool_radius) >= 0.995
+
+
+def test_is_ordered_contour_by_hand():
+    star = uneven_star()
+    assert is_ordered_contour(star)
+    rng = np.random.default_rng(0)
+    assert not is_ordered_contour(star[rng.permutation(len(star))])
+    # noise that makes an ordered ring cross itself keeps it ordered
+    ring = shapes.dot(6.0) + rng.normal(0, 0.03, (len(shapes.dot(6.0)), 2))
+    assert not Polygon(ring).is_valid and is_ordered_contour(ring)
+
+
+def test_contour_that_is_no_region_is_refused():
+    with pytest.raises(ValueError, match="contour must enclose a non-zero area on its guidance plane"):
+        read_outline([[0, 0], [1, 0], [2, 0], [1, 0]], ordered=True)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(poly=st.sampled_from(list(shapes.RANDOM_KINDS)).flatmap(
+    lambda k: st.integers(0, 10_000).map(lambda s: shapes.random_outline(k, s))),
+       step=st.floats(0.05, 0.6), seed=st.integers(0, 1000))
+def test_property_unordered_reading_keeps_its_guarantee(poly, step, seed):
+    """Unordered points: the region contains every point, and the polygon through them when no
+    consecutive gap exceeds the spanning-tree bottleneck (an evenly sampled outline)."""
+    ring = Polygon(poly).exterior
+    n = max(4, int(np.ceil(ring.length / step)))
+    pts = shapely.get_coordinates(shapely.line_interpolate_point(ring, np.linspace(0, ring.length, n, endpoint=False)))
+    through = Polygon(pts)
+    region = read_outline(pts[np.random.default_rng(seed).permutation(len(pts))], ordered=False)
+    assert shapely.contains_xy(region, pts[:, 0], pts[:, 1]).all()
+    chords = np.linalg.norm(np.diff(np.vstack([pts, pts[:1]]), axis=0), axis=1)
+    if through.is_valid and chords.max() <= spanning_gap(pts) + 1e-9:
+        assert through.difference(region).area <= 1e-9 * through.area
+
+
+@settings(max_examples=16, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(kind=st.sampled_from(list(shapes.RANDOM_KINDS)), seed=st.integers(0, 2**31 - 1))
+def test_property_fuzz_every_plan_covers_the_input_on_the_surface(kind, seed):
+    """A small version of benchmarks/planner_fuzz.py: the outline contains the input, and every
+    plan covers >= 99.5 % of the residue's own surface points (an independent judge)."""
+    case = planner_case(kind, seed)
+    plans = plan_residue(case.contour, case.surface)
+    assert 1 <= len(plans) <= 3
+    for plan in plans:
+        assert_outline_contains(plan, case.outline_xy)
+        assert case.coverage(plan) >= 0.995

@@ -30,6 +30,8 @@ __all__ = [
     "spot",
     "densify",
     "make_shape",
+    "random_outline",
+    "RANDOM_KINDS",
 ]
 
 DEFAULT_MAX_EDGE_MM = 0.1
@@ -236,3 +238,157 @@ def make_shape(shape: str, **params) -> np.ndarray:
         return SHAPES[shape](**params)
     except TypeError as exc:
         raise TypeError(f"bad parameters for shape {shape!r}: {exc}") from None
+
+
+# ------------------------------------------------------------------ random outlines (fuzzing)
+
+RANDOM_KINDS = ("spiky_star", "necked_blobs", "noisy_walk", "sliver", "spot", "u_shape", "c_shape", "large")
+
+
+def _rnd_uneven(ring: np.ndarray, rng) -> np.ndarray:
+    """Uneven vertex spacing: long straight edges next to dense runs, as real outlines have."""
+    closed = shapely.LinearRing(ring)
+    length = closed.length
+    n_runs = int(rng.integers(1, 5))
+    stations = [np.sort(rng.uniform(0, length, int(rng.integers(3, 12))))]
+    for _ in range(n_runs):  # dense arcs: many vertices in a short stretch
+        a = rng.uniform(0, length)
+        stations.append(np.linspace(a, a + rng.uniform(0.05, 0.3) * length, int(rng.integers(20, 200))) % length)
+    s = np.unique(np.concatenate(stations))
+    return shapely.get_coordinates(shapely.line_interpolate_point(closed, s))
+
+
+def _rnd_spiky_star(rng, size):
+    n = int(rng.integers(6, 40))
+    theta = np.sort(rng.uniform(0, 2 * np.pi, n))  # uneven angular spacing
+    radius = rng.uniform(0.25, 1.0, n) * size / 2
+    spikes = rng.random(n) < 0.3
+    radius[spikes] = size / 2 * rng.uniform(0.9, 1.0, spikes.sum())
+    radius[~spikes] *= rng.uniform(0.3, 0.7)
+    xy = _polar(radius, theta)
+    if rng.random() < 0.5:  # dense arcs between some spikes
+        xy = _rnd_uneven(xy, rng)
+    return xy
+
+
+def _rnd_necked_blobs(rng, size):
+    k = int(rng.integers(2, 4))
+    r = size / 2 * rng.uniform(0.2, 0.35, k)
+    centres = [np.zeros(2)]
+    for i in range(1, k):
+        ang = rng.uniform(0, 2 * np.pi)
+        centres.append(centres[-1] + (r[i - 1] + r[i] + rng.uniform(0.3, 2.0)) * np.array([np.cos(ang), np.sin(ang)]))
+    parts = [Polygon(blob(float(r[i]), irregularity=0.2, seed=int(rng.integers(2**31)), n=64, max_edge_mm=50.0)
+                     + centres[i]) for i in range(k)]
+    for a, b in zip(centres[:-1], centres[1:]):  # thin necks, from 0.2 mm wide
+        parts.append(shapely.LineString([a, b]).buffer(rng.uniform(0.1, 0.6), quad_segs=2))
+    shape = shapely.union_all(parts).simplify(rng.uniform(0.005, 0.05))
+    if shape.geom_type != "Polygon":
+        shape = max(shape.geoms, key=lambda g: g.area)
+    xy = np.asarray(shape.exterior.coords)[:-1]
+    return _rnd_uneven(xy, rng) if rng.random() < 0.3 else xy
+
+
+def _rnd_noisy_walk(rng, size):
+    n = int(rng.integers(100, 1000))
+    theta = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    walk = np.cumsum(rng.normal(0, 1, n))
+    walk -= np.linspace(0, walk[-1], n)  # close the walk
+    radius = size / 2 * (0.75 + 0.2 * (walk - walk.mean()) / max(np.ptp(walk), 1e-9))
+    return _polar(radius, theta) + rng.normal(0, 0.1 * np.pi * size / n, (n, 2))
+
+
+def _rnd_sliver(rng, size):
+    a = size / 2
+    b = rng.uniform(0.15, 0.8)
+    theta = np.sort(rng.uniform(0, 2 * np.pi, int(rng.integers(8, 120))))
+    bend = rng.uniform(-0.5, 0.5)
+    x, y = a * np.cos(theta), b * np.sin(theta)
+    return np.column_stack([x, y + bend * x**2 / max(a, 1e-9)])
+
+
+def _rnd_spot(rng, size):
+    d = rng.uniform(0.4, 3.0)
+    return ellipse(d / 2, d / 2 * rng.uniform(0.4, 1.0), angle=rng.uniform(0, np.pi), n=int(rng.integers(5, 60)),
+                   max_edge_mm=50.0)
+
+
+def _rnd_u_shape(rng, size):
+    w = size * rng.uniform(0.6, 1.0)
+    h = size * rng.uniform(0.5, 1.0)
+    t = rng.uniform(0.4, min(w / 2, h) * 0.8)
+    return _rotate(u_shape(w, h, t, max_edge_mm=50.0), rng.uniform(0, 2 * np.pi))
+
+
+def _rnd_c_shape(rng, size):
+    r_out = size / 2
+    r_in = r_out - rng.uniform(0.5, 0.7 * r_out)
+    gap = rng.uniform(0.3, 2.0)
+    n = int(rng.integers(8, 120))
+    t = np.linspace(gap / 2, 2 * np.pi - gap / 2, n)
+    xy = np.vstack([_polar(np.full(n, r_out), t), _polar(np.full(n, r_in), t[::-1])])
+    return _rotate(xy, rng.uniform(0, 2 * np.pi))
+
+
+def _rnd_large(rng, size):
+    kind = rng.choice(["spiky_star", "necked_blobs", "noisy_walk", "u_shape", "c_shape"])
+    return _RANDOM[str(kind)](rng, max(size, 14.0))
+
+
+_RANDOM = {
+    "spiky_star": _rnd_spiky_star,
+    "necked_blobs": _rnd_necked_blobs,
+    "noisy_walk": _rnd_noisy_walk,
+    "sliver": _rnd_sliver,
+    "spot": _rnd_spot,
+    "u_shape": _rnd_u_shape,
+    "c_shape": _rnd_c_shape,
+    "large": _rnd_large,
+}
+
+
+def random_outline(kind: str, seed=None, *, size_mm: float | None = None, max_size_mm: float = 20.0) -> np.ndarray:
+    """A random residue outline of one kind, as a valid simple polygon, for fuzzing the planner.
+
+    Unlike the shapes above, the outline is *not* densified: vertex spacing is left as drawn,
+    uneven on purpose (long straight edges next to dense arcs and spikes), as outlines from
+    segmentation and hand tracing are.
+
+    Parameters
+    ----------
+    kind : str
+        One of :data:`RANDOM_KINDS`: ``"spiky_star"`` (uneven angular spacing), ``"necked_blobs"``
+        (blobs joined by thin necks), ``"noisy_walk"`` (smooth noisy closed walks), ``"sliver"``,
+        ``"spot"`` (below the tool's area), ``"u_shape"``, ``"c_shape"`` and ``"large"`` (one of
+        the others, 14 mm and up).
+    seed : int or numpy.random.Generator, optional
+    size_mm : float, optional
+        Overall size (diameter) [mm]; default drawn from 3 mm to ``max_size_mm``.
+    max_size_mm : float
+        Largest size drawn [mm] (20).
+
+    Returns
+    -------
+    (N, 2) ndarray
+        Counter-clockwise, simple, centred near the origin, no repeated last vertex.
+
+    Examples
+    --------
+    >>> poly = random_outline("spiky_star", 3)
+    >>> Polygon(poly).is_valid and poly.shape[1] == 2
+    True
+    """
+    if not isinstance(kind, str):
+        raise TypeError(f"kind must be a str, got {type(kind).__name__}")
+    if kind not in _RANDOM:
+        raise ValueError(f"kind must be one of {RANDOM_KINDS}, got {kind!r}")
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    top = as_positive_float(max_size_mm, "max_size_mm")
+    for _ in range(50):
+        size = as_positive_float(size_mm, "size_mm") if size_mm is not None else float(rng.uniform(3.0, top))
+        xy = np.asarray(_RANDOM[kind](rng, size), float)
+        poly = Polygon(xy)
+        if len(xy) >= 3 and poly.is_valid and poly.area > 1e-3:
+            xy = orient_ccw(xy)
+            return xy - np.asarray(poly.centroid.coords[0])
+    raise RuntimeError(f"could not draw a valid {kind!r} outline")  # pragma: no cover

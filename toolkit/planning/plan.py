@@ -16,10 +16,12 @@ from shapely.geometry import LineString
 
 from .._validate import as_finite_float, as_points, as_positive_float
 from ..geometry import Plane
-from ._common import CoverageContext, as_target, check_stepover, coverage_of, parts
+from ._common import CoverageContext, _greedy_discs, as_target, check_stepover, coverage_of, parts
 from .contour_parallel import _contour_parallel_target
 from .mixed import _mixed_target
-from .projection import guidance_plane, interpolate_on_surface, outline_region, reproject
+from .outline import is_ordered_contour, read_outline, smooth_outline
+from .projection import guidance_plane, interpolate_on_surface, reproject
+from .surface_coverage import SurfaceSamples, planning_radius
 from .small_area import _small_area_target
 from .zigzag import _zigzag_target
 
@@ -68,9 +70,13 @@ class PlanMetrics:
     est_time_s : float
         Estimated execution time (:class:`TimeModel`).
     coverage : float
-        Share of the residue's area swept by the treatment disc (on the guidance plane).
+        Share of the input residue covered on the surface: its surface points within the tool
+        radius of the tool-down path, in 3D, as the tool meets tissue.
     over_cover_mm2 : float
-        Healthy area swept outside the residue [mm^2].
+        Healthy area swept outside the input residue, on the guidance plane [mm^2].
+    plane_coverage : float
+        Share of the input residue's area swept by the disc on the guidance plane (the
+        thesis' figure; it can exceed the surface figure on a curved wall).
     """
 
     n_via: int
@@ -79,6 +85,7 @@ class PlanMetrics:
     est_time_s: float
     coverage: float
     over_cover_mm2: float
+    plane_coverage: float = float("nan")
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,7 +126,7 @@ def _check_int(value, name, lo):
 
 def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=0.5, min_circularity=0.8,
                  stepover=None, patterns=None, search_radius_mm=0.5, max_spacing_mm=1.0, time_model=None,
-                 healthy_weight_s_per_mm2=2.0) -> list[Plan]:
+                 healthy_weight_s_per_mm2=2.0, ordered=None) -> list[Plan]:
     """Plan the ablation of one residue: 1 to ``max_plans`` plans, best first.
 
     Parameters
@@ -149,11 +156,32 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     time_model : TimeModel, optional
     healthy_weight_s_per_mm2 : float
         Ranking cost of each mm^2 of healthy tissue swept, in seconds of execution time.
+    ordered : bool or None
+        ``True``: the contour points trace the outline in the order given (a valid polygon is
+        used as that polygon, however uneven its vertex spacing). ``False``: an unordered cloud,
+        closed with the guarantee of :func:`~toolkit.planning.outline.read_outline`. ``None``
+        (default): decided by :func:`~toolkit.planning.outline.is_ordered_contour`.
 
     Returns
     -------
     list of Plan
         Ranked by ``est_time_s + healthy_weight * over_cover_mm2``; identical plans are merged.
+        Each plan covers at least 99.5 % of the input residue on the surface
+        (``metrics.coverage``).
+
+    Raises
+    ------
+    ValueError
+        For a contour that does not enclose an area, and for bad parameters (named).
+
+    Notes
+    -----
+    Coverage is judged on the residue as given, not on the smoothed outline the patterns
+    cover: the share of its surface points (a grid on the guidance plane, lifted onto the
+    surface) within the tool radius of the tool-down path in 3D. On a tilted wall a planar disc
+    reaches less far on the surface, so the patterns are planned with the radius
+    ``r / sqrt(1 + slope^2)`` for the steepest slope over the residue, and any surface point
+    still missed gets a rest spot.
 
     References
     ----------
@@ -183,9 +211,17 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     r = math.sqrt(At / math.pi)
     s = check_stepover(stepover, r)
 
+    if ordered is not None and not isinstance(ordered, (bool, np.bool_)):
+        raise TypeError(f"ordered must be True, False or None, got {type(ordered).__name__}")
+
     plane = guidance_plane(c3, s3)
+    if ordered is None:
+        ordered = is_ordered_contour(plane.plane_from_world(c3))
+    if ordered:
+        c3 = _pl_densify_contour(c3, s3, _CONTOUR_STEP_MM)
     c2 = plane.plane_from_world(c3)
-    target = as_target(outline_region(c2, rho), "contour")
+    region = read_outline(c2, ordered=bool(ordered))  # the residue as given: what coverage is judged on
+    target = as_target(smooth_outline(region, rho), "contour")  # what the patterns cover
     area = target.area
     if patterns is None:
         chosen = ["small_area"] if area <= At else ["zigzag", "contour_parallel", "mixed"]
@@ -205,15 +241,23 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         s2, s3 = s2[near], s3[near]
     tree = cKDTree(s2)
     depth = plane.signed_distance(s3)
-    ctx = CoverageContext(target, r)
 
     def project(uv):
         return reproject(uv, tree, depth, plane, radius=radius)
 
+    def depth_at(uv):
+        return plane.signed_distance(project(uv))
+
+    # plan with the radius whose planar disc stays within the tool radius on the tilted wall
+    r_plan, _ = planning_radius(target, r, depth_at)
+    s_plan = min(s, 2 * r_plan)
+    ctx = CoverageContext(target, r_plan)
+    samples = SurfaceSamples(region, project)
+
     outline = np.asarray(parts(target)[0].exterior.coords)[:-1]
     plans, seen = [], []
     for name in chosen:
-        segs2d = _pattern(name, target, r, s, fmin, ctx)
+        segs2d = _pattern(name, target, r_plan, s_plan, fmin, ctx)
         key = [np.round(g, 9).tobytes() for g in segs2d]
         if key in seen:
             continue
@@ -221,19 +265,62 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         # drop vertices within 0.01 mm of the path (Clipper's arcs are flattened to 5 um) so that
         # via-points are where the path bends, then interpolate to max_spacing on the surface
         segs2d = [_simplify(g, 0.01) for g in segs2d]
-        segs3d = []
-        for g in segs2d:
-            _, pts = interpolate_on_surface(g, project, spacing)
-            segs3d.append(pts)
-        coverage, over = coverage_of(segs2d, target, r)
+        segs2d, segs3d, coverage = _pl_cover_surface(segs2d, samples, project, spacing, r, r_plan)
+        plane_cov, over = coverage_of(segs2d, region, r)
         length = float(sum(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)) for p in segs3d))
         n_via = int(sum(len(p) for p in segs3d))
         n_ret = max(0, len(segs3d) - 1)
         n_spots = sum(1 for p in segs3d if len(p) == 1)
-        metrics = PlanMetrics(n_via, n_ret, length, model.estimate(length, n_via, n_ret, n_spots), coverage, over)
+        metrics = PlanMetrics(n_via, n_ret, length, model.estimate(length, n_via, n_ret, n_spots), coverage, over,
+                              plane_cov)
         plans.append(Plan(name, segs3d, metrics, segs2d, plane, outline, r))
     plans.sort(key=lambda p: p.metrics.est_time_s + weight * p.metrics.over_cover_mm2)
     return plans[:n_max]
+
+
+# Long contour edges are split on the wall (straight on the world XY plane, as the grid map of
+# thesis Fig. 4.14 draws them), so that the outline on the guidance plane follows the wall.
+_CONTOUR_STEP_MM = 0.25
+_TARGET_COVERAGE = 0.998
+
+
+def _pl_densify_contour(c3: np.ndarray, s3: np.ndarray, step: float) -> np.ndarray:
+    """Points every ``step`` along the ordered contour's long edges, lifted onto the surface points."""
+    nxt = np.roll(c3, -1, axis=0)
+    gaps = np.linalg.norm((nxt - c3)[:, :2], axis=1)
+    n = np.maximum(1, np.ceil(gaps / step).astype(int))
+    if n.max() == 1:
+        return c3
+    idx = np.repeat(np.arange(len(c3)), n)
+    t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
+    pts = c3[idx] + t[:, None] * (nxt[idx] - c3[idx])
+    new = t > 0
+    xy = pts[new, :2]
+    tree = cKDTree(s3[:, :2])
+    k = int(min(8, len(s3)))
+    d, j = tree.query(xy, k=k)
+    d, j = d.reshape(len(xy), k), j.reshape(len(xy), k)
+    w = 1.0 / np.maximum(d, 1e-6) ** 2
+    pts[new, 2] = (w * s3[j, 2]).sum(axis=1) / w.sum(axis=1)
+    return pts
+
+
+def _pl_cover_surface(segs2d, samples, project, spacing, r, r_plan):
+    """Interpolate the segments on the surface; add rest spots where surface points are still missed."""
+    segs2d = list(segs2d)
+    segs3d = [interpolate_on_surface(g, project, spacing)[1] for g in segs2d]
+    coverage, missed = samples.coverage(segs3d, r)
+    for _ in range(3):
+        if coverage >= _TARGET_COVERAGE or not missed.any():
+            break
+        uv = samples.uv[missed]
+        reach = 0.9 * r_plan
+        centres = _greedy_discs(uv, reach, lambda q: np.zeros(len(q)), samples.spacing)
+        spots = [np.asarray(c, float).reshape(1, 2) for c in centres]
+        segs2d.extend(spots)
+        segs3d.extend(project(c) for c in spots)
+        coverage, missed = samples.coverage(segs3d, r)
+    return segs2d, segs3d, coverage
 
 
 def _simplify(seg: np.ndarray, tolerance: float) -> np.ndarray:

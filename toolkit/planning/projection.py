@@ -1,16 +1,13 @@
-"""Guidance plane, outline smoothing and reverse projection (thesis sections 3.2.2 and 3.2.4)."""
+"""Guidance plane and reverse projection (thesis sections 3.2.2 and 3.2.4)."""
 
 from __future__ import annotations
 
 import numpy as np
-import shapely
 from scipy.spatial import cKDTree
-from shapely.geometry import MultiPoint, Polygon
 
 from ..geometry import Plane, fit_plane
-from ._common import parts
 
-__all__ = ["guidance_plane", "outline_region", "reproject", "interpolate_on_surface", "surface_normals"]
+__all__ = ["guidance_plane", "reproject", "interpolate_on_surface", "surface_normals"]
 
 
 def surface_normals(points: np.ndarray, *, k: int = 16, up=(0.0, 0.0, 1.0), at: int | None = None) -> np.ndarray:
@@ -47,45 +44,6 @@ def guidance_plane(contour: np.ndarray, surface: np.ndarray) -> Plane:
     if not np.all(np.isfinite(normal)) or np.linalg.norm(normal) < 1e-9:
         normal = up
     return Plane.from_point_normal(centre, normal)
-
-
-def _is_ordered(points: np.ndarray) -> bool:
-    """Consecutive points are neighbours and the closed polyline does not cross itself."""
-    steps = np.linalg.norm(np.diff(np.vstack([points, points[:1]]), axis=0), axis=1)
-    nn = cKDTree(points).query(points, k=2)[0][:, 1]
-    if steps.max() > 4.0 * max(np.median(nn), 1e-9) + 1e-9:
-        return False
-    return Polygon(points).is_valid
-
-
-def outline_region(points: np.ndarray, smoothing_mm: float):
-    """The residue's outline on the guidance plane, smoothed without eroding tumor.
-
-    An ordered contour is closed into a polygon; an unordered one is closed around its points.
-    Either way a morphological *closing* (dilate, then erode, by ``smoothing_mm``) smooths it:
-    closing only ever adds area, so noise that may be tumor is never cut away, and it removes the
-    perimeter inflation that makes circularity meaningless on raw pixel outlines.
-    """
-    pts = np.asarray(points, float)
-    if _is_ordered(pts):
-        base = Polygon(pts)
-        rho = smoothing_mm
-    else:
-        nn = cKDTree(pts).query(pts, k=2)[0][:, 1]
-        rho = max(smoothing_mm, 1.5 * float(np.median(nn)), 0.6 * float(nn.max()))
-        base = MultiPoint(pts)
-    if rho > 0:
-        # dilate, fill what the dilated outline encloses, then erode: a closing of the filled
-        # residue (eroding the bare dilated band of boundary samples would leave nothing)
-        grown = [Polygon(p.exterior) for p in parts(base.buffer(rho, quad_segs=16))]
-        region = shapely.union_all(grown).buffer(-rho, quad_segs=16)
-    else:
-        region = base if base.is_valid else shapely.make_valid(base)
-    polys = [Polygon(p.exterior) for p in parts(region)]  # holes are treated as tumor too
-    polys = [p.simplify(0.005) for p in polys if p.area > 1e-9]
-    if not polys:
-        raise ValueError("contour must enclose a non-zero area on its guidance plane")
-    return shapely.union_all(polys)
 
 
 def reproject(uv: np.ndarray, tree: cKDTree, depth: np.ndarray, plane: Plane, *, radius: float = 0.5,

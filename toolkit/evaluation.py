@@ -1,0 +1,173 @@
+"""Judging results against the ground truth, independently of the code that produced them.
+
+Nothing here is used by the algorithms it judges: the planner never calls it, so a planner that
+loses tumor from its own outline cannot hide it from these measures.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from scipy.spatial import cKDTree
+from shapely.geometry import Polygon
+
+from dataclasses import dataclass
+
+from ._validate import as_points, as_positive_float
+
+__all__ = ["PlannerCase", "planner_case", "residue_surface_points", "surface_coverage"]
+
+
+def residue_surface_points(region_xy, height, *, grid_mm: float = 0.05) -> np.ndarray:
+    """The residue's own surface points: a ``grid_mm`` grid inside its world-XY outline, lifted onto the wall.
+
+    Parameters
+    ----------
+    region_xy : (N, 2) array_like or shapely Polygon
+        The residue's outline on the world XY plane [mm] (the phantom's truth).
+    height : callable
+        ``height(x, y) -> z`` of the wall [mm], vectorised (``Phantom.height``).
+    grid_mm : float
+        Grid step on the XY plane [mm].
+
+    Returns
+    -------
+    (M, 3) ndarray
+        Points on the wall [mm]. A residue smaller than one cell still gets its centroid.
+
+    Examples
+    --------
+    >>> pts = residue_surface_points([[0, 0], [1, 0], [1, 1], [0, 1]], lambda x, y: 0 * x, grid_mm=0.25)
+    >>> len(pts)
+    16
+    """
+    poly = region_xy if isinstance(region_xy, Polygon) else Polygon(as_points(region_xy, "region_xy", dim=2,
+                                                                              min_points=3))
+    g = as_positive_float(grid_mm, "grid_mm")
+    if not callable(height):
+        raise TypeError(f"height must be callable height(x, y), got {type(height).__name__}")
+    x0, y0, x1, y1 = poly.bounds
+    gx, gy = np.meshgrid(np.arange(x0 + g / 2, x1, g), np.arange(y0 + g / 2, y1, g))
+    gx, gy = gx.ravel(), gy.ravel()
+    inside = shapely.contains_xy(poly, gx, gy)
+    x, y = gx[inside], gy[inside]
+    if len(x) == 0:
+        cx, cy = poly.representative_point().coords[0]
+        x, y = np.array([cx]), np.array([cy])
+    return np.column_stack([x, y, np.asarray(height(x, y), float)])
+
+
+def _resample_path(segments, step: float) -> np.ndarray:
+    pts = []
+    for seg in segments:
+        seg = np.asarray(seg, float).reshape(-1, 3)
+        pts.append(seg[:1])
+        for a, b in zip(seg[:-1], seg[1:]):
+            n = max(1, int(np.ceil(np.linalg.norm(b - a) / step)))
+            t = np.arange(1, n + 1)[:, None] / n
+            pts.append(a + t * (b - a))
+    return np.vstack(pts) if pts else np.zeros((0, 3))
+
+
+def surface_coverage(segments, points, tool_radius: float, *, step_mm: float = 0.01) -> float:
+    """Share of ``points`` within ``tool_radius`` (in 3D) of the tool-down path: how the tool meets tissue.
+
+    The path is resampled every ``step_mm`` and each point's distance to the nearest sample is
+    compared with the radius. The nearest sample is never closer than the path itself, so the
+    figure never exceeds the exact one (it errs low, by points within ``step_mm**2 / (8 r)``
+    of the disc's edge).
+
+    Parameters
+    ----------
+    segments : list of (K, 3) array_like
+        Tool-down segments [mm] (``Plan.segments``).
+    points : (M, 3) array_like
+        The residue's surface points [mm] (:func:`residue_surface_points`).
+    tool_radius : float
+        Radius of the treatment disc [mm].
+    step_mm : float
+        Resampling step of the path [mm].
+
+    Returns
+    -------
+    float
+        Covered share of the points, in [0, 1].
+
+    Examples
+    --------
+    >>> pts = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 0.0, 1.4]])
+    >>> surface_coverage([np.array([[0.0, 0.0, 0.0]])], pts, 1.5)  # 2 of 3 within 1.5 mm
+    0.6666666666666666
+    """
+    pts = as_points(points, "points", dim=3, min_points=1)
+    r = as_positive_float(tool_radius, "tool_radius")
+    step = as_positive_float(step_mm, "step_mm")
+    path = _resample_path(list(segments), step)
+    if len(path) == 0:
+        return 0.0
+    d, _ = cKDTree(path).query(pts, k=1, distance_upper_bound=r * (1 + 1e-12))
+    return float(np.mean(d <= r))
+
+
+@dataclass(frozen=True, eq=False)
+class PlannerCase:
+    """A residue drawn on the phantom's wall, as the planner gets it, with the truth to judge by.
+
+    Attributes
+    ----------
+    kind : str
+        The :data:`~toolkit.shapes.RANDOM_KINDS` kind of outline.
+    outline_xy : (N, 2) ndarray
+        The residue's outline on the world XY plane [mm], vertices as drawn (uneven spacing).
+    contour : (N, 3) ndarray
+        The outline's vertices lifted onto the wall: the planner's ``contour``.
+    surface : (M, 3) ndarray
+        Wall points on a 0.2 mm XY grid over the residue and 4 mm around it: the planner's ``surface``.
+    truth : (K, 3) ndarray
+        The residue's own surface points on a 0.05 mm grid: what coverage is judged on.
+    """
+
+    kind: str
+    outline_xy: np.ndarray
+    contour: np.ndarray
+    surface: np.ndarray
+    truth: np.ndarray
+
+    def coverage(self, plan) -> float:
+        """Share of :attr:`truth` within the plan's tool radius of its tool-down path, in 3D."""
+        return surface_coverage(plan.segments, self.truth, plan.tool_radius)
+
+
+def planner_case(kind: str, seed=None, phantom=None, *, max_size_mm: float = 20.0, rim_margin_mm: float = 0.5,
+                 truth_grid_mm: float = 0.05) -> PlannerCase:
+    """A random residue outline placed anywhere on the wall, up to ``rim_margin_mm`` from the rim.
+
+    Residues too large for the cavity are scaled to fit. The placement is uniform over the
+    radii that keep the residue inside the rim, so residues near the rim are as common as
+    residues at the bottom.
+
+    Examples
+    --------
+    >>> case = planner_case("spot", 1)
+    >>> case.contour.shape[1], case.truth.shape[1], bool(np.all(case.truth[:, 2] < 0))
+    (3, 3, True)
+    """
+    from .phantom import load_phantom
+    from .shapes import random_outline
+
+    ph = load_phantom() if phantom is None else phantom
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    poly = random_outline(kind, rng, max_size_mm=max_size_mm)
+    ext = float(np.max(np.linalg.norm(poly, axis=1)))
+    room = ph.rim_radius_mm - rim_margin_mm
+    if ext > room:
+        poly = poly * (room / ext)
+        ext = room
+    ang, rad = rng.uniform(0, 2 * np.pi), rng.uniform(0, room - ext)
+    xy = poly + rad * np.array([np.cos(ang), np.sin(ang)])
+    contour = np.column_stack([xy, ph.height(xy[:, 0], xy[:, 1])])
+    lo, hi = xy.min(axis=0) - 4.0, xy.max(axis=0) + 4.0
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], 0.2), np.arange(lo[1], hi[1], 0.2))
+    surface = np.column_stack([gx.ravel(), gy.ravel(), ph.height(gx, gy).ravel()])
+    truth = residue_surface_points(xy, ph.height, grid_mm=truth_grid_mm)
+    return PlannerCase(kind, xy, contour, surface, truth)
