@@ -409,6 +409,16 @@ def test_tick_log_records_changes_and_round_trips(tmp_path):
         TickLog.load(tmp_path / "bad.jsonl")
 
 
+def test_tick_log_keeps_only_net_changes():
+    """A sequence re-run every tick to the same end logs nothing after its first tick."""
+    tree = BehaviorTree(Sequence("seq", [Action(f"a{i}", lambda bb: True) for i in range(20)]))
+    for _ in range(3):
+        assert tree.tick() is S
+    assert [e.tick for e in tree.log] == [1] * 21
+    assert all(e.old is I and e.new is S for e in tree.log)
+    assert {uid: st for uid, st in tree.log.statuses_at(3).items()} == {n.uid: S for n in tree.nodes}
+
+
 def test_replay_reproduces_live_statuses():
     tree = BehaviorTree(Recovery("r", Sequence("main", [Scripted("scan", [R, S, S]), Scripted("exec", [F, S])]),
                                  Scripted("reset", [R, S]), max_retries=2))

@@ -1,4 +1,4 @@
-"""The tick log: every status change of every node, saved and loaded as JSON lines."""
+"""The tick log: every node's net status change in each tick, saved and loaded as JSON lines."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ __all__ = ["LogEntry", "TickLog"]
 
 
 class LogEntry(NamedTuple):
-    """One status change: at ``tick``, node ``uid`` (named ``node``) went ``old`` -> ``new``.
+    """One net status change: over ``tick``, node ``uid`` (named ``node``) went ``old`` -> ``new``.
 
     ``time`` is the wall time of the tick, in seconds since the tree was built; ``message``
     holds the error of a node that failed by an exception.

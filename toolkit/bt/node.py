@@ -28,15 +28,33 @@ _entry = tuple.__new__  # builds a LogEntry without the Python-level NamedTuple 
 class Context:
     """What the nodes of one tree share: the blackboard, the tick count, the log and the clock."""
 
-    __slots__ = ("blackboard", "tick", "log", "clock", "epoch", "now")
+    __slots__ = ("blackboard", "tick", "log", "changes", "messages", "clock", "epoch", "now")
 
     def __init__(self, blackboard: Blackboard | None = None, clock=time.monotonic):
         self.blackboard = Blackboard() if blackboard is None else blackboard
         self.tick = 0
         self.log: list | None = None  # the tree's tick log (list of LogEntry), or None
+        # nodes whose status changed during this tick: uid -> (node, status at the tick's start);
+        # None when there is no log. ``flush`` turns the net changes into log entries.
+        self.changes: dict | None = None
+        self.messages: dict = {}  # uid -> error message of a node that failed by an exception
         self.clock = clock
         self.epoch = time.time()
         self.now = 0.0  # seconds since epoch at the start of the current tick
+
+    def flush(self) -> None:
+        """Log every node whose status at the end of the tick differs from the start (or that failed
+        by an exception), in the order they first changed; forget the tick's changes."""
+        changes = self.changes
+        if not changes:
+            return
+        log, tick, now, messages = self.log, self.tick, self.now, self.messages
+        for uid, (node, old) in changes.items():
+            new = node.status
+            if new is not old or uid in messages:
+                log.append(_entry(LogEntry, (tick, uid, node.name, old, new, now, messages.get(uid))))
+        changes.clear()
+        messages.clear()
 
 
 class Node:
@@ -103,7 +121,7 @@ class Node:
             ctx = self._ctx = Context()
         bb = ctx.blackboard
         bb._node = self.name
-        log = ctx.log
+        changes = ctx.changes
         if self.status is not RUNNING:
             self.error = None
             for child in self.children:  # a new run: what happened in the last one is gone
@@ -112,8 +130,8 @@ class Node:
                     if old is RUNNING or child.children:
                         child.stop(INVALID)
                     else:  # a finished leaf: just invalidate it (the hot path, inlined)
-                        if log is not None:
-                            log.append(_entry(LogEntry, (ctx.tick, child.uid, child.name, old, INVALID, ctx.now, None)))
+                        if changes is not None and child.uid not in changes:
+                            changes[child.uid] = (child, old)
                         child.status = INVALID
             try:
                 self.initialise()
@@ -133,8 +151,8 @@ class Node:
                 return self._fail_with_traceback(terminated=True)
         old = self.status
         if new is not old:
-            if log is not None:
-                log.append(_entry(LogEntry, (ctx.tick, self.uid, self.name, old, new, ctx.now, None)))
+            if changes is not None and self.uid not in changes:
+                changes[self.uid] = (self, old)
             self.status = new
         return new
 
@@ -150,8 +168,11 @@ class Node:
 
     def _record(self, new: Status, message: str | None = None) -> None:
         ctx = self._ctx
-        if ctx is not None and ctx.log is not None:
-            ctx.log.append(_entry(LogEntry, (ctx.tick, self.uid, self.name, self.status, new, ctx.now, message)))
+        if ctx is not None and ctx.changes is not None:
+            if self.uid not in ctx.changes:
+                ctx.changes[self.uid] = (self, self.status)
+            if message is not None:
+                ctx.messages[self.uid] = message
         self.status = new
 
     def stop(self, new_status: Status = INVALID) -> None:
@@ -173,8 +194,8 @@ class Node:
                 self.error = traceback.format_exc()
         if old is not new_status:
             ctx = self._ctx
-            if ctx is not None and ctx.log is not None:
-                ctx.log.append(_entry(LogEntry, (ctx.tick, self.uid, self.name, old, new_status, ctx.now, None)))
+            if ctx is not None and ctx.changes is not None and self.uid not in ctx.changes:
+                ctx.changes[self.uid] = (self, old)
             self.status = new_status
 
     def reset(self) -> None:

@@ -26,7 +26,11 @@ class BehaviorTree:
     clock : callable
         Monotonic clock in seconds, for Timeout nodes (injectable for tests).
     log : bool
-        Keep the tick log (default). Long, fast runs that need no replay can turn it off.
+        Keep the tick log (default): at the end of every tick, each node whose status differs
+        from the end of the previous tick, once, with the two statuses. A node that ran again
+        to the same end (a leaf re-run by a sequence every tick) logs nothing, so a tree that
+        waits logs nothing, and :meth:`TickLog.statuses_at` still replays every tick exactly.
+        Long, fast runs that need no replay can turn it off.
 
     Examples
     --------
@@ -53,6 +57,7 @@ class BehaviorTree:
         self._ctx = Context(blackboard, clock)
         self.log = TickLog()
         self._ctx.log = self.log if log else None
+        self._ctx.changes = {} if log else None
         self.nodes: list[Node] = []
         seen = set()
         for uid, node in enumerate(root.iterate()):
@@ -87,6 +92,7 @@ class BehaviorTree:
         finally:
             bb._tick = None
             bb._node = None
+            ctx.flush()
 
     def run(self, max_ticks: int | None = None) -> Status:
         """Tick until the root is not RUNNING (or ``max_ticks`` ticks), at ``tick_hz``."""
@@ -112,6 +118,7 @@ class BehaviorTree:
         """Every node back to INVALID; RUNNING ones are abandoned (their ``terminate`` runs)."""
         self._ctx.blackboard._node = None
         self.root.reset()
+        self._ctx.flush()  # logged at the last tick
 
     def node(self, name: str) -> Node:
         """The first node with this name."""
