@@ -294,3 +294,63 @@ def test_bundle_adjustment_matches_scipy_least_squares():
     C_ours = np.array([-T[:3, :3].T @ T[:3, 3] for T in poses])
     assert np.abs(C_ours - C_ref).max() < 1e-3
     assert info["final_cost"] == pytest.approx(ref.cost, rel=1e-3)
+
+
+# ---------------------------------------------------------------- what segmentation saw is never lost (issue 11)
+
+
+def test_a_one_square_millimetre_spot_on_a_wet_phantom_is_localized():
+    """Seen in every frame that looks at it, a 1 mm^2 spot must come out however small (the old
+    1 mm^2 floor on the XY area dropped it: the tilted wall foreshortens it to less)."""
+    from toolkit.imaging import segment_color
+    from toolkit.phantom import Phantom
+    from toolkit.reconstruction import smallest_residue_mm2
+    from toolkit.sim import World
+
+    d = 2 * np.sqrt(1.0 / np.pi)  # a 1 mm^2 disc on the wall
+    spec = {"name": "one-spot", "seed": 5, "cavity": {"curvature_radius_mm": 20.0, "depth_mm": 7.0, "roughness_mm": 0.06},
+            "texture": {"px_per_mm": 40.0, "half_extent_mm": 18.0},
+            "residues": [{"shape": "spot", "params": {"diameter_mm": d}, "center_mm": [4.5, 1.5], "angle_rad": 0.0}]}
+    phantom = Phantom(spec)
+    with World(phantom, seed=0, error_model=None, wet=True) as w:
+        frames = w.scan(n=3, spacing_mm=3.0)
+    rec = reconstruct(frames)
+    surface = fit_surface(rec.points)
+    segs = [segment_color(f.image) for f in frames]
+    assert sum(s.mask.any() for s in segs) >= 2  # segmentation saw it in several frames
+    assert smallest_residue_mm2(rec.refined_frames(frames), surface) < 0.1
+    found = localize_residues(rec.refined_frames(frames), segs, surface)
+    assert len(found) == 1
+    res = found[0]
+    centre = res.interior[:, :2].mean(axis=0)
+    assert np.linalg.norm(centre - [4.5, 1.5]) < 0.3
+    assert 0.6 < len(res.interior) * 0.01 < 1.4  # ~1 mm^2 of 0.1 mm cells on the XY plane (foreshortened)
+
+
+def test_reject_outliers_drops_planted_outliers():
+    """Far, lone and off-footprint points go; the wall stays, however sparse at its rim."""
+    from shapely.geometry import Point as _Point
+
+    from toolkit.reconstruction import reject_outliers
+
+    phantom = load_phantom()
+    wall = phantom.sample_surface(20000, seed=4)
+    wall = wall[np.hypot(wall[:, 0], wall[:, 1]) < 13]
+    sparse_rim = phantom.sample_surface(4000, seed=5)
+    sparse_rim = sparse_rim[np.hypot(sparse_rim[:, 0], sparse_rim[:, 1]) > 13.5][::2]  # ~2.7 points per mm^2
+    planted = np.array([
+        [49.7 * np.cos(0.3), 49.7 * np.sin(0.3), 30.0],  # seed 11's point: 37.7 mm off, far outside the cavity
+        [2.0, 1.0, float(phantom.height(2.0, 1.0)) + 3.0],  # lone, 3 mm above the wall
+        [-5.0, 4.0, float(phantom.height(-5.0, 4.0)) - 1.5],  # lone, behind the wall
+        [0.0, 14.9, 8.0],  # inside the footprint's rim but far above
+    ])
+    cloud = np.vstack([wall, sparse_rim, planted])
+    keep = reject_outliers(cloud, footprint=_Point(0, 0).buffer(16.0))  # the rim is at 15.2 mm
+    assert not keep[-len(planted):].any()
+    assert keep[:len(wall)].mean() > 0.995 and keep[len(wall):-len(planted)].mean() > 0.95
+    d = phantom.surface_distance(cloud[keep])
+    assert np.sqrt(np.mean(d**2)) < 0.07
+    # without the footprint, the lone far point still goes: no neighbour supports it
+    assert not reject_outliers(cloud)[-4]
+    with pytest.raises(ValueError, match=r"points must have shape \(N, 3\)"):
+        reject_outliers(np.zeros((5, 2)))

@@ -23,7 +23,7 @@ from ..geometry import pixel_rays, project_points
 from ..residue import Residue
 from .intersect import intersect_rays
 
-__all__ = ["localize_residues", "tumor_grid_map"]
+__all__ = ["localize_residues", "smallest_residue_mm2", "tumor_grid_map"]
 
 
 def tumor_grid_map(frames, segmentations, surface, *, grid_mm: float = 0.1, pixel_step: int = 2,
@@ -95,8 +95,43 @@ def tumor_grid_map(frames, segmentations, surface, *, grid_mm: float = 0.1, pixe
     return grid, (x0, x0 + (nx - 1) * g, y0, y0 + (ny - 1) * g)
 
 
+def smallest_residue_mm2(frames, surface, *, grid_mm: float = 0.1, min_pixels: int = 25,
+                         min_cells: int = 4) -> float:
+    """The smallest region :func:`localize_residues` keeps by default [mm^2], from the imaging.
+
+    ``min_pixels`` SFE pixels on the wall at the frames' median working distance (a pixel
+    spans distance / f there), but at least ``min_cells`` cells of the grid map: below that a
+    region is the grid's rounding, not something segmentation saw.
+
+    Examples
+    --------
+    A camera 10 mm above a flat wall with f = 500 px: a pixel spans 0.02 mm, 25 of them 0.01 mm^2,
+    less than 4 cells of 0.1 mm:
+
+    >>> from toolkit.frames import Frame
+    >>> from toolkit.geometry import Intrinsics
+    >>> from toolkit.reconstruction import fit_surface
+    >>> g = np.mgrid[-5:5.1:0.5, -5:5.1:0.5].reshape(2, -1).T
+    >>> wall = fit_surface(np.column_stack([g, np.zeros(len(g))]))
+    >>> pose = np.diag([1.0, -1.0, -1.0, 1.0]); pose[2, 3] = 10.0
+    >>> frame = Frame(np.zeros((50, 50, 3), np.uint8), pose, Intrinsics(500.0, 500.0, 24.5, 24.5))
+    >>> round(smallest_residue_mm2([frame], wall), 4)
+    0.04
+    """
+    dist = []
+    for f in frames:
+        c = f.world_from_camera[:3, 3]
+        axis = f.world_from_camera[:3, 2]
+        hit = intersect_rays(surface, c[None, :], axis[None, :])[0]
+        if np.all(np.isfinite(hit)):
+            dist.append(float(np.linalg.norm(hit - c)))
+    fx = float(np.median([f.intrinsics.fx for f in frames])) if frames else 1.0
+    pixel_mm = (np.median(dist) if dist else 0.0) / fx
+    return float(max(min_pixels * pixel_mm**2, min_cells * grid_mm**2))
+
+
 def localize_residues(frames, segmentations, surface, *, grid_mm: float = 0.1, pixel_step: int = 2,
-                      min_share: float = 0.5, min_area_mm2: float = 1.0) -> list:
+                      min_share: float = 0.5, min_area_mm2: float | None = None) -> list:
     """Residues in 3D from per-frame segmentations and the surface model (thesis §4.3).
 
     Parameters
@@ -114,8 +149,11 @@ def localize_residues(frames, segmentations, surface, *, grid_mm: float = 0.1, p
     min_share : float
         A cell stays tumor when at least this share of the frames that saw it segmented it.
         0 keeps every hit (the thesis' union).
-    min_area_mm2 : float
-        Smaller regions (on the XY plane) are dropped.
+    min_area_mm2 : float, optional
+        Smaller regions (on the XY plane) are dropped. Default: from the imaging
+        (:func:`smallest_residue_mm2`: 25 SFE pixels on the wall, at least 4 grid cells), so
+        that a residue segmentation saw is never dropped for being small; the vote of
+        ``min_share`` already removes what only one frame saw.
 
     Returns
     -------
@@ -123,9 +161,12 @@ def localize_residues(frames, segmentations, surface, *, grid_mm: float = 0.1, p
         Ordered contour P_c and interior points, both (N, 3) on the surface; ids 1, 2, ... by
         decreasing area.
     """
-    min_area = as_finite_float(min_area_mm2, "min_area_mm2")
+    frames = list(frames)
+    if min_area_mm2 is not None:
+        min_area_mm2 = as_finite_float(min_area_mm2, "min_area_mm2")
     grid, (x0, _, y0, _) = tumor_grid_map(frames, segmentations, surface, grid_mm=grid_mm, pixel_step=pixel_step,
                                           min_share=min_share)
+    min_area = smallest_residue_mm2(frames, surface, grid_mm=grid_mm) if min_area_mm2 is None else min_area_mm2
     g = float(grid_mm)
     if not grid.any():
         return []

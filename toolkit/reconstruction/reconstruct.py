@@ -17,7 +17,7 @@ from ..frames import Frame
 from . import dense as _dn
 from . import sfm as _sfm
 
-__all__ = ["Reconstruction", "reconstruct", "save_ply", "load_ply"]
+__all__ = ["Reconstruction", "reconstruct", "reject_outliers", "scan_footprint", "save_ply", "load_ply"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,6 +122,81 @@ def _rc_inliers(points: np.ndarray, *, tol_mm: float, rounds: int = 2) -> np.nda
     return keep
 
 
+def scan_footprint(frames, z: float, *, margin_mm: float = 1.0):
+    """The XY region the scan saw: the convex hull of every frame's image corners cast onto the
+    plane at height ``z`` [mm] (for example the cloud's median height), grown by ``margin_mm``.
+
+    A frame looking through the plane nowhere (a ray parallel to it) contributes its centre only.
+    """
+    import shapely
+    from shapely.geometry import MultiPoint
+
+    from ..geometry import pixel_rays
+
+    corners = []
+    for f in frames:
+        h, w = f.image.shape[:2]
+        px = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float)
+        rays = pixel_rays(px, f.world_from_camera, f.intrinsics)
+        dz = rays.directions[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (z - rays.origins[:, 2]) / dz
+        ok = np.isfinite(t) & (t > 0)
+        corners.append(rays.origins[ok, :2] + t[ok, None] * rays.directions[ok, :2])
+        corners.append(f.world_from_camera[None, :2, 3])
+    return shapely.buffer(MultiPoint(np.vstack(corners)).convex_hull, float(margin_mm))
+
+
+def reject_outliers(points, *, footprint=None, support_radius_mm: float = 1.0, min_support: int = 2,
+                    tol_mm: float = 0.1) -> np.ndarray:
+    """Which points to keep: inside the scanned footprint, supported by neighbours, and on a smooth surface.
+
+    Parameters
+    ----------
+    points : (N, 3) array_like
+        The cloud [mm].
+    footprint : shapely Polygon, optional
+        The XY region the scan saw (:func:`scan_footprint`); points outside it are dropped.
+    support_radius_mm, min_support
+        A point needs at least ``min_support`` other points within ``support_radius_mm``: no
+        neighbour supports a lone point, and a smooth surface fitted through the cloud would
+        simply bend to it.
+    tol_mm : float
+        Then points farther than this (or 6 robust standard deviations) from a smooth TPS
+        surface through the rest are dropped, in two rounds.
+
+    Returns
+    -------
+    (N,) bool ndarray
+
+    Examples
+    --------
+    >>> g = np.mgrid[0:5:0.25, 0:5:0.25].reshape(2, -1).T
+    >>> cloud = np.vstack([np.column_stack([g, np.zeros(len(g))]), [[20.0, 20.0, 30.0]]])
+    >>> keep = reject_outliers(cloud)
+    >>> int(keep.sum()), bool(keep[-1])
+    (400, False)
+    """
+    from .._validate import as_points
+
+    pts = as_points(points, "points", dim=3, min_points=1)
+    keep = np.ones(len(pts), bool)
+    if footprint is not None:
+        import shapely
+
+        keep &= shapely.contains_xy(footprint, pts[:, 0], pts[:, 1])
+    if min_support > 0 and keep.sum() > min_support:
+        from scipy.spatial import cKDTree
+
+        idx = np.flatnonzero(keep)
+        counts = cKDTree(pts[idx]).query_ball_point(pts[idx], float(support_radius_mm), return_length=True)
+        keep[idx[counts - 1 < int(min_support)]] = False
+    if keep.sum() >= 50:
+        idx = np.flatnonzero(keep)
+        keep[idx[~_rc_inliers(pts[idx], tol_mm=tol_mm)]] = False
+    return keep
+
+
 def _rc_check_frames(frames) -> list:
     if isinstance(frames, (str, bytes)) or not hasattr(frames, "__len__"):
         raise TypeError(f"frames must be a list of Frame, got {type(frames).__name__}")
@@ -178,8 +253,10 @@ def reconstruct(frames, *, n_features: int = 1000, ratio: float = 0.8, ransac_px
         point may be [mm], and from how many different stereo pairs a cell needs agreeing
         points (1 keeps what only one pair saw).
     outlier_mm : float
-        Finally, points farther than this (or 6 robust standard deviations, whichever is more)
-        from a smooth surface through all points are dropped [mm].
+        Finally (:func:`reject_outliers`), points outside the scanned footprint and points
+        with fewer than two neighbours within 1 mm are dropped, then points farther than this
+        (or 6 robust standard deviations, whichever is more) from a smooth surface through
+        the rest [mm].
 
     Returns
     -------
@@ -295,7 +372,9 @@ def reconstruct(frames, *, n_features: int = 1000, ratio: float = 0.8, ransac_px
 
     t0 = time.perf_counter()
     points = np.vstack([sparse_pts, dense_pts])
-    keep = _rc_inliers(points, tol_mm=outlier_mm) if len(points) >= 50 else np.ones(len(points), bool)
+    refined = [replace(f, world_from_camera=np.linalg.inv(T)) for f, T in zip(frames, poses_cw)]
+    footprint = scan_footprint(refined, float(np.median(points[:, 2])) if len(points) else 0.0)
+    keep = reject_outliers(points, footprint=footprint, tol_mm=outlier_mm)
     n_sparse = len(sparse_pts)
     t["outliers"] = time.perf_counter() - t0
 
