@@ -4,7 +4,8 @@ Both render the default phantom from the same pose, 12 mm above the Ø6.35 mm do
 with the SFE's 60 degree field. pybullet's TinyRenderer (DIRECT mode, no GPU) rasterises the
 phantom's textured mesh, exported as an OBJ at 0.25 mm spacing (about 42k triangles). Ours
 intersects every pixel's ray with the height field (thesis Algorithm 6's problem) and
-samples the texture. Goal: <= 50 ms per frame. It also reports how much faster than real time
+samples the texture, in one compiled pass (numba, parallel over rows). Goal: a median <= 35 ms
+per frame (the procedure renders thousands). It also reports how much faster than real time
 the bench runs: a scan, and the execution of a plan with pybullet sync and ablation at every
 motion step. Run: ``.venv/bin/python benchmarks/sim.py``.
 """
@@ -61,7 +62,7 @@ def main():
     for name, (b, m) in [("ours, dry", ours_dry), ("ours, wet (specular highlights)", ours_wet),
                          ("pybullet TinyRenderer, textured mesh", theirs)]:
         print(f"{name:<44} {b * 1e3:>8.1f} {m * 1e3:>10.1f} {theirs[0] / b:>6.2f}x")
-    print("ratio = pybullet time / this renderer's time (best of 10); goal <= 50 ms")
+    print("ratio = pybullet time / this renderer's time (best of 10); goal: median <= 35 ms")
     step_rates(phantom)
 
 

@@ -3,8 +3,9 @@
 The SFE sees only the cavity, which is a height field z = h(x, y). So instead of rasterising
 a 44k-triangle mesh (pybullet's CPU renderer needs about 87 ms for a frame the dome fills),
 every pixel's ray (eq. 4.16) is intersected with the surface by Newton's method on the ray
-parameter, the same ray-surface problem as thesis Algorithm 6. The lookups are bilinear
-``cv2.remap`` calls into a precomputed height map and its gradient.
+parameter, the same ray-surface problem as thesis Algorithm 6, with bilinear lookups into a
+precomputed height map and its gradient. A compiled kernel (:mod:`.raycast`, numba, parallel
+over rows) casts, shades and textures each pixel in one pass.
 
 Shading follows the SFE's own light, which comes from its tip along the view direction:
 Lambertian, falling off with distance. ``wet=True`` adds the specular highlights of a wet
@@ -22,6 +23,7 @@ from .._validate import as_transform
 from ..geometry import Intrinsics
 from ..imaging.synthetic import FluorescenceModel as Fluorescence
 from ..imaging.synthetic import fluorescence_rgb
+from .raycast import cast_and_shade
 
 __all__ = ["HeightField", "Fluorescence", "RenderResult", "render_view", "camera_rays"]
 
@@ -108,6 +110,7 @@ class HeightField:
 
 _RAY_CACHE: dict = {}
 _DISC_CACHE: dict = {}
+_ALL_CACHE: dict = {}
 
 
 def _disc(intrinsics: Intrinsics, width: int, height: int, radius: float) -> np.ndarray:
@@ -191,52 +194,24 @@ def render_view(field: HeightField, world_from_camera, intrinsics: Intrinsics, *
         if cam.ndim != 3 or cam.shape[2] != 3:
             raise ValueError(f"rays must have shape (H, W, 3), got {cam.shape}")
         h, w = cam.shape[:2]
-    R = T[:3, :3].astype(np.float32)
-    o = T[:3, 3].astype(np.float32)
-    d = cam @ R.T  # world directions, camera-z component 1
-    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
-    down = dz < -1e-6
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(down, (o[2] - 0.0) / -dz, np.nan).astype(np.float32)  # start on the rim plane z = 0
-        for _ in range(iterations):
-            x = o[0] + t * dx
-            y = o[1] + t * dy
-            zs, gx, gy = field.sample(x, y)
-            g = o[2] + t * dz - zs  # height of the ray point above the surface
-            dg = dz - (gx * dx + gy * dy)
-            step = np.where(dg < -1e-4, -g / dg, 0.0)
-            t += np.clip(step, -2.0, 5.0)
-        x = o[0] + t * dx
-        y = o[1] + t * dy
-        zs, gx, gy = field.sample(x, y)
-        z = o[2] + t * dz
-        hit = down & np.isfinite(t) & (t > 0) & (np.abs(z - zs) < 1e-2)
     if fov_radius_px is not None:
-        hit &= _disc(intrinsics, w, h, fov_radius_px)
-
-    # shading: the SFE's light comes from its tip, along the ray
-    norm_n = np.sqrt(gx * gx + gy * gy + 1.0)
-    length = np.sqrt(dx * dx + dy * dy + dz * dz)
-    cos_i = np.clip((gx * dx + gy * dy - dz) / (norm_n * length), 0.0, 1.0)  # n . (-d/|d|)
-    falloff = np.clip((reference_mm / np.maximum(t * length, 1e-3)) ** 2, 0.0, 1.5)
-    shade = ambient + (1.0 - ambient) * cos_i * falloff
-    colour = field.colour(x, y, base=fluorescence is not None)  # a fluorescence image shows no green paint
-    colour *= shade[..., None]
-    if wet or fluorescence is not None:
-        specular = np.zeros((h, w), np.float32)
-        # cos^n is negligible below cos = 1 - 25/n (e^-25): evaluate it only where it can shine
-        glint = hit & (cos_i > 1.0 - 25.0 / shininess)
-        specular[glint] = cos_i[glint] ** shininess
-        if fluorescence is None:
-            colour += 350.0 * specular[..., None]
+        disc = _disc(intrinsics, w, h, fov_radius_px)
     else:
-        specular = np.zeros((h, w), np.float32)
-    colour[~hit] = 0.0
+        disc = _ALL_CACHE.get((h, w))
+        if disc is None:
+            disc = _ALL_CACHE.setdefault((h, w), np.ones((h, w), bool))
+    tex = field.base_texture if fluorescence is not None else field.texture  # fluorescence shows no green paint
+    colour, points, depth, hit, specular = cast_and_shade(
+        np.ascontiguousarray(T[:3, 3], np.float64), np.ascontiguousarray(T[:3, :3], np.float64),
+        np.ascontiguousarray(cam, np.float32), disc, field.zg, float(field.x0), float(field.y0),
+        1.0 / field.spacing, tex, float(field.tex_x0), float(field.tex_y1), float(field.ppm), int(iterations),
+        float(ambient), float(reference_mm), float(shininess), bool(wet and fluorescence is None),
+        bool(wet or fluorescence is not None))
     if fluorescence is not None:
-        image = fluorescence_rgb(colour, field.fluorophore_at(x, y), specular, hit, fluorescence)
+        conc = np.zeros((h, w), np.float32)
+        if hit.any():
+            conc[hit] = field.fluorophore_at(points[hit][:, 0][None, :], points[hit][:, 1][None, :])[0]
+        image = fluorescence_rgb(colour, conc, specular, hit, fluorescence)
     else:
         image = np.clip(colour, 0, 255).astype(np.uint8)
-    points = np.dstack([x, y, z])
-    points[~hit] = np.nan
-    depth = np.where(hit, t, np.nan).astype(np.float32)
     return RenderResult(image, depth, points, hit, specular)
