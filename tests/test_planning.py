@@ -301,7 +301,8 @@ def test_stepover_and_options_are_checked():
 
 
 def cap_height(x, y, R=20.0, depth=7.0):
-    return (R - depth) - np.sqrt(R**2 - x**2 - y**2)
+    with np.errstate(invalid="ignore"):  # NaN beyond the sphere
+        return (R - depth) - np.sqrt(R**2 - x**2 - y**2)
 
 
 def residue_on_cap(poly, centre=(3.0, -2.0), spacing=0.2, margin=4.0, noise=0.0, seed=0):
@@ -312,6 +313,7 @@ def residue_on_cap(poly, centre=(3.0, -2.0), spacing=0.2, margin=4.0, noise=0.0,
     lo, hi = xy.min(axis=0) - margin, xy.max(axis=0) + margin
     gx, gy = np.meshgrid(np.arange(lo[0], hi[0], spacing), np.arange(lo[1], hi[1], spacing))
     surface = np.column_stack([gx.ravel(), gy.ravel(), cap_height(gx, gy).ravel()])
+    surface = surface[np.isfinite(surface[:, 2])]  # the sphere ends 20 mm from the axis
     if noise:
         contour = contour + rng.normal(0, noise, contour.shape)
         surface = surface + rng.normal(0, noise, surface.shape)
@@ -515,7 +517,9 @@ def test_property_every_pattern_covers_random_shapes(poly, pattern, radius):
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(poly=any_polygon, shuffle=st.booleans())
 def test_property_plan_residue_on_random_residues(poly, shuffle):
-    contour, surface = residue_on_cap(poly, centre=(2.0, 1.0))
+    # unordered, a few sparse vertices read as a wider region (by half their largest gap): the
+    # surface points must reach past it, or reverse projection falls back to the nearest point
+    contour, surface = residue_on_cap(poly, centre=(2.0, 1.0), margin=7.0)
     if shuffle:
         contour = contour[np.random.default_rng(0).permutation(len(contour))]
     plans = plan_residue(contour, surface)

@@ -1,4 +1,4 @@
-"""Shared pieces of the coverage planner: input checks, targets, offsets, coverage and rest passes."""
+"""Shared pieces of the coverage planner: input checks, targets, offsets, plane figures and rest passes."""
 
 from __future__ import annotations
 
@@ -113,7 +113,7 @@ def offset(geom, distance: float) -> list[Polygon]:
     for part in _polygons(geom):
         # Clipper's cost grows fast with vertex count; dropping vertices within the arc tolerance
         # (5 um) changes nothing that matters and speeds dense outlines up about tenfold.
-        simple = part.simplify(ARC_TOLERANCE_MM)
+        simple = shapely.simplify(part, ARC_TOLERANCE_MM, preserve_topology=False)  # Clipper unions any crossing
         pco = pyclipper.PyclipperOffset(2.0, ARC_TOLERANCE_MM * CLIPPER_SCALE)
         pco.AddPaths(_to_clipper(simple if simple.area > 0 else part), pyclipper.JT_ROUND, pyclipper.ET_CLOSEDPOLYGON)
         tree = pco.Execute2(distance * CLIPPER_SCALE)
@@ -151,17 +151,42 @@ def segment_geometry(seg: np.ndarray):
     return Point(seg[0]) if len(seg) == 1 else LineString(seg)
 
 
-def swept_area(segments, tool_radius: float):
-    """Union of the tool's treatment discs along the segments (shapely buffers)."""
-    geoms = [segment_geometry(s).buffer(tool_radius, quad_segs=METRIC_QUAD_SEGS) for s in segments]
-    return shapely.union_all(geoms) if geoms else Polygon()
+def plane_figures(segments, region, tool_radius: float, *, pixel_mm: float = 0.04) -> tuple[float, float]:
+    """(share of ``region`` swept by the disc on the plane, healthy area swept outside it [mm^2]).
 
+    Measured on a ``pixel_mm`` raster (the path drawn, grown by the radius with a Euclidean
+    distance transform, the region filled), which is good to about a pixel along the edges: these are the figures the surgeon compares,
+    not the coverage guarantee.
+    """
+    px = float(pixel_mm)
+    xmin, ymin, xmax, ymax = region.bounds
+    pad = tool_radius + 2 * px
+    for seg in segments:
+        xmin, ymin = min(xmin, seg[:, 0].min()), min(ymin, seg[:, 1].min())
+        xmax, ymax = max(xmax, seg[:, 0].max()), max(ymax, seg[:, 1].max())
+    x0, y0 = xmin - pad, ymin - pad
+    w, h = int(np.ceil((xmax - xmin + 2 * pad) / px)), int(np.ceil((ymax - ymin + 2 * pad) / px))
 
-def coverage_of(segments, target, tool_radius: float) -> tuple[float, float]:
-    """(covered fraction of the target's area, healthy area swept outside it [mm^2])."""
-    swept = swept_area(segments, tool_radius)
-    covered = swept.intersection(target).area
-    return covered / target.area, swept.difference(target).area
+    def fixed(xy):
+        return np.rint(np.column_stack([(xy[:, 0] - x0) / px - 0.5, (xy[:, 1] - y0) / px - 0.5]) * 16).astype(np.int32)
+
+    inside = np.zeros((h, w), np.uint8)
+    for part in _polygons(region):
+        cv2.fillPoly(inside, [fixed(np.asarray(part.exterior.coords))], 1, cv2.LINE_8, 4)
+        for hole in part.interiors:
+            cv2.fillPoly(inside, [fixed(np.asarray(hole.coords))], 0, cv2.LINE_8, 4)
+    path = np.full((h, w), 255, np.uint8)  # the tool-down path drawn thin, then grown by a distance transform
+    for seg in segments:
+        pts = fixed(seg)
+        if len(pts) > 1:
+            cv2.polylines(path, [pts], False, 0, 1, cv2.LINE_8, 4)
+        else:
+            cv2.circle(path, (int(pts[0, 0]), int(pts[0, 1])), 0, 0, -1, cv2.LINE_8, 4)
+    swept = (cv2.distanceTransform(path, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) <= tool_radius / px).astype(np.uint8)
+    n_in = int(np.count_nonzero(inside))
+    covered = int(np.count_nonzero(swept & inside))
+    outside = int(np.count_nonzero(swept)) - covered
+    return (covered / n_in if n_in else 0.0), outside * px * px
 
 
 def link_checker(region, tolerance: float):

@@ -16,11 +16,11 @@ from shapely.geometry import LineString
 
 from .._validate import as_finite_float, as_points, as_positive_float
 from ..geometry import Plane
-from ._common import CoverageContext, _greedy_discs, as_target, check_stepover, coverage_of, parts
+from ._common import CoverageContext, _greedy_discs, as_target, check_stepover, parts, plane_figures
 from .contour_parallel import _contour_parallel_target
 from .mixed import _mixed_target
 from .outline import is_ordered_contour, read_outline, smooth_outline
-from .projection import guidance_plane, interpolate_on_surface, reproject
+from .projection import DepthMap, guidance_plane, interpolate_on_surface
 from .surface_coverage import SurfaceSamples, planning_radius
 from .small_area import _small_area_target
 from .zigzag import _zigzag_target
@@ -239,14 +239,10 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     near = (s2[:, 0] > xmin - pad) & (s2[:, 0] < xmax + pad) & (s2[:, 1] > ymin - pad) & (s2[:, 1] < ymax + pad)
     if near.sum() >= 1:
         s2, s3 = s2[near], s3[near]
-    tree = cKDTree(s2)
     depth = plane.signed_distance(s3)
-
-    def project(uv):
-        return reproject(uv, tree, depth, plane, radius=radius)
-
-    def depth_at(uv):
-        return plane.signed_distance(project(uv))
+    reach = 2 * r + 0.5
+    project = DepthMap(s2, depth, plane, (xmin - reach, ymin - reach, xmax + reach, ymax + reach), radius=radius)
+    depth_at = project.depth_at
 
     # plan with the radius whose planar disc stays within the tool radius on the tilted wall
     r_plan, _ = planning_radius(target, r, depth_at)
@@ -266,7 +262,7 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         # via-points are where the path bends, then interpolate to max_spacing on the surface
         segs2d = [_simplify(g, 0.01) for g in segs2d]
         segs2d, segs3d, coverage = _pl_cover_surface(segs2d, samples, project, spacing, r, r_plan)
-        plane_cov, over = coverage_of(segs2d, region, r)
+        plane_cov, over = plane_figures(segs2d, region, r)
         length = float(sum(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)) for p in segs3d))
         n_via = int(sum(len(p) for p in segs3d))
         n_ret = max(0, len(segs3d) - 1)

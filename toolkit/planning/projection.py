@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
 from ..geometry import Plane, fit_plane
 
-__all__ = ["guidance_plane", "reproject", "interpolate_on_surface", "surface_normals"]
+__all__ = ["DepthMap", "guidance_plane", "reproject", "interpolate_on_surface", "surface_normals"]
 
 
 def surface_normals(points: np.ndarray, *, k: int = 16, up=(0.0, 0.0, 1.0), at: int | None = None) -> np.ndarray:
@@ -40,7 +41,7 @@ def guidance_plane(contour: np.ndarray, surface: np.ndarray) -> Plane:
     if len(pts) > 3000:  # plenty for a mean normal
         pts = pts[np.linspace(0, len(pts) - 1, 3000).astype(int)]
     up = fit_plane(pts if len(pts) >= 3 else contour).normal
-    normal = surface_normals(pts, up=up, at=400).mean(axis=0)
+    normal = surface_normals(pts, up=up, at=150).mean(axis=0)
     if not np.all(np.isfinite(normal)) or np.linalg.norm(normal) < 1e-9:
         normal = up
     return Plane.from_point_normal(centre, normal)
@@ -88,3 +89,86 @@ def interpolate_on_surface(seg2d: np.ndarray, project, max_spacing: float) -> tu
         uv = np.vstack(pieces)
         pts = project(uv)
     return uv, pts
+
+
+class DepthMap:
+    """Reverse projection on a grid, for many lookups: the depth of :func:`reproject` at every
+    node of a ``cell_mm`` grid over ``bounds``, bilinear in between.
+
+    The weighted average of the surface points within ``radius`` of each node (weights
+    ``(1 - d/radius)^2``, every point in the circle, as thesis section 3.2.4 says) is a
+    convolution: the points' depths and counts are summed into the grid's cells and both sums
+    are filtered with the weight kernel. Nodes with no point within ``radius`` take the
+    nearest point's depth. Points outside the grid are reprojected exactly.
+
+    Parameters
+    ----------
+    s2 : (M, 2) ndarray
+        Surface points on the guidance plane [mm].
+    depth : (M,) ndarray
+        Their signed distances from the plane [mm].
+    plane : Plane
+    bounds : (xmin, ymin, xmax, ymax)
+        Where lookups will fall, on the plane [mm].
+    radius : float
+        Search radius of the weighted average [mm].
+    cell_mm : float
+        Grid step [mm].
+    """
+
+    def __init__(self, s2, depth, plane, bounds, *, radius: float = 0.5, cell_mm: float = 0.1, tree=None):
+        self.plane = plane
+        self.radius = float(radius)
+        self.tree = tree if tree is not None else cKDTree(s2)
+        self.depth = np.asarray(depth, float)
+        h = float(cell_mm)
+        xmin, ymin, xmax, ymax = bounds
+        self.x0, self.y0, self.h = xmin, ymin, h
+        nx, ny = int(np.ceil((xmax - xmin) / h)) + 2, int(np.ceil((ymax - ymin) / h)) + 2
+        k = int(np.ceil(self.radius / h))
+        # sums over cells, padded by the kernel's reach so that points just outside count too
+        col = np.rint((s2[:, 0] - xmin) / h).astype(np.int64) + k
+        row = np.rint((s2[:, 1] - ymin) / h).astype(np.int64) + k
+        W, H = nx + 2 * k, ny + 2 * k
+        ok = (col >= 0) & (col < W) & (row >= 0) & (row < H)
+        flat = row[ok] * W + col[ok]
+        num = np.bincount(flat, weights=self.depth[ok], minlength=W * H).reshape(H, W).astype(np.float32)
+        den = np.bincount(flat, minlength=W * H).reshape(H, W).astype(np.float32)
+        yy, xx = np.mgrid[-k:k + 1, -k:k + 1] * h
+        dist = np.hypot(xx, yy)
+        kernel = np.where(dist < self.radius, (1.0 - dist / self.radius) ** 2, 0.0).astype(np.float32)
+        num = cv2.filter2D(num, -1, kernel, borderType=cv2.BORDER_CONSTANT)[k:k + ny, k:k + nx]
+        den = cv2.filter2D(den, -1, kernel, borderType=cv2.BORDER_CONSTANT)[k:k + ny, k:k + nx]
+        grid = np.empty((ny, nx))
+        some = den > 1e-6
+        grid[some] = num[some] / den[some]
+        if not some.all():  # nothing within the radius: the nearest point's depth
+            r, c = np.nonzero(~some)
+            _, j = self.tree.query(np.column_stack([xmin + c * h, ymin + r * h]), k=1)
+            grid[r, c] = self.depth[j]
+        self.grid = grid
+
+    def depth_at(self, uv: np.ndarray) -> np.ndarray:
+        """Depth along the plane normal at plane points ``uv`` [mm]."""
+        uv = np.asarray(uv, float).reshape(-1, 2)
+        fx = (uv[:, 0] - self.x0) / self.h
+        fy = (uv[:, 1] - self.y0) / self.h
+        ny, nx = self.grid.shape
+        inside = (fx >= 0) & (fy >= 0) & (fx < nx - 1) & (fy < ny - 1)
+        z = np.empty(len(uv))
+        if inside.any():
+            ix, iy = np.floor(fx[inside]).astype(int), np.floor(fy[inside]).astype(int)
+            tx, ty = fx[inside] - ix, fy[inside] - iy
+            g = self.grid
+            z[inside] = ((1 - ty) * ((1 - tx) * g[iy, ix] + tx * g[iy, ix + 1])
+                         + ty * ((1 - tx) * g[iy + 1, ix] + tx * g[iy + 1, ix + 1]))
+        if not inside.all():
+            out = ~inside
+            z[out] = self.plane.signed_distance(reproject(uv[out], self.tree, self.depth, self.plane,
+                                                          radius=self.radius))
+        return z
+
+    def __call__(self, uv: np.ndarray) -> np.ndarray:
+        """World points on the surface for plane points ``uv``."""
+        uv = np.asarray(uv, float).reshape(-1, 2)
+        return self.plane.world_from_plane(uv) + self.depth_at(uv)[:, None] * self.plane.normal

@@ -16,9 +16,9 @@ from scipy.spatial import cKDTree
 
 __all__ = ["SurfaceSamples", "planning_radius"]
 
-# a path resampled every 0.1 mm overstates a sample's distance by at most 0.1^2 / (8 r) (1 um at r = 1.5)
-_PATH_STEP_MM = 0.1
-_MAX_SAMPLES = 4000  # grid points over the residue: each stands for at most 0.025 % of its area
+# a path resampled every 0.25 mm overstates a sample's distance by at most 0.25^2 / (8 r) (5 um at r = 1.5)
+_PATH_STEP_MM = 0.25
+_MAX_SAMPLES = 2500  # grid points over the residue: each stands for at most 0.04 % of its area
 
 
 def planning_radius(region, tool_radius: float, depth_at, *, margin: float = 0.0) -> tuple[float, float]:
