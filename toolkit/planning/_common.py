@@ -198,7 +198,7 @@ def link_checker(region, tolerance: float):
     shapely.prepare(grown)
 
     def inside(a, b) -> bool:
-        if np.allclose(a, b):
+        if abs(a[0] - b[0]) <= 1e-8 and abs(a[1] - b[1]) <= 1e-8:
             return bool(grown.covers(Point(a)))
         return bool(grown.covers(LineString([a, b])))
 
@@ -342,7 +342,9 @@ def _greedy_discs(pts: np.ndarray, reach: float, depth_of, px: float, max_points
     stride = max(1, int(np.ceil(np.sqrt(len(pts) / max_points))))
     if stride > 1:
         cell = np.floor(pts / (stride * px)).astype(np.int64)
-        _, first = np.unique(cell, axis=0, return_index=True)
+        cell -= cell.min(axis=0)
+        key = cell[:, 0] * (int(cell[:, 1].max()) + 1) + cell[:, 1]  # one integer per coarse cell
+        _, first = np.unique(key, return_index=True)
         pts = pts[np.sort(first)]
         reach = reach - stride * px * 0.71
     cand = pts[np.linspace(0, len(pts) - 1, min(len(pts), max_candidates)).astype(int)]
@@ -371,13 +373,18 @@ def _chain(centres, inside, start, max_link: float) -> list[np.ndarray]:
     Longer hops retract instead: dragging the tool over treated tissue costs more time than a
     retraction beyond a few millimetres.
     """
-    remaining = list(centres)
-    pos = np.asarray(start, float) if start is not None else remaining[0]
+    pts = np.asarray(centres, float).reshape(-1, 2)
+    if len(pts) == 0:
+        return []
+    left = np.ones(len(pts), bool)
+    pos = np.asarray(start, float) if start is not None else pts[0]
     segments: list[list] = []
-    while remaining:
-        i = int(np.argmin([np.linalg.norm(c - pos) for c in remaining]))
-        c = remaining.pop(i)
-        if segments and np.linalg.norm(segments[-1][-1] - c) <= max_link and inside(segments[-1][-1], c):
+    for _ in range(len(pts)):
+        d2 = np.where(left, (pts[:, 0] - pos[0]) ** 2 + (pts[:, 1] - pos[1]) ** 2, np.inf)
+        i = int(np.argmin(d2))
+        left[i] = False
+        c = pts[i]
+        if segments and np.hypot(*(segments[-1][-1] - c)) <= max_link and inside(segments[-1][-1], c):
             segments[-1].append(c)
         else:
             segments.append([c])
