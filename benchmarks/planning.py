@@ -1,7 +1,7 @@
-"""Planning time against outline vertex count (thesis Fig. 3.6), side by side with a baseline.
+"""Planning time against outline vertex count (thesis Fig. 3.6), side by side with baselines.
 
-For two residues like the thesis' (a long, narrow one and a serrated one), resampled to 100
-to 5000 outline vertices:
+For three residues (a long, narrow one and a serrated one like the thesis', and a ragged one:
+Ø9 mm with 28 deep teeth, a 105 mm perimeter), resampled to 100 to 5000 outline vertices:
 
 * each 2D pattern (zigzag, contour-parallel, mixed), with complete coverage (rest passes);
 * ``plan_residue``: all plans, from noisy-free 3D contour and surface points, including the
@@ -10,8 +10,13 @@ to 5000 outline vertices:
   compute contour-parallel rings, with no linking and no rest passes. Its coverage is printed
   too: it leaves corners and tendrils untreated.
 
-Goal: all plans of a 1000-vertex residue in <= 20 ms on one core (the thesis took about 1 s,
-Table 6.1). Run: ``.venv/bin/python benchmarks/planning.py``.
+Then the outline step side by side, on the 1000-vertex ragged residue: the smoothing closing
+by Clipper offsets (ours) against shapely buffers (``buffer(+r).buffer(-r)`` at 16 segments
+per quarter circle, what the planner used before), and the reading of the same points
+unordered by our raster closing against shapely's buffer of the points.
+
+Goal: all plans of a 1000-vertex residue, ragged ones included, in <= 20 ms on one core (the
+thesis took about 1 s, Table 6.1). Run: ``.venv/bin/python benchmarks/planning.py``.
 """
 
 from __future__ import annotations
@@ -70,6 +75,7 @@ def main():
     residues = {
         "long (ellipse 12x3.6 mm)": shapes.ellipse(6.0, 1.8),
         "serrated (Ø8 mm, 16 teeth)": shapes.serrated_blob(4.0, teeth=16, depth=0.25, seed=4),
+        "ragged (Ø9 mm, 28 deep teeth)": shapes.serrated_blob(4.5, teeth=28, depth=0.5, seed=4),
     }
     for name, base in residues.items():
         print(f"\nresidue: {name}, tool radius {R:.2f} mm -- times in ms (best of 5)")
@@ -88,6 +94,31 @@ def main():
                   f"{t_base * 1e3:>17.2f} {t_base / t_cp:>6.2f}x {cov_base:>18.4f}")
     print("\nratio = shapely baseline time / our contour-parallel time (ours also links rings and"
           "\nadds rest passes to reach complete coverage; the baseline does neither).")
+    outline_step(residues["ragged (Ø9 mm, 28 deep teeth)"])
+
+
+def outline_step(base):
+    """The outline step on 1000 vertices: Clipper closing vs shapely buffers; raster vs buffered points."""
+    from toolkit.planning.outline import read_outline, smooth_outline
+
+    poly = resample(base, 1000)
+    region = Polygon(poly)
+    rng = np.random.default_rng(0)
+    cloud = poly[rng.permutation(len(poly))]
+    ours_close = best(lambda: smooth_outline(region, 0.5))
+    theirs_close = best(lambda: region.buffer(0.5, quad_segs=16).buffer(-0.5, quad_segs=16))
+    ours_cloud = best(lambda: read_outline(cloud, ordered=False))
+    gap = 0.2
+    theirs_cloud = best(lambda: shapely.MultiPoint(cloud).buffer(gap, quad_segs=16).buffer(-gap / 2, quad_segs=16))
+    print(f"\noutline step, ragged residue at 1000 vertices ({region.length:.0f} mm perimeter), best of 5:")
+    print(f"{'step':<52} {'ours ms':>8} {'shapely ms':>11} {'ratio':>7}")
+    print(f"{'smoothing: closing by 0.5 mm (Clipper vs buffers)':<52} {ours_close[0] * 1e3:>8.2f} "
+          f"{theirs_close[0] * 1e3:>11.2f} {theirs_close[0] / ours_close[0]:>6.1f}x")
+    print(f"{'unordered points: raster closing vs buffered points':<52} {ours_cloud[0] * 1e3:>8.2f} "
+          f"{theirs_cloud[0] * 1e3:>11.2f} {theirs_cloud[0] / ours_cloud[0]:>6.1f}x")
+    ours = smooth_outline(region, 0.5)
+    print(f"the Clipper closing contains the input: {ours.buffer(1e-9).contains(region)}; "
+          f"area {region.area:.2f} -> {ours.area:.2f} mm^2")
 
 
 if __name__ == "__main__":

@@ -151,7 +151,7 @@ def segment_geometry(seg: np.ndarray):
     return Point(seg[0]) if len(seg) == 1 else LineString(seg)
 
 
-def plane_figures(segments, region, tool_radius: float, *, pixel_mm: float = 0.04) -> tuple[float, float]:
+def plane_figures(segments, region, tool_radius: float, *, pixel_mm: float = 0.05) -> tuple[float, float]:
     """(share of ``region`` swept by the disc on the plane, healthy area swept outside it [mm^2]).
 
     Measured on a ``pixel_mm`` raster (the path drawn, grown by the radius with a Euclidean
@@ -189,13 +189,26 @@ def plane_figures(segments, region, tool_radius: float, *, pixel_mm: float = 0.0
     return (covered / n_in if n_in else 0.0), outside * px * px
 
 
+_LINK_CACHE: dict = {}
+
+
 def link_checker(region, tolerance: float):
     """A predicate ``inside(a, b)``: does the straight tool-down move a -> b stay inside ``region``?
 
     ``tolerance`` [mm] forgives moves that graze the boundary (e.g. between two boundary points).
+    The grown region is kept for the last few regions asked about: the patterns of one residue
+    ask about the same one.
     """
-    grown = region.buffer(tolerance, quad_segs=4)
-    shapely.prepare(grown)
+    key = (id(region), float(tolerance))
+    hit = _LINK_CACHE.get(key)
+    if hit is not None and hit[0] is region:
+        grown = hit[1]
+    else:
+        grown = region.buffer(tolerance, quad_segs=4)
+        shapely.prepare(grown)
+        if len(_LINK_CACHE) >= 16:
+            _LINK_CACHE.clear()
+        _LINK_CACHE[key] = (region, grown)  # the region is held, so its id is not reused meanwhile
 
     def inside(a, b) -> bool:
         if abs(a[0] - b[0]) <= 1e-8 and abs(a[1] - b[1]) <= 1e-8:

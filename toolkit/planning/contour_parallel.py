@@ -82,17 +82,22 @@ def _contour_parallel_target(target, r, s, complete, context=None):
 
 
 def cp_rings(region, first: float, step: float) -> list[list]:
-    """Offset levels of a region: level k holds the polygons of the region deflated by first + k*step."""
+    """Offset levels of a region: level k holds the polygons of the region deflated by first + k*step.
+
+    Each level is deflated from the one before: erosion by discs composes (eroding by a, then
+    by b, is eroding by a + b), and the inner levels have few vertices, so this is much faster
+    than deflating the outline by the whole distance each time.
+    """
     levels = []
+    polys = offset(region, -first)
     k = 0
-    while True:
-        polys = offset(region, -(first + k * step))
-        if not polys:
-            return levels
+    while polys:
         levels.append(polys)
+        polys = [q for p in polys for q in offset(p, -step)]
         k += 1
         if k > 10000:  # cannot happen for a finite region; keeps the loop bounded
             raise RuntimeError("contour-parallel offsetting did not terminate")
+    return levels
 
 
 def _cp_ring_tree(part, r, s):
