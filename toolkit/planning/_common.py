@@ -109,6 +109,10 @@ def offset(geom, distance: float) -> list[Polygon]:
     Coordinates are scaled to integers (``CLIPPER_SCALE``) and arcs flattened to
     ``ARC_TOLERANCE_MM``, set explicitly: at Clipper's defaults round joins explode in vertex count.
     """
+    key = (id(geom), float(distance))
+    hit = _OFFSET_CACHE.get(key)
+    if hit is not None and hit[0] is geom:  # the patterns of one residue deflate the same outline
+        return list(hit[1])
     out: list[Polygon] = []
     for part in _polygons(geom):
         # Clipper's cost grows fast with vertex count; dropping vertices within the arc tolerance
@@ -118,7 +122,14 @@ def offset(geom, distance: float) -> list[Polygon]:
         pco.AddPaths(_to_clipper(simple if simple.area > 0 else part), pyclipper.JT_ROUND, pyclipper.ET_CLOSEDPOLYGON)
         tree = pco.Execute2(distance * CLIPPER_SCALE)
         out.extend(_polytree_polygons(tree))
-    return sorted(out, key=lambda g: -g.area)
+    out = sorted(out, key=lambda g: -g.area)
+    if len(_OFFSET_CACHE) >= 32:
+        _OFFSET_CACHE.clear()
+    _OFFSET_CACHE[key] = (geom, tuple(out))  # the input is held, so its id is not reused meanwhile
+    return out
+
+
+_OFFSET_CACHE: dict = {}
 
 
 def _polytree_polygons(node) -> list[Polygon]:
@@ -329,16 +340,18 @@ class _CoverageGrid:
         return self.target & (self.covered == 0)
 
 
+_SPOT_ANGLES = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+_SPOT_RING = np.vstack([[0.0, 0.0]] + [f * np.column_stack([np.cos(_SPOT_ANGLES), np.sin(_SPOT_ANGLES)])
+                                        for f in (0.5, 0.95)])
+
+
 def _spot_for(pts: np.ndarray, reach: float, depth_of) -> np.ndarray | None:
     """One disc covering all ``pts``, placed as deep inside the target as the slack allows."""
     (cx, cy), rho = cv2.minEnclosingCircle(pts.astype(np.float32))
     rho = float(np.max(np.hypot(pts[:, 0] - cx, pts[:, 1] - cy))) if len(pts) else 0.0
     if rho > reach:
         return None
-    slack = reach - rho
-    ang = np.linspace(0, 2 * np.pi, 12, endpoint=False)
-    cand = np.vstack([[cx, cy]] + [np.column_stack([cx + f * slack * np.cos(ang), cy + f * slack * np.sin(ang)])
-                                   for f in (0.5, 0.95)])
+    cand = np.array([cx, cy]) + (reach - rho) * _SPOT_RING  # the centre, and two rings of 12 around it
     far = ((cand[:, None, 0] - pts[None, :, 0]) ** 2 + (cand[:, None, 1] - pts[None, :, 1]) ** 2).max(axis=1)
     cand = cand[far <= reach * reach]
     return cand[int(np.argmax(depth_of(cand)))]
