@@ -273,11 +273,13 @@ class CoverageContext:
     @property
     def depth_map(self) -> np.ndarray:
         """Signed distance into the tumor [mm] per raster pixel (negative outside)."""
-        if self._depth is None:
+        if self._depth is None:  # on a raster 3x coarser: it only ranks where to put a spot
             g = self.template
-            mask = g.target.astype(np.uint8)
-            self._depth = (cv2.distanceTransform(mask, cv2.DIST_L2, 3)
-                           - cv2.distanceTransform(1 - mask, cv2.DIST_L2, 3)) * g.px
+            mask = cv2.resize(g.target.astype(np.uint8), ((g.w + 2) // 3, (g.h + 2) // 3),
+                              interpolation=cv2.INTER_NEAREST)
+            coarse = (cv2.distanceTransform(mask, cv2.DIST_L2, 3)
+                      - cv2.distanceTransform(1 - mask, cv2.DIST_L2, 3)) * (3 * g.px)
+            self._depth = cv2.resize(coarse, (g.w, g.h), interpolation=cv2.INTER_LINEAR)
         return self._depth
 
     @property

@@ -202,6 +202,7 @@ def _zz_pattern(region, r, s, theta) -> list[np.ndarray]:
     rings = [np.asarray(region.exterior.coords)[:-1]] + [np.asarray(h.coords)[:-1] for h in region.interiors]
     rings = [ring @ rot for ring in rings]  # world -> rotated (row vectors times rot = R^T p)
     local = shapely.Polygon(rings[0], rings[1:])
+    shapely.prepare(local)  # many point-in-polygon checks follow
     ymin, ymax = min(rg[:, 1].min() for rg in rings), max(rg[:, 1].max() for rg in rings)
     height = ymax - ymin
     edge = min(s / 2, height / 2)
@@ -221,7 +222,11 @@ def _zz_pattern(region, r, s, theta) -> list[np.ndarray]:
             xs = xs[:-1]
         keep = np.repeat(np.diff(xs)[::2] > 1e-9, 2) if len(xs) else np.zeros(0, bool)
         rows[k] = xs[keep]
-    inside = link_checker(local, 0.02 * r)
+    world_inside = link_checker(region, 0.02 * r)  # shared with the other patterns and directions
+
+    def inside(a, b) -> bool:
+        return world_inside(np.asarray(a) @ rot.T, np.asarray(b) @ rot.T)
+
     subpaths = _zz_sort(rows, ys, inside)
     return [as_segment(np.asarray(p) @ rot.T) for p in subpaths]
 
