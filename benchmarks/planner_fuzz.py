@@ -76,14 +76,14 @@ def report(rows, seed: int) -> dict:
         judged = [c for r in rs for c in r["judged"]]
         t = np.array([r["time_s"] for r in rs]) * 1e3
         print(f"{kind:>13} {len(rs):>8} {len(judged):>6} {sum(c < FLOOR for c in judged):>8} "
-              f"{sum(r['error'] is not None for r in rs):>8} {min(judged, default=float('nan')):>8.4f} "
+              f"{sum(r['error'] is not None for r in rs):>8} {min(judged, default=float("nan")):>8.5f} "
               f"{np.median(t):>10.1f} {np.percentile(t, 95):>8.1f} {t.max():>8.1f}")
     judged = [c for r in rows for c in r["judged"]]
     t = np.array([r["time_s"] for r in rows]) * 1e3
     gaps = [abs(a - b) for r in rows for a, b in zip(r["judged"], r["reported"])]
     n_fail = sum(c < FLOOR for c in judged)
     n_refused = sum(r["error"] is not None for r in rows)
-    print(f"{'all':>13} {len(rows):>8} {len(judged):>6} {n_fail:>8} {n_refused:>8} {min(judged):>8.4f} "
+    print(f"{'all':>13} {len(rows):>8} {len(judged):>6} {n_fail:>8} {n_refused:>8} {min(judged):>8.5f} "
           f"{np.median(t):>10.1f} {np.percentile(t, 95):>8.1f} {t.max():>8.1f}")
     worst = min((r for r in rows if r["judged"]), key=lambda r: min(r["judged"]))
     slowest = max(rows, key=lambda r: r["time_s"])

@@ -443,15 +443,15 @@ def complete_coverage(segments, target, tool_radius: float, *, max_rounds: int =
         row = np.clip(np.floor((points[:, 1] - grid.y0) / grid.px).astype(int), 0, grid.h - 1)
         return ctx.depth_map[row, col]
 
+    allowed = tolerance * target.area / grid.px**2  # pixels that may stay unswept
     for _ in range(max_rounds):
         miss = grid.missing()
-        if not miss.any():
+        if np.count_nonzero(miss) <= allowed:  # nothing, or specks that may stay: no need to label them
             break
         inside = ctx.inside
         n, labels, stats, _ = cv2.connectedComponentsWithStats(miss.astype(np.uint8), connectivity=8)
         areas = stats[1:, cv2.CC_STAT_AREA]
         order = np.argsort(-areas)
-        allowed = tolerance * target.area / grid.px**2  # pixels that may stay unswept
         tail = np.cumsum(areas[order][::-1])[::-1]  # pixels in this component and all smaller ones
         todo = order[tail > allowed] + 1
         if todo.size == 0:
