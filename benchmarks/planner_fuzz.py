@@ -76,7 +76,7 @@ def report(rows, seed: int) -> dict:
         judged = [c for r in rs for c in r["judged"]]
         t = np.array([r["time_s"] for r in rs]) * 1e3
         print(f"{kind:>13} {len(rs):>8} {len(judged):>6} {sum(c < FLOOR for c in judged):>8} "
-              f"{sum(r['error'] is not None for r in rs):>8} {min(judged, default=float("nan")):>8.5f} "
+              f"{sum(r['error'] is not None for r in rs):>8} {min(judged, default=float('nan')):>8.5f} "
               f"{np.median(t):>10.1f} {np.percentile(t, 95):>8.1f} {t.max():>8.1f}")
     judged = [c for r in rows for c in r["judged"]]
     t = np.array([r["time_s"] for r in rows]) * 1e3
