@@ -240,7 +240,26 @@ def _plan_residues(bb) -> bool:
     with pd.option_context("display.width", 140, "display.float_format", "{:.3f}".format):
         print(pd.concat(tables, ignore_index=True).to_string(index=False))
     bb["plans"] = plans
+    _judge_plans(bb["phantom"], residues, plans)
     return True
+
+
+def _judge_plans(phantom, residues, plans) -> None:
+    """Ground truth, read after planning: how much of each *true* residue each plan would cover
+    on the wall if executed exactly as planned (the independent judge, not the planner's figure)."""
+    import numpy as np
+
+    from .evaluation import residue_surface_points, surface_coverage
+
+    truth = [(t, residue_surface_points(t.polygon, phantom.height)) for t in phantom.residues]
+    print("Coverage of the true residues on the wall, judged against the phantom (plans executed as planned):")
+    for res in residues:
+        true_res, pts = min(truth, key=lambda tp: np.linalg.norm(tp[0].centroid[:2] - res.centroid[:2]))
+        offset = np.linalg.norm(true_res.centroid[:2] - res.centroid[:2])
+        judged = [f"{p.pattern} {surface_coverage(p.segments, pts, p.tool_radius):.1%}" for p in plans[res.id]]
+        print(f"  residue {res.id} -> true {true_res.label} (centroids {offset:.2f} mm apart): " + ", ".join(judged))
+    print("  (a map offset from the robot's pose error shows here as lost coverage: executing under"
+          " stereo feedback, which measures the tool where the map was made, is what closes it)")
 
 
 def _plot_plans(bb) -> bool:
