@@ -120,6 +120,9 @@ def figure(rows, summary, path):
     ax[0].set_ylabel("worst plan's coverage on the surface (judged)")
     ax[0].legend(fontsize=7, ncol=2, loc="lower left")
     ax[0].set_title(f"{len(rows)} residues; red: the 99.5 % floor")
+    ax[0].text(0.03, 0.55, f"{len(summary['judged'])} plans\nworst {min(summary['judged']):.3%}\n"
+               f"{summary['failures']} below the floor, {summary['refused']} refused",
+               transform=ax[0].transAxes, fontsize=9, bbox={"facecolor": "white", "alpha": 0.8})
     t = summary["times_ms"]
     ax[1].hist(t, bins=40)
     ax[1].axvline(100, color="r", lw=1, label="100 ms")
@@ -141,7 +144,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=None, help="default: drawn and printed")
-    ap.add_argument("--figure", default="out/planner_fuzz.png")
+    ap.add_argument("--figure", default="out/planner_fuzz.png", help="where to save the figure (the README's is docs/planner_fuzz.png)")
     args = ap.parse_args()
     seed = args.seed if args.seed is not None else int(np.random.SeedSequence().entropy % 2**32)
     print(f"seed {seed} (rerun with --seed {seed})")

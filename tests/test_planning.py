@@ -661,3 +661,16 @@ def test_property_fuzz_every_plan_covers_the_input_on_the_surface(kind, seed):
     for plan in plans:
         assert_outline_contains(plan, case.outline_xy)
         assert case.coverage(plan) >= 0.995
+
+
+def test_smoothing_a_noisy_self_crossing_ring_gives_one_region_containing_it():
+    """Noise loops of a repaired ring that touch the rest at a point are joined, not left apart."""
+    from toolkit.planning.outline import smooth_outline
+
+    ring = shapes.tendril_blob(2.6, n_tendrils=3, tendril_length_mm=3.5, tendril_width_mm=1.1, seed=11)
+    noisy = ring + np.random.default_rng(3).normal(0, 0.06, ring.shape)  # seeds 3 and 5 left a loop apart
+    region = read_outline(noisy)
+    assert not Polygon(noisy).is_valid and is_ordered_contour(noisy)
+    smooth = smooth_outline(region, 0.5)
+    assert smooth.geom_type == "Polygon"
+    assert smooth.buffer(1e-9).contains(region)

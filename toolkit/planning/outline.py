@@ -219,7 +219,12 @@ def smooth_outline(region, smoothing_mm: float):
         return region
     grown = shapely.union_all([Polygon(p.exterior) for p in offset(region, smoothing_mm)])
     closed = offset(grown, -smoothing_mm) if not grown.is_empty else []
-    return shapely.union_all([*[p.simplify(0.002) for p in closed], region])
+    out = shapely.union_all([*[p.simplify(0.002) for p in closed], region])
+    if out.geom_type != "Polygon":
+        # pieces of a repaired ring that only touch the rest at a point (a noise loop the closing's
+        # flattened arcs missed by a few um) join it: growing by 1 nm only adds area
+        out = shapely.union_all([Polygon(p.exterior) for p in parts(out.buffer(1e-6, quad_segs=2))])
+    return out
 
 
 def outline_region(points, smoothing_mm: float, *, ordered=None):
