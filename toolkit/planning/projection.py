@@ -38,8 +38,8 @@ def guidance_plane(contour: np.ndarray, surface: np.ndarray) -> Plane:
     extent = float(np.max(np.linalg.norm(contour - centre, axis=1)))
     near = surface[np.linalg.norm(surface - centre, axis=1) <= extent + 0.5]
     pts = near if len(near) >= 8 else np.vstack([contour, surface])
-    if len(pts) > 3000:  # plenty for a mean normal
-        pts = pts[np.linspace(0, len(pts) - 1, 3000).astype(int)]
+    if len(pts) > 1500:  # plenty for a mean normal
+        pts = pts[np.linspace(0, len(pts) - 1, 1500).astype(int)]
     up = fit_plane(pts if len(pts) >= 3 else contour).normal
     normal = surface_normals(pts, up=up, at=150).mean(axis=0)
     if not np.all(np.isfinite(normal)) or np.linalg.norm(normal) < 1e-9:
@@ -79,14 +79,10 @@ def interpolate_on_surface(seg2d: np.ndarray, project, max_spacing: float) -> tu
         gaps = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         if gaps.max() <= max_spacing:
             break
-        n_new = np.maximum(0, np.ceil(gaps / (0.95 * max_spacing)).astype(int) - 1)
-        pieces = [uv[:1]]
-        for i, m in enumerate(n_new):
-            if m:
-                t = np.arange(1, m + 1)[:, None] / (m + 1)
-                pieces.append(uv[i] + t * (uv[i + 1] - uv[i]))
-            pieces.append(uv[i + 1:i + 2])
-        uv = np.vstack(pieces)
+        n = np.maximum(1, np.ceil(gaps / (0.95 * max_spacing)).astype(int))  # pieces per edge
+        idx = np.repeat(np.arange(len(gaps)), n)
+        t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
+        uv = np.vstack([uv[idx] + t[:, None] * (uv[idx + 1] - uv[idx]), uv[-1:]])
         pts = project(uv)
     return uv, pts
 
