@@ -349,6 +349,8 @@ _SPOT_RING = np.vstack([[0.0, 0.0]] + [f * np.column_stack([np.cos(_SPOT_ANGLES)
 
 def _spot_for(pts: np.ndarray, reach: float, depth_of) -> np.ndarray | None:
     """One disc covering all ``pts``, placed as deep inside the target as the slack allows."""
+    if len(pts) > 8:  # the farthest point of a set from any centre is a vertex of its convex hull
+        pts = pts[cv2.convexHull(pts.astype(np.float32), returnPoints=False).ravel()]
     (cx, cy), rho = cv2.minEnclosingCircle(pts.astype(np.float32))
     rho = float(np.max(np.hypot(pts[:, 0] - cx, pts[:, 1] - cy))) if len(pts) else 0.0
     if rho > reach:
