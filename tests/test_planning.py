@@ -674,3 +674,15 @@ def test_smoothing_a_noisy_self_crossing_ring_gives_one_region_containing_it():
     smooth = smooth_outline(region, 0.5)
     assert smooth.geom_type == "Polygon"
     assert smooth.buffer(1e-9).contains(region)
+
+
+def test_offset_survives_a_simplification_that_splits_the_ring():
+    """Fuzz case 975 (seed 20261216): an inner ring whose 5 um simplification is a MultiPolygon."""
+    from pathlib import Path
+
+    ring = np.load(Path(__file__).parent / "data" / "fuzz975_deflated_ring.npy")
+    poly = Polygon(ring)
+    assert poly.is_valid and shapely.simplify(poly, 0.005, preserve_topology=False).geom_type == "MultiPolygon"
+    inner = offset(poly, -1.0)
+    assert inner and all(p.is_valid for p in inner)
+    assert sum(p.area for p in inner) < poly.area

@@ -2,13 +2,16 @@
 
 Four 2D patterns on the guidance plane (``small_area``, ``zigzag``, ``contour_parallel``,
 ``mixed``), each returning tool-down segments in execution order and each sweeping the whole
-residue (rest passes fill what the pattern's discs miss), and ``plan_residue``, which takes a
-residue's 3D contour and surface points through the guidance plane, smoothing, planning,
-reverse projection and interpolation to ranked ``Plan`` objects with their metrics.
+residue (rest passes fill what the pattern's discs miss); the outline reader
+(``read_outline``, ``smooth_outline``: the input is never lost); and ``plan_residue``, which
+takes a residue's 3D contour and surface points through the guidance plane, the outline,
+planning, reverse projection and interpolation to ranked ``Plan`` objects with their metrics,
+coverage judged on the input residue on the surface.
 """
 
 from .contour_parallel import contour_parallel
 from .mixed import mixed
+from .outline import is_ordered_contour, outline_region, read_outline, smooth_outline
 from .plan import PATTERNS, Plan, PlanMetrics, TimeModel, plan_residue
 from .small_area import centroid_coverage, small_area
 from .zigzag import zigzag
@@ -20,8 +23,12 @@ __all__ = [
     "TimeModel",
     "centroid_coverage",
     "contour_parallel",
+    "is_ordered_contour",
     "mixed",
+    "outline_region",
     "plan_residue",
+    "read_outline",
     "small_area",
+    "smooth_outline",
     "zigzag",
 ]

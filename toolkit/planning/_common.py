@@ -118,8 +118,10 @@ def offset(geom, distance: float) -> list[Polygon]:
         # Clipper's cost grows fast with vertex count; dropping vertices within the arc tolerance
         # (5 um) changes nothing that matters and speeds dense outlines up about tenfold.
         simple = shapely.simplify(part, ARC_TOLERANCE_MM, preserve_topology=False)  # Clipper unions any crossing
+        if simple.geom_type != "Polygon" or simple.area <= 0:  # simplification split or collapsed it
+            simple = part
         pco = pyclipper.PyclipperOffset(2.0, ARC_TOLERANCE_MM * CLIPPER_SCALE)
-        pco.AddPaths(_to_clipper(simple if simple.area > 0 else part), pyclipper.JT_ROUND, pyclipper.ET_CLOSEDPOLYGON)
+        pco.AddPaths(_to_clipper(simple), pyclipper.JT_ROUND, pyclipper.ET_CLOSEDPOLYGON)
         tree = pco.Execute2(distance * CLIPPER_SCALE)
         out.extend(_polytree_polygons(tree))
     out = sorted(out, key=lambda g: -g.area)
