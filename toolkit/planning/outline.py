@@ -217,7 +217,11 @@ def smooth_outline(region, smoothing_mm: float):
     """
     if smoothing_mm <= 0:
         return region
-    grown = shapely.union_all([Polygon(p.exterior) for p in offset(region, smoothing_mm)])
+    # the dilation may start from an outline simplified by 4 % of the radius: the union with the
+    # region below keeps every bit of it, and dense noisy outlines dilate several times faster
+    coarse = shapely.simplify(region, 0.04 * smoothing_mm, preserve_topology=False)
+    grown = shapely.union_all([Polygon(p.exterior) for p in offset(coarse if not coarse.is_empty else region,
+                                                                   smoothing_mm)])
     closed = offset(grown, -smoothing_mm) if not grown.is_empty else []
     out = shapely.union_all([*[p.simplify(0.002) for p in closed], region])
     if out.geom_type != "Polygon":
