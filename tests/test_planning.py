@@ -628,8 +628,12 @@ def test_is_ordered_contour_by_hand():
 
 
 def test_contour_that_is_no_region_is_refused():
-    with pytest.raises(ValueError, match="contour must enclose a non-zero area on its guidance plane"):
+    with pytest.raises(ValueError, match="contour must enclose a non-zero area on its guidance plane, read as an ordered"):
         read_outline([[0, 0], [1, 0], [2, 0], [1, 0]], ordered=True)
+    with pytest.raises(ValueError, match=r"points must have shape \(N, 2\) with N >= 3"):
+        read_outline([[0, 0], [1, 0]])
+    with pytest.raises(TypeError, match="ordered must be True, False or None, got int"):
+        read_outline([[0, 0], [1, 0], [0, 1]], ordered=1)
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)

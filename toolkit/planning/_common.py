@@ -363,8 +363,8 @@ def _spot_for(pts: np.ndarray, reach: float, depth_of) -> np.ndarray | None:
     return cand[int(np.argmax(depth_of(cand)))]
 
 
-def _greedy_discs(pts: np.ndarray, reach: float, depth_of, px: float, max_points: int = 600,
-                  max_candidates: int = 150) -> list[np.ndarray]:
+def greedy_discs(pts: np.ndarray, reach: float, depth_of, px: float, max_points: int = 600,
+                 max_candidates: int = 150) -> list[np.ndarray]:
     """Greedy set cover of the pixel centres ``pts`` by discs of radius ``reach``.
 
     Each step takes the candidate covering most of what is left, the deepest inside the tumor
@@ -469,7 +469,7 @@ def complete_coverage(segments, target, tool_radius: float, *, max_rounds: int =
             if spot is not None:
                 centres_all.append(spot)
             else:
-                centres_all.extend(_greedy_discs(pts, reach, depth_of, grid.px))
+                centres_all.extend(greedy_discs(pts, reach, depth_of, grid.px))
         end = segments[-1][-1] if segments else None
         rest = _chain(centres_all, inside, end, 2.0 * tool_radius)
         grid.add(rest)

@@ -27,6 +27,7 @@ from scipy.sparse.csgraph import minimum_spanning_tree
 from scipy.spatial import Delaunay, QhullError
 from shapely.geometry import Polygon
 
+from .._validate import as_points
 from ._common import offset, parts
 
 __all__ = ["is_ordered_contour", "outline_region", "read_outline", "smooth_outline", "spanning_gap"]
@@ -186,7 +187,7 @@ def read_outline(points, *, ordered=None):
     >>> read_outline(square).area
     16.0
     """
-    pts = np.asarray(points, float)
+    pts = as_points(points, "points", dim=2, min_points=3)
     if ordered is None:
         ordered = is_ordered_contour(pts)
     elif not isinstance(ordered, (bool, np.bool_)):

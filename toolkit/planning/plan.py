@@ -16,7 +16,7 @@ from shapely.geometry import LineString
 
 from .._validate import as_finite_float, as_points, as_positive_float
 from ..geometry import Plane
-from ._common import CoverageContext, _greedy_discs, as_target, check_stepover, parts, plane_figures
+from ._common import CoverageContext, as_target, check_stepover, greedy_discs, parts, plane_figures
 from .contour_parallel import _contour_parallel_target
 from .mixed import _mixed_target
 from .outline import is_ordered_contour, read_outline, smooth_outline
@@ -311,7 +311,7 @@ def _pl_cover_surface(segs2d, samples, project, spacing, r, r_plan):
             break
         uv = samples.uv[missed]
         reach = 0.9 * r_plan
-        centres = _greedy_discs(uv, reach, lambda q: np.zeros(len(q)), samples.spacing)
+        centres = greedy_discs(uv, reach, lambda q: np.zeros(len(q)), samples.spacing)
         spots = [np.asarray(c, float).reshape(1, 2) for c in centres]
         segs2d.extend(spots)
         segs3d.extend(project(c) for c in spots)
