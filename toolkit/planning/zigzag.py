@@ -144,24 +144,29 @@ def _zz_monotone_chains(ring: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]
 
 
 def _zz_intersections(chains, ys: np.ndarray) -> list[np.ndarray]:
-    """Algorithm 3, step 3: x of every chain crossing at each line y (half-open edge rule)."""
-    hits: list[list[float]] = [[] for _ in ys]
-    for cy, cx in chains:
-        lo, hi = cy[0], cy[-1]
-        sel = np.flatnonzero((ys >= lo) & (ys < hi))
-        if sel.size == 0:
-            continue
-        yq = ys[sel]
-        j = np.searchsorted(cy, yq, side="right") - 1
-        j = np.clip(j, 0, len(cy) - 2)
-        y0, y1 = cy[j], cy[j + 1]
-        x0, x1 = cx[j], cx[j + 1]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            t = np.where(y1 > y0, (yq - y0) / (y1 - y0), 0.0)
-        xq = x0 + t * (x1 - x0)
-        for k, x in zip(sel.tolist(), xq.tolist()):
-            hits[k].append(x)
-    return [np.sort(np.asarray(h)) for h in hits]
+    """Algorithm 3, step 3: x of every chain crossing at each line y (half-open edge rule).
+
+    Each chain's edge j covers ``[y_j, y_j+1)``, so a chain covers ``[y_first, y_last)`` and a
+    vertex inside a chain is counted once. All chains' edges are intersected with all lines at
+    once.
+    """
+    ys = np.asarray(ys, float)
+    if not chains:
+        return [np.zeros(0) for _ in ys]
+    y0 = np.concatenate([cy[:-1] for cy, _ in chains])
+    y1 = np.concatenate([cy[1:] for cy, _ in chains])
+    x0 = np.concatenate([cx[:-1] for _, cx in chains])
+    x1 = np.concatenate([cx[1:] for _, cx in chains])
+    rising = y1 > y0  # flat edges never cross a line
+    y0, y1, x0, x1 = y0[rising], y1[rising], x0[rising], x1[rising]
+    hit = (ys[:, None] >= y0[None, :]) & (ys[:, None] < y1[None, :])
+    rows, edges = np.nonzero(hit)
+    t = (ys[rows] - y0[edges]) / (y1[edges] - y0[edges])
+    xq = x0[edges] + t * (x1[edges] - x0[edges])
+    order = np.lexsort((xq, rows))
+    rows, xq = rows[order], xq[order]
+    bounds = np.searchsorted(rows, np.arange(len(ys) + 1))
+    return [xq[bounds[k]:bounds[k + 1]] for k in range(len(ys))]
 
 
 def _zz_avoid_saddles(ys: np.ndarray, chains, s: float) -> np.ndarray:
