@@ -376,8 +376,9 @@ def greedy_discs(pts: np.ndarray, reach: float, depth_of, px: float, max_points:
         cell = np.floor(pts / (stride * px)).astype(np.int64)
         cell -= cell.min(axis=0)
         key = cell[:, 0] * (int(cell[:, 1].max()) + 1) + cell[:, 1]  # one integer per coarse cell
-        _, first = np.unique(key, return_index=True)
-        pts = pts[np.sort(first)]
+        first = np.full(int(key.max()) + 1, len(key))
+        np.minimum.at(first, key, np.arange(len(key)))  # the first point of each cell, without sorting
+        pts = pts[np.sort(first[first < len(key)])]
         reach = reach - stride * px * 0.71
     cand = pts[np.linspace(0, len(pts) - 1, min(len(pts), max_candidates)).astype(int)]
     depth = depth_of(cand)
@@ -465,7 +466,9 @@ def complete_coverage(segments, target, tool_radius: float, *, max_rounds: int =
             x, y, w, h = stats[k, :4]
             rows, cols = np.nonzero(labels[y:y + h, x:x + w] == k)
             pts = grid.centres(rows + y, cols + x)
-            spot = _spot_for(pts, reach, depth_of)
+            # a region wider than a disc's diameter fits in no disc: straight to the set cover
+            fits = (max(w, h) - 1) * grid.px <= 2 * reach
+            spot = _spot_for(pts, reach, depth_of) if fits else None
             if spot is not None:
                 centres_all.append(spot)
             else:
