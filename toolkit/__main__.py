@@ -258,8 +258,9 @@ def _judge_plans(phantom, residues, plans) -> None:
         offset = np.linalg.norm(true_res.centroid[:2] - res.centroid[:2])
         judged = [f"{p.pattern} {surface_coverage(p.segments, pts, p.tool_radius):.1%}" for p in plans[res.id]]
         print(f"  residue {res.id} -> true {true_res.label} (centroids {offset:.2f} mm apart): " + ", ".join(judged))
-    print("  (a map offset from the robot's pose error shows here as lost coverage: executing under"
-          " stereo feedback, which measures the tool where the map was made, is what closes it)")
+    print("  (the map is built from the robot's believed poses, so it is offset from the true wall by the robot's"
+          " error; plans made on it miss the true residue by that much until scan poses and execution are"
+          " tracked by the stereo cameras)")
 
 
 def _plot_plans(bb) -> bool:
