@@ -14,6 +14,7 @@ from shapely.geometry import Polygon
 from dataclasses import dataclass
 
 from ._validate import as_points, as_positive_float
+from .geometry import split_edges
 
 __all__ = ["PlannerCase", "planner_case", "residue_surface_points", "surface_coverage"]
 
@@ -61,11 +62,9 @@ def _resample_path(segments, step: float) -> np.ndarray:
     pts = []
     for seg in segments:
         seg = np.asarray(seg, float).reshape(-1, 3)
-        pts.append(seg[:1])
-        for a, b in zip(seg[:-1], seg[1:]):
-            n = max(1, int(np.ceil(np.linalg.norm(b - a) / step)))
-            t = np.arange(1, n + 1)[:, None] / n
-            pts.append(a + t * (b - a))
+        if len(seg) > 1:
+            seg = split_edges(seg, np.maximum(1, np.ceil(np.linalg.norm(np.diff(seg, axis=0), axis=1) / step).astype(int)))
+        pts.append(seg)
     return np.vstack(pts) if pts else np.zeros((0, 3))
 
 

@@ -192,6 +192,40 @@ def polygon_centroid(points) -> np.ndarray:
     return np.array([cx, cy]) + origin
 
 
+def split_edges(points, pieces, *, closed: bool = False) -> np.ndarray:
+    """Split edge i of a polyline into ``pieces[i]`` equal parts (vectorised).
+
+    Parameters
+    ----------
+    points : (N, D) ndarray
+        Vertices, in order.
+    pieces : (N - 1,) or, closed, (N,) int array_like
+        Parts per edge, each >= 1; edge i runs from vertex i to vertex i + 1 (closed: the last
+        edge back to vertex 0).
+    closed : bool
+        A closed ring: the result does not repeat vertex 0 at the end.
+
+    Returns
+    -------
+    (M, D) ndarray
+        The original vertices with the new points between them, in order; an open polyline
+        keeps its last vertex. Vertex i lands at index ``sum(pieces[:i])``.
+
+    Examples
+    --------
+    >>> split_edges(np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 1.0]]), [2, 1]).tolist()
+    [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [2.0, 1.0]]
+    """
+    pts = np.asarray(points, float)
+    n = np.asarray(pieces, int)
+    nxt = np.roll(pts, -1, axis=0) if closed else pts[1:]
+    start = pts if closed else pts[:-1]
+    idx = np.repeat(np.arange(len(n)), n)
+    t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
+    out = start[idx] + t[:, None] * (nxt[idx] - start[idx])
+    return out if closed else np.vstack([out, pts[-1:]])
+
+
 def is_ccw(points) -> bool:
     """True when the polygon is counter-clockwise (positive signed area)."""
     return signed_area(points) > 0

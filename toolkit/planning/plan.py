@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 from shapely.geometry import LineString
 
 from .._validate import as_finite_float, as_points, as_positive_float
-from ..geometry import Plane
+from ..geometry import Plane, split_edges
 from ._common import CoverageContext, as_target, check_stepover, greedy_discs, parts, plane_figures
 from .contour_parallel import _contour_parallel_target
 from .mixed import _mixed_target
@@ -282,15 +282,13 @@ _TARGET_COVERAGE = 0.998
 
 def _pl_densify_contour(c3: np.ndarray, s3: np.ndarray, step: float) -> np.ndarray:
     """Points every ``step`` along the ordered contour's long edges, lifted onto the surface points."""
-    nxt = np.roll(c3, -1, axis=0)
-    gaps = np.linalg.norm((nxt - c3)[:, :2], axis=1)
+    gaps = np.linalg.norm((np.roll(c3, -1, axis=0) - c3)[:, :2], axis=1)
     n = np.maximum(1, np.ceil(gaps / step).astype(int))
     if n.max() == 1:
         return c3
-    idx = np.repeat(np.arange(len(c3)), n)
-    t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
-    pts = c3[idx] + t[:, None] * (nxt[idx] - c3[idx])
-    new = t > 0
+    pts = split_edges(c3, n, closed=True)
+    new = np.ones(len(pts), bool)
+    new[np.cumsum(n) - n] = False  # the original vertices keep their heights
     xy = pts[new, :2]
     tree = cKDTree(s3[:, :2])
     k = int(min(8, len(s3)))

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..geometry import Plane, fit_plane
+from ..geometry import Plane, fit_plane, split_edges
 
 __all__ = ["DepthMap", "guidance_plane", "reproject", "interpolate_on_surface", "surface_normals"]
 
@@ -79,10 +79,7 @@ def interpolate_on_surface(seg2d: np.ndarray, project, max_spacing: float) -> tu
         gaps = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         if gaps.max() <= max_spacing:
             break
-        n = np.maximum(1, np.ceil(gaps / (0.95 * max_spacing)).astype(int))  # pieces per edge
-        idx = np.repeat(np.arange(len(gaps)), n)
-        t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
-        uv = np.vstack([uv[idx] + t[:, None] * (uv[idx + 1] - uv[idx]), uv[-1:]])
+        uv = split_edges(uv, np.maximum(1, np.ceil(gaps / (0.95 * max_spacing)).astype(int)))
         pts = project(uv)
     return uv, pts
 

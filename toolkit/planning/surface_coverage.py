@@ -14,6 +14,8 @@ import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
+from ..geometry import split_edges
+
 __all__ = ["SurfaceSamples", "planning_radius"]
 
 # a path resampled every 0.25 mm overstates a sample's distance by at most 0.25^2 / (8 r) (5 um at r = 1.5)
@@ -72,16 +74,8 @@ class SurfaceSamples:
         """Each sample's distance [mm] to the nearest point of the path resampled every ``step``
         (never less than the true distance to the path); ``inf`` beyond ``bound``."""
         step = step if step is not None else _PATH_STEP_MM
-        pts = []
-        for seg in segments:
-            pts.append(seg[:1])
-            if len(seg) > 1:
-                gaps = np.linalg.norm(np.diff(seg, axis=0), axis=1)
-                n = np.maximum(1, np.ceil(gaps / step).astype(int))
-                idx = np.repeat(np.arange(len(gaps)), n)
-                t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n) + 1) / np.repeat(n, n)
-                pts.append(seg[idx] + t[:, None] * (seg[idx + 1] - seg[idx]))
-        path = np.vstack(pts)
+        path = np.vstack([split_edges(g, np.maximum(1, np.ceil(np.linalg.norm(np.diff(g, axis=0), axis=1) / step)
+                                                    .astype(int))) if len(g) > 1 else g for g in segments])
         d, _ = cKDTree(path).query(self.points, k=1, distance_upper_bound=bound * (1 + 1e-9))
         return d
 

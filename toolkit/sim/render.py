@@ -210,7 +210,8 @@ def render_view(field: HeightField, world_from_camera, intrinsics: Intrinsics, *
     if fluorescence is not None:
         conc = np.zeros((h, w), np.float32)
         if hit.any():
-            conc[hit] = field.fluorophore_at(points[hit][:, 0][None, :], points[hit][:, 1][None, :])[0]
+            xy = points[hit]
+            conc[hit] = field.fluorophore_at(xy[None, :, 0], xy[None, :, 1])[0]
         image = fluorescence_rgb(colour, conc, specular, hit, fluorescence)
     else:
         image = np.clip(colour, 0, 255).astype(np.uint8)
