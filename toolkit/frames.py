@@ -17,7 +17,7 @@ import numpy as np
 from ._validate import as_transform
 from .geometry import Intrinsics
 
-__all__ = ["Frame", "save_frames", "load_frames"]
+__all__ = ["Frame", "WebcamFrame", "save_frames", "load_frames"]
 
 _INDEX = "frames.json"
 
@@ -63,6 +63,33 @@ class Frame:
         if self.true_world_from_camera is None:
             return None
         return float(np.linalg.norm(self.world_from_camera[:3, 3] - self.true_world_from_camera[:3, 3]))
+
+
+@dataclass(frozen=True, eq=False)
+class WebcamFrame:
+    """One image of the stereo webcam pair: the pixels and when they were taken.
+
+    Unlike :class:`Frame` it carries no pose: where the webcams are is what calibration finds.
+
+    Attributes
+    ----------
+    image : (H, W, 3) uint8 ndarray
+        RGB image.
+    timestamp : float
+        Seconds (simulation time for simulated frames).
+    index : int
+        Frame number since the camera started.
+    """
+
+    image: np.ndarray
+    timestamp: float = 0.0
+    index: int = 0
+
+    def __post_init__(self):
+        img = np.asarray(self.image)
+        if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
+            raise ValueError(f"image must be a uint8 (H, W, 3) array, got {img.dtype} {img.shape}")
+        object.__setattr__(self, "timestamp", float(self.timestamp))
 
 
 def save_frames(frames, directory) -> Path:

@@ -8,7 +8,7 @@ import numpy as np
 from .._validate import as_positive_float
 from ..geometry import Intrinsics
 
-__all__ = ["calibrate_camera"]
+__all__ = ["calibrate_camera", "find_chessboard", "chessboard_points"]
 
 
 def calibrate_camera(chessboard_images, pattern_size, square_mm) -> Intrinsics:
@@ -37,25 +37,77 @@ def calibrate_camera(chessboard_images, pattern_size, square_mm) -> Intrinsics:
     images = list(chessboard_images)
     if not images:
         raise ValueError("chessboard_images must hold at least 3 images, got none")
-    objp = np.zeros((nx * ny, 3), np.float32)
-    objp[:, :2] = np.mgrid[0:nx, 0:ny].T.reshape(-1, 2) * sq
+    objp = chessboard_points((nx, ny), sq).astype(np.float32)
     obj, img_pts, size = [], [], None
-    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 40, 1e-4)
     for i, image in enumerate(images):
-        img = np.asarray(image)
-        if img.ndim == 3:
-            img = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
-        if img.dtype != np.uint8 or img.ndim != 2:
-            raise ValueError(f"chessboard_images[{i}] must be a uint8 grey or RGB image, got {img.dtype} {img.shape}")
+        img = _grey(image, f"chessboard_images[{i}]")
         if size is None:
             size = img.shape[::-1]
         elif img.shape[::-1] != size:
             raise ValueError(f"chessboard_images must all have one size, got {size} and {img.shape[::-1]}")
-        ok, corners = cv2.findChessboardCorners(img, (nx, ny))
-        if ok:
+        corners = find_chessboard(img, (nx, ny))
+        if corners is not None:
             obj.append(objp)
-            img_pts.append(cv2.cornerSubPix(img, corners, (5, 5), (-1, -1), crit))
+            img_pts.append(corners.astype(np.float32).reshape(-1, 1, 2))
     if len(obj) < 3:
         raise ValueError(f"the {nx}x{ny} chessboard was found in {len(obj)} of {len(images)} images; need at least 3")
     _, K, D, _, _ = cv2.calibrateCamera(obj, img_pts, size, None, None, flags=cv2.CALIB_FIX_K3)
     return Intrinsics.from_matrix(K, D.ravel()[:4], width=size[0], height=size[1])
+
+
+def chessboard_points(pattern_size, square_mm) -> np.ndarray:
+    """The board's inner corners (N, 3) in its own frame (z = 0), in OpenCV's order (row by row).
+
+    Examples
+    --------
+    >>> chessboard_points((3, 2), 2.0)[:4].tolist()
+    [[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [4.0, 0.0, 0.0], [0.0, 2.0, 0.0]]
+    """
+    nx, ny = (int(v) for v in pattern_size)
+    objp = np.zeros((nx * ny, 3))
+    objp[:, :2] = np.mgrid[0:nx, 0:ny].T.reshape(-1, 2) * float(square_mm)
+    return objp
+
+
+def _grey(image, name: str) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+    if img.dtype != np.uint8 or img.ndim != 2:
+        raise ValueError(f"{name} must be a uint8 grey or RGB image, got {img.dtype} {img.shape}")
+    return img
+
+
+def find_chessboard(image, pattern_size) -> np.ndarray | None:
+    """The board's inner corners (N, 2) [px] to sub-pixel accuracy, or None when it is not found.
+
+    OpenCV may number the corners from any end. Two rules make every view (and both cameras
+    of a pair) number them alike. The order is right-handed as seen (rows run along the
+    board's x, columns along its y, and its z = x cross y faces the camera), which is the
+    frame :func:`chessboard_points` describes. On a board with an even number of squares along
+    one side, the two outer corner squares differ in colour, and the order starts at the dark
+    one. A board with odd squares both ways looks the same turned by 180 degrees, and its
+    order stays ambiguous.
+    """
+    img = _grey(image, "image")
+    nx, ny = (int(v) for v in pattern_size)
+    ok, corners = cv2.findChessboardCorners(img, (nx, ny))
+    if not ok:
+        return None
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 40, 1e-4)
+    c = cv2.cornerSubPix(img, corners, (5, 5), (-1, -1), crit).reshape(-1, 2).astype(np.float64)
+    a, b = c[1] - c[0], c[nx] - c[0]
+    if a[0] * b[1] - a[1] * b[0] > 0:  # (u right, v down): a board facing the camera turns negative
+        c = c.reshape(ny, nx, 2)[:, ::-1].reshape(-1, 2).copy()
+    # the centres of the two outer corner squares, one diagonal step beyond the first and last corners
+    first = c[0] + 0.5 * (c[0] - c[nx + 1])
+    last = c[-1] + 0.5 * (c[-1] - c[-nx - 2])
+    h, w = img.shape
+
+    def grey_at(p):
+        u, v = int(np.clip(round(p[0]), 0, w - 1)), int(np.clip(round(p[1]), 0, h - 1))
+        return float(img[max(0, v - 1):v + 2, max(0, u - 1):u + 2].mean())
+
+    if grey_at(first) > grey_at(last) + 30:
+        c = c[::-1].copy()
+    return c

@@ -3,7 +3,8 @@
 What is here runs without pybullet: the RAVEN II stand-in (``SimRaven``) with its tool adapter
 and cable-driven error model, the SFE camera (ideal and raw frames, rendered by ray casting
 against the phantom's height field, plus fluorescence and chessboard targets), the raster scan,
-suction ablation (``Tissue``) and the stereo webcam pair (``StereoRig``). ``World`` puts them
+suction ablation (``Tissue``) and the stereo webcam pair (``StereoRig``, with the webcams'
+sensor model ``WebcamSensor``). ``World`` puts them
 together in a pybullet DIRECT world with the phantom mesh and our own RAVEN II URDF.
 """
 
@@ -15,6 +16,7 @@ from .render import Fluorescence, HeightField, render_view
 from .sfe import SfeOptics
 from .stereo import StereoRig
 from .tissue import Collision, Outcome, Tissue
+from .webcam import WebcamSensor
 from .world import StereoCameras, World
 
 __all__ = [
@@ -32,6 +34,7 @@ __all__ = [
     "StereoRig",
     "Tissue",
     "ToolAdapter",
+    "WebcamSensor",
     "World",
     "raster_scan",
     "render_chessboard",

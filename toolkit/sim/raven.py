@@ -53,7 +53,7 @@ class ToolAdapter:
     sfe_offset_mm: float = 2.2
     sfe_setback_mm: float = 1.0
     angle_rad: float = np.radians(12.0)
-    markers_mm: tuple = ((-6.0, 4.0, -40.0), (6.0, 4.0, -40.0), (0.0, 4.0, -52.0))
+    markers_mm: tuple = ((-8.0, 4.0, -36.0), (8.0, 4.0, -36.0), (-9.4, 4.0, -58.0))
 
     def __post_init__(self):
         if self.setup not in ("parallel", "angled"):
@@ -190,6 +190,17 @@ class SimRaven(Robot):
                 self._drive(self._ik(a + (b - a) * k / n), min_duration=seg / n / v)
                 if self._stopped:
                     return
+
+    def wait(self, seconds: float) -> None:
+        """Stand still for ``seconds`` of simulated time (waiting for a camera frame, say)."""
+        seconds = float(seconds)
+        if seconds <= 0:
+            return
+        steps = max(1, int(np.ceil(seconds / self.dt)))
+        for _ in range(steps):
+            self.time += seconds / steps
+            for listener in self.listeners:
+                listener(self)
 
     def stop(self) -> None:
         """Stop the current motion where it is."""

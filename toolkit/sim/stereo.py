@@ -1,7 +1,8 @@
 """The stereo webcam pair on the robot base (thesis section 5.2.2), which sees the adapter's markers.
 
-Two identical cameras with parallel optical axes, ``baseline_mm`` apart, look at the workspace
-from the side of the robot base. The full resolution is 1280x960 (``scale`` lowers it). Each
+Two identical cameras, ``baseline_mm`` apart, look at the workspace from the side of the robot
+base. The thesis' axes were about parallel; ours toe in (``converge=True``, about 8 degrees
+each) so that both views hold the whole adapter wherever the tool works in the cavity. The full resolution is 1280x960 (``scale`` lowers it). Each
 frame shows the cavity, the tool shaft and the adapter's three blue markers, ray-cast per
 pixel: the cavity through the height field, the shaft as a cylinder, and the markers as
 spheres. Whatever is nearest along the ray wins. Room light comes from two LEDs (section 6.1.3).
@@ -20,6 +21,8 @@ __all__ = ["StereoRig", "MARKER_RGB"]
 
 MARKER_RGB = np.array([30.0, 70.0, 235.0])
 SHAFT_RGB = np.array([170.0, 170.0, 175.0])
+LIGHT = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])  # the room's LEDs (section 6.1.3)
+TABLE_GREY = 90.0
 
 
 @dataclass(frozen=True)
@@ -31,21 +34,25 @@ class StereoRig:
     centre_mm : tuple
         Midpoint between the two optical centres, in the world [mm].
     target_mm : tuple
-        Point both (parallel) optical axes aim at, from the midpoint.
+        Point the optical axes aim at: both cross there (``converge``), or the parallel axes
+        aim at it from the midpoint.
     baseline_mm : float
     fx_full : float
         Focal length at 1280x960 [px].
     scale : float
         Resolution factor (0.5: 640x480).
     marker_radius_mm : float
+    converge : bool
+        Toe the cameras in on the target (default) instead of keeping the axes parallel.
     """
 
     centre_mm: tuple = (0.0, -150.0, 130.0)
-    target_mm: tuple = (0.0, 0.0, 10.0)
+    target_mm: tuple = (0.0, 0.0, 40.0)
     baseline_mm: float = 60.0
-    fx_full: float = 2200.0
+    fx_full: float = 1800.0
     scale: float = 0.5
     marker_radius_mm: float = 1.5
+    converge: bool = True
 
     @property
     def size(self) -> tuple[int, int]:
@@ -58,12 +65,22 @@ class StereoRig:
         return Intrinsics(f, f, (w - 1) / 2.0, (h - 1) / 2.0, (), w, h)
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
-        """(world_from_left, world_from_right): same orientation, offset along the camera x axis."""
+        """(world_from_left, world_from_right): the two centres ``baseline_mm`` apart along the rig's x axis."""
         mid = look_at(self.centre_mm, self.target_mm, up=(0.0, 0.0, 1.0))
         left, right = mid.copy(), mid.copy()
         left[:3, 3] -= 0.5 * self.baseline_mm * mid[:3, 0]
         right[:3, 3] += 0.5 * self.baseline_mm * mid[:3, 0]
+        if self.converge:
+            left = look_at(left[:3, 3], self.target_mm, up=(0.0, 0.0, 1.0))
+            right = look_at(right[:3, 3], self.target_mm, up=(0.0, 0.0, 1.0))
         return left, right
+
+    def render_background(self, field: HeightField, world_from_camera) -> tuple[np.ndarray, np.ndarray]:
+        """The static scene (cavity and table) as float32 RGB, with its depth along the axis (inf: table)."""
+        base = render_view(field, world_from_camera, self.intrinsics, ambient=0.55, reference_mm=400.0)
+        image = base.image.astype(np.float32)
+        image[~base.hit] = TABLE_GREY
+        return image, np.where(base.hit, base.depth, np.inf)
 
     def render(self, field: HeightField, world_from_camera, *, markers=(), shaft=None) -> np.ndarray:
         """One webcam image: the cavity, the tool shaft (p0, p1, radius) and the markers (N, 3)."""
@@ -71,12 +88,12 @@ class StereoRig:
         w, h = self.size
         base = render_view(field, world_from_camera, K, ambient=0.55, reference_mm=400.0)
         image = base.image.astype(np.float32)
-        image[~base.hit] = 90.0  # the bench's table beyond the phantom
+        image[~base.hit] = TABLE_GREY  # the bench's table beyond the phantom
         depth = np.where(base.hit, base.depth, np.inf)
         R = world_from_camera[:3, :3]
         o = world_from_camera[:3, 3]
         d = camera_rays(K, w, h).astype(np.float64) @ R.T
-        light = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+        light = LIGHT
         if shaft is not None:
             p0, p1, radius = np.asarray(shaft[0], float), np.asarray(shaft[1], float), float(shaft[2])
             t, normal = _ray_cylinder(o, d, p0, p1, radius)

@@ -15,20 +15,24 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pybullet as pb
 from scipy.spatial.transform import Rotation
 
-from ..frames import Frame
+from ..frames import WebcamFrame
+from ..geometry import look_at, rigid_transform
 from ..phantom import load_phantom
 from ..robot.kinematics import RavenKinematics
 from .camera import SfeCamera, raster_scan
+from .chessboard import Chessboard, render_chessboard
 from .error_model import ErrorModel
 from .raven import SimRaven, ToolAdapter
-from .render import HeightField
-from .stereo import StereoRig
+from .render import HeightField, camera_rays
+from .stereo import LIGHT, MARKER_RGB, SHAFT_RGB, StereoRig
 from .tissue import Tissue
 from .urdf import JOINT_NAMES, joint_positions, write_raven_urdf
+from .webcam import WebcamSensor, add_sensor_noise, render_objects
 
 __all__ = ["World", "StereoCameras"]
 
@@ -36,21 +40,64 @@ MM = 1e-3
 
 
 class StereoCameras:
-    """The webcam pair, looking at the arm's adapter markers and shaft as they really are."""
+    """The webcam pair, looking at the arm's adapter markers and shaft as they really are.
 
-    def __init__(self, rig: StereoRig, field: HeightField, robot: SimRaven):
+    ``capture()`` waits for the next frame of the pair (``sensor.fps``, 7.5 by default: the
+    robot's clock advances) and returns two :class:`~toolkit.frames.WebcamFrame`. The frames
+    carry no pose: the control code finds the rig by calibration (``World.stereo_tracker``).
+    The cavity and the table are ray-cast once per camera; each frame adds the shaft and the
+    markers in their window, then the sensor's blur, flicker and noise
+    (:mod:`toolkit.sim.webcam`).
+    """
+
+    def __init__(self, rig: StereoRig, field: HeightField, robot: SimRaven, sensor: WebcamSensor | None = None):
         self.rig, self.field, self.robot = rig, field, robot
+        self.sensor = WebcamSensor() if sensor is None else sensor
+        self.index = -1  # the last frame taken
+        self.hidden: set = set()  # markers hidden from view (a hand, a drape): tests of lost tracking
+        self._backgrounds = None
 
-    def capture(self) -> tuple[Frame, Frame]:
-        """(left, right) frames; their poses are the rig's calibrated ones (exact here)."""
+    def _background(self):
+        if self._backgrounds is None:
+            out = []
+            for pose in self.rig.poses():
+                img, depth = self.rig.render_background(self.field, pose)
+                if self.sensor.blur_px > 0:
+                    img = cv2.GaussianBlur(img, (0, 0), self.sensor.blur_px, borderType=cv2.BORDER_REPLICATE)
+                out.append((pose, img, depth))
+            self._backgrounds = out
+        return self._backgrounds
+
+    def scene(self) -> tuple[np.ndarray, tuple]:
+        """(spheres (M, 4): marker centres and radius, shaft (p0, p1, radius)) as they really are."""
         T = self.robot.true_tip_pose()
         markers = (T[:3, :3] @ self.robot.adapter.markers.T).T + T[:3, 3]
+        spheres = np.column_stack([markers, np.full(len(markers), self.rig.marker_radius_mm)])
+        spheres = spheres[[k for k in range(len(spheres)) if k not in self.hidden]]
         shaft = (T[:3, 3], T[:3, 3] - 110.0 * T[:3, 2], self.robot.adapter.suction_diameter_mm / 2)
-        out = []
-        for pose in self.rig.poses():
-            img = self.rig.render(self.field, pose, markers=markers, shaft=shaft)
-            out.append(Frame(img, pose, self.rig.intrinsics, self.robot.time, pose))
-        return out[0], out[1]
+        return spheres, shaft
+
+    def render_pair(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """The pair of frame ``index`` at the arm's present true pose (no waiting)."""
+        spheres, shaft = self.scene()
+        K = self.rig.intrinsics
+        rays = camera_rays(K, *self.rig.size)
+        images = []
+        for cam, (pose, img, depth) in enumerate(self._background()):
+            images.append(render_objects(img, depth, rays, pose, K, spheres=spheres, sphere_rgb=MARKER_RGB,
+                                         shaft=shaft, shaft_rgb=SHAFT_RGB, light=LIGHT, sensor=self.sensor,
+                                         camera=cam, index=index))
+        return images[0], images[1]
+
+    def capture(self) -> tuple[WebcamFrame, WebcamFrame]:
+        """Wait for the next frame time and return the (left, right) pair taken then."""
+        fps = self.sensor.fps
+        index = max(self.index + 1, int(np.ceil(self.robot.time * fps - 1e-9)))
+        self.robot.wait(index / fps - self.robot.time)
+        self.index = index
+        left, right = self.render_pair(index)
+        t = index / fps
+        return WebcamFrame(left, t, index), WebcamFrame(right, t, index)
 
     def true_markers(self) -> np.ndarray:
         """Marker centres in the world (simulation only)."""
@@ -75,10 +122,14 @@ class World:
         "parallel" or "angled" (thesis Fig. 6.2).
     stereo_scale : float
         Webcam resolution factor (1.0: 1280x960).
+    webcam : WebcamSensor, optional
+        The webcams' noise, blur, flicker and frame rate; default ``WebcamSensor(seed=seed)``.
+        ``WebcamSensor.ideal()`` gives the renderer's noise-free frames.
     """
 
     def __init__(self, phantom=None, *, seed: int = 0, error_model="default", wet: bool = False,
-                 adapter_setup: str = "parallel", stereo_scale: float = 0.5, rcm_mm=(0.0, 0.0, 60.0)):
+                 adapter_setup: str = "parallel", stereo_scale: float = 0.5, rcm_mm=(0.0, 0.0, 60.0),
+                 webcam: WebcamSensor | None = None):
         self.phantom = load_phantom() if phantom is None else phantom
         if isinstance(error_model, str):
             if error_model != "default":
@@ -93,8 +144,12 @@ class World:
         from .sfe import SfeOptics
 
         self.sfe = SfeCamera(self.field, self.robot, optics=SfeOptics.powered_up(seed), wet=wet)
-        self.stereo = StereoCameras(StereoRig(scale=stereo_scale), self.field, self.robot)
+        if webcam is not None and not isinstance(webcam, WebcamSensor):
+            raise TypeError(f"webcam must be a WebcamSensor or None, got {type(webcam).__name__}")
+        self.stereo = StereoCameras(StereoRig(scale=stereo_scale), self.field, self.robot,
+                                    WebcamSensor(seed=seed) if webcam is None else webcam)
         self.tissue = Tissue(self.phantom)
+        self._stereo_calibration = None
         self._tissue_shown = self.tissue.version  # the field already shows the untouched tissue
         self.robot.listeners.append(self._on_step)
         self._tmp = tempfile.TemporaryDirectory(prefix="toolkit-world-")
@@ -157,6 +212,70 @@ class World:
         """Raster the SFE over the cavity (thesis Table 6.1) and return the frames with their poses."""
         self._refresh_tissue()
         return raster_scan(self.robot, self.sfe, n=n, spacing_mm=spacing_mm, height_mm=height_mm, raw=raw)
+
+    # ---------------------------------------------------------------- stereo tracking
+
+    #: the board on the phantom holder that registers the webcams to the world: 9 x 6 squares of
+    #: 6 mm (even along one side, so its corners number one way only), lying on the rim plane
+    #: z = 0, centred on the cavity's axis, squares along world x and y
+    REGISTRATION_BOARD = Chessboard(squares=(9, 6), square_mm=6.0)
+    WORLD_FROM_REGISTRATION_BOARD = rigid_transform(translation=(-27.0, -18.0, 0.0))
+
+    def calibration_images(self, n: int = 12, *, seed: int | None = None) -> tuple[list, list]:
+        """Chessboard views for the webcams' calibration: the board held at ``n`` random poses
+        around the workspace, seen by both cameras at once (with the webcams' sensor model)."""
+        rng = np.random.default_rng([self.seed if seed is None else seed, 31])
+        board = self.REGISTRATION_BOARD
+        rig = self.stereo.rig
+        left_pose, right_pose = rig.poses()
+        target = np.asarray(rig.target_mm, float)
+        facing = look_at(target, 0.5 * (left_pose[:3, 3] + right_pose[:3, 3]), up=(0.0, 0.0, 1.0))  # board z -> rig
+        lefts, rights = [], []
+        centre = np.array([board.squares[0], board.squares[1], 0.0]) * board.square_mm / 2
+        for k in range(int(n)):
+            tilt = Rotation.from_rotvec(rng.uniform(-0.45, 0.45, 3) * [1.0, 1.0, 0.3]).as_matrix()
+            R = facing[:3, :3] @ tilt @ np.diag([1.0, -1.0, -1.0])  # board normal back towards the cameras
+            p = target + rng.uniform([-12, -10, -12], [12, 10, 12])
+            pose = rigid_transform(R, p - R @ centre)
+            for out, cam, wfc in ((lefts, 0, left_pose), (rights, 1, right_pose)):
+                out.append(self._webcam_view(render_chessboard(board, pose, wfc, rig.intrinsics), cam, 10_000 + k))
+        return lefts, rights
+
+    def registration_images(self) -> tuple[np.ndarray, np.ndarray]:
+        """Both webcams' view of the registration board at its known place (``WORLD_FROM_REGISTRATION_BOARD``)."""
+        rig = self.stereo.rig
+        return tuple(self._webcam_view(render_chessboard(self.REGISTRATION_BOARD, self.WORLD_FROM_REGISTRATION_BOARD,
+                                                         pose, rig.intrinsics), cam, 20_000)
+                     for cam, pose in enumerate(rig.poses()))
+
+    def _webcam_view(self, grey: np.ndarray, camera: int, index: int) -> np.ndarray:
+        img = np.repeat(grey[..., None], 3, axis=2).astype(np.float32)
+        sensor = self.stereo.sensor
+        if sensor.blur_px > 0:
+            img = cv2.GaussianBlur(img, (0, 0), sensor.blur_px, borderType=cv2.BORDER_REPLICATE)
+        return add_sensor_noise(img, sensor, camera, index)
+
+    def stereo_tracker(self, **options):
+        """A :class:`toolkit.control.StereoTracker` for this bench's webcams, calibrated as a lab would.
+
+        The pair is calibrated from :meth:`calibration_images` (``cv2.stereoCalibrate``) and
+        registered to the world with the board on the phantom holder (:meth:`registration_images`):
+        nothing here reads the rig's true poses. Options go to the tracker.
+        """
+        from ..control import StereoTracker, calibrate_stereo, register_to_world
+
+        if self._stereo_calibration is None:
+            board = self.REGISTRATION_BOARD
+            calibration = calibrate_stereo(*self.calibration_images(), board.pattern_size, board.square_mm)
+            # the corner grid starts at the first inner corner, one square in from the board's corner
+            first_corner = self.WORLD_FROM_REGISTRATION_BOARD @ rigid_transform(
+                translation=(board.square_mm, board.square_mm, 0.0))
+            world_from_stereo, rms = register_to_world(calibration, *self.registration_images(), board.pattern_size,
+                                                       board.square_mm, first_corner)
+            self._stereo_calibration = (calibration, world_from_stereo, rms)
+        calibration, world_from_stereo, _ = self._stereo_calibration
+        return StereoTracker(calibration, self.robot.adapter, world_from_stereo=world_from_stereo, cameras=self.stereo,
+                             **options)
 
     def close(self) -> None:
         if self.client is not None and pb.isConnected(self.client):
