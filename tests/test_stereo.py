@@ -37,8 +37,11 @@ def test_rig_geometry():
     rig = StereoRig(scale=1.0)
     assert rig.size == (1280, 960)
     left, right = rig.poses()
-    np.testing.assert_allclose(left[:3, :3], right[:3, :3])  # parallel optical axes
     assert np.linalg.norm(right[:3, 3] - left[:3, 3]) == pytest.approx(60.0)
+    toe_in = np.degrees(np.arccos(left[:3, 2] @ right[:3, 2]))
+    assert 10 < toe_in < 25  # both axes cross at the target
+    left, right = StereoRig(converge=False).poses()
+    np.testing.assert_allclose(left[:3, :3], right[:3, :3])  # the thesis' parallel optical axes
 
 
 def test_markers_appear_where_they_project(shot):

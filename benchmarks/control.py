@@ -1,0 +1,153 @@
+"""Vision-guided execution on the simulated bench, side by side with open loop (thesis Tables 5.1, 5.2, §6.2.2).
+
+Run: ``python benchmarks/control.py [--quick] [--no-ablation]``.
+
+1. Tracker noise on a stationary marker (Table 5.1): raw centroid tracker and Kalman-filtered,
+   in the left webcam's frame (x right, y down, z along the view), as std and as the
+   half-range of 100 frames.
+2. Accuracy over 40 random moves (Table 5.2): open loop (the robot's belief) and
+   move-check-correct, mean absolute true error per world axis, corrections per move.
+3. Executing the dot's contour-parallel plan: path RMS against the plan in ground truth
+   (thesis 0.207 mm), and the ablation outcome: open loop, stereo, stereo + SFE.
+4. Speed: one webcam pair rendered, ``StereoTracker.update`` on it.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from toolkit.control import execute_plan, move_check_correct
+from toolkit.geometry import invert_transform
+from toolkit.phantom import load_phantom
+from toolkit.planning import plan_residue
+from toolkit.sim import World
+
+QUICK = "--quick" in sys.argv
+SEED = 0
+
+
+def tracker_noise(world, tracker, frames=100):
+    world.robot.move_to([2.0, -1.0, -3.0])
+    tracker.reset()
+    poses = [tracker.measure() for _ in range(frames)]
+    lost = sum(p is None for p in poses)
+    poses = [p for p in poses if p is not None]
+    L = invert_transform(world.stereo.rig.poses()[0])  # only to express the noise in the camera frame
+    raw = np.array([p.raw_markers @ L[:3, :3].T + L[:3, 3] for p in poses])
+    filt = np.array([p.markers @ L[:3, :3].T + L[:3, 3] for p in poses])[20:]  # after the filter settled
+    print(f"\n1. Tracker noise on a stationary marker ({len(poses)} frames, {lost} lost), left webcam frame [mm]")
+    print(f"{'':<28}{'x':>8}{'y':>8}{'z':>8}")
+    for name, a in (("raw centroid, std", raw.std(axis=0).mean(axis=0)),
+                    ("raw centroid, half-range", (np.ptp(raw, axis=0) / 2).mean(axis=0)),
+                    ("Kalman-filtered, std", filt.std(axis=0).mean(axis=0)),
+                    ("Kalman-filtered, half-range", (np.ptp(filt, axis=0) / 2).mean(axis=0)),
+                    ("thesis Table 5.1 (+-)", np.array([0.05, 0.05, 0.3]))):
+        print(f"{name:<28}" + "".join(f"{v:>8.3f}" for v in a))
+    ratio = raw.std(axis=0).mean(axis=0)[2] / filt.std(axis=0).mean(axis=0)[2]
+    print(f"filtering divides the z noise by {ratio:.1f} (goal: >= 2)")
+
+
+def random_moves(world, tracker, n=40, tol_mm=0.5):
+    rng = np.random.default_rng(SEED)
+    robot = world.robot
+    open_loop, closed, corrections = [], [], []
+    for _ in range(n):
+        target = np.r_[rng.uniform(-9, 9, 2), rng.uniform(-3, 4)]
+        robot.move_to(target)
+        open_loop.append(robot.true_tip_pose()[:3, 3] - target)
+        res = move_check_correct(robot, tracker, target, tol_mm=tol_mm)
+        closed.append(robot.true_tip_pose()[:3, 3] - target)
+        corrections.append(res.corrections if res.reached else np.nan)
+    ol, cl = np.abs(open_loop).mean(axis=0), np.abs(closed).mean(axis=0)
+    print(f"\n2. Accuracy over {n} random moves, mean absolute true error [mm] (tolerance sphere {tol_mm} mm)")
+    print(f"{'':<30}{'x':>8}{'y':>8}{'z':>8}")
+    print(f"{'open loop (robot belief)':<30}" + "".join(f"{v:>8.3f}" for v in ol))
+    print(f"{'move-check-correct':<30}" + "".join(f"{v:>8.3f}" for v in cl))
+    print(f"{'thesis Table 5.2':<30}" + "".join(f"{v:>8.3f}" for v in (0.248, 0.198, 0.333)))
+    print(f"corrections per move: mean {np.nanmean(corrections):.2f}, max {np.nanmax(corrections):.0f}; "
+          f"not reached: {int(np.isnan(corrections).sum())}   (goal: <= 0.15 mm on every axis)")
+
+
+def open_loop(world, plan, lift_mm=0.5):
+    robot = world.robot
+    normal = plan.plane.normal if plan.plane.normal[2] > 0 else -plan.plane.normal
+    truth, planned = [], []
+    for seg in plan.segments:
+        path = seg + lift_mm * normal
+        robot.move_to(path[0] + 3.0 * normal)
+        for p in path:
+            robot.move_to(p)
+            truth.append(robot.true_tip_pose()[:3, 3])
+            planned.append(p)
+        robot.move_to(path[-1] + 3.0 * normal)
+    return float(np.sqrt(np.mean(np.sum((np.array(truth) - np.array(planned)) ** 2, axis=1))))
+
+
+def ablation(phantom, plan):
+    print("\n3. Executing the dot's contour-parallel plan "
+          f"({sum(len(s) for s in plan.segments)} via-points), default error model, ground truth")
+    print(f"{'':<18}{'path RMS mm':>12}{'dot left %':>12}{'healthy mm2':>13}{'collisions':>11}{'robot s':>9}"
+          f"{'wall s':>8}")
+    perfect = None
+    for name in ("perfect robot", "open loop", "stereo", "stereo + SFE"):
+        with World(phantom, seed=SEED, error_model=None if name == "perfect robot" else "default") as world:
+            t0 = time.perf_counter()
+            s0 = world.robot.time
+            if name in ("perfect robot", "open loop"):
+                rms = open_loop(world, plan)
+            else:
+                tracker = world.stereo_tracker()
+                ex = execute_plan(world.robot, tracker, plan, sfe=world if name == "stereo + SFE" else None,
+                                  truth=lambda w=world: w.robot.true_tip_pose()[:3, 3])
+                rms = ex.true_path_rms_mm
+            o = world.tissue.outcome()
+            left = 100 * o.residual_tumor_mm2[1] / o.initial_tumor_mm2[1]
+            if perfect is None:
+                perfect = o.healthy_removed_mm2
+            print(f"{name:<18}{rms:>12.3f}{left:>12.2f}{o.healthy_removed_mm2:>13.2f}{len(o.collisions):>11}"
+                  f"{world.robot.time - s0:>9.0f}{time.perf_counter() - t0:>8.1f}")
+    print("goals: path RMS <= 0.15 mm; dot left <= 0.5 %; healthy <= 1.3x the perfect robot's; no collisions")
+
+
+def speed(world, tracker):
+    world.robot.move_to([0.0, 0.0, -2.0])
+    pair = world.stereo.render_pair(0)
+    t = []
+    for k in range(20):
+        t0 = time.perf_counter()
+        pair = world.stereo.render_pair(k)
+        t.append(time.perf_counter() - t0)
+    u = []
+    for _ in range(20):
+        t0 = time.perf_counter()
+        tracker.update(*pair, timestamp=0.0)
+        u.append(time.perf_counter() - t0)
+    print(f"\n4. Speed (640x480): one webcam pair rendered in {np.median(t) * 1e3:.1f} ms median (goal <= 60), "
+          f"StereoTracker.update {np.median(u) * 1e3:.1f} ms median (goal <= 15)")
+
+
+def main():
+    phantom = load_phantom()
+    with World(phantom, seed=SEED) as world:
+        t0 = time.perf_counter()
+        tracker = world.stereo_tracker()
+        cal = tracker.calibration
+        print(f"webcam pair calibrated from {cal.n_views} chessboard views in {time.perf_counter() - t0:.1f} s: "
+              f"reprojection RMS {cal.rms_px:.3f} px, baseline {cal.baseline_mm:.2f} mm; registered to the world "
+              f"with the rim board (fit RMS {world._stereo_calibration[2]:.3f} mm)")
+        print(f"webcam sensor: {world.stereo.sensor}")
+        speed(world, tracker)
+        tracker_noise(world, tracker, frames=40 if QUICK else 100)
+        random_moves(world, tracker, n=10 if QUICK else 40)
+    if "--no-ablation" not in sys.argv:
+        dot = phantom.residues[0]
+        plan = plan_residue(dot.contour, np.vstack([dot.interior, phantom.sample_surface(30000, seed=0)]),
+                            patterns=["contour_parallel"])[0]
+        ablation(phantom, plan)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,299 @@
+"""Vision-guided execution: Kalman filter, marker detection, stereo calibration, tracking, move-check-correct,
+SFE correction and plan execution (thesis §5.3)."""
+
+import threading
+
+import cv2
+import numpy as np
+import pytest
+
+from toolkit.control import (KalmanFilter, StereoCalibration, StereoTracker, calibrate_stereo, correct_target,
+                             detect_markers, execute_plan, fit_rigid, move_check_correct)
+from toolkit.frames import Frame
+from toolkit.geometry import Intrinsics, invert_transform, look_at, project_points, rotation_about
+from toolkit.sim import World
+
+
+# ---------------------------------------------------------------- Kalman filter (eq. 5.1-5.2)
+
+
+def test_kalman_two_steps_by_hand():
+    """u and v are independent: work the u channel by hand, state [u, du], A = [[1, 1], [0, 1]]."""
+    kf = KalmanFilter(dt=1.0, sigma_p2=1e-4, sigma_m2=0.1, initial_velocity_var=1.0)
+    kf.update([10.0, 0.0])  # starts the track: x = [10, 0], P = diag(0.1, 1)
+    # step 1: predict P = A P A^T + q I = [[0.1 + 1 + q, 1], [1, 1 + q]]
+    kf.predict()
+    q = 1e-4
+    P = np.array([[1.1 + q, 1.0], [1.0, 1.0 + q]])
+    np.testing.assert_allclose(kf.covariance[np.ix_([0, 2], [0, 2])], P)
+    # update with u = 11: K = P[:, 0] / (P[0, 0] + r)
+    r = 0.1
+    K = P[:, 0] / (P[0, 0] + r)
+    x = np.array([10.0, 0.0]) + K * (11.0 - 10.0)
+    kf.update([11.0, 0.0])
+    np.testing.assert_allclose(kf.state[[0, 2]], x)
+    P = P - np.outer(K, P[0])
+    # step 2: predict then update with u = 12
+    A = np.array([[1.0, 1.0], [0.0, 1.0]])
+    x, P = A @ x, A @ P @ A.T + q * np.eye(2)
+    K = P[:, 0] / (P[0, 0] + r)
+    x = x + K * (12.0 - x[0])
+    kf.predict()
+    kf.update([12.0, 0.0])
+    np.testing.assert_allclose(kf.state[[0, 2]], x)
+    assert kf.state[0] == pytest.approx(11.94, abs=0.05) and 0.8 < kf.state[2] < 1.0
+
+
+def test_kalman_follows_a_constant_velocity_track_and_smooths_noise():
+    rng = np.random.default_rng(0)
+    kf = KalmanFilter()
+    truth = np.array([100.0, 50.0]) + np.arange(200)[:, None] * np.array([0.5, -0.25])
+    meas = truth + rng.normal(0, np.sqrt(0.1), truth.shape)
+    est = []
+    for y in meas:
+        kf.predict()
+        est.append(kf.update(y))
+    est = np.array(est)
+    np.testing.assert_allclose(est[-1, 2:], [0.5, -0.25], atol=0.02)  # velocity learned
+    raw_err = np.abs(meas[100:] - truth[100:]).mean()
+    filt_err = np.abs(est[100:, :2] - truth[100:]).mean()
+    assert filt_err < 0.5 * raw_err  # about 0.41: the steady-state gain of sigma_p2 / sigma_m2 = 1e-3
+
+
+def test_kalman_predicts_through_missing_measurements():
+    kf = KalmanFilter()
+    for k in range(50):
+        kf.predict()
+        kf.update([2.0 * k, 0.0])
+    kf.predict()
+    kf.update(None)  # no marker this frame: prediction only
+    assert kf.state[0] == pytest.approx(100.0, abs=0.2)
+    with pytest.raises(ValueError, match="measurement"):
+        kf.update([1.0, np.nan])
+
+
+# ---------------------------------------------------------------- marker detection
+
+
+def ball_image(centres, radius=7.5, shape=(120, 160), blur=0.8, noise=0.0, seed=0):
+    """Anti-aliased shaded balls on grey: lit from the upper left (the binary centroid's trap)."""
+    h, w = shape
+    img = np.full((h, w, 3), 90.0, np.float32)
+    ss = 4
+    yy, xx = np.mgrid[0:h * ss, 0:w * ss]
+    xx, yy = (xx + 0.5) / ss - 0.5, (yy + 0.5) / ss - 0.5
+    acc = np.zeros((h * ss, w * ss, 3), np.float32)
+    base = np.full((h * ss, w * ss, 3), 90.0, np.float32)
+    for cx, cy in centres:
+        d2 = ((xx - cx) ** 2 + (yy - cy) ** 2) / radius**2
+        inside = d2 <= 1
+        nz = np.sqrt(np.clip(1 - d2, 0, 1))
+        lam = np.clip((-(xx - cx) / radius * 0.5 - (yy - cy) / radius * 0.5 + nz * 0.7), 0, 1)
+        shade = 0.5 + 0.5 * lam
+        base[inside] = np.array([30.0, 70.0, 235.0]) * shade[inside, None]
+    acc = base.reshape(h, ss, w, ss, 3).mean(axis=(1, 3))
+    img = cv2.GaussianBlur(acc, (0, 0), blur) if blur else acc
+    img = img + np.random.default_rng(seed).normal(0, noise, img.shape)
+    return np.clip(img + 0.5, 0, 255).astype(np.uint8)
+
+
+def test_edge_detector_is_not_pulled_to_the_lit_side():
+    centres = [(40.3, 60.7), (100.6, 40.2)]
+    img = ball_image(centres)
+    edge = detect_markers(img)
+    binary = detect_markers(img, method="centroid")
+    np.testing.assert_allclose(edge, centres, atol=0.1)  # px; a 15 px ball, strongly shaded
+    # a centroid weighted by blueness is pulled towards the light (upper left), by far more
+    blue = img[..., 2].astype(float) - img[..., :2].max(axis=2)
+    weighted = []
+    for cx, cy in centres:
+        ys, xs = np.mgrid[int(cy) - 10:int(cy) + 11, int(cx) - 10:int(cx) + 11]
+        wgt = np.clip(blue[ys, xs] - 40, 0, None)
+        weighted.append([(wgt * xs).sum() / wgt.sum(), (wgt * ys).sum() / wgt.sum()])
+    pull = np.array(weighted) - centres
+    assert np.all(pull < -0.2)  # up and left
+    assert np.abs(edge - centres).max() < 0.35 * np.abs(pull).min()
+    assert np.abs(binary - centres).max() < 0.3
+
+
+def test_occluded_or_cut_markers_are_dropped_never_invented():
+    centres = [(40.0, 60.0), (100.0, 40.0), (3.0, 100.0)]  # the third is cut by the border
+    img = ball_image(centres)
+    found = detect_markers(img)
+    assert len(found) == 2
+    np.testing.assert_allclose(found, centres[:2], atol=0.1)
+    # half of the second ball hidden behind a grey bar: it is dropped, not guessed
+    img[:, 100:110] = 170
+    found = detect_markers(img)
+    assert len(found) == 1
+    np.testing.assert_allclose(found[0], centres[0], atol=0.1)
+    assert detect_markers(np.full((50, 50, 3), 90, np.uint8)).shape == (0, 2)
+    with pytest.raises(ValueError, match="color"):
+        detect_markers(img, color="purple")
+    with pytest.raises(ValueError, match="uint8"):
+        detect_markers(np.zeros((10, 10)))
+
+
+# ---------------------------------------------------------------- calibration and tracking on the bench
+
+
+@pytest.fixture(scope="module")
+def world():
+    with World(seed=0) as w:
+        yield w
+
+
+@pytest.fixture(scope="module")
+def tracker(world):
+    return world.stereo_tracker()
+
+
+def test_stereo_calibration_recovers_the_rig(world, tracker):
+    cal = tracker.calibration
+    rig = world.stereo.rig
+    K = rig.intrinsics
+    assert cal.rms_px < 0.2
+    for got in (cal.left, cal.right):
+        assert got.fx == pytest.approx(K.fx, rel=5e-3) and got.fy == pytest.approx(K.fy, rel=5e-3)
+        assert abs(got.cx - K.cx) < 3 and abs(got.cy - K.cy) < 3
+    left, right = rig.poses()
+    truth = invert_transform(right) @ left
+    np.testing.assert_allclose(cal.right_from_left[:3, 3], truth[:3, 3], atol=1.0)  # 60 mm baseline
+    angle = np.degrees(np.arccos(np.clip((np.trace(cal.right_from_left[:3, :3].T @ truth[:3, :3]) - 1) / 2, -1, 1)))
+    assert angle < 0.5  # degrees; the registration below absorbs most of it near the workspace
+    # calibration and registration together: world points seen by the true cameras triangulate back
+    # to within 0.2 mm over the workspace (where the markers move: 30 to 65 mm above the rim; the
+    # error grows away from the registration board on the rim, 0.17 mm at 65 mm in this seed)
+    probe = np.array([[0.0, 0.0, 0.0], [10.0, -10.0, 30.0], [-10.0, 10.0, 50.0], [5.0, 5.0, 65.0]])
+    W = tracker.world_from_stereo
+    X = cal.triangulate(project_points(probe, left, K), project_points(probe, right, K))
+    np.testing.assert_allclose(X @ W[:3, :3].T + W[:3, 3], probe, atol=0.2)
+    again = StereoCalibration.from_dict(cal.to_dict())
+    np.testing.assert_allclose(again.P2, cal.P2)
+    assert again.left == cal.left
+
+
+def test_calibration_needs_boards():
+    blank = [np.full((480, 640, 3), 90, np.uint8)] * 3
+    with pytest.raises(ValueError, match="found in both images of 0 of 3"):
+        calibrate_stereo(blank, blank, (8, 5), 6.0)
+    with pytest.raises(ValueError, match="pair up"):
+        calibrate_stereo(blank, blank[:2], (8, 5), 6.0)
+
+
+def test_symmetric_marker_layouts_are_refused(tracker):
+    class Isosceles:
+        markers = np.array([[-6.0, 4, -40], [6.0, 4, -40], [0.0, 4, -52]])
+        tool_from_sfe = np.eye(4)
+
+    with pytest.raises(ValueError, match="ambiguous"):
+        StereoTracker(tracker.calibration, Isosceles(), world_from_stereo=tracker.world_from_stereo)
+
+
+def test_tracker_sees_the_true_tip_not_the_believed_one(world, tracker):
+    world.robot.move_to([3.0, -2.0, -2.0])
+    true = world.robot.true_tip_pose()[:3, 3]
+    believed = world.robot.tip_position()
+    assert np.linalg.norm(believed - true) > 0.5  # the default error model
+    tracker.reset()
+    poses = [tracker.measure() for _ in range(8)]
+    assert all(p is not None for p in poses)
+    assert np.linalg.norm(poses[-1].tip - true) < 0.3
+    assert poses[-1].residual_mm < 0.2
+    assert poses[-1].frames_filtered == 8
+    np.testing.assert_allclose(poses[-1].world_from_sfe, poses[-1].world_from_tool @ world.robot.adapter.tool_from_sfe)
+    assert poses[-1].timestamp > poses[0].timestamp
+
+
+def test_move_check_correct_converges_with_the_error_model(world, tracker):
+    rng = np.random.default_rng(5)
+    errors = []
+    for _ in range(4):
+        target = np.r_[rng.uniform(-8, 8, 2), rng.uniform(-2, 3)]
+        open_loop_error = None
+        res = move_check_correct(world.robot, tracker, target, tol_mm=0.5)
+        assert res.reached and res.reason == "reached"
+        assert res.iterations[0].error_mm > 0.5  # the first move misses, as open loop does
+        assert res.corrections >= 1
+        errors.append(np.linalg.norm(world.robot.true_tip_pose()[:3, 3] - target))
+        del open_loop_error
+    assert max(errors) < 0.6 and np.mean(errors) < 0.4
+
+
+def test_move_check_correct_stops_when_the_markers_vanish(world, tracker):
+    world.stereo.hidden = {1}
+    try:
+        before = world.robot.tip_position()
+        res = move_check_correct(world.robot, tracker, before + [1.0, 0.0, 0.0])
+    finally:
+        world.stereo.hidden = set()
+    assert not res.reached and res.reason == "markers lost"
+    assert res.tracked is None and np.isnan(res.error_mm) and res.corrections == 0
+
+
+# ---------------------------------------------------------------- SFE correction (Figs. 5.8-5.10)
+
+
+def sfe_frame():
+    K = Intrinsics(500.0, 500.0, 99.5, 99.5, (), 200, 200)
+    pose = look_at([0.0, 0.0, 10.0], [0.0, 0.0, 0.0])  # 10 mm above the z = 0 plane, looking down
+    return Frame(np.zeros((200, 200, 3), np.uint8), pose, K)
+
+
+def test_correct_target_moves_an_outside_target_to_the_tumor_edge():
+    frame = sfe_frame()
+    mask = np.zeros((200, 200), bool)
+    cv2.circle(mask.view(np.uint8), (100, 100), 40, 1, -1)  # a tumor 0.8 mm in radius around the axis
+    target = np.array([1.5, 0.0, 0.0])  # 1.5 mm along world x: 75 px right of the centre, outside
+    got = correct_target(target, frame, mask, min_tumor_px=100)
+    assert got[2] == pytest.approx(0.0, abs=1e-9)  # the same depth
+    assert got[1] == pytest.approx(0.0, abs=0.01)  # on the line from the centroid
+    assert got[0] == pytest.approx(0.8, abs=0.02)  # at the edge
+    inside = np.array([0.3, -0.2, 0.0])
+    np.testing.assert_allclose(correct_target(inside, frame, mask, min_tumor_px=100), inside)
+    small = np.zeros_like(mask)
+    small[100:103, 100:103] = True  # too little tumor visible: leave the plan alone
+    np.testing.assert_allclose(correct_target(target, frame, small, min_tumor_px=100), target)
+    with pytest.raises(ValueError, match="segmentation"):
+        correct_target(target, frame, mask[:50], min_tumor_px=100)
+
+
+# ---------------------------------------------------------------- execution
+
+
+class _Plan:
+    def __init__(self, segments):
+        self.segments = segments
+        self.plane = None
+
+
+def test_execute_plan_logs_every_via_point_and_can_be_cancelled(world, tracker):
+    seg = np.array([[0.0, 0.0, -6.0], [1.0, 0.0, -6.0], [2.0, 0.0, -5.9], [3.0, 0.0, -5.8]])
+    plan = _Plan([seg + [0, 0, 3.0], seg + [0, 2.0, 3.0]])
+    seen = []
+    stopper = threading.Event()
+
+    def on_via_point(vp):
+        seen.append(vp)
+        if len(seen) == 2:
+            stopper.set()  # as a halt from another thread would
+
+    ex = execute_plan(world.robot, tracker, plan, lift_mm=0.0, truth=lambda: world.robot.true_tip_pose()[:3, 3],
+                      on_via_point=on_via_point, cancel=stopper)
+    assert ex.reason == "stopped" and len(ex.via_points) == 2
+    assert ex.via_points[0].reached and ex.via_points[0].true is not None
+    assert ex.true_path_rms_mm < 0.6 and ex.path_rms_mm < 0.6
+    full = execute_plan(world.robot, tracker, _Plan([seg[:2] + [0, 0, 3.0]]), lift_mm=0.0,
+                        truth=lambda: world.robot.true_tip_pose()[:3, 3])
+    assert full.completed and len(full.via_points) == 2 and full.time_s > 0
+    with pytest.raises(ValueError, match="segment"):
+        execute_plan(world.robot, tracker, _Plan([]))
+
+
+def test_fit_rigid_recovers_a_transform():
+    rng = np.random.default_rng(2)
+    a = rng.normal(size=(5, 3))
+    R = rotation_about([1.0, 2.0, 0.5], 0.7)
+    T, rms = fit_rigid(a, a @ R.T + [1.0, -2.0, 3.0])
+    np.testing.assert_allclose(T[:3, :3], R, atol=1e-12)
+    assert rms < 1e-12

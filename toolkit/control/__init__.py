@@ -1,0 +1,33 @@
+"""Motion control with vision feedback (thesis §5.3): stereo tracking, move-check-correct, SFE correction.
+
+Nothing here imports the simulator. The code talks to a :class:`toolkit.robot.Robot`, to
+images and to anything with ``capture()``, so the same functions drive the simulated bench and
+a real RAVEN II with real webcams.
+"""
+
+from .calibration import StereoCalibration, calibrate_stereo, fit_rigid, register_to_world
+from .execute import Execution, PlanExecution, ViaPoint, execute_plan
+from .kalman import KalmanFilter
+from .markers import detect_markers
+from .motion import MoveResult, move_check_correct, settle
+from .sfe_correction import correct_target
+from .tracker import StereoTracker, TrackedPose
+
+__all__ = [
+    "Execution",
+    "KalmanFilter",
+    "MoveResult",
+    "PlanExecution",
+    "StereoCalibration",
+    "StereoTracker",
+    "TrackedPose",
+    "ViaPoint",
+    "calibrate_stereo",
+    "correct_target",
+    "detect_markers",
+    "execute_plan",
+    "fit_rigid",
+    "move_check_correct",
+    "register_to_world",
+    "settle",
+]

@@ -1,0 +1,150 @@
+"""The adapter's colour markers in a webcam image (thesis §5.3.1, Fig. 5.6: segmentation then centroid).
+
+A marker is a ball, lit from one side, so its colour is strongest on the lit side. A centroid
+weighted by colour strength is therefore pulled towards the light, the same way in both
+cameras, and that pull survives triangulation as a bias of a tenth of a millimetre. So the
+blobs are found by a low threshold on colour dominance (which keeps the dark side), and each
+is then located by its *edge*: along 32 rays from the blob's binary centroid, the edge is
+where the dominance falls to half-way between the ball's own value 2 px inside and the
+background just outside (the 50 % point of a blurred step, whatever the shading), found to
+sub-pixel by linear interpolation; a least-squares circle through those edge points gives the
+centre. On a 15 px ball this is about ten times steadier than the binary centroid, whose
+pixel staircase alone moves it by 0.1 px. ``method="centroid"`` gives the plain binary centroid.
+
+Blobs that are too small, too large or not round (a marker cut by the shaft or the image
+border) are dropped, never patched: an occluded marker is missing, not guessed.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .._validate import as_finite_float
+
+__all__ = ["detect_markers", "COLORS"]
+
+COLORS = {"red": 0, "green": 1, "blue": 2}
+
+
+def _image(image) -> np.ndarray:
+    img = getattr(image, "image", image)
+    img = np.asarray(img)
+    if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
+        raise ValueError(f"image must be a uint8 (H, W, 3) RGB array, got {img.dtype} {img.shape}")
+    return img
+
+
+def detect_markers(image, *, color: str = "blue", method: str = "edge", min_dominance: float = 40.0,
+                   min_value: float = 60.0, min_area_px: int = 12, max_area_px: int = 5000, min_fill: float = 0.6,
+                   return_areas: bool = False):
+    """Centroids (M, 2) [px, (u, v)] of the colour markers in an RGB image.
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8 array, or anything with such an ``image``
+    color : {"blue", "green", "red"}
+        The markers' colour channel.
+    method : {"edge", "centroid"}
+        Sub-pixel edge points and a circle fit (default), or the binary mask's centroid.
+    min_dominance : float
+        A pixel is marker when its ``color`` channel exceeds both others by this much [grey levels].
+    min_value : float
+        ... and the channel itself exceeds this.
+    min_area_px, max_area_px : int
+        Blob sizes accepted.
+    min_fill : float
+        A blob must fill at least this share of its minimum enclosing circle (a ball's image
+        fills about 0.9; a half-hidden one less).
+    return_areas : bool
+        Also return each blob's area [px].
+
+    Returns
+    -------
+    (M, 2) float array
+        Binary-mask centroids, sorted by u. Fewer rows when markers are missing or occluded;
+        never invented ones.
+
+    Examples
+    --------
+    >>> img = np.zeros((40, 60, 3), np.uint8)
+    >>> _ = cv2.circle(img, (20, 15), 5, (20, 40, 230), -1)
+    >>> detect_markers(img).round(2).tolist()
+    [[20.0, 15.0]]
+    """
+    img = _image(image)
+    if color not in COLORS:
+        raise ValueError(f"color must be one of {sorted(COLORS)}, got {color!r}")
+    if method not in ("edge", "centroid"):
+        raise ValueError(f"method must be 'edge' or 'centroid', got {method!r}")
+    dom = as_finite_float(min_dominance, "min_dominance")
+    val = as_finite_float(min_value, "min_value")
+    c = COLORS[color]
+    others = [k for k in range(3) if k != c]
+    ch = img[..., c]
+    rival = np.maximum(img[..., others[0]], img[..., others[1]])
+    # int16 arithmetic on the whole image; the comparison is what costs
+    dominance = ch.astype(np.int16) - rival.astype(np.int16)
+    mask = (dominance > dom) & (ch > val)
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
+    keep = []
+    for k in range(1, n):
+        x, y, w, h, area = stats[k]
+        if not (min_area_px <= area <= max_area_px):
+            continue
+        if x == 0 or y == 0 or x + w >= img.shape[1] or y + h >= img.shape[0]:
+            continue  # cut by the border: its centroid would be biased
+        # roundness: the blob against the circle through its extent
+        radius = 0.5 * max(w, h)
+        if area < min_fill * np.pi * radius * radius:
+            continue
+        keep.append(k)
+    pts = centroids[keep].reshape(-1, 2) if keep else np.zeros((0, 2))
+    if method == "edge" and keep:
+        dom_f = dominance.astype(np.float32)
+        for row, k in enumerate(keep):
+            x, y, w, h, area = stats[k]
+            fit = _edge_circle(dom_f, pts[row], float(np.sqrt(area / np.pi)))
+            if fit is not None and np.hypot(*(fit - pts[row])) < 0.25 * max(w, h):
+                pts[row] = fit
+    areas = stats[keep, cv2.CC_STAT_AREA].astype(float) if keep else np.zeros(0)
+    order = np.argsort(pts[:, 0], kind="stable")
+    return (pts[order], areas[order]) if return_areas else pts[order]
+
+
+_ANGLES = np.linspace(0.0, 2.0 * np.pi, 32, endpoint=False)
+_DIRS = np.column_stack([np.cos(_ANGLES), np.sin(_ANGLES)])
+
+
+def _edge_circle(dominance: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray | None:
+    """Centre of the circle through the blob's sub-pixel edge points (Kasa fit), or None.
+
+    Along each ray the ball's own level is read 2 px inside the binary edge, close enough to
+    the limb that shading has not changed it much, and far enough to be clear of the blur.
+    """
+    steps = radius + np.linspace(-4.0, 4.0, 81)  # 0.1 px apart, around the binary radius
+    steps = steps[steps > 0.5]
+    xy = centre[None, None, :] + _DIRS[:, None, :] * steps[None, :, None]
+    prof = cv2.remap(dominance, xy[..., 0].astype(np.float32), xy[..., 1].astype(np.float32), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)
+    i_in = int(np.searchsorted(steps, radius - 2.0))
+    i_out = int(np.searchsorted(steps, radius + 2.5))
+    inside = prof[:, i_in]
+    outside = np.median(prof[:, i_out:], axis=1)
+    level = 0.5 * (inside + outside)
+    edges = []
+    for a in range(len(_DIRS)):
+        p = prof[a]
+        below = np.flatnonzero((p[i_in:-1] >= level[a]) & (p[i_in + 1:] < level[a]))
+        if inside[a] - outside[a] < 20 or below.size == 0:
+            continue
+        i = i_in + int(below[0])
+        f = (p[i] - level[a]) / (p[i] - p[i + 1])
+        r = steps[i] + f * (steps[i + 1] - steps[i])
+        edges.append(centre + r * _DIRS[a])
+    if len(edges) < 16:
+        return None
+    e = np.asarray(edges)
+    A = np.column_stack([2 * e, np.ones(len(e))])
+    sol, *_ = np.linalg.lstsq(A, (e**2).sum(axis=1), rcond=None)
+    return sol[:2]

@@ -1,0 +1,136 @@
+"""Move, check, correct (thesis §5.3.1, Fig. 5.7): robot motion closed on the stereo tracker.
+
+The robot moves to the target as it believes it; the tracker then measures where the tool
+tip really is, and corrective moves follow until the tracked tip lies within a sphere of
+``tol_mm`` around the target. Inside that sphere, error and tracker noise cannot be told
+apart, so the loop stops there. Each check restarts the tracker's filters (the tool moved)
+and averages ``frames_per_check`` frames. When the tracker loses the markers the loop stops
+and says so: it never moves on a guess.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._validate import as_finite_float, as_points, as_positive_float
+
+__all__ = ["MoveResult", "move_check_correct", "settle"]
+
+
+@dataclass(frozen=True)
+class MoveIteration:
+    """One check of Fig. 5.7: where the robot believed, and the tracker saw, the tip."""
+
+    commanded: tuple
+    believed: tuple
+    tracked: tuple
+    error_mm: float
+    time: float
+
+
+@dataclass(frozen=True)
+class MoveResult:
+    """What one move-check-correct achieved.
+
+    Attributes
+    ----------
+    reached : bool
+        The tracked tip ended within ``tol_mm`` of the target.
+    corrections : int
+        Corrective moves sent after the first move.
+    error_mm : float
+        Final tracked distance to the target (NaN when the markers were lost).
+    tracked : (3,) ndarray or None
+        Final tracked tip.
+    reason : str
+        "reached", "max corrections" or "markers lost".
+    iterations : tuple of MoveIteration
+    """
+
+    reached: bool
+    corrections: int
+    error_mm: float
+    tracked: np.ndarray | None
+    reason: str
+    iterations: tuple = field(default_factory=tuple)
+
+
+def settle(tracker, frames: int = 6, *, max_misses: int = 3):
+    """Restart the tracker's filters and track ``frames`` fresh pairs: the last pose, or None.
+
+    A frame without all markers counts as a miss; ``max_misses`` in a row give None.
+    """
+    tracker.reset()
+    pose, misses, got = None, 0, 0
+    while got < frames:
+        p = tracker.measure()
+        if p is None:
+            misses += 1
+            if misses >= max_misses:
+                return None
+            continue
+        misses = 0
+        got += 1
+        pose = p
+    return pose
+
+
+def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corrections: int = 10,
+                       frames_per_check: int = 6, max_misses: int = 3, gain: float = 1.0,
+                       should_stop=None) -> MoveResult:
+    """Bring the tracked tool tip to ``target`` (world, mm) within ``tol_mm`` (Fig. 5.7).
+
+    Parameters
+    ----------
+    robot : toolkit.robot.Robot
+    tracker : StereoTracker
+        Measures the tip (``measure()``, ``reset()``).
+    target : (3,) array_like
+    tol_mm : float
+        Radius of the spherical threshold (the thesis' 0.5 mm).
+    max_corrections : int
+        Corrective moves allowed after the first.
+    frames_per_check : int
+        Frames the tracker filters at each check.
+    max_misses : int
+        Consecutive frames without all markers that end the move ("markers lost").
+    gain : float
+        Share of the tracked error each correction removes.
+    should_stop : callable, optional
+        Checked before every motion; True ends the move (reason "stopped").
+    """
+    p = as_points(np.atleast_2d(np.asarray(target, float)), "target", dim=3)[0]
+    tol = as_positive_float(tol_mm, "tol_mm")
+    g = as_finite_float(gain, "gain")
+    if not 0 < g <= 1.5:
+        raise ValueError(f"gain must be in (0, 1.5], got {g}")
+    if isinstance(max_corrections, bool) or not isinstance(max_corrections, (int, np.integer)) or max_corrections < 0:
+        raise ValueError(f"max_corrections must be an int >= 0, got {max_corrections!r}")
+    stop = should_stop or (lambda: False)
+    iterations = []
+    command = p.copy()
+    if stop():
+        return MoveResult(False, 0, float("nan"), None, "stopped", ())
+    robot.move_to(command)
+    corrections = 0
+    while True:
+        pose = settle(tracker, frames_per_check, max_misses=max_misses)
+        if pose is None:
+            robot.stop()
+            return MoveResult(False, corrections, float("nan"), None, "markers lost", tuple(iterations))
+        err = p - pose.tip
+        e = float(np.linalg.norm(err))
+        iterations.append(MoveIteration(tuple(command), tuple(robot.tip_position()), tuple(pose.tip), e,
+                                        float(getattr(robot, "time", pose.timestamp))))
+        if e <= tol:
+            return MoveResult(True, corrections, e, pose.tip, "reached", tuple(iterations))
+        if corrections >= max_corrections:
+            return MoveResult(False, corrections, e, pose.tip, "max corrections", tuple(iterations))
+        if stop():
+            return MoveResult(False, corrections, e, pose.tip, "stopped", tuple(iterations))
+        # the robot's error is smooth: shift its belief by what the tracker saw
+        command = robot.tip_position() + g * err
+        robot.move_to(command)
+        corrections += 1

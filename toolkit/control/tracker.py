@@ -1,0 +1,215 @@
+"""Stereo tracking of the tool adapter's markers (thesis §5.3.1, Fig. 5.6; adapter of §6.1.2).
+
+Each webcam image is segmented for the blue markers (:func:`detect_markers`). Blobs are
+paired across the two images along the rectified rows, triangulated, and assigned to the
+adapter's markers by the rigid fit that explains them best: the adapter's markers form a
+scalene triangle, so exactly one assignment fits. Each marker's pixel track in each image is
+smoothed by its own Kalman filter (eq. 5.1-5.2), as in Fig. 5.6; a jump beyond ``gate_px``
+(the robot moved) restarts that track at the measurement. The filtered pixels are
+triangulated, taken into the world with ``world_from_stereo``, and the adapter's marker
+model is fitted to them: that rigid transform is ``world_from_tool``, and
+``world_from_sfe`` follows from the adapter's design.
+
+A frame in which any marker is not seen in both images yields ``None``: the tracker never
+fills in a marker it did not see.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time as _time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validate import as_positive_float, as_transform
+from .calibration import StereoCalibration, fit_rigid
+from .kalman import KalmanFilter
+from .markers import detect_markers
+
+__all__ = ["StereoTracker", "TrackedPose"]
+
+
+@dataclass(frozen=True, eq=False)
+class TrackedPose:
+    """One tracked pose of the adapter.
+
+    Attributes
+    ----------
+    markers : (N, 3) ndarray
+        The markers in the world [mm], filtered, in the adapter's marker order.
+    raw_markers : (N, 3) ndarray
+        The same from this frame's centroids alone (no filtering).
+    world_from_tool : (4, 4) ndarray
+        The tool-tip frame fitted to ``markers``; its translation is the tool tip.
+    world_from_sfe : (4, 4) ndarray
+        The SFE's camera frame: ``world_from_tool @ adapter.tool_from_sfe``.
+    raw_world_from_tool : (4, 4) ndarray
+        The fit to ``raw_markers``.
+    timestamp : float
+    residual_mm : float
+        RMS distance of the markers from the fitted model [mm]: how much to trust the pose.
+    frames_filtered : int
+        Frames since the tracks last restarted (1: nothing averaged yet).
+    """
+
+    markers: np.ndarray
+    raw_markers: np.ndarray
+    world_from_tool: np.ndarray
+    world_from_sfe: np.ndarray
+    raw_world_from_tool: np.ndarray
+    timestamp: float
+    residual_mm: float
+    frames_filtered: int
+
+    @property
+    def tip(self) -> np.ndarray:
+        """Tracked tool-tip position (3,) [mm]."""
+        return self.world_from_tool[:3, 3].copy()
+
+    @property
+    def raw_tip(self) -> np.ndarray:
+        return self.raw_world_from_tool[:3, 3].copy()
+
+
+class StereoTracker:
+    """Tracks the adapter with the calibrated webcam pair.
+
+    Parameters
+    ----------
+    calibration : StereoCalibration
+    adapter : object
+        With ``markers`` (N, 3): the marker centres in the tool frame [mm], and
+        ``tool_from_sfe`` (4, 4). :class:`toolkit.sim.ToolAdapter` is one.
+    world_from_stereo : (4, 4) array_like
+        The left camera's frame in the world (from :func:`register_to_world`).
+    cameras : object, optional
+        Anything with ``capture() -> (left, right)``, for :meth:`measure`.
+    color : str
+        The markers' colour.
+    filtered : bool
+        Smooth each marker's pixels with a Kalman filter (the thesis' design). False gives
+        the raw centroid tracker.
+    gate_px : float
+        A measurement farther than this from a track's prediction restarts the track.
+    epipolar_px : float
+        Blobs pair up across the images when their rectified rows differ by at most this.
+    max_residual_mm : float
+        Reject an assignment whose rigid fit leaves more than this RMS [mm].
+    kalman : dict, optional
+        Keyword arguments for each :class:`KalmanFilter` (default the thesis' values).
+    detector : dict, optional
+        Keyword arguments for :func:`detect_markers`.
+    """
+
+    def __init__(self, calibration, adapter, *, world_from_stereo, cameras=None, color: str = "blue",
+                 filtered: bool = True, gate_px: float = 3.0, epipolar_px: float = 2.0,
+                 max_residual_mm: float = 1.0, kalman: dict | None = None, detector: dict | None = None):
+        if not isinstance(calibration, StereoCalibration):
+            raise TypeError(f"calibration must be a StereoCalibration, got {type(calibration).__name__}")
+        model = np.asarray(getattr(adapter, "markers", None) if adapter is not None else None, dtype=float)
+        if model.ndim != 2 or model.shape[1] != 3 or len(model) < 3:
+            raise ValueError(f"adapter must have markers of shape (N >= 3, 3) in the tool frame, got {model.shape}")
+        self.calibration = calibration
+        self.adapter = adapter
+        self.model = model
+        self.tool_from_sfe = as_transform(getattr(adapter, "tool_from_sfe", np.eye(4)), "adapter.tool_from_sfe")
+        self.world_from_stereo = as_transform(world_from_stereo, "world_from_stereo")
+        if cameras is not None and not callable(getattr(cameras, "capture", None)):
+            raise TypeError(f"cameras must have a capture() method, got {type(cameras).__name__}")
+        self.cameras = cameras
+        self.color = color
+        self.filtered = bool(filtered)
+        self.gate_px = as_positive_float(gate_px, "gate_px")
+        self.epipolar_px = as_positive_float(epipolar_px, "epipolar_px")
+        self.max_residual_mm = as_positive_float(max_residual_mm, "max_residual_mm")
+        self.kalman = dict(kalman or {})
+        self.detector = dict(detector or {})
+        self._check_layout()
+        self.reset()
+
+    def _check_layout(self) -> None:
+        """The marker layout must not fit itself under a swap of markers (the isosceles trap)."""
+        n = len(self.model)
+        for perm in itertools.permutations(range(n)):
+            if perm == tuple(range(n)):
+                continue
+            _, rms = fit_rigid(self.model[list(perm)], self.model)
+            if rms < 0.5:
+                raise ValueError(f"adapter markers fit themselves with markers {perm} swapped (RMS {rms:.2f} mm): "
+                                 "the pose would be ambiguous; use a layout without that symmetry")
+
+    def reset(self) -> None:
+        """Forget the tracks (e.g. after the camera was bumped)."""
+        n = len(self.model)
+        self._filters = [[KalmanFilter(**self.kalman) for _ in range(n)] for _ in range(2)]
+        self._age = 0
+        self.last: TrackedPose | None = None
+
+    # ------------------------------------------------------------------ one frame pair
+
+    def _assign(self, left_px: np.ndarray, right_px: np.ndarray):
+        """(left pixels, right pixels) per model marker, or None when no assignment fits."""
+        n = len(self.model)
+        if len(left_px) < n or len(right_px) < n or len(left_px) > 8 or len(right_px) > 8:
+            return None
+        rl = self.calibration.rectify(left_px, "left")
+        rr = self.calibration.rectify(right_px, "right")
+        pairs = [(i, j) for i in range(len(rl)) for j in range(len(rr))
+                 if abs(rl[i, 1] - rr[j, 1]) <= self.epipolar_px and rl[i, 0] - rr[j, 0] > 0]
+        if len(pairs) < n:
+            return None
+        pts = self.calibration.triangulate(left_px[[p[0] for p in pairs]], right_px[[p[1] for p in pairs]])
+        best, best_rms = None, self.max_residual_mm
+        for combo in itertools.permutations(range(len(pairs)), n):
+            ls = {pairs[c][0] for c in combo}
+            rs = {pairs[c][1] for c in combo}
+            if len(ls) < n or len(rs) < n:
+                continue
+            _, rms = fit_rigid(self.model, pts[list(combo)])
+            if rms < best_rms:
+                best, best_rms = combo, rms
+        if best is None:
+            return None
+        return left_px[[pairs[c][0] for c in best]], right_px[[pairs[c][1] for c in best]]
+
+    def update(self, left, right, *, timestamp: float | None = None) -> TrackedPose | None:
+        """Track one image pair: a :class:`TrackedPose`, or None when the markers are not all seen.
+
+        ``left`` and ``right`` are RGB images or objects with ``image`` (and ``timestamp``).
+        """
+        if timestamp is None:
+            timestamp = getattr(left, "timestamp", None)
+        timestamp = float(_time.monotonic() if timestamp is None else timestamp)
+        found = [detect_markers(img, color=self.color, **self.detector) for img in (left, right)]
+        for cam in range(2):
+            for f in self._filters[cam]:
+                f.predict()
+        assigned = self._assign(found[0], found[1])
+        if assigned is None:
+            self.last = None
+            return None
+        restarted = False
+        for cam in range(2):
+            for f, y in zip(self._filters[cam], assigned[cam]):
+                if not f.initialized or not self.filtered or np.hypot(*(f.position - y)) > self.gate_px:
+                    f.reset(y)
+                    restarted = True
+                else:
+                    f.update(y)
+        self._age = 1 if restarted else self._age + 1
+        filt = [np.array([f.position for f in self._filters[cam]]) for cam in range(2)]
+        W = self.world_from_stereo
+        raw = self.calibration.triangulate(*assigned) @ W[:3, :3].T + W[:3, 3]
+        markers = self.calibration.triangulate(*filt) @ W[:3, :3].T + W[:3, 3]
+        T, rms = fit_rigid(self.model, markers)
+        T_raw, _ = fit_rigid(self.model, raw)
+        self.last = TrackedPose(markers, raw, T, T @ self.tool_from_sfe, T_raw, timestamp, rms, self._age)
+        return self.last
+
+    def measure(self) -> TrackedPose | None:
+        """Grab a fresh pair from ``cameras`` and track it."""
+        if self.cameras is None:
+            raise RuntimeError("this tracker has no cameras: pass cameras=... or call update(left, right)")
+        left, right = self.cameras.capture()
+        return self.update(left, right)
