@@ -2,7 +2,10 @@
 
 For every via-point of every tool-down segment: if an SFE is given, its fluorescence frame
 may first move the via-point onto the visible tumor (:func:`correct_target`); then the tool
-goes there under move-check-correct (:func:`move_check_correct`). Between segments the tool
+goes there under move-check-correct (:func:`move_check_correct`). The robot's error that the
+last check measured is subtracted from the next command in advance (it is smooth along the
+path), so the tool never dips into the wall before it is checked: open loop, the first move
+can be a millimetre deep. Between segments the tool
 retracts along the guidance plane's normal. Every via-point is logged: planned, corrected,
 commanded, believed, tracked and (when a ``truth`` callable is given, in the simulator) the
 true tip. The run can be stopped from another thread (``stop()``), and ends within one
@@ -130,13 +133,22 @@ class PlanExecution:
     def run(self) -> Execution:
         t0 = self._clock()
         log, reason, n_corr = [], "done", 0
-        last_pose = None
+        last_pose, offset = None, None
         for s, seg in enumerate(self.plan.segments):
             path = np.asarray(seg, float).reshape(-1, 3) + self.lift_mm * self.normal
             if self.stopped:
                 reason = "stopped"
                 break
-            self.robot.move_to(path[0] + self.retract_mm * self.normal)  # above the segment's start
+            # above the segment's start, checked there: what the tracker sees of the robot's error on
+            # the way down is subtracted in advance from every move after it (feed-forward)
+            above = move_check_correct(self.robot, self.tracker, path[0] + self.retract_mm * self.normal,
+                                       tol_mm=self.tol_mm, max_corrections=self.max_corrections,
+                                       frames_per_check=self.frames_per_check, feedforward=offset,
+                                       should_stop=lambda: self.stopped)
+            if above.reason in ("markers lost", "stopped"):
+                reason = above.reason
+                break
+            offset = above.offset
             for i, planned in enumerate(path):
                 if self.stopped:
                     reason = "stopped"
@@ -148,8 +160,10 @@ class PlanExecution:
                         n_corr += 1
                 res = move_check_correct(self.robot, self.tracker, target, tol_mm=self.tol_mm,
                                          max_corrections=self.max_corrections, frames_per_check=self.frames_per_check,
-                                         should_stop=lambda: self.stopped)
+                                         feedforward=offset, should_stop=lambda: self.stopped)
                 last_pose = self.tracker.last if res.tracked is not None else None
+                if res.offset is not None:
+                    offset = res.offset
                 true = tuple(np.asarray(self.truth(), float)) if self.truth is not None else None
                 vp = ViaPoint(s, i, tuple(planned), tuple(target), tuple(self.robot.tip_position()),
                               None if res.tracked is None else tuple(res.tracked), true, res.corrections,
@@ -162,7 +176,8 @@ class PlanExecution:
                     break
             if reason != "done":
                 break
-            self.robot.move_to(path[-1] + self.retract_mm * self.normal)  # retract
+            retract = path[-1] + self.retract_mm * self.normal
+            self.robot.move_to(retract + (offset if offset is not None else 0.0))  # retract
         planned = np.array([v.planned for v in log]) if log else np.zeros((0, 3))
         tracked = np.array([v.tracked if v.tracked is not None else (np.nan,) * 3 for v in log]) if log else planned
         rms = float(np.sqrt(np.nanmean(np.sum((tracked - planned) ** 2, axis=1)))) if log else float("nan")

@@ -45,8 +45,11 @@ class MoveResult:
     tracked : (3,) ndarray or None
         Final tracked tip.
     reason : str
-        "reached", "max corrections" or "markers lost".
+        "reached", "max corrections", "markers lost" or "stopped".
     iterations : tuple of MoveIteration
+    offset : (3,) ndarray or None
+        Believed minus tracked tip at the last check: the robot's local error, which the next
+        nearby move can subtract in advance (``feedforward``).
     """
 
     reached: bool
@@ -55,6 +58,7 @@ class MoveResult:
     tracked: np.ndarray | None
     reason: str
     iterations: tuple = field(default_factory=tuple)
+    offset: np.ndarray | None = None
 
 
 def settle(tracker, frames: int = 6, *, max_misses: int = 3):
@@ -79,7 +83,7 @@ def settle(tracker, frames: int = 6, *, max_misses: int = 3):
 
 def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corrections: int = 10,
                        frames_per_check: int = 6, max_misses: int = 3, gain: float = 1.0,
-                       should_stop=None) -> MoveResult:
+                       feedforward=None, should_stop=None) -> MoveResult:
     """Bring the tracked tool tip to ``target`` (world, mm) within ``tol_mm`` (Fig. 5.7).
 
     Parameters
@@ -98,6 +102,11 @@ def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corre
         Consecutive frames without all markers that end the move ("markers lost").
     gain : float
         Share of the tracked error each correction removes.
+    feedforward : (3,) array_like, optional
+        The robot's error measured nearby (a previous ``MoveResult.offset``): the first move
+        aims at ``target + feedforward``. The error model is smooth, so along a path this
+        puts the first move within a few tenths of a millimetre, and the tool does not dip
+        into the wall before the first check.
     should_stop : callable, optional
         Checked before every motion; True ends the move (reason "stopped").
     """
@@ -111,6 +120,11 @@ def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corre
     stop = should_stop or (lambda: False)
     iterations = []
     command = p.copy()
+    if feedforward is not None:
+        ff = np.asarray(feedforward, float).reshape(-1)
+        if ff.shape != (3,) or not np.all(np.isfinite(ff)):
+            raise ValueError(f"feedforward must be a finite 3-vector, got {feedforward!r}")
+        command = command + ff
     if stop():
         return MoveResult(False, 0, float("nan"), None, "stopped", ())
     robot.move_to(command)
@@ -124,12 +138,13 @@ def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corre
         e = float(np.linalg.norm(err))
         iterations.append(MoveIteration(tuple(command), tuple(robot.tip_position()), tuple(pose.tip), e,
                                         float(getattr(robot, "time", pose.timestamp))))
+        offset = robot.tip_position() - pose.tip
         if e <= tol:
-            return MoveResult(True, corrections, e, pose.tip, "reached", tuple(iterations))
+            return MoveResult(True, corrections, e, pose.tip, "reached", tuple(iterations), offset)
         if corrections >= max_corrections:
-            return MoveResult(False, corrections, e, pose.tip, "max corrections", tuple(iterations))
+            return MoveResult(False, corrections, e, pose.tip, "max corrections", tuple(iterations), offset)
         if stop():
-            return MoveResult(False, corrections, e, pose.tip, "stopped", tuple(iterations))
+            return MoveResult(False, corrections, e, pose.tip, "stopped", tuple(iterations), offset)
         # the robot's error is smooth: shift its belief by what the tracker saw
         command = robot.tip_position() + g * err
         robot.move_to(command)
