@@ -125,8 +125,15 @@ def speed(world, tracker):
         t0 = time.perf_counter()
         tracker.update(*pair, timestamp=0.0)
         u.append(time.perf_counter() - t0)
+    m = []
+    for _ in range(20):  # a control cycle: capture (render) and track
+        t0 = time.perf_counter()
+        tracker.measure()
+        m.append(time.perf_counter() - t0)
     print(f"\n4. Speed (640x480): one webcam pair rendered in {np.median(t) * 1e3:.1f} ms median (goal <= 60), "
-          f"StereoTracker.update {np.median(u) * 1e3:.1f} ms median (goal <= 15)")
+          f"StereoTracker.update {np.median(u) * 1e3:.1f} ms median (goal <= 15); a control cycle (capture + "
+          f"track) {np.median(m) * 1e3:.1f} ms: {(np.median(m) - np.median(t) - np.median(u)) * 1e3:.1f} ms beyond "
+          f"rendering and tracking (goal <= 5)")
 
 
 def main():
