@@ -71,15 +71,18 @@ def random_moves(world, tracker, n=40, tol_mm=0.5):
           f"not reached: {int(np.isnan(corrections).sum())}   (goal: <= 0.15 mm on every axis)")
 
 
-def open_loop(world, plan, lift_mm=0.5):
+def open_loop(world, plan, lift_mm=0.5, speed_mm_s=2.0):
+    """The plan as the robot believes it, tool-down moves at the same speed limit as execute_plan
+    (so the tissue is sampled along the path, not only at the via-points)."""
     robot = world.robot
     normal = plan.plane.normal if plan.plane.normal[2] > 0 else -plan.plane.normal
     truth, planned = [], []
     for seg in plan.segments:
         path = seg + lift_mm * normal
         robot.move_to(path[0] + 3.0 * normal)
+        robot.move_to(path[0])
         for p in path:
-            robot.move_to(p)
+            robot.follow_path(p[None], speed_mm_s=speed_mm_s)
             truth.append(robot.true_tip_pose()[:3, 3])
             planned.append(p)
         robot.move_to(path[-1] + 3.0 * normal)
@@ -144,7 +147,7 @@ def main():
         cal = tracker.calibration
         print(f"webcam pair calibrated from {cal.n_views} chessboard views in {time.perf_counter() - t0:.1f} s: "
               f"reprojection RMS {cal.rms_px:.3f} px, baseline {cal.baseline_mm:.2f} mm; registered to the world "
-              f"with the rim board (fit RMS {world._stereo_calibration[2]:.3f} mm)")
+              f"with the rim board (fit RMS {world.stereo_calibration[2]:.3f} mm)")
         print(f"webcam sensor: {world.stereo.sensor}")
         speed(world, tracker)
         tracker_noise(world, tracker, frames=40 if QUICK else 100)

@@ -210,13 +210,11 @@ def test_move_check_correct_converges_with_the_error_model(world, tracker):
     errors = []
     for _ in range(4):
         target = np.r_[rng.uniform(-8, 8, 2), rng.uniform(-2, 3)]
-        open_loop_error = None
         res = move_check_correct(world.robot, tracker, target, tol_mm=0.5)
         assert res.reached and res.reason == "reached"
         assert res.iterations[0].error_mm > 0.5  # the first move misses, as open loop does
         assert res.corrections >= 1
         errors.append(np.linalg.norm(world.robot.true_tip_pose()[:3, 3] - target))
-        del open_loop_error
     assert max(errors) < 0.6 and np.mean(errors) < 0.4
 
 

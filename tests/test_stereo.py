@@ -4,6 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
+from toolkit.control import detect_markers
 from toolkit.geometry import invert_transform, project_points
 from toolkit.phantom import load_phantom
 from toolkit.sim import HeightField, SimRaven
@@ -26,11 +27,8 @@ def shot():
 
 
 def blue_blobs(image):
-    img = image.astype(int)
-    blue = ((img[..., 2] > 120) & (img[..., 2] > img[..., 0] + 60) & (img[..., 2] > img[..., 1] + 40)).astype(np.uint8)
-    n, _, stats, centroids = cv2.connectedComponentsWithStats(blue)
-    keep = stats[1:, cv2.CC_STAT_AREA] >= 5
-    return centroids[1:][keep]
+    """Binary centroids of the blue blobs (the plain detector; toolkit.control refines them)."""
+    return detect_markers(image, method="centroid")
 
 
 def test_rig_geometry():

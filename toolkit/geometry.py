@@ -40,6 +40,7 @@ __all__ = [
     "rotation_about",
     "look_at",
     "fit_similarity",
+    "fit_rigid",
     # pinhole camera
     "Intrinsics",
     "Rays",
@@ -478,20 +479,52 @@ def fit_similarity(source, target):
     >>> round(s, 9), np.allclose(R, np.eye(3)), t.round(9).tolist()
     (2.0, True, [1.0, 2.0, 3.0])
     """
-    A = as_points(source, "source", dim=3, min_points=3)
-    B = as_points(target, "target", dim=3, min_points=3)
-    if A.shape != B.shape:
-        raise ValueError(f"source and target must have the same shape, got {A.shape} and {B.shape}")
+    A, B = _corresponding(source, target)
     ma, mb = A.mean(axis=0), B.mean(axis=0)
     A0, B0 = A - ma, B - mb
-    U, S, Vt = np.linalg.svd(B0.T @ A0 / len(A))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
-    R = U @ D @ Vt
+    R, S, D = _kabsch(A0, B0)
     var = float((A0**2).sum(axis=1).mean())
     if var <= 0:
         raise ValueError("source must not be a single repeated point")
     scale = float(np.trace(np.diag(S) @ D) / var)
     return scale, R, mb - scale * R @ ma
+
+
+def fit_rigid(source, target) -> tuple[np.ndarray, float]:
+    """(4x4 ``target_from_source``, RMS residual [mm]): the least-squares rigid fit (Kabsch).
+
+    Like :func:`fit_similarity` without the scale, e.g. a marker model fitted to tracked markers.
+
+    Examples
+    --------
+    >>> a = np.array([[0.0, 0, 0], [1, 0, 0], [0, 2, 0]])
+    >>> T, rms = fit_rigid(a, a + [1.0, 2.0, 3.0])
+    >>> T[:3, 3].round(9).tolist(), round(rms, 9)
+    ([1.0, 2.0, 3.0], 0.0)
+    """
+    A, B = _corresponding(source, target)
+    ma, mb = A.mean(axis=0), B.mean(axis=0)
+    R, _, _ = _kabsch(A - ma, B - mb)
+    t = mb - R @ ma
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    rms = float(np.sqrt(np.mean(np.sum((A @ R.T + t - B) ** 2, axis=1))))
+    return T, rms
+
+
+def _corresponding(source, target) -> tuple[np.ndarray, np.ndarray]:
+    A = as_points(source, "source", dim=3, min_points=3)
+    B = as_points(target, "target", dim=3, min_points=3)
+    if A.shape != B.shape:
+        raise ValueError(f"source and target must have the same shape, got {A.shape} and {B.shape}")
+    return A, B
+
+
+def _kabsch(A0: np.ndarray, B0: np.ndarray):
+    """(rotation R with B0 ~ A0 R^T, singular values, reflection guard D) of centred point sets."""
+    U, S, Vt = np.linalg.svd(B0.T @ A0 / len(A0))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
+    return U @ D @ Vt, S, D
 
 
 # --------------------------------------------------------------------------------------------

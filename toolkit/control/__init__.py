@@ -5,7 +5,8 @@ images and to anything with ``capture()``, so the same functions drive the simul
 a real RAVEN II with real webcams.
 """
 
-from .calibration import StereoCalibration, calibrate_stereo, fit_rigid, register_to_world
+from ..geometry import fit_rigid
+from .calibration import StereoCalibration, calibrate_stereo, register_to_world
 from .execute import Execution, PlanExecution, ViaPoint, execute_plan
 from .kalman import KalmanFilter
 from .markers import detect_markers

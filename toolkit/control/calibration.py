@@ -18,10 +18,10 @@ import cv2
 import numpy as np
 
 from .._validate import as_positive_float, as_transform
-from ..geometry import Intrinsics, rigid_transform
+from ..geometry import Intrinsics, fit_rigid, rigid_transform
 from ..imaging.calibration import chessboard_points, find_chessboard
 
-__all__ = ["StereoCalibration", "calibrate_stereo", "register_to_world", "fit_rigid"]
+__all__ = ["StereoCalibration", "calibrate_stereo", "register_to_world"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -169,27 +169,6 @@ def calibrate_stereo(left_images, right_images, pattern_size, square_mm) -> Ster
 def _orthonormal(R) -> np.ndarray:
     U, _, Vt = np.linalg.svd(np.asarray(R, float))
     return U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
-
-
-def fit_rigid(source, target) -> tuple[np.ndarray, float]:
-    """(4x4 ``target_from_source``, RMS residual [mm]): least-squares rigid fit (Kabsch).
-
-    Examples
-    --------
-    >>> a = np.array([[0.0, 0, 0], [1, 0, 0], [0, 2, 0]])
-    >>> T, rms = fit_rigid(a, a + [1.0, 2.0, 3.0])
-    >>> T[:3, 3].round(9).tolist(), round(rms, 9)
-    ([1.0, 2.0, 3.0], 0.0)
-    """
-    A, B = np.asarray(source, float), np.asarray(target, float)
-    if A.shape != B.shape or A.ndim != 2 or A.shape[1] != 3 or len(A) < 3:
-        raise ValueError(f"source and target must be matching (N >= 3, 3) arrays, got {A.shape} and {B.shape}")
-    ma, mb = A.mean(axis=0), B.mean(axis=0)
-    U, _, Vt = np.linalg.svd((B - mb).T @ (A - ma))
-    R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0]) @ Vt
-    T = rigid_transform(R, mb - R @ ma)
-    rms = float(np.sqrt(np.mean(np.sum((A @ R.T + T[:3, 3] - B) ** 2, axis=1))))
-    return T, rms
 
 
 def register_to_world(calibration: StereoCalibration, left_image, right_image, pattern_size, square_mm,

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import threading
 import time as _time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -68,7 +68,6 @@ class Execution:
     time_s: float
     reason: str
     corrected: int = 0
-    extra: dict = field(default_factory=dict)
 
     @property
     def completed(self) -> bool:
@@ -160,7 +159,8 @@ class PlanExecution:
                         n_corr += 1
                 res = move_check_correct(self.robot, self.tracker, target, tol_mm=self.tol_mm,
                                          max_corrections=self.max_corrections, frames_per_check=self.frames_per_check,
-                                         feedforward=offset, should_stop=lambda: self.stopped)
+                                         feedforward=offset, speed_mm_s=self.speed_mm_s,
+                                         should_stop=lambda: self.stopped)
                 last_pose = self.tracker.last if res.tracked is not None else None
                 if res.offset is not None:
                     offset = res.offset

@@ -86,15 +86,6 @@ class KalmanFilter:
             self._P = self.A @ self._P @ self.A.T + self.process_cov
         return self.state
 
-    def innovation_distance(self, measurement) -> float:
-        """Mahalanobis distance of ``measurement`` from the predicted position (inf before a track)."""
-        if self._x is None:
-            return float("inf")
-        y = self._measurement(measurement)
-        r = y - self.H @ self._x
-        S = self.H @ self._P @ self.H.T + self.measurement_cov
-        return float(np.sqrt(r @ np.linalg.solve(S, r)))
-
     def update(self, measurement) -> np.ndarray:
         """Measurement update with the measured ``(u, v)``; ``None`` keeps the prediction.
 

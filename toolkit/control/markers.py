@@ -8,8 +8,9 @@ is then located by its *edge*: along 32 rays from the blob's binary centroid, th
 where the dominance falls to half-way between the ball's own value 2 px inside and the
 background just outside (the 50 % point of a blurred step, whatever the shading), found to
 sub-pixel by linear interpolation; a least-squares circle through those edge points gives the
-centre. On a 15 px ball this is about ten times steadier than the binary centroid, whose
-pixel staircase alone moves it by 0.1 px. ``method="centroid"`` gives the plain binary centroid.
+centre. On a strongly shaded 15 px ball it stays within 0.1 px, against a pull of more than
+0.2 px for the blueness-weighted centroid (``tests/test_control.py``). ``method="centroid"``
+gives the plain binary centroid.
 
 Blobs that are too small, too large or not round (a marker cut by the shaft or the image
 border) are dropped, never patched: an occluded marker is missing, not guessed.

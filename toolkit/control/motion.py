@@ -83,7 +83,7 @@ def settle(tracker, frames: int = 6, *, max_misses: int = 3):
 
 def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corrections: int = 10,
                        frames_per_check: int = 6, max_misses: int = 3, gain: float = 1.0,
-                       feedforward=None, should_stop=None) -> MoveResult:
+                       feedforward=None, speed_mm_s: float | None = None, should_stop=None) -> MoveResult:
     """Bring the tracked tool tip to ``target`` (world, mm) within ``tol_mm`` (Fig. 5.7).
 
     Parameters
@@ -107,6 +107,9 @@ def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corre
         aims at ``target + feedforward``. The error model is smooth, so along a path this
         puts the first move within a few tenths of a millimetre, and the tool does not dip
         into the wall before the first check.
+    speed_mm_s : float, optional
+        Move in a straight line at this speed limit (``robot.follow_path``), as tool-down moves
+        must; default the robot's own point-to-point motion (``robot.move_to``).
     should_stop : callable, optional
         Checked before every motion; True ends the move (reason "stopped").
     """
@@ -118,6 +121,14 @@ def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corre
     if isinstance(max_corrections, bool) or not isinstance(max_corrections, (int, np.integer)) or max_corrections < 0:
         raise ValueError(f"max_corrections must be an int >= 0, got {max_corrections!r}")
     stop = should_stop or (lambda: False)
+    if speed_mm_s is None:
+        go = robot.move_to
+    else:
+        v = as_positive_float(speed_mm_s, "speed_mm_s")
+
+        def go(point):
+            robot.follow_path(np.asarray(point, float)[None], speed_mm_s=v)
+
     iterations = []
     command = p.copy()
     if feedforward is not None:
@@ -127,7 +138,7 @@ def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corre
         command = command + ff
     if stop():
         return MoveResult(False, 0, float("nan"), None, "stopped", ())
-    robot.move_to(command)
+    go(command)
     corrections = 0
     while True:
         pose = settle(tracker, frames_per_check, max_misses=max_misses)
@@ -147,5 +158,5 @@ def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corre
             return MoveResult(False, corrections, e, pose.tip, "stopped", tuple(iterations), offset)
         # the robot's error is smooth: shift its belief by what the tracker saw
         command = robot.tip_position() + g * err
-        robot.move_to(command)
+        go(command)
         corrections += 1

@@ -10,8 +10,9 @@ triangulated, taken into the world with ``world_from_stereo``, and the adapter's
 model is fitted to them: that rigid transform is ``world_from_tool``, and
 ``world_from_sfe`` follows from the adapter's design.
 
-A frame in which any marker is not seen in both images yields ``None``: the tracker never
-fills in a marker it did not see.
+A frame in which any marker is not seen in both images (or with more than 8 blobs in an
+image, where the assignment would be a guess) yields ``None``: the tracker never fills in a
+marker it did not see.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validate import as_positive_float, as_transform
-from .calibration import StereoCalibration, fit_rigid
+from ..geometry import fit_rigid
+from .calibration import StereoCalibration
 from .kalman import KalmanFilter
 from .markers import detect_markers
 
@@ -107,7 +109,7 @@ class StereoTracker:
                  max_residual_mm: float = 1.0, kalman: dict | None = None, detector: dict | None = None):
         if not isinstance(calibration, StereoCalibration):
             raise TypeError(f"calibration must be a StereoCalibration, got {type(calibration).__name__}")
-        model = np.asarray(getattr(adapter, "markers", None) if adapter is not None else None, dtype=float)
+        model = np.asarray(getattr(adapter, "markers", None), dtype=float)
         if model.ndim != 2 or model.shape[1] != 3 or len(model) < 3:
             raise ValueError(f"adapter must have markers of shape (N >= 3, 3) in the tool frame, got {model.shape}")
         self.calibration = calibration

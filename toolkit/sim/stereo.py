@@ -16,6 +16,7 @@ import numpy as np
 
 from ..geometry import Intrinsics, look_at
 from .render import HeightField, camera_rays, render_view
+from .webcam import WebcamSensor, render_objects
 
 __all__ = ["StereoRig", "MARKER_RGB"]
 
@@ -82,64 +83,18 @@ class StereoRig:
         image[~base.hit] = TABLE_GREY
         return image, np.where(base.hit, base.depth, np.inf)
 
-    def render(self, field: HeightField, world_from_camera, *, markers=(), shaft=None) -> np.ndarray:
-        """One webcam image: the cavity, the tool shaft (p0, p1, radius) and the markers (N, 3)."""
-        K = self.intrinsics
-        w, h = self.size
-        base = render_view(field, world_from_camera, K, ambient=0.55, reference_mm=400.0)
-        image = base.image.astype(np.float32)
-        image[~base.hit] = TABLE_GREY  # the bench's table beyond the phantom
-        depth = np.where(base.hit, base.depth, np.inf)
-        R = world_from_camera[:3, :3]
-        o = world_from_camera[:3, 3]
-        d = camera_rays(K, w, h).astype(np.float64) @ R.T
-        light = LIGHT
-        if shaft is not None:
-            p0, p1, radius = np.asarray(shaft[0], float), np.asarray(shaft[1], float), float(shaft[2])
-            t, normal = _ray_cylinder(o, d, p0, p1, radius)
-            closer = t < depth
-            shade = 0.45 + 0.55 * np.clip(np.einsum("hwk,k->hw", normal, light), 0, 1)
-            image[closer] = SHAFT_RGB * shade[closer][:, None]
-            depth = np.where(closer, t, depth)
-        for c in np.atleast_2d(np.asarray(markers, float)) if len(markers) else []:
-            t, normal = _ray_sphere(o, d, c, self.marker_radius_mm)
-            closer = t < depth
-            shade = 0.5 + 0.5 * np.clip(np.einsum("hwk,k->hw", normal, light), 0, 1)
-            image[closer] = MARKER_RGB * shade[closer][:, None]
-            depth = np.where(closer, t, depth)
-        return np.clip(image, 0, 255).astype(np.uint8)
+    def render(self, field: HeightField, world_from_camera, *, markers=(), shaft=None,
+               sensor: WebcamSensor | None = None) -> np.ndarray:
+        """One webcam image: the cavity, the tool shaft (p0, p1, radius) and the markers (N, 3).
 
-
-def _ray_sphere(o, d, c, r):
-    """Nearest positive ray parameter (inf on a miss) and the unit normal there."""
-    oc = o - c
-    a = np.einsum("hwk,hwk->hw", d, d)
-    b = 2.0 * np.einsum("hwk,k->hw", d, oc)
-    cc = oc @ oc - r * r
-    disc = b * b - 4 * a * cc
-    with np.errstate(invalid="ignore"):
-        t = (-b - np.sqrt(disc)) / (2 * a)
-    t = np.where((disc >= 0) & (t > 0), t, np.inf)
-    p = o + d * np.where(np.isfinite(t), t, 0.0)[..., None]
-    return t, (p - c) / r
-
-
-def _ray_cylinder(o, d, p0, p1, r):
-    """Nearest positive hit on the side of a finite cylinder from p0 to p1 (inf on a miss)."""
-    axis = p1 - p0
-    length = np.linalg.norm(axis)
-    a_hat = axis / length
-    dp = d - np.einsum("hwk,k->hw", d, a_hat)[..., None] * a_hat
-    op = (o - p0) - np.dot(o - p0, a_hat) * a_hat
-    a = np.einsum("hwk,hwk->hw", dp, dp)
-    b = 2.0 * np.einsum("hwk,k->hw", dp, op)
-    c = op @ op - r * r
-    disc = b * b - 4 * a * c
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t = (-b - np.sqrt(disc)) / (2 * a)
-    p = o + d * np.where(np.isfinite(t), t, 0.0)[..., None]
-    s = np.einsum("hwk,k->hw", p - p0, a_hat)
-    ok = (disc >= 0) & (t > 0) & (s >= 0) & (s <= length)
-    t = np.where(ok, t, np.inf)
-    radial = (p - p0) - s[..., None] * a_hat
-    return t, radial / r
+        Noise-free unless a ``sensor`` is given. ``StereoCameras`` renders the same way, with the
+        background kept between frames.
+        """
+        image, depth = self.render_background(field, world_from_camera)
+        pts = np.atleast_2d(np.asarray(markers, float)) if len(markers) else np.zeros((0, 3))
+        spheres = np.column_stack([pts, np.full(len(pts), self.marker_radius_mm)])
+        if shaft is None:
+            shaft = (np.zeros(3), np.zeros(3), 0.0)
+        return render_objects(image, depth, camera_rays(self.intrinsics, *self.size), world_from_camera, self.intrinsics,
+                              spheres=spheres, sphere_rgb=MARKER_RGB, shaft=shaft, shaft_rgb=SHAFT_RGB, light=LIGHT,
+                              sensor=WebcamSensor.ideal() if sensor is None else sensor)

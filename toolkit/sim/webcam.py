@@ -16,9 +16,10 @@ would put a pixel staircase into every centroid. The sensor follows:
 - **timing**: frames come at ``fps`` (7.5 for the QuickCam at full resolution); a capture waits
   for the next frame.
 
-The defaults are tuned so that a plain binary-centroid tracker with no filtering sees Table 5.1's
-noise on a stationary marker (about 0.05 mm across the view, 0.3 mm along it): see
-``benchmarks/control.py`` and ``tests/test_webcam.py``.
+The defaults are tuned so that the tracker with its filtering off sees Table 5.1's noise on a
+stationary marker, read as the band the samples stay in: about +-0.05 mm across the view and
++-0.2 to 0.3 mm along it (``benchmarks/control.py``, part 1). At 20 grey levels of noise the
+markers are lost now and then, so the band cannot be read as one standard deviation.
 """
 
 from __future__ import annotations

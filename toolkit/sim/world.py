@@ -255,6 +255,12 @@ class World:
             img = cv2.GaussianBlur(img, (0, 0), sensor.blur_px, borderType=cv2.BORDER_REPLICATE)
         return add_sensor_noise(img, sensor, camera, index)
 
+    @property
+    def stereo_calibration(self):
+        """(StereoCalibration, world_from_stereo, registration RMS [mm]) once :meth:`stereo_tracker`
+        has calibrated the webcams, else None."""
+        return self._stereo_calibration
+
     def stereo_tracker(self, **options):
         """A :class:`toolkit.control.StereoTracker` for this bench's webcams, calibrated as a lab would.
 
