@@ -1,6 +1,6 @@
 """Vision-guided execution on the simulated bench, side by side with open loop (thesis Tables 5.1, 5.2, §6.2.2).
 
-Run: ``python benchmarks/control.py [--quick] [--no-ablation]``.
+Run: ``python benchmarks/control.py [--quick] [--no-ablation] [--no-sfe]``.
 
 1. Tracker noise on a stationary marker (Table 5.1): raw centroid tracker and Kalman-filtered,
    in the left webcam's frame (x right, y down, z along the view), as std and as the
@@ -10,6 +10,11 @@ Run: ``python benchmarks/control.py [--quick] [--no-ablation]``.
 3. Executing the dot's contour-parallel plan: path RMS against the plan in ground truth
    (thesis 0.207 mm), and the ablation outcome: open loop, stereo, stereo + SFE.
 4. Speed: one webcam pair rendered, ``StereoTracker.update`` on it.
+5. SFE correction under a deliberate error, on the dot (contour-parallel plan, as Fig. 5.10):
+   the map as it is, the map 10 % too large (``Residue.scaled(1.1)``) and 0.5 mm/min of
+   tissue drift, each executed with stereo feedback alone and with stereo + SFE; the
+   over-resection is the healthy tissue removed beyond what the same tracked robot removes
+   with the plan of the true map.
 """
 
 from __future__ import annotations
@@ -92,27 +97,82 @@ def open_loop(world, plan, lift_mm=0.5, speed_mm_s=2.0):
 def ablation(phantom, plan):
     print("\n3. Executing the dot's contour-parallel plan "
           f"({sum(len(s) for s in plan.segments)} via-points), default error model, ground truth")
-    print(f"{'':<18}{'path RMS mm':>12}{'dot left %':>12}{'healthy mm2':>13}{'collisions':>11}{'robot s':>9}"
-          f"{'wall s':>8}")
+    print(f"{'':<30}{'path RMS mm':>12}{'dot left %':>12}{'healthy mm2':>13}{'x perfect':>10}{'collisions':>11}"
+          f"{'robot s':>9}{'wall s':>8}")
     perfect = None
-    for name in ("perfect robot", "open loop", "stereo", "stereo + SFE"):
+    runs = (("perfect robot", None, 0.5), ("open loop", None, 0.5), ("stereo", False, 0.5), ("stereo + SFE", True, 0.5),
+            ("stereo, 0.3 mm sphere", False, 0.3), ("stereo + SFE, 0.3 mm sphere", True, 0.3))
+    for name, sfe, tol in runs:
         with World(phantom, seed=SEED, error_model=None if name == "perfect robot" else "default") as world:
             t0 = time.perf_counter()
             s0 = world.robot.time
-            if name in ("perfect robot", "open loop"):
+            if sfe is None:
                 rms = open_loop(world, plan)
             else:
                 tracker = world.stereo_tracker()
-                ex = execute_plan(world.robot, tracker, plan, sfe=world if name == "stereo + SFE" else None,
+                ex = execute_plan(world.robot, tracker, plan, sfe=world if sfe else None, tol_mm=tol,
                                   truth=lambda w=world: w.robot.true_tip_pose()[:3, 3])
                 rms = ex.true_path_rms_mm
             o = world.tissue.outcome()
             left = 100 * o.residual_tumor_mm2[1] / o.initial_tumor_mm2[1]
             if perfect is None:
                 perfect = o.healthy_removed_mm2
-            print(f"{name:<18}{rms:>12.3f}{left:>12.2f}{o.healthy_removed_mm2:>13.2f}{len(o.collisions):>11}"
+            print(f"{name:<30}{rms:>12.3f}{left:>12.2f}{o.healthy_removed_mm2:>13.2f}"
+                  f"{o.healthy_removed_mm2 / perfect:>10.2f}{len(o.collisions):>11}"
                   f"{world.robot.time - s0:>9.0f}{time.perf_counter() - t0:>8.1f}")
-    print("goals: path RMS <= 0.15 mm; dot left <= 0.5 %; healthy <= 1.3x the perfect robot's; no collisions")
+    print("goals: path RMS <= 0.15 mm; dot left <= 0.5 %; healthy <= 1.3x the perfect robot's; no collisions. "
+          "Path RMS: the true tip against the via-points sent (after any SFE correction)")
+
+
+def _plan(residue, surface):
+    return plan_residue(residue.contour, np.vstack([residue.interior, surface]), patterns=["contour_parallel"])[0]
+
+
+def _sfe_run(args):
+    """One execution of section 5 (in a worker process): (tumor left %, healthy mm2, moved, path RMS, collisions)."""
+    case, sfe, seed = args
+    phantom = load_phantom()
+    truth = phantom.residues[0]
+    residue = truth.scaled(1.1, height=phantom.height) if case == "map 10 % too large" else truth
+    plan = _plan(residue, phantom.sample_surface(30000, seed=0))
+    with World(phantom, seed=seed, tissue_drift_mm_per_min=0.5 if case.startswith("drift") else 0.0) as world:
+        tracker = world.stereo_tracker()
+        world.drift_from_s = world.robot.time  # the tissue starts to move when the execution starts
+        ex = execute_plan(world.robot, tracker, plan, sfe=world, correct_with_sfe=sfe,
+                          truth=lambda: world.robot.true_tip_pose()[:3, 3])
+        o = world.tissue.outcome()
+    left = 100 * o.residual_tumor_mm2[truth.id] / o.initial_tumor_mm2[truth.id]
+    return left, o.healthy_removed_mm2, ex.corrected, ex.true_path_rms_mm, len(o.collisions)
+
+
+def sfe_experiment(phantom, seeds=(0, 1, 2)):
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    truth = phantom.residues[0]  # the round 6.35 mm dot, as in the thesis' Fig. 5.10
+    cases = ("map as is", "map 10 % too large", "drift 0.5 mm/min")
+    jobs = [(case, sfe, seed) for case in cases for sfe in (False, True) for seed in seeds]
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:  # pybullet and numba: no fork
+        got = dict(zip(jobs, pool.map(_sfe_run, jobs)))
+    print(f"\n5. SFE correction under a deliberate error: the dot ({truth.area_mm2:.1f} mm2), contour-parallel, "
+          f"ground truth, mean over error-model seeds {list(seeds)} (min..max)")
+    print(f"{'':<20}{'feedback':<14}{'tumor left %':>14}{'healthy mm2':>20}{'over-res. mm2':>15}{'moved':>7}"
+          f"{'path RMS':>10}{'collisions':>11}")
+    base = np.mean([got[("map as is", False, s)][1] for s in seeds])  # what the tracked robot removes with the true map
+    for case in cases:
+        over = {}
+        for sfe in (False, True):
+            r = np.array([got[(case, sfe, s)] for s in seeds])
+            over[sfe] = r[:, 1].mean() - base
+            print(f"{case if not sfe else '':<20}{'stereo + SFE' if sfe else 'stereo':<14}{r[:, 0].mean():>7.2f} "
+                  f"(max {r[:, 0].max():.2f}){r[:, 1].mean():>9.2f} ({r[:, 1].min():.1f}..{r[:, 1].max():.1f})"
+                  f"{over[sfe]:>15.2f}{r[:, 2].mean():>7.0f}{r[:, 3].mean():>10.3f}{int(r[:, 4].sum()):>11}")
+        if case != "map as is" and over[False] > 0.5:
+            print(f"{'':<20}the correction takes the over-resection from {over[False]:.2f} to {over[True]:.2f} mm2"
+                  + (f" ({100 * (1 - over[True] / over[False]):.0f} % less)" if over[True] > 0 else " (none left)"))
+    print("goal: the correction halves the over-resection without leaving more tumor. Over-resection: healthy tissue "
+          "removed beyond the stereo-only run with the true map; 'moved': via-points the SFE moved; path RMS: the "
+          "true tip against the via-points sent [mm]")
 
 
 def speed(world, tracker):
@@ -157,6 +217,8 @@ def main():
         plan = plan_residue(dot.contour, np.vstack([dot.interior, phantom.sample_surface(30000, seed=0)]),
                             patterns=["contour_parallel"])[0]
         ablation(phantom, plan)
+    if "--no-sfe" not in sys.argv:
+        sfe_experiment(phantom)
 
 
 if __name__ == "__main__":

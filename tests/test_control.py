@@ -9,8 +9,9 @@ import pytest
 
 from toolkit.control import (KalmanFilter, StereoCalibration, StereoTracker, calibrate_stereo, correct_target,
                              detect_markers, execute_plan, fit_rigid, move_check_correct)
+from toolkit.control.sfe_view import inside_distance_mm, look_position, plan_insets_mm, warp_mask
 from toolkit.frames import Frame
-from toolkit.geometry import Intrinsics, invert_transform, look_at, project_points, rotation_about
+from toolkit.geometry import Intrinsics, Plane, invert_transform, look_at, project_points, rigid_transform, rotation_about
 from toolkit.sim import World
 
 
@@ -254,6 +255,54 @@ def test_correct_target_moves_an_outside_target_to_the_tumor_edge():
     np.testing.assert_allclose(correct_target(target, frame, small, min_tumor_px=100), target)
     with pytest.raises(ValueError, match="segmentation"):
         correct_target(target, frame, mask[:50], min_tumor_px=100)
+    far = np.array([5.0, 0.0, 0.0])  # 250 px right of the centre: out of the frame, so the SFE cannot judge it
+    np.testing.assert_allclose(correct_target(far, frame, mask, min_tumor_px=100), far)
+
+
+def test_warp_mask_follows_the_plane_between_two_views():
+    K = Intrinsics(500.0, 500.0, 99.5, 99.5, (), 200, 200)
+    plane = Plane.from_point_normal([0.0, 0.0, 0.0], [0.0, 0.0, 1.0])
+    a = look_at([0.0, 0.0, 10.0], [0.0, 0.0, 0.0])
+    b = look_at([1.0, 0.5, 12.0], [0.5, 0.0, 0.0])
+    disc = np.array([[0.3, -0.2, 0.0]])  # a tumor spot on the plane, seen from both views
+    mask = np.zeros((200, 200), np.uint8)
+    u, v = project_points(disc, a, K, distort=False)[0]
+    cv2.circle(mask, (int(round(u)), int(round(v))), 20, 1, -1)
+    got = warp_mask(mask.astype(bool), a, b, K, plane)
+    rows, cols = np.nonzero(got)
+    ub, vb = project_points(disc, b, K, distort=False)[0]
+    assert abs(cols.mean() - ub) < 0.6 and abs(rows.mean() - vb) < 0.6  # where view b sees the spot
+    assert got.sum() == pytest.approx(mask.sum() * (10 / np.linalg.norm(b[:3, 3] - [0.5, 0, 0])) ** 2, rel=0.1)
+    np.testing.assert_array_equal(warp_mask(mask.astype(bool), a, a, K, plane), mask.astype(bool))
+
+
+def test_plan_insets_and_inside_distances_by_hand():
+    plane = Plane.from_point_normal([0.0, 0.0, -5.0], [0.0, 0.0, 1.0])
+    outline = np.array([[-2.0, -2.0], [2.0, -2.0], [2.0, 2.0], [-2.0, 2.0]])  # a 4 mm square
+    plan = _Plan([plane.world_from_plane(np.array([[0.0, 0.0], [1.5, 0.0], [0.0, -1.0], [3.0, 0.0]]))])
+    plan.plane, plan.outline = plane, outline
+    np.testing.assert_allclose(plan_insets_mm(plan), [2.0, 0.5, 1.0, 0.0], atol=1e-5)  # outside counts as 0
+    assert not plan_insets_mm(_Plan([np.zeros((3, 3))])).any()  # no outline: nothing held back
+    K = Intrinsics(500.0, 500.0, 99.5, 99.5, (), 200, 200)
+    mask = np.zeros((200, 200), bool)
+    mask[50:150, 50:150] = True
+    d = inside_distance_mm(mask, 10.0, K)  # 1 px = 0.02 mm at 10 mm
+    assert d[100, 100] == pytest.approx(50 * 0.02, abs=0.021) and d[0, 0] == 0 and d[50, 100] == pytest.approx(0.02)
+
+
+def test_look_position_centres_the_sfe_on_the_plan():
+    world_from_tool = look_at([0.0, 0.0, 20.0], [0.0, 0.0, 0.0])  # the tool pointing straight down
+    tool_from_sfe = rigid_transform(translation=(0.0, -2.2, -1.0))
+    K = Intrinsics(520.0, 520.0, 299.5, 299.5, (), 600, 600)
+    pts = np.array([[-3.0, -2.0, -6.0], [-1.0, -2.0, -6.0], [-2.0, -1.0, -6.0], [-2.0, -3.0, -6.0]])
+    tip, d = look_position(pts, world_from_tool, tool_from_sfe, K)
+    sfe = rigid_transform(world_from_tool[:3, :3], tip) @ tool_from_sfe
+    ray = sfe[:3, 2]
+    centre = pts.mean(axis=0)
+    assert np.linalg.norm(np.cross(centre - sfe[:3, 3], ray)) < 1e-9  # the optical axis through the centre
+    assert np.dot(centre - sfe[:3, 3], ray) == pytest.approx(d)
+    uv = project_points(pts, sfe, K, distort=False)
+    assert np.all(np.abs(uv - 299.5) < 0.5 * 300)  # the plan, with its margin, within half the field
 
 
 # ---------------------------------------------------------------- execution
@@ -295,3 +344,45 @@ def test_fit_rigid_recovers_a_transform():
     T, rms = fit_rigid(a, a @ R.T + [1.0, -2.0, 3.0])
     np.testing.assert_allclose(T[:3, :3], R, atol=1e-12)
     assert rms < 1e-12
+
+
+def test_sfe_correction_pulls_an_outside_via_point_to_the_dot_and_leaves_the_rest(world, tracker):
+    ph = world.phantom
+    xs = np.array([-4.0, -2.0, 0.0])  # the dot (centre (-4, -2), radius 3.175) out to 0.8 mm past its edge
+    seg = np.column_stack([xs, np.full(3, -2.0), ph.height(xs, np.full(3, -2.0))])
+    plan = _Plan([seg])
+    plan.plane = Plane.from_point_normal(seg[0], [0.0, 0.0, 1.0])
+    ex = execute_plan(world.robot, tracker, plan, sfe=world, truth=lambda: world.robot.true_tip_pose()[:3, 3])
+    assert ex.completed and ex.corrected == 1 and len(ex.looks) == 1
+    look = ex.looks[0]
+    assert look["seen"].sum() > 10_000 and look["distance_mm"] > 4.0
+    targets = np.array([v.target for v in ex.via_points])
+    np.testing.assert_allclose(targets[:2], np.array([v.planned for v in ex.via_points])[:2])  # on the tumor: kept
+    moved = targets[2]
+    assert -4.0 < moved[0] < -0.4 and abs(moved[1] + 2.0) < 0.5  # pulled back towards the dot
+    assert moved[2] == pytest.approx(ph.height(moved[0], moved[1]) + 0.5, abs=0.1)  # still 0.5 mm above the wall
+    # onto the edge of the tumor the SFE saw: on it, and just past it off it
+    frame = look["frame"]
+    u, v = project_points((moved - [0, 0, 0.5])[None], frame.world_from_camera, frame.intrinsics, distort=False)[0]
+    centre = project_points(seg[:1], frame.world_from_camera, frame.intrinsics, distort=False)[0]
+    step = np.array([u, v]) - centre
+    out = np.round(np.array([u, v]) + 4 * step / np.linalg.norm(step)).astype(int)
+    assert look["mask"][int(round(v)), int(round(u))] and not look["mask"][out[1], out[0]]
+
+
+def test_a_track_started_at_rest_averages_like_the_mean():
+    # a still marker measured 6 times: with the velocity known to be zero the filter is as good as
+    # the plain mean (std sigma / sqrt(6)); with an unknown velocity it extrapolates the noise
+    rng = np.random.default_rng(0)
+    at_rest, unknown = [], []
+    for _ in range(400):
+        a, b = KalmanFilter(initial_velocity_var=1e-4), KalmanFilter()
+        for m in 5.0 + rng.normal(0.0, 0.3, (6, 2)):
+            for kf in (a, b):
+                kf.predict()
+                kf.update(m)
+        at_rest.append(a.position - 5.0)
+        unknown.append(b.position - 5.0)
+    assert np.std(at_rest) == pytest.approx(0.3 / np.sqrt(6), rel=0.1)
+    assert np.std(unknown) > 1.5 * np.std(at_rest)
+

@@ -17,8 +17,11 @@ def test_main_job_runs_and_writes_its_outputs(tmp_path, capsys):
     assert "Fluorescence frames 10 mm above each residue" in text
     assert "Localization: 2 residue(s) found on the surface, 2 in the phantom (0 missed, 0 extra)" in text
     assert "Time per step (as in thesis Table 6.1):" in text and "reconstruct cavity" in text
+    assert "tracked camera poses off by" in text
+    assert "Execution of the top-ranked plans with stereo + SFE feedback" in text
+    assert "Outcome in ground truth (the simulator's tissue state):" in text and "wall collisions 0" in text
     for name in ("phantom_default.png", "plans_default.png", "scan_default.png", "segmentation_default.png",
-                 "reconstruction_default.png", "main_job_ticks.jsonl"):
+                 "reconstruction_default.png", "execution_default.png", "main_job_ticks.jsonl"):
         assert (tmp_path / name).stat().st_size > 0
     entries = [json.loads(line) for line in (tmp_path / "main_job_ticks.jsonl").read_text().splitlines()]
     assert entries[-1]["node"] == "procedure" and entries[-1]["new"] == "SUCCESS"
@@ -42,6 +45,10 @@ def test_job_tree_plans_a_random_phantom(tmp_path):
     assert len(tree.blackboard["segmentations"]) == 49
     for plans in tree.blackboard["plans"].values():
         assert all(p.metrics.coverage >= 0.995 for p in plans)
+    executions, outcome = tree.blackboard["executions"], tree.blackboard["outcome"]
+    assert set(executions) == set(tree.blackboard["plans"]) and all(ex.completed for ex in executions.values())
+    assert set(outcome.initial_tumor_mm2) == {r.id for r in phantom.residues}  # judged against every true residue
+    tree.blackboard["world"].close()
 
 
 def test_contact_sheet_lays_jittered_scan_frames_on_the_grid():

@@ -1,5 +1,6 @@
 """The assembled bench: toolkit.sim.World."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -68,3 +69,24 @@ def test_world_validates_the_error_model():
     w = World(error_model=ErrorModel.perfect())
     w.close()
     w.close()  # idempotent
+
+
+def test_tissue_drift_moves_what_the_sfe_sees_and_what_the_tool_removes():
+    with pytest.raises(ValueError, match="tissue_drift_mm_per_min"):
+        World(tissue_drift_mm_per_min=[1.0, 2.0, 3.0])
+    with World(error_model=None, tissue_drift_mm_per_min=6.0) as w:  # 0.1 mm/s along world x
+        w.drift_from_s = w.robot.time + 1.0
+        w.robot.move_to([-4.0, -2.0, -3.0])
+        a = w.capture()
+        w.robot.wait(w.drift_from_s + 10.0 - w.robot.time)  # 1 mm of drift
+        np.testing.assert_allclose(w.tissue_offset(), [1.0, 0.0, 0.0], atol=1e-9)
+        b = w.capture()
+        grey = [cv2.cvtColor(f.image, cv2.COLOR_RGB2GRAY).astype(np.float32)[150:450, 150:450] for f in (a, b)]
+        (du, dv), _ = cv2.phaseCorrelate(*grey)
+        depth = -3.0 + 1.0 - w.phantom.height(-4.0, -2.0)  # from the SFE (1 mm behind the tip) to the wall
+        assert du == pytest.approx(1.0 * w.sfe.optics.fx / depth, rel=0.1) and abs(dv) < 3  # the image slid 1 mm
+        # the tool clears the moved tissue: the dot's centre has moved 1 mm along +x
+        x, y = -4.0 + 1.0, -2.0
+        w.tissue.apply_tool([x, y, w.phantom.height(x - 1.0, y) + 0.5])
+        o = w.tissue.outcome()
+        assert o.residual_tumor_mm2[1] < o.initial_tumor_mm2[1] - 6.0 and o.healthy_removed_mm2 == 0.0

@@ -5,14 +5,19 @@ steps, and its recovery side cleans the blackboard. The steps run the perception
 chain of the thesis end to end on the simulated bench:
 
 1. build the phantom (the built-in default unless told otherwise), and report its residues;
-2. scan the cavity with the SFE on the simulated RAVEN II (7x7 at 4 mm, default error model);
-3. reconstruct the cavity from the scan (structure from motion with the robot's poses as
+2. calibrate the webcam pair from chessboard views and register it to the world with the board
+   on the rim (§5.2.2), then scan the cavity with the SFE on the simulated RAVEN II (7x7 at
+   4 mm, default error model), each frame's pose measured by the stereo tracker;
+3. reconstruct the cavity from the scan (structure from motion with the tracked poses as
    priors, plus dense stereo), and fit the TPS surface model (thesis §4.1, eq. 4.15);
 4. segment the residues in every frame (the visible-light phantom's green lotion, §6.1.1), and
    one fluorescence frame over each residue (Fig. 4.4) for its T/B;
 5. localize the residues on the surface (§4.3), and compare them with the ground truth;
 6. plan the ablation of every localized residue (chapter 3), print the plan table, and write
-   the figures: the point cloud with the residues (Fig. 6.6) and the plans.
+   the figures: the point cloud with the residues (Fig. 6.6) and the plans;
+7. execute the top-ranked plan of every residue with stereo and SFE feedback (§5.3), and judge
+   the outcome against the ground truth: tumor left per true residue, healthy tissue removed,
+   wall collisions.
 
 At the end it prints the time per step (as in Table 6.1), the tree with every node's status,
 and saves the tick log. A step that fails stops the job with its traceback and a non-zero exit
@@ -67,7 +72,8 @@ def _report_residues(bb) -> bool:
 
 
 def _scan_cavity(bb) -> bool:
-    """Thesis Table 6.1: the 7x7 raster scan at 4 mm on the simulated RAVEN II (default error model)."""
+    """Thesis Table 6.1: the 7x7 raster scan at 4 mm on the simulated RAVEN II (default error model),
+    with every frame's pose measured by the calibrated stereo tracker (§5.2.2)."""
     import cv2
     import numpy as np
 
@@ -75,14 +81,24 @@ def _scan_cavity(bb) -> bool:
     from .viz import contact_sheet
 
     t0 = time.perf_counter()
-    with World(bb["phantom"], seed=0) as world:  # pybullet bench, default error model
-        t_build = time.perf_counter() - t0
-        frames = world.scan()
-        robot_time = world.robot.time
-    errors = np.array([f.pose_error_mm for f in frames])
-    print(f"Scan: {len(frames)} SFE frames (7x7 at 4 mm) in {time.perf_counter() - t0:.1f} s "
-          f"(bench built in {t_build:.1f} s; {robot_time:.0f} s of robot time); believed camera poses off by "
-          f"{errors.mean():.2f} mm on average (max {errors.max():.2f}), as in the lab before stereo tracking")
+    world = World(bb["phantom"], seed=0)  # pybullet bench, default error model; kept for the execution
+    bb["world"] = world
+    t_build = time.perf_counter() - t0
+    tracker = world.stereo_tracker()
+    cal, _, reg_rms = world.stereo_calibration
+    t_cal = time.perf_counter() - t0 - t_build
+    print(f"Stereo webcams: calibrated from {cal.n_views} chessboard views (reprojection RMS {cal.rms_px:.3f} px, "
+          f"baseline {cal.baseline_mm:.1f} mm) and registered with the rim board (fit RMS {reg_rms:.3f} mm) "
+          f"in {t_cal:.1f} s")
+    bb["tracker"] = tracker
+    t1 = time.perf_counter()
+    s0 = world.robot.time
+    frames = world.scan(tracker=tracker)
+    robot_time = world.robot.time - s0
+    tracked = np.array([f.pose_error_mm for f in frames])
+    print(f"Scan: {len(frames)} SFE frames (7x7 at 4 mm) in {time.perf_counter() - t1:.1f} s "
+          f"(bench built in {t_build:.1f} s; {robot_time:.0f} s of robot time); tracked camera poses off by "
+          f"{tracked.mean():.2f} mm on average (max {tracked.max():.2f})")
     sheet = bb["out"] / f"scan_{bb['phantom'].name}.png"
     cv2.imwrite(str(sheet), cv2.cvtColor(contact_sheet(frames), cv2.COLOR_RGB2BGR))
     print(f"contact sheet: {sheet}\n")
@@ -117,9 +133,9 @@ def _reconstruct(bb) -> bool:
     print(f"Reconstruction: {len(rec.points)} points ({int(rec.is_dense.sum())} from dense stereo), median "
           f"reprojection error {np.median(rec.errors):.2f} px; "
           + ", ".join(f"{k} {v:.2f} s" for k, v in rec.timings.items()))
-    print(f"  against the true surface: RMS {np.sqrt(np.mean(d ** 2)):.3f} mm in the world frame (camera poses "
-          f"{before:.2f} mm off before bundle adjustment, {after:.2f} mm after: the absolute offset needs the "
-          f"stereo tracker)")
+    print(f"  against the true surface: RMS {np.sqrt(np.mean(d ** 2)):.3f} mm in the world frame (tracked camera "
+          f"poses {before:.2f} mm off before bundle adjustment, {after:.2f} mm after; from the robot's believed poses "
+          f"the map is 1.2-1.3 mm off, benchmarks/reconstruction.py)")
     print(f"  TPS surface (lambda = 1): {surface.z.shape[1]}x{surface.z.shape[0]} grid at "
           f"{surface.x[1] - surface.x[0]:.2f} mm, fitted in {t_fit:.2f} s, RMS residual "
           f"{surface.rms_residual_mm:.3f} mm\n")
@@ -142,7 +158,7 @@ def _localize(bb) -> bool:
           f"({len(phantom.residues) - len(matched)} missed, {len(residues) - len(matched)} extra)")
     with pd.option_context("display.width", 180, "display.float_format", "{:.3f}".format):
         print(table.to_string())
-    print("  (with the default error model the whole map is offset by the camera poses' absolute error)\n")
+    print("  (the map is built on the tracked scan poses, so it is off by the tracker's error, tenths of a mm)\n")
     bb["residues"] = residues
     return bool(residues)
 
@@ -258,9 +274,8 @@ def _judge_plans(phantom, residues, plans) -> None:
         offset = np.linalg.norm(true_res.centroid[:2] - res.centroid[:2])
         judged = [f"{p.pattern} {surface_coverage(p.segments, pts, p.tool_radius):.1%}" for p in plans[res.id]]
         print(f"  residue {res.id} -> true {true_res.label} (centroids {offset:.2f} mm apart): " + ", ".join(judged))
-    print("  (the map is built from the robot's believed poses, so it is offset from the true wall by the robot's"
-          " error; plans made on it miss the true residue by that much until scan poses and execution are"
-          " tracked by the stereo cameras)")
+    print("  (the map is built on the tracked scan poses: plans on it are off the true residue by the tracker's"
+          " error, and the execution is tracked by the same cameras)")
 
 
 def _plot_plans(bb) -> bool:
@@ -287,6 +302,69 @@ def _plot_plans(bb) -> bool:
     return True
 
 
+def _execute_plans(bb) -> bool:
+    """Thesis §5.3: the top-ranked plan of every residue, executed with stereo + SFE feedback, and the
+    outcome in ground truth (the simulator's tissue, not the procedure's belief)."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+    import pandas as pd
+
+    from .control import execute_plan
+
+    world, tracker, plans = bb["world"], bb["tracker"], bb["plans"]
+    truth = lambda: world.robot.true_tip_pose()[:3, 3]  # noqa: E731  (the log's true tip; never steers)
+    rows, executions = [], {}
+    for rid, ps in plans.items():
+        plan = ps[0]
+        t0 = time.perf_counter()
+        s0 = world.robot.time
+        ex = execute_plan(world.robot, tracker, plan, sfe=world, truth=truth)
+        executions[rid] = ex
+        rows.append({"residue": rid, "pattern": plan.pattern, "via-points": len(ex.via_points),
+                     "moved by SFE": ex.corrected, "path RMS tracked": ex.path_rms_mm,
+                     "path RMS true": ex.true_path_rms_mm, "robot s": world.robot.time - s0,
+                     "wall s": time.perf_counter() - t0, "stopped": ex.reason})
+        if not ex.completed:
+            break
+    with pd.option_context("display.width", 160, "display.float_format", "{:.3f}".format):
+        print("Execution of the top-ranked plans with stereo + SFE feedback (execute_plan, §5.3):")
+        print(pd.DataFrame(rows).to_string(index=False))
+    o = world.tissue.outcome()
+    out = pd.DataFrame({"true residue": list(o.initial_tumor_mm2), "label": [r.label for r in world.phantom.residues],
+                        "area mm2": list(o.initial_tumor_mm2.values()),
+                        "left mm2": [o.residual_tumor_mm2[i] for i in o.initial_tumor_mm2]})
+    out["left %"] = 100 * out["left mm2"] / out["area mm2"]
+    out["cleared (<= 0.5 % left)"] = out["left %"] <= 0.5
+    with pd.option_context("display.width", 160, "display.float_format", "{:.2f}".format):
+        print("Outcome in ground truth (the simulator's tissue state):")
+        print(out.to_string(index=False))
+    print(f"  healthy tissue removed {o.healthy_removed_mm2:.2f} mm^2, wall collisions {len(o.collisions)}, "
+          f"{o.removed_fraction:.1%} of all tumor removed")
+    fig, ax = plt.subplots(figsize=(6.5, 6.5), layout="constrained")
+    ph = world.phantom
+    shown = np.zeros(ph.labels.shape + (3,))
+    shown[ph.labels > 0] = (0.35, 0.9, 0.35)  # removed tumor: green
+    shown[world.tissue.remaining] = (0.9, 0.1, 0.1)  # tumor left: red
+    shown[world.tissue.removed_healthy] = (0.55, 0.55, 0.55)  # healthy removed: grey
+    ax.imshow(shown, extent=ph.texture_extent, origin="upper")
+    first = True
+    for ex in executions.values():
+        for seg in sorted({v.segment for v in ex.via_points}):  # tool-down segments; the tool retracts between
+            vs = [v for v in ex.via_points if v.segment == seg]
+            planned, true = np.array([v.planned for v in vs]), np.array([v.true for v in vs])
+            ax.plot(planned[:, 0], planned[:, 1], ".-", color="tab:blue", lw=0.8, ms=2, label="plan" if first else None)
+            ax.plot(true[:, 0], true[:, 1], "-", color="gold", lw=0.8, label="true tip" if first else None)
+            first = False
+    pts = np.vstack([np.array([v.planned for v in ex.via_points]) for ex in executions.values()])
+    lo, hi = pts[:, :2].min(axis=0) - 3, pts[:, :2].max(axis=0) + 3
+    ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), xlabel="x [mm]", ylabel="y [mm]",
+           title="after execution: tumor removed (green), left (red),\nhealthy tissue removed (grey)")
+    ax.legend(loc="upper left", fontsize=8)
+    _save(fig, bb["out"] / f"execution_{ph.name}.png")
+    bb["executions"], bb["outcome"] = executions, o
+    return all(ex.completed for ex in executions.values())
+
+
 def _save(fig, path) -> None:
     import matplotlib.pyplot as plt
 
@@ -296,9 +374,13 @@ def _save(fig, path) -> None:
 
 
 def _clean_blackboard(bb) -> bool:
-    for key in ("plans", "residues", "segmentations", "surface", "reconstruction", "frames"):
+    for key in ("executions", "outcome", "plans", "residues", "segmentations", "surface", "reconstruction", "frames",
+                "tracker"):
         if key in bb:
             del bb[key]
+    if "world" in bb:
+        bb["world"].close()
+        del bb["world"]
     return True
 
 
@@ -315,6 +397,7 @@ def job_tree(*, phantom: str = "default", seed: int | None = None, out="out"):
         Action("localize residues", _timed("localize residues", _localize)),
         Action("plan residues", _timed("plan residues", _plan_residues)),
         Action("plot plans", _timed("plot plans", _plot_plans)),
+        Action("execute plans", _timed("execute plans", _execute_plans)),
     ])
     root = Recovery("procedure", steps, Action("clean blackboard", _clean_blackboard), max_retries=0)
     out_dir = Path(out)
@@ -330,7 +413,11 @@ def main(argv=None) -> int:
     from .bt import Status
 
     tree = job_tree(phantom=args.phantom, seed=args.seed, out=args.out)
-    status = tree.run()
+    try:
+        status = tree.run()
+    finally:
+        if "world" in tree.blackboard:
+            tree.blackboard["world"].close()
     log_path = tree.log.save(Path(args.out) / "main_job_ticks.jsonl")
     timings = tree.blackboard["timings"]
     if timings:

@@ -111,3 +111,30 @@ class Residue:
         """Mean of the contour and interior points [mm]."""
         pts = np.vstack([self.contour, self.interior]) if len(self.interior) else self.contour
         return pts.mean(axis=0)
+
+    def scaled(self, factor: float, *, height=None) -> "Residue":
+        """This residue grown (or shrunk) by ``factor`` about its centroid, in the rim plane.
+
+        A map error of a known size: the thesis' 3D model of a Ø6.35 mm tumor came out Ø7.21 mm
+        (§5.3.2), ``factor`` 1.14. ``height(x, y) -> z`` puts the points back on the wall (for
+        example ``phantom.height``); without it they keep their scaled heights.
+
+        >>> import numpy as np
+        >>> sq = Residue(1, np.array([[0, 0, 0], [2, 0, 0], [2, 2, 0], [0, 2, 0]], float), np.empty((0, 3)))
+        >>> round(sq.scaled(1.5).area_mm2, 2)
+        9.0
+        """
+        f = float(factor)
+        if not np.isfinite(f) or f <= 0:
+            raise ValueError(f"factor must be a positive number, got {factor!r}")
+        c = self.centroid
+
+        def grow(p):
+            if not len(p):
+                return p
+            q = c + f * (p - c)
+            if height is not None:
+                q[:, 2] = np.asarray(height(q[:, 0], q[:, 1]), float)
+            return q
+
+        return Residue(self.id, grow(self.contour), grow(self.interior), self.normal, self.label)

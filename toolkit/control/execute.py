@@ -1,8 +1,10 @@
 """Executing an approved plan with vision feedback (thesis §5.3.3, Fig. 5.11).
 
 For every via-point of every tool-down segment: if an SFE is given, its fluorescence frame
-may first move the via-point onto the visible tumor (:func:`correct_target`); then the tool
-goes there under move-check-correct (:func:`move_check_correct`). The robot's error that the
+may first move the via-point onto the visible tumor (:func:`correct_target`; the frame is a
+look frame taken before the segment, with memory of the tumor already treated and the plan's
+inset kept, see :mod:`toolkit.control.sfe_view` for why); then the tool goes there under
+move-check-correct (:func:`move_check_correct`). The robot's error that the
 last check measured is subtracted from the next command in advance (it is smooth along the
 path), so the tool never dips into the wall before it is checked: open loop, the first move
 can be a millimetre deep. Between segments the tool
@@ -18,11 +20,15 @@ import threading
 import time as _time
 from dataclasses import dataclass, replace
 
+import cv2
 import numpy as np
+from scipy import ndimage
 
 from .._validate import as_finite_float, as_positive_float
+from ..geometry import project_points
 from .motion import move_check_correct
 from .sfe_correction import correct_target
+from .sfe_view import inside_distance_mm, look_position, plan_insets_mm, warp_mask
 
 __all__ = ["Execution", "ViaPoint", "PlanExecution", "execute_plan"]
 
@@ -51,15 +57,24 @@ class Execution:
     ----------
     via_points : tuple of ViaPoint
     path_rms_mm : float
-        RMS distance of the tracked tip from the planned (lifted) via-points [mm].
+        RMS distance of the tracked tip from the via-points it was sent to (the plan's, lifted,
+        after any SFE correction) [mm]: how well the robot followed the path.
     true_path_rms_mm : float
         The same for the true tip (NaN without ``truth``).
+    plan_deviation_mm : float
+        RMS distance of the true tip (tracked without ``truth``) from the plan as planned: what
+        the SFE correction changed, on top of the following error.
     time_s : float
         Robot time taken [s] (wall time for robots without a clock).
     reason : str
         "done", "stopped", "markers lost" or "max corrections".
     corrected : int
         Via-points the SFE moved.
+    looks : tuple of dict
+        The SFE look frames (one per segment with ``correct_with_sfe``): ``frame`` (with the
+        tracked SFE pose), ``seen`` (its tumor mask), ``mask`` (seen and remembered tumor),
+        ``inside_mm`` (how far each pixel lies inside ``mask``), ``distance_mm`` (from the SFE
+        to the plan's centre).
     """
 
     via_points: tuple
@@ -68,6 +83,8 @@ class Execution:
     time_s: float
     reason: str
     corrected: int = 0
+    looks: tuple = ()
+    plan_deviation_mm: float = float("nan")
 
     @property
     def completed(self) -> bool:
@@ -82,7 +99,8 @@ class PlanExecution:
 
     def __init__(self, robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = True, tol_mm: float = 0.5,
                  speed_mm_s: float = 2.0, lift_mm: float = 0.5, retract_mm: float = 3.0, frames_per_check: int = 6,
-                 max_corrections: int = 10, segment_fluorescence=None, truth=None, on_via_point=None):
+                 max_corrections: int = 10, segment_fluorescence=None, truth=None, on_via_point=None,
+                 sfe_margin_mm: float = 0.0, offset_gain: float = 1.0):
         segs = getattr(plan, "segments", None)
         if segs is None or not len(segs):
             raise ValueError("plan must have at least one tool-down segment (plan.segments)")
@@ -104,6 +122,22 @@ class PlanExecution:
         self.normal = np.array([0.0, 0.0, 1.0]) if normal is None else np.asarray(normal, float)
         if self.normal[2] < 0:
             self.normal = -self.normal  # away from the wall, into the cavity
+        self.plan_plane = getattr(plan, "plane", None)
+        self._surface_points = np.vstack([np.asarray(g, float).reshape(-1, 3) for g in segs])
+        self.sfe_margin_mm = as_finite_float(sfe_margin_mm, "sfe_margin_mm")
+        self.offset_gain = as_finite_float(offset_gain, "offset_gain")
+        if not 0.0 < self.offset_gain <= 1.0:
+            raise ValueError(f"offset_gain must be in (0, 1], got {offset_gain!r}")
+        self.insets_mm = np.maximum(plan_insets_mm(plan) - self.sfe_margin_mm, 0.0)
+        self._plane_uvw = None
+        self._wall = [np.asarray(g, float).reshape(-1, 3) for g in segs]  # the via-points on the wall, as corrected
+        self._first = np.cumsum([0] + [len(g) for g in self._wall])
+        self.tool_radius = float(getattr(plan, "tool_radius", float("nan")))
+        if not np.isfinite(self.tool_radius):
+            self.tool_radius = 1.5
+        self._intrinsics = None
+        self._memory = None
+        self._looks = []
         self._stop = threading.Event()
 
     def stop(self) -> None:
@@ -122,22 +156,159 @@ class PlanExecution:
         t = getattr(self.robot, "time", None)
         return float(_time.monotonic() if t is None else t)
 
-    def _sfe_target(self, planned: np.ndarray, last_pose):
-        frame = self.sfe.capture(fluorescence=True)
-        if last_pose is not None:  # the tracked SFE pose, not the robot's belief
-            frame = replace(frame, world_from_camera=last_pose.world_from_sfe)
-        seg = self.segment(frame.image)
-        return correct_target(planned, frame, seg)
+    def _look(self, offset):
+        """Rise to the look position, take a fluorescence frame there with the tracked SFE pose,
+        and return the look (frame, seen-and-remembered mask, eroded mask), or None if lost."""
+        if self._intrinsics is None:
+            self._intrinsics = self.sfe.capture(fluorescence=True).intrinsics
+        K = self._intrinsics
+        res = None
+        for _ in range(2):  # the second pass corrects for the orientation change of the first move
+            tip, d = look_position(self._surface_points, self.robot.tip_pose(), self.tracker.tool_from_sfe, K)
+            res = move_check_correct(self.robot, self.tracker, tip, tol_mm=self.tol_mm,
+                                     max_corrections=self.max_corrections, frames_per_check=self.frames_per_check,
+                                     feedforward=offset, should_stop=lambda: self.stopped)
+            if res.tracked is None:
+                return None, res
+        pose = self.tracker.last.world_from_sfe
+        frame = replace(self.sfe.capture(fluorescence=True), world_from_camera=pose)
+        seen = self._this_residue(self._mask(frame.image), frame)
+        mask = seen.copy()
+        if self._memory is not None and self.plan_plane is not None:
+            old_mask, old_pose = self._memory
+            mask |= warp_mask(old_mask, old_pose, pose, K, self.plan_plane)
+        self._memory = (mask, pose)
+        depth = float((self._surface_points.mean(axis=0) - pose[:3, 3]) @ pose[:3, 2])
+        look = {"frame": frame, "seen": seen, "mask": mask, "inside_mm": inside_distance_mm(mask, depth, K),
+                "distance_mm": depth}
+        self._looks.append(look)
+        return look, res
+
+    def _discs(self, points, look) -> np.ndarray:
+        """The tool's discs at ``points`` (on the wall), drawn in the look frame."""
+        frame = look["frame"]
+        h, w = look["mask"].shape
+        out = np.zeros((h, w), np.uint8)
+        if not len(points):
+            return out.astype(bool)
+        uv = project_points(points, frame.world_from_camera, frame.intrinsics, distort=False)
+        r = int(round(self.tool_radius * frame.intrinsics.fx / look["distance_mm"]))
+        for u, v in uv:
+            if -r <= u < w + r and -r <= v < h + r:
+                cv2.circle(out, (int(round(u)), int(round(v))), r, 1, -1)
+        return out.astype(bool)
+
+    def _correct_segment(self, s: int, look) -> np.ndarray:
+        """Segment ``s``'s via-points on the wall, corrected with ``look`` (see the module notes).
+
+        Each via-point must keep its planned clearance (less ``sfe_margin_mm``) inside the tumor
+        the SFE sees and remembers. A moved via-point is put back if that would leave seen tumor
+        that the plan as it stands covered and the corrected plan no longer does: the correction
+        never uncovers tumor the SFE sees.
+        """
+        planned = np.asarray(self.plan.segments[s], float).reshape(-1, 3)
+        insets = self.insets_mm[self._first[s]:self._first[s + 1]]
+        moved = planned.copy()
+        for i, p in enumerate(planned):
+            keep = look["mask"] & (look["inside_mm"] >= insets[i] - 1e-9)
+            q = correct_target(p, look["frame"], keep)
+            if np.linalg.norm(q - p) > 1e-9:
+                moved[i] = self._onto_wall(q, look["frame"].world_from_camera[:3, 3])
+        changed = np.flatnonzero(np.linalg.norm(moved - planned, axis=1) > 1e-9)
+        if len(changed):
+            others = np.vstack([self._wall[j] for j in range(len(self._wall)) if j != s] or [np.zeros((0, 3))])
+            before = look["seen"] & (self._discs(others, look) | self._discs(planned, look))
+            rest = look["seen"] & self._discs(others, look)
+            for _ in range(len(changed)):
+                lost = before & ~(rest | self._discs(moved, look))
+                if not lost.any():
+                    break
+                # put back the moved via-point whose planned disc held the most of what was lost
+                counts = [np.count_nonzero(lost & self._discs(planned[i:i + 1], look)) if np.any(moved[i] != planned[i])
+                          else -1 for i in changed]
+                if max(counts) <= 0:
+                    break
+                i = changed[int(np.argmax(counts))]
+                moved[i] = planned[i]
+        self._wall[s] = moved
+        return moved
+
+    def _wall_height(self, point: np.ndarray) -> float:
+        """Height of the wall above the guidance plane under ``point``, from the plan's own via-points
+        (inverse-distance weights of the four nearest, in the plane)."""
+        if self._plane_uvw is None:
+            uv = self.plan_plane.plane_from_world(self._surface_points)
+            w = (self._surface_points - self.plan_plane.origin) @ self.plan_plane.normal
+            self._plane_uvw = (uv, w)
+        uv, w = self._plane_uvw
+        q = self.plan_plane.plane_from_world(point[None])[0]
+        d = np.linalg.norm(uv - q, axis=1)
+        k = np.argsort(d)[:4]
+        wt = 1.0 / np.maximum(d[k], 1e-6)
+        return float(np.sum(wt * w[k]) / wt.sum())
+
+    def _onto_wall(self, point: np.ndarray, eye: np.ndarray) -> np.ndarray:
+        """``point`` slid along the SFE's line of sight (from ``eye``) onto the wall the plan's
+        via-points sample. :func:`correct_target` moves a target sideways at the SFE's depth,
+        which on a sloped wall changes its height; the tool must stay ``lift_mm`` above the wall
+        to ablate, and along the line of sight the point still shows where the SFE saw it."""
+        if self.plan_plane is None:
+            return point
+        n = self.plan_plane.normal
+        ray = point - eye
+        ray = ray / np.linalg.norm(ray)
+        p = point.copy()
+        for _ in range(4):
+            gap = (p - self.plan_plane.origin) @ n - self._wall_height(p)
+            if abs(gap) < 1e-4 or abs(ray @ n) < 1e-3:
+                break
+            p = p - gap / (ray @ n) * ray
+        return p
+
+    def _this_residue(self, mask: np.ndarray, frame) -> np.ndarray:
+        """Only the tumor this plan treats: the connected regions that the plan's via-points fall on
+        (or, if none does, the region nearest to the plan's centre). Another residue in view would
+        pull the centroid of §5.3.2 towards itself."""
+        labels, n = ndimage.label(mask)
+        if n <= 1:
+            return mask
+        h, w = mask.shape
+        uv = np.round(project_points(self._surface_points, frame.world_from_camera, frame.intrinsics,
+                                     distort=False)).astype(int)
+        ok = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        hit = np.unique(labels[uv[ok, 1], uv[ok, 0]])
+        hit = hit[hit > 0]
+        if not len(hit):
+            c = project_points(self._surface_points.mean(axis=0)[None], frame.world_from_camera, frame.intrinsics,
+                               distort=False)[0]
+            d = ndimage.distance_transform_edt(labels == 0, return_indices=True)[1]
+            r, q = int(np.clip(round(c[1]), 0, h - 1)), int(np.clip(round(c[0]), 0, w - 1))
+            hit = np.array([labels[d[0][r, q], d[1][r, q]]])
+        return np.isin(labels, hit)
+
+    def _mask(self, image) -> np.ndarray:
+        """The tumor the SFE sees, holes filled (glare and dark speckle inside a tumor are tumor,
+        and a hole would make a via-point next to it look close to the edge)."""
+        seg = self.segment(image)
+        return ndimage.binary_fill_holes(np.asarray(getattr(seg, "mask", seg)).astype(bool))
 
     def run(self) -> Execution:
         t0 = self._clock()
         log, reason, n_corr = [], "done", 0
-        last_pose, offset = None, None
+        offset = None
         for s, seg in enumerate(self.plan.segments):
             path = np.asarray(seg, float).reshape(-1, 3) + self.lift_mm * self.normal
             if self.stopped:
                 reason = "stopped"
                 break
+            look = None
+            if self.correct_with_sfe:
+                look, res = self._look(offset)
+                if look is None:
+                    reason = res.reason if res.reason in ("markers lost", "stopped") else "markers lost"
+                    break
+                offset = res.offset if res.offset is not None else offset
+                targets = self._correct_segment(s, look) + self.lift_mm * self.normal
             # above the segment's start, checked there: what the tracker sees of the robot's error on
             # the way down is subtracted in advance from every move after it (feed-forward)
             above = move_check_correct(self.robot, self.tracker, path[0] + self.retract_mm * self.normal,
@@ -153,17 +324,16 @@ class PlanExecution:
                     reason = "stopped"
                     break
                 target = planned
-                if self.correct_with_sfe:
-                    target = self._sfe_target(planned, last_pose)
+                if look is not None:  # the via-point kept on the tumor the SFE saw
+                    target = targets[i]
                     if np.linalg.norm(target - planned) > 1e-9:
                         n_corr += 1
                 res = move_check_correct(self.robot, self.tracker, target, tol_mm=self.tol_mm,
                                          max_corrections=self.max_corrections, frames_per_check=self.frames_per_check,
                                          feedforward=offset, speed_mm_s=self.speed_mm_s,
                                          should_stop=lambda: self.stopped)
-                last_pose = self.tracker.last if res.tracked is not None else None
-                if res.offset is not None:
-                    offset = res.offset
+                if res.offset is not None:  # low-pass along the path: the error is smooth, the checks are noisy
+                    offset = res.offset if offset is None else offset + self.offset_gain * (res.offset - offset)
                 true = tuple(np.asarray(self.truth(), float)) if self.truth is not None else None
                 vp = ViaPoint(s, i, tuple(planned), tuple(target), tuple(self.robot.tip_position()),
                               None if res.tracked is None else tuple(res.tracked), true, res.corrections,
@@ -178,14 +348,17 @@ class PlanExecution:
                 break
             retract = path[-1] + self.retract_mm * self.normal
             self.robot.move_to(retract + (offset if offset is not None else 0.0))  # retract
-        planned = np.array([v.planned for v in log]) if log else np.zeros((0, 3))
-        tracked = np.array([v.tracked if v.tracked is not None else (np.nan,) * 3 for v in log]) if log else planned
-        rms = float(np.sqrt(np.nanmean(np.sum((tracked - planned) ** 2, axis=1)))) if log else float("nan")
-        true_rms = float("nan")
-        if log and self.truth is not None:
-            true = np.array([v.true for v in log])
-            true_rms = float(np.sqrt(np.mean(np.sum((true - planned) ** 2, axis=1))))
-        return Execution(tuple(log), rms, true_rms, self._clock() - t0, reason, n_corr)
+        def rms(a, b):
+            return float(np.sqrt(np.nanmean(np.sum((a - b) ** 2, axis=1)))) if len(a) else float("nan")
+
+        planned = np.array([v.planned for v in log]).reshape(-1, 3)
+        target = np.array([v.target for v in log]).reshape(-1, 3)
+        tracked = np.array([v.tracked if v.tracked is not None else (np.nan,) * 3 for v in log]).reshape(-1, 3)
+        true = np.array([v.true for v in log]).reshape(-1, 3) if self.truth is not None else np.full_like(target, np.nan)
+        path_rms, true_rms = rms(tracked, target), rms(true, target)
+        deviation = rms(true if self.truth is not None else tracked, planned)
+        return Execution(tuple(log), path_rms, true_rms, self._clock() - t0, reason, n_corr, tuple(self._looks),
+                         deviation)
 
 
 def execute_plan(robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = True, tol_mm: float = 0.5,
@@ -211,7 +384,10 @@ def execute_plan(robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = Tru
         ``lift_mm`` (0.5), ``retract_mm`` (3), ``frames_per_check`` (6), ``max_corrections`` (10),
         ``segment_fluorescence`` (callable: image -> mask or Segmentation), ``truth`` (callable
         returning the true tip, simulator only, for the log), ``on_via_point`` (callback),
-        ``cancel`` (a ``threading.Event`` that stops the run when set).
+        ``cancel`` (a ``threading.Event`` that stops the run when set), ``sfe_margin_mm`` (0:
+        how much of each via-point's planned clearance the SFE correction may give up),
+        ``offset_gain`` (1: the share of each check's measured robot error that updates the
+        feed-forward; below 1 it low-passes the checks' noise, and lags the error).
     """
     cancel = options.pop("cancel", None)
     run = PlanExecution(robot, tracker, plan, sfe=sfe, correct_with_sfe=correct_with_sfe, tol_mm=tol_mm,

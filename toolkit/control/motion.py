@@ -62,11 +62,12 @@ class MoveResult:
 
 
 def settle(tracker, frames: int = 6, *, max_misses: int = 3):
-    """Restart the tracker's filters and track ``frames`` fresh pairs: the last pose, or None.
+    """Restart the tracker's filters for a tool at rest and track ``frames`` fresh pairs: the last
+    pose, or None.
 
     A frame without all markers counts as a miss; ``max_misses`` in a row give None.
     """
-    tracker.reset()
+    tracker.reset(at_rest=True)
     pose, misses, got = None, 0, 0
     while got < frames:
         p = tracker.measure()

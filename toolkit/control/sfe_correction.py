@@ -9,7 +9,8 @@ to the tumor's edge, in three steps (Fig. 5.9):
 3. binary-search the tumor's edge on the line from the centroid to the target's pixel, and
    back-project that pixel at the target's depth.
 
-The target is changed only when enough tumor is visible and the target lies outside it.
+The target is changed only when enough tumor is visible and the target lies outside it, in
+the frame: a target the SFE cannot see is left alone, never pulled towards what it can.
 """
 
 from __future__ import annotations
@@ -51,6 +52,8 @@ def correct_target(target_world, frame, segmentation, *, min_tumor_px: int = 400
     -------
     (3,) ndarray
         The corrected target: at the same depth along the SFE's optical axis as the old one.
+        Unchanged when fewer than ``min_tumor_px`` tumor pixels are visible, when the target
+        is behind the SFE or outside the frame, or when it already projects onto tumor.
     """
     p = as_points(np.atleast_2d(np.asarray(target_world, float)), "target_world", dim=3)[0]
     mask = _mask(segmentation)
@@ -71,6 +74,8 @@ def correct_target(target_world, frame, segmentation, *, min_tumor_px: int = 400
         c, r = int(round(q[0])), int(round(q[1]))
         return 0 <= r < h and 0 <= c < w and bool(mask[r, c])
 
+    if not (0 <= uv[0] <= w - 1 and 0 <= uv[1] <= h - 1):
+        return p.copy()  # out of view: nothing to say about it
     if inside(uv):
         return p.copy()
     rows, cols = np.nonzero(mask)

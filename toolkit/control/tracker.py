@@ -141,10 +141,21 @@ class StereoTracker:
                 raise ValueError(f"adapter markers fit themselves with markers {perm} swapped (RMS {rms:.2f} mm): "
                                  "the pose would be ambiguous; use a layout without that symmetry")
 
-    def reset(self) -> None:
-        """Forget the tracks (e.g. after the camera was bumped)."""
+    def reset(self, *, at_rest: bool = False) -> None:
+        """Forget the tracks (the tool moved, or a camera was bumped).
+
+        ``at_rest=True`` says the tool now stands still (the robot reported its move done):
+        the new tracks start with zero velocity, known to the process noise, instead of an
+        unknown one. Over the few frames of a check this makes each filter average its
+        measurements; with an unknown velocity it extrapolates their noise. Measured on a
+        still tool after 6 frames: tip std 0.059 / 0.142 / 0.024 mm with an unknown velocity,
+        against 0.035 / 0.077 / 0.013 for the plain mean of the 6 raw tips.
+        """
         n = len(self.model)
-        self._filters = [[KalmanFilter(**self.kalman) for _ in range(n)] for _ in range(2)]
+        options = dict(self.kalman)
+        if at_rest:
+            options["initial_velocity_var"] = options.get("sigma_p2", 1e-4)
+        self._filters = [[KalmanFilter(**options) for _ in range(n)] for _ in range(2)]
         self._age = 0
         self.last: TrackedPose | None = None
 

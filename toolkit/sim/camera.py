@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ..frames import Frame
@@ -25,6 +27,7 @@ class SfeCamera:
         self.optics = optics or SfeOptics()
         self.wet = wet
         self.fluorescence = fluorescence
+        self.tissue_offset = None  # callable -> (3,) mm: tissue drift (the view moves the other way)
 
     def _render(self, raw: bool, fluorescence: bool):
         rays = self.optics.raw_rays if raw else None
@@ -34,7 +37,11 @@ class SfeCamera:
             from dataclasses import replace
 
             fl = replace(fl, seed=hash((fl.seed, round(self.robot.time * 1e3))) % 2**31)
-        return render_view(self.field, self.robot.true_sfe_pose(), self.optics.intrinsics, rays=rays,
+        pose = self.robot.true_sfe_pose()
+        if self.tissue_offset is not None:
+            pose = pose.copy()
+            pose[:3, 3] -= self.tissue_offset()
+        return render_view(self.field, pose, self.optics.intrinsics, rays=rays,
                            fov_radius_px=fov, wet=self.wet, fluorescence=fl)
 
     def capture(self, *, fluorescence: bool = False) -> Frame:
@@ -65,15 +72,30 @@ def scan_positions(*, n: int = 7, spacing_mm: float = 4.0, height_mm: float = 5.
 
 
 def raster_scan(robot, camera: SfeCamera, *, n: int = 7, spacing_mm: float = 4.0, height_mm: float = 5.0,
-                raw: bool = False, settle_s: float = 0.5) -> list[Frame]:
+                raw: bool = False, settle_s: float = 0.5, tracker=None, frames_per_pose: int = 6) -> list[Frame]:
     """Raster the SFE over the cavity (thesis Table 6.1: 7x7 at 4 mm) and capture a frame at each stop.
 
     ``height_mm`` is the tool tip's height above the rim plane: 5 mm keeps the SFE 12 mm above
     the floor and under 15 mm above the wall everywhere in the default raster.
+
+    With a ``tracker`` (a :class:`toolkit.control.StereoTracker`), each frame's pose is the SFE
+    pose the tracker measures at the stop (``world_from_sfe``, ``frames_per_pose`` webcam pairs
+    with fresh filters) instead of the robot's belief, so the map is built in the frame the
+    execution is tracked in. A stop where the tracker cannot see the markers raises
+    ``RuntimeError``: the scan never falls back to the belief without saying so.
     """
+    from ..control.motion import settle
+
     frames = []
-    for p in scan_positions(n=n, spacing_mm=spacing_mm, height_mm=height_mm):
+    for k, p in enumerate(scan_positions(n=n, spacing_mm=spacing_mm, height_mm=height_mm)):
         robot.move_to(p)
-        robot.time += settle_s  # wait out the motion blur before saving a frame (section 6.2.3)
-        frames.append(camera.capture_raw() if raw else camera.capture())
+        robot.wait(settle_s)  # wait out the motion blur before saving a frame (section 6.2.3)
+        pose = None
+        if tracker is not None:
+            tracked = settle(tracker, int(frames_per_pose))
+            if tracked is None:
+                raise RuntimeError(f"the stereo tracker lost the markers at scan stop {k} ({p.tolist()} mm)")
+            pose = tracked.world_from_sfe
+        f = camera.capture_raw() if raw else camera.capture()
+        frames.append(f if pose is None else replace(f, world_from_camera=pose))
     return frames

@@ -54,11 +54,15 @@ class Tissue:
         The tool clears tissue when its tip is at most this far above the wall (1 mm).
     contact_tolerance_mm : float
         A tip deeper than this below the wall is a collision.
+    offset : callable, optional
+        Returns how far the tissue has moved from the phantom's definition [mm] (3,): tissue
+        drift. None: it stays put.
     """
 
     def __init__(self, phantom, *, disc_diameter_mm: float = 3.0, reach_mm: float = 1.0,
-                 contact_tolerance_mm: float = 0.2):
+                 contact_tolerance_mm: float = 0.2, offset=None):
         self.phantom = phantom
+        self.offset = offset
         self.radius = disc_diameter_mm / 2.0
         self.reach = float(reach_mm)
         self.tolerance = float(contact_tolerance_mm)
@@ -82,10 +86,13 @@ class Tissue:
     def apply_tool(self, tip, *, time: float = 0.0) -> bool:
         """The suction tool's tip is at ``tip`` (world, mm): clear what is in reach. True if it cleared."""
         x, y, z = (float(v) for v in tip)
+        if self.offset is not None:  # in the tissue's own (phantom) frame
+            dx, dy, dz = (float(v) for v in self.offset())
+            x, y, z = x - dx, y - dy, z - dz
         surface = float(self.phantom.height(x, y))
         gap = z - surface
         if gap < -self.tolerance:
-            self.collisions.append(Collision(time, (x, y, z), -gap))
+            self.collisions.append(Collision(time, tuple(float(v) for v in tip), -gap))
         if gap > self.reach:
             return False
         col = (x - self._x0) * self.ppm - 0.5

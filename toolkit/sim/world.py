@@ -125,11 +125,18 @@ class World:
     webcam : WebcamSensor, optional
         The webcams' noise, blur, flicker and frame rate; default ``WebcamSensor(seed=seed)``.
         ``WebcamSensor.ideal()`` gives the renderer's noise-free frames.
+    tissue_drift_mm_per_min : float or (2,) array_like
+        Slow tissue motion (§5.3.2: "a slight tissue motion might occur anytime"): the cavity
+        wall slides in the rim plane at this speed, along world x for a number or along the
+        given (x, y) velocity [mm/min]. It starts at robot time ``drift_from_s`` (settable;
+        0 by default). The SFE, the ablation and pybullet's contacts see the moved tissue; the
+        webcams watch the tool, and their background (the phantom holder) stays put.
+        Default 0: no motion.
     """
 
     def __init__(self, phantom=None, *, seed: int = 0, error_model="default", wet: bool = False,
                  adapter_setup: str = "parallel", stereo_scale: float = 0.5, rcm_mm=(0.0, 0.0, 60.0),
-                 webcam: WebcamSensor | None = None):
+                 webcam: WebcamSensor | None = None, tissue_drift_mm_per_min=0.0):
         self.phantom = load_phantom() if phantom is None else phantom
         if isinstance(error_model, str):
             if error_model != "default":
@@ -148,7 +155,16 @@ class World:
             raise TypeError(f"webcam must be a WebcamSensor or None, got {type(webcam).__name__}")
         self.stereo = StereoCameras(StereoRig(scale=stereo_scale), self.field, self.robot,
                                     WebcamSensor(seed=seed) if webcam is None else webcam)
-        self.tissue = Tissue(self.phantom)
+        drift = np.asarray(tissue_drift_mm_per_min, float).reshape(-1)
+        if drift.size == 1:
+            drift = np.r_[drift, 0.0]
+        if drift.shape != (2,) or not np.all(np.isfinite(drift)):
+            raise ValueError("tissue_drift_mm_per_min must be a finite number or (x, y) velocity [mm/min], "
+                             f"got {tissue_drift_mm_per_min!r}")
+        self.drift_mm_per_min = drift
+        self.drift_from_s = 0.0
+        self.tissue = Tissue(self.phantom, offset=self.tissue_offset)
+        self.sfe.tissue_offset = self.tissue_offset
         self._stereo_calibration = None
         self._tissue_shown = self.tissue.version  # the field already shows the untouched tissue
         self.robot.listeners.append(self._on_step)
@@ -190,8 +206,16 @@ class World:
         st = pb.getLinkState(self.robot_body, self._tip_link, computeForwardKinematics=True, physicsClientId=self.client)
         return np.asarray(st[4]) / MM
 
+    def tissue_offset(self) -> np.ndarray:
+        """How far the tissue has drifted from where the phantom defines it, now [mm] (3,)."""
+        t = max(0.0, self.robot.time - self.drift_from_s)
+        return np.r_[self.drift_mm_per_min * t / 60.0, 0.0]
+
     def contacts(self, *, distance_mm: float = 0.0) -> list:
         """pybullet contact points between the arm and the phantom (within ``distance_mm``)."""
+        if np.any(self.drift_mm_per_min):
+            pb.resetBasePositionAndOrientation(self.phantom_body, (self.tissue_offset() * MM).tolist(), [0, 0, 0, 1],
+                                               physicsClientId=self.client)
         return pb.getClosestPoints(self.robot_body, self.phantom_body, distance_mm * MM, physicsClientId=self.client)
 
     # ---------------------------------------------------------------- the bench
@@ -208,10 +232,16 @@ class World:
         self._refresh_tissue()
         return self.sfe.capture_raw(fluorescence=fluorescence) if raw else self.sfe.capture(fluorescence=fluorescence)
 
-    def scan(self, *, n: int = 7, spacing_mm: float = 4.0, height_mm: float = 5.0, raw: bool = False) -> list[Frame]:
-        """Raster the SFE over the cavity (thesis Table 6.1) and return the frames with their poses."""
+    def scan(self, *, n: int = 7, spacing_mm: float = 4.0, height_mm: float = 5.0, raw: bool = False,
+             tracker=None) -> list[Frame]:
+        """Raster the SFE over the cavity (thesis Table 6.1) and return the frames with their poses.
+
+        The poses are the robot's belief, or with ``tracker`` (``world.stereo_tracker()``) the
+        SFE poses the webcams measure (see :func:`toolkit.sim.camera.raster_scan`).
+        """
         self._refresh_tissue()
-        return raster_scan(self.robot, self.sfe, n=n, spacing_mm=spacing_mm, height_mm=height_mm, raw=raw)
+        return raster_scan(self.robot, self.sfe, n=n, spacing_mm=spacing_mm, height_mm=height_mm, raw=raw,
+                           tracker=tracker)
 
     # ---------------------------------------------------------------- stereo tracking
 

@@ -21,7 +21,7 @@ import meshcat.geometry as g
 import numpy as np
 
 __all__ = ["SCENE_SCALE", "open_visualizer", "close_visualizer", "visualizer", "add_phantom", "add_polyline",
-           "add_points", "add_plan", "add_surface"]
+           "add_points", "add_plan", "add_surface", "add_tool", "animate_tool", "frame_view"]
 
 SCENE_SCALE = 0.025  # scene units per mm
 
@@ -121,3 +121,59 @@ def add_plan(vis: meshcat.Visualizer, path: str, plan, *, lift_mm: float = 0.1, 
             add_points(vis, f"{path}/spot_{i}", pts, colors=np.tile(np.array([[1.0, 0.4, 0.9]]), (1, 1)), size_mm=0.6)
         else:
             add_polyline(vis, f"{path}/segment_{i}", pts, color=colour)
+
+
+def add_tool(vis: meshcat.Visualizer, path: str, adapter, *, shaft_mm: float = 60.0) -> None:
+    """The suction tool, the SFE beside it and the adapter's markers, in the tool frame under ``path``.
+
+    Set ``vis[path]``'s transform to a ``world_from_tool`` pose [mm] to place it (the tool's z
+    runs down the shaft to the tip at the origin); :func:`animate_tool` moves it along a run.
+    """
+    def along_z(length, offset):  # meshcat cylinders run along y
+        T = np.eye(4)
+        T[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]
+        T[:3, 3] = offset
+        return T
+
+    r = adapter.suction_diameter_mm / 2
+    vis[f"{path}/shaft"].set_object(g.Cylinder(shaft_mm, r), g.MeshLambertMaterial(color=0xb0b0b0))
+    vis[f"{path}/shaft"].set_transform(along_z(shaft_mm, [0.0, 0.0, -shaft_mm / 2]))
+    sfe = np.asarray(adapter.tool_from_sfe, float)
+    vis[f"{path}/sfe"].set_object(g.Cylinder(shaft_mm, adapter.sfe_diameter_mm / 2), g.MeshLambertMaterial(color=0x303030))
+    T = sfe @ along_z(shaft_mm, [0.0, 0.0, 0.0])
+    T[:3, 3] = sfe[:3, 3] - sfe[:3, 2] * shaft_mm / 2
+    vis[f"{path}/sfe"].set_transform(T)
+    for k, m in enumerate(np.asarray(adapter.markers, float)):
+        vis[f"{path}/marker_{k}"].set_object(g.Sphere(2.0), g.MeshLambertMaterial(color=0x2050ff))
+        vis[f"{path}/marker_{k}"].set_transform(np.block([[np.eye(3), m[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
+
+
+def animate_tool(vis: meshcat.Visualizer, path: str, poses, *, fps: float = 10.0, play: bool = True) -> None:
+    """Animate ``vis[path]`` (see :func:`add_tool`) through ``world_from_tool`` poses [mm], one per frame."""
+    from meshcat.animation import Animation
+
+    anim = Animation(default_framerate=fps)
+    for k, T in enumerate(poses):
+        with anim.at_frame(vis, k) as frame:
+            frame[path].set_transform(np.asarray(T, float))
+    vis.set_animation(anim, play=play, repetitions=1)
+
+
+def frame_view(vis: meshcat.Visualizer, target_mm, *, distance_mm: float = 30.0, elevation_rad: float = 0.9,
+               azimuth_rad: float = -np.pi / 2, grid: bool = False) -> None:
+    """Frame meshcat's view on ``target_mm`` (world, mm), seen from ``distance_mm`` away, looking
+    down at ``elevation_rad`` from the side ``azimuth_rad`` gives (-pi/2: from world -y).
+
+    meshcat's orbit controls turn about the scene origin, so the ``/toolkit`` frame is shifted to
+    put the target there (its scale stays ``SCENE_SCALE``) and the camera is placed around it.
+    """
+    t = np.asarray(target_mm, float).reshape(3)
+    T = np.diag([SCENE_SCALE, SCENE_SCALE, SCENE_SCALE, 1.0])
+    T[:3, 3] = -SCENE_SCALE * t
+    vis["toolkit"].set_transform(T)
+    d = float(distance_mm) * SCENE_SCALE
+    off = d * np.array([np.cos(elevation_rad) * np.cos(azimuth_rad), np.cos(elevation_rad) * np.sin(azimuth_rad),
+                        np.sin(elevation_rad)])
+    # the camera's position is in meshcat's y-up frame under /Cameras/default/rotated: (x, z_world, -y_world)
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [off[0], off[2], -off[1]])
+    vis["/Grid"].set_property("visible", bool(grid))
