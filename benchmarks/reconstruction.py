@@ -153,9 +153,10 @@ def pycolmap_benchmark(frames, phantom, ours_points, ours_time):
 def reconstruction_benchmark():
     print("\nreconstruct, default phantom, 7x7 scan (49 frames)")
     kept = None
-    for label, em in (("perfect robot", None), ("default error model", "default")):
+    for label, em, tracked in (("perfect robot", None, False), ("default error model, believed poses", "default", False),
+                               ("default error model, tracked poses", "default", True)):
         with World(seed=0, error_model=em) as w:
-            frames = w.scan()
+            frames = w.scan(tracker=w.stereo_tracker() if tracked else None)  # tracked: the webcams measure each pose
             phantom = w.phantom
         r = reconstruct(frames)
         total, median = best(lambda: reconstruct(frames), repeat=3)  # best of 3: the machines are shared
@@ -177,9 +178,10 @@ def reconstruction_benchmark():
               f"({', '.join(f'{k} {v:.2f}' for k, v in r.timings.items())})")
         print(f"    RMS distance to the true surface {np.sqrt(np.mean(d**2)):.3f} mm (world frame); "
               f"after the best rigid alignment {np.sqrt(np.mean(shape**2)):.3f} mm")
-        print(f"    camera position error: believed {prior:.3f} mm, refined {refined:.3f} mm; relative "
+        print(f"    camera position error: prior {prior:.3f} mm, refined {refined:.3f} mm; relative "
               f"(consecutive frames) {rel([f.world_from_camera for f in frames]):.3f} -> {rel(r.poses):.3f} mm")
-        kept = (frames, phantom, r.points, total)
+        if not tracked:
+            kept = (frames, phantom, r.points, total)  # pycolmap is compared on the believed-pose scan, as before
     return kept
 
 

@@ -11,6 +11,7 @@ from .execute import Execution, PlanExecution, ViaPoint, execute_plan
 from .kalman import KalmanFilter
 from .markers import detect_markers
 from .motion import MoveResult, move_check_correct, settle
+from .scan import raster_scan, scan_positions
 from .sfe_correction import correct_target
 from .tracker import StereoTracker, TrackedPose
 
@@ -29,6 +30,8 @@ __all__ = [
     "execute_plan",
     "fit_rigid",
     "move_check_correct",
+    "raster_scan",
     "register_to_world",
+    "scan_positions",
     "settle",
 ]

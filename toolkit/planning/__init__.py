@@ -12,7 +12,7 @@ coverage judged on the input residue on the surface.
 from .contour_parallel import contour_parallel
 from .mixed import mixed
 from .outline import is_ordered_contour, outline_region, read_outline, smooth_outline
-from .plan import PATTERNS, Plan, PlanMetrics, TimeModel, plan_residue
+from .plan import PATTERNS, Plan, PlanMetrics, TimeModel, plan_residue, plan_score
 from .small_area import centroid_coverage, small_area
 from .zigzag import zigzag
 
@@ -27,6 +27,7 @@ __all__ = [
     "mixed",
     "outline_region",
     "plan_residue",
+    "plan_score",
     "read_outline",
     "small_area",
     "smooth_outline",

@@ -25,7 +25,7 @@ from .surface_coverage import SurfaceSamples, planning_radius
 from .small_area import _small_area_target
 from .zigzag import _zigzag_target
 
-__all__ = ["Plan", "PlanMetrics", "TimeModel", "plan_residue", "PATTERNS"]
+__all__ = ["Plan", "PlanMetrics", "TimeModel", "plan_residue", "plan_score", "PATTERNS"]
 
 PATTERNS = ("small_area", "zigzag", "contour_parallel", "mixed")
 
@@ -270,8 +270,14 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         metrics = PlanMetrics(n_via, n_ret, length, model.estimate(length, n_via, n_ret, n_spots), coverage, over,
                               plane_cov)
         plans.append(Plan(name, segs3d, metrics, segs2d, plane, outline, r))
-    plans.sort(key=lambda p: p.metrics.est_time_s + weight * p.metrics.over_cover_mm2)
+    plans.sort(key=lambda p: plan_score(p, healthy_weight_s_per_mm2=weight))
     return plans[:n_max]
+
+
+def plan_score(plan: Plan, *, healthy_weight_s_per_mm2: float = 2.0) -> float:
+    """The ranking key of :func:`plan_residue` (lower is better): the estimated time [s] plus
+    ``healthy_weight_s_per_mm2`` times the healthy area the plan sweeps [mm^2]."""
+    return float(plan.metrics.est_time_s + healthy_weight_s_per_mm2 * plan.metrics.over_cover_mm2)
 
 
 # Long contour edges are split on the wall (straight on the world XY plane, as the grid map of
