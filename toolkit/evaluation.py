@@ -16,7 +16,8 @@ from dataclasses import dataclass
 from ._validate import as_points, as_positive_float
 from .geometry import split_edges
 
-__all__ = ["PlannerCase", "planner_case", "residue_surface_points", "surface_coverage"]
+__all__ = ["PlannerCase", "ProcedureOutcome", "planner_case", "procedure_outcome", "residue_surface_points",
+           "surface_coverage"]
 
 
 def residue_surface_points(region_xy, height, *, grid_mm: float = 0.05) -> np.ndarray:
@@ -170,3 +171,89 @@ def planner_case(kind: str, seed=None, phantom=None, *, max_size_mm: float = 20.
     surface = np.column_stack([gx.ravel(), gy.ravel(), ph.height(gx, gy).ravel()])
     truth = residue_surface_points(xy, ph.height, grid_mm=truth_grid_mm)
     return PlannerCase(kind, xy, contour, surface, truth)
+
+
+# --------------------------------------------------------------------------- the procedure
+
+
+@dataclass(frozen=True)
+class ProcedureOutcome:
+    """The simulator's tissue after a procedure, judged per true residue (thesis §6.2.4).
+
+    Attributes
+    ----------
+    residues : list of dict
+        Per true residue: ``id``, ``label``, ``area_mm2``, ``left_mm2``, ``left_pct``,
+        ``cleared`` (at most ``cleared_pct`` left), ``detected`` (a localized residue in some
+        round lies within ``match_mm`` of it).
+    healthy_removed_mm2 : float
+    collisions : int
+    checks : list of dict
+        Per check of a residue: ``round``, ``residue_id``, ``true_id``, ``check_clean`` (what
+        the procedure believed), ``truth_clean`` (the tissue at that time), ``agree``.
+    success : bool
+        Every residue detected and cleared, the last check clean, and no collision.
+    """
+
+    residues: list
+    healthy_removed_mm2: float
+    collisions: int
+    checks: list
+    success: bool
+
+    @property
+    def check_agreement(self) -> float:
+        """Share of checks that agreed with the ground truth (NaN without checks)."""
+        return float(np.mean([c["agree"] for c in self.checks])) if self.checks else float("nan")
+
+
+def procedure_outcome(phantom, tissue_outcome, history, round_outcomes=(), *, cleared_pct: float = 0.5,
+                      match_mm: float = 2.0) -> ProcedureOutcome:
+    """Judge a procedure against the phantom's truth, after the run.
+
+    Parameters
+    ----------
+    phantom : Phantom
+    tissue_outcome : toolkit.sim.Outcome
+        The tissue at the end (``world.tissue.outcome()``).
+    history : list of dict
+        The procedure's rounds (``ProcedureResult.rounds``): their residues and checks.
+    round_outcomes : sequence of Outcome
+        The tissue right after each round's check, to judge the checks by (optional).
+    """
+    truth = list(phantom.residues)
+
+    def nearest(res):
+        d = [np.linalg.norm(t.centroid[:2] - res.centroid[:2]) for t in truth]
+        k = int(np.argmin(d))
+        return truth[k].id if d[k] <= match_mm + t_radius(truth[k]) else None
+
+    def t_radius(t):
+        return float(np.sqrt(t.area_mm2 / np.pi))
+
+    detected = {nearest(r) for rnd in history for r in rnd.get("residues", [])} - {None}
+    rows = []
+    for t in truth:
+        area = tissue_outcome.initial_tumor_mm2[t.id]
+        left = tissue_outcome.residual_tumor_mm2[t.id]
+        pct = 100.0 * left / area if area else 0.0
+        rows.append({"id": t.id, "label": t.label, "area_mm2": area, "left_mm2": left, "left_pct": pct,
+                     "cleared": pct <= cleared_pct, "detected": t.id in detected})
+    checks = []
+    for k, rnd in enumerate(history):
+        state = round_outcomes[k] if k < len(round_outcomes) else tissue_outcome
+        for rid, c in rnd.get("check", {}).items():
+            res = next((r for r in rnd.get("residues", []) if r.id == rid), None)
+            tid = nearest(res) if res is not None else None
+            if tid is None:
+                truth_clean = True  # nothing there to clean
+            else:
+                area = state.initial_tumor_mm2[tid]
+                truth_clean = 100.0 * state.residual_tumor_mm2[tid] / area <= cleared_pct if area else True
+            checks.append({"round": rnd.get("round", k + 1), "residue_id": rid, "true_id": tid,
+                           "check_clean": bool(c.clean), "truth_clean": bool(truth_clean),
+                           "agree": bool(c.clean) == bool(truth_clean)})
+    last_clean = bool(history) and all(c.clean for c in history[-1].get("check", {}).values())
+    success = (all(r["cleared"] and r["detected"] for r in rows) and last_clean and not tissue_outcome.collisions)
+    return ProcedureOutcome(rows, float(tissue_outcome.healthy_removed_mm2), len(tissue_outcome.collisions), checks,
+                            bool(success))

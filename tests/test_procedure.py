@@ -1,0 +1,156 @@
+"""The whole procedure: the tree of Fig. 2.4 on the real functions (thesis §2.3, §5.4, §6.2.3-6.2.4)."""
+
+import numpy as np
+import pytest
+
+from toolkit.bt import Parallel, Recovery, RepeatUntil, Selector, Sequence, Status
+from toolkit.procedure import (ACTIONS, AutoSurgeon, Bench, Decision, ProcedureOptions, TerminalSurgeon, WorkerAction,
+                               check_residue, procedure_tree, run_procedure)
+from toolkit.sim import World
+
+FAST = ProcedureOptions(tick_hz=200.0)
+
+
+@pytest.fixture(scope="module")
+def run():
+    with World(seed=0) as world:
+        yield world, run_procedure(world, options=FAST)
+
+
+def test_the_tree_is_fig_2_4():
+    with World(seed=0, error_model=None) as world:
+        tree = procedure_tree(world.robot, Bench(world, tracker=object()))
+    leaves = [n.name for n in tree.nodes if not n.children and n.kind == "action" and not n.name.startswith(("none",
+                                                                                                            "area"))]
+    assert sorted(leaves) == sorted(ACTIONS) and len(leaves) == 13  # the 13 actions, each once
+    root = tree.root
+    assert isinstance(root, Recovery) and root.main.name == "until no tumor is left"
+    assert isinstance(root.main, RepeatUntil) and root.main.max_iterations == 3
+    assert [c.name for c in root.recovery.children] == ["blackboard cleaning", "robot initialization"]
+    round_ = root.main.children[0]
+    assert [c.name for c in round_.children] == ["scanning", "model creation", "until every residue is treated", "check"]
+    by_area = tree.node("plan by area")
+    assert isinstance(by_area, Selector) and isinstance(tree.node("big residue"), Parallel)
+    assert [c.name for c in tree.node("big residue").children] == ["zigzag planning", "contour-parallel planning",
+                                                                   "spiral planning"]
+    for name in ("scanning", "3D reconstruction", "execute", "check", "robot initialization"):
+        assert isinstance(tree.node(name), WorkerAction)  # long actions stay RUNNING across ticks
+    assert isinstance(tree.node("treat next residue"), Sequence)
+
+
+def test_bad_arguments_are_refused():
+    with World(seed=0, error_model=None) as world:
+        with pytest.raises(TypeError, match="sensors must give .sfe and .tracker"):
+            procedure_tree(world.robot, object())
+        with pytest.raises(TypeError, match="surgeon must have choose"):
+            procedure_tree(world.robot, Bench(world, object()), surgeon=object())
+    with pytest.raises(ValueError, match="options.max_rounds"):
+        ProcedureOptions(max_rounds=0)
+    with pytest.raises(TypeError, match="world_or_bench must be a World"):
+        run_procedure(object())
+    with pytest.raises(ValueError, match="action must be one of"):
+        Decision("maybe")
+
+
+def test_the_default_phantom_is_cleared_in_one_round(run):
+    world, result = run
+    assert result.status is Status.SUCCESS and len(result.rounds) == 1
+    o = result.outcome  # ground truth, judged after the run
+    assert o.success and all(r["cleared"] and r["detected"] for r in o.residues) and o.collisions == 0
+    assert o.checks and o.check_agreement == 1.0
+    assert world.robot.time < 360.0  # within the thesis' 6 minutes (Table 6.1)
+    times = result.time_table()
+    assert {"scanning", "3D reconstruction", "execute", "check"} <= set(times.index)
+    assert times.loc["scanning", "robot_s"] > 30 and times.loc["3D reconstruction", "robot_s"] == 0
+
+
+def test_every_action_writes_its_documented_keys(run):
+    _, result = run
+    written = {}
+    for a in result.tree.blackboard.activity:
+        if a.operation == "write" and a.node is not None:
+            written.setdefault(a.node, set()).add(a.key)
+    contract = {"scanning": {"round", "frames", "progress"}, "3D reconstruction": {"model", "surface"},
+                "tumor localization": {"residues", "queue", "plans", "choice", "execution"},
+                "contour smoothing": {"queue", "residue", "outline", "plans"},
+                "zigzag planning": {"plans"}, "contour-parallel planning": {"plans"}, "spiral planning": {"plans"},
+                "select": {"plans", "choice"}, "execute": {"execution", "progress"},
+                "check": {"check", "tumor_left", "history", "progress"}}
+    for node, keys in contract.items():
+        assert keys <= written.get(node, set()), (node, written.get(node))
+    bb = result.tree.blackboard
+    rnd = result.rounds[0]
+    assert set(rnd["choice"]) == set(rnd["execution"]) == set(rnd["check"]) == {r.id for r in rnd["residues"]}
+    assert all(ex.completed for ex in rnd["execution"].values()) and bb["tumor_left"] is False
+
+
+def test_check_sees_an_untreated_residue(run):
+    world, result = run
+    with World(seed=1) as fresh:  # nothing ablated yet
+        tracker = fresh.stereo_tracker()
+        residue = result.rounds[0]["residues"][0]
+        c = check_residue(fresh.robot, fresh, tracker, residue)
+        assert not c.clean and c.residual_mm2 > 0.5 * residue.area_mm2
+        assert c.mask.sum() > 0 and (c.mask <= c.region).all()
+
+
+def test_an_e_stop_during_execution_is_recovered(tmp_path):
+    with World(seed=0) as world:
+        fired = []
+
+        def on_tick(tree):
+            done = tree.blackboard.get("progress", {}).get("execute", (0, 1))[0]
+            if not fired and tree.node("execute").status is Status.RUNNING and done >= 5:
+                world.robot.set_runlevel(0)  # E_STOP: the robot refuses to move
+                fired.append(world.robot.time)
+
+        result = run_procedure(world, options=FAST, on_tick=on_tick, out=tmp_path)
+        assert fired and result.status is Status.SUCCESS
+        tree = result.tree
+        assert tree.root.counter == 1  # one recovery
+        log = [(e.node, e.new) for e in tree.log]
+        assert ("execute", Status.FAILURE) in log and ("blackboard cleaning", Status.SUCCESS) in log
+        assert ("robot initialization", Status.SUCCESS) in log and world.robot.runlevel != 0
+        assert result.outcome.success and result.outcome.collisions == 0
+        assert (tmp_path / "procedure_ticks.jsonl").stat().st_size > 0
+
+
+def test_halting_mid_execution_stops_the_robot_within_a_tick():
+    with World(seed=0) as world:
+        tree = procedure_tree(world.robot, Bench.from_world(world), options=FAST)
+        import time
+
+        for _ in range(100_000):
+            tree.tick()
+            if tree.blackboard.get("progress", {}).get("execute", (0, 1))[0] >= 3:
+                break
+            time.sleep(0.005)
+        node = tree.node("execute")
+        assert node.status is Status.RUNNING
+        t0 = world.robot.time
+        tree.reset()  # a halt: every running node is abandoned
+        assert node.cancelled and not node._thread.is_alive()
+        assert world.robot.time - t0 < 2.0  # at most the control cycle under way (a check: 6 frames at 7.5 fps)
+
+
+def test_surgeons_decide():
+    plans = ["best", "second"]
+    assert AutoSurgeon().choose(None, plans, {}).plan == "best"
+    assert AutoSurgeon(rank=5).choose(None, plans, {}).plan == "second"
+    assert AutoSurgeon().choose(None, [], {}).action == "skip"
+    with pytest.raises(ValueError, match="rank"):
+        AutoSurgeon(rank=0)
+
+    class P:
+        pattern = "zigzag"
+
+        class metrics:
+            n_via, n_retractions, length_mm, est_time_s, over_cover_mm2 = 10, 1, 12.0, 40.0, 2.0
+
+    said = []
+    answers = iter(["x", "2", "r", "0.9", "h"])
+    t = TerminalSurgeon(input=lambda prompt: next(answers), output=said.append)
+    d = t.choose(None, [P(), P()], {"round": 1})
+    assert d.action == "approve" and any("not an answer" in s for s in said)
+    assert t.choose(None, [P()], {}) == Decision.replan("re-plan asked at the terminal", stepover=0.9)
+    assert t.choose(None, [P()], {}).action == "halt"

@@ -1,0 +1,113 @@
+"""The check action (thesis §1.5, Table 6.1 "result verification via SFE image").
+
+Each treated residue is re-imaged in fluorescence mode from the scan height, with the SFE's
+optical axis through the residue and its pose measured by the stereo tracker. The frame is
+segmented (:func:`toolkit.imaging.segment_fluorescence`); the tumor that counts is what lies
+where the residue was, grown by the tool's radius (an uncleaned rim can only be there). The
+residue is clean when less than ``clean_area_mm2`` of it is seen.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from ..geometry import project_points
+
+__all__ = ["CheckResult", "check_residue"]
+
+
+@dataclass(frozen=True)
+class CheckResult:
+    """What the check saw of one treated residue.
+
+    Attributes
+    ----------
+    residue_id : int
+    clean : bool
+        Less than the threshold of tumor seen where the residue was.
+    residual_mm2 : float
+        Tumor seen there [mm^2], at the residue's distance from the SFE.
+    frame : Frame
+        The fluorescence frame, with the tracked SFE pose.
+    mask : (H, W) bool ndarray
+        The tumor counted.
+    region : (H, W) bool ndarray
+        Where it was looked for (the residue, grown by the tool's radius).
+    """
+
+    residue_id: int
+    clean: bool
+    residual_mm2: float
+    frame: object
+    mask: np.ndarray
+    region: np.ndarray
+
+
+def _view_position(residue, world_from_tool, tool_from_sfe, height_mm: float) -> np.ndarray:
+    """Tool tip at ``height_mm`` with the SFE's optical axis through the residue's centroid."""
+    R = np.asarray(world_from_tool, float)[:3, :3]
+    s = np.asarray(tool_from_sfe, float)
+    axis = R @ s[:3, 2]
+    offset = R @ s[:3, 3]
+    c = residue.centroid
+    d = (c[2] - offset[2] - height_mm) / axis[2] if abs(axis[2]) > 1e-6 else 10.0
+    return c - d * axis - offset
+
+
+def check_residue(robot, sfe, tracker, residue, *, height_mm: float = 5.0, clean_area_mm2: float = 0.1,
+                  tol_mm: float = 0.5, tool_radius_mm: float = 1.5, segment=None) -> CheckResult:
+    """Re-image ``residue`` in fluorescence from ``height_mm`` and say whether it is clean.
+
+    Parameters
+    ----------
+    robot : toolkit.robot.Robot
+    sfe : object
+        With ``capture(fluorescence=True) -> Frame``.
+    tracker : StereoTracker
+        Measures the SFE's pose (the frame's pose is the tracked one).
+    residue : Residue
+        The residue as localized (the map's frame).
+    height_mm : float
+        Tool-tip height above the rim plane (the scan's).
+    clean_area_mm2 : float
+        Clean below this much seen tumor.
+    tool_radius_mm : float
+        How far around the residue to look.
+    segment : callable, optional
+        ``image -> mask or Segmentation``; default :func:`toolkit.imaging.segment_fluorescence`.
+
+    Raises
+    ------
+    RuntimeError
+        When the tracker cannot see the markers at the viewing pose (the check never judges
+        from a guessed pose).
+    """
+    from ..control import move_check_correct
+
+    if segment is None:
+        from ..imaging import segment_fluorescence as segment
+    target = _view_position(residue, robot.tip_pose(), tracker.tool_from_sfe, float(height_mm))
+    res = move_check_correct(robot, tracker, target, tol_mm=tol_mm)
+    if res.tracked is None or tracker.last is None:
+        raise RuntimeError(f"check of residue {residue.id}: the stereo tracker lost the markers ({res.reason})")
+    pose = tracker.last.world_from_sfe
+    frame = replace(sfe.capture(fluorescence=True), world_from_camera=pose)
+    K = frame.intrinsics
+    seg = segment(frame.image)
+    seen = ndimage.binary_fill_holes(np.asarray(getattr(seg, "mask", seg)).astype(bool))
+    h, w = seen.shape
+    distance = float((residue.centroid - pose[:3, 3]) @ pose[:3, 2])
+    uv = project_points(residue.contour, pose, K, distort=False)
+    region = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(region, [np.round(uv).astype(np.int32).reshape(-1, 1, 2)], 1)
+    grow = int(round(tool_radius_mm * K.fx / max(distance, 1e-6)))
+    if grow > 0:
+        region = cv2.dilate(region, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1)))
+    region = region.astype(bool)
+    counted = seen & region
+    area = float(np.count_nonzero(counted)) * (distance / K.fx) * (distance / K.fy)
+    return CheckResult(residue.id, area < clean_area_mm2, area, frame, counted, region)

@@ -1,0 +1,122 @@
+"""``run_procedure``: build the tree of Fig. 2.4, run it to the end, and gather what happened."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..bt import Status
+from .tree import Bench, ProcedureOptions, procedure_tree
+
+__all__ = ["ProcedureResult", "run_procedure"]
+
+
+@dataclass
+class ProcedureResult:
+    """What one run of the procedure did.
+
+    Attributes
+    ----------
+    tree : BehaviorTree
+        The tree it ran, with its blackboard and tick log.
+    status : Status
+        The root's final status.
+    rounds : list of dict
+        Per round: ``round``, ``residues``, ``plans``, ``choice``, ``execution``, ``check``.
+    timings : pandas.DataFrame
+        One row per action run: ``round``, ``action``, ``wall_s`` (compute and rendering),
+        ``robot_s`` (robot time: motion and waiting for frames), as in Table 6.1.
+    halted : str or None
+        Why the surgeon halted, if they did.
+    outcome : toolkit.evaluation.ProcedureOutcome or None
+        In the simulator, the ground truth, judged after the run.
+    tissue : toolkit.sim.Outcome or None
+        The simulator's tissue at the end.
+    """
+
+    tree: object
+    status: Status
+    rounds: list
+    timings: object
+    halted: str | None = None
+    outcome: object = None
+    tissue: object = None
+    round_tissue: list = field(default_factory=list)
+
+    @property
+    def succeeded(self) -> bool:
+        """The procedure finished (whatever the ground truth says)."""
+        return self.status is Status.SUCCESS
+
+    def time_table(self):
+        """Table 6.1: wall and robot time per action, summed over runs and rounds."""
+        t = self.timings
+        if t is None or not len(t):
+            return t
+        return t.groupby("action", sort=False)[["wall_s", "robot_s"]].sum()
+
+
+def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_tick=None) -> ProcedureResult:
+    """Run the whole procedure and return its :class:`ProcedureResult`.
+
+    Parameters
+    ----------
+    world_or_bench : toolkit.sim.World or object
+        A simulated ``World`` (its robot, its SFE, its calibrated webcams), or anything with
+        ``robot``, ``sfe`` and ``tracker``.
+    surgeon : Surgeon, optional
+        Default ``AutoSurgeon()``.
+    options : ProcedureOptions or dict, optional
+    out : str or Path, optional
+        Folder for the tick log (``procedure_ticks.jsonl``).
+    on_tick : callable, optional
+        ``on_tick(tree)`` after every tick (a live view).
+    """
+    import pandas as pd
+
+    world = world_or_bench
+    if hasattr(world, "stereo_tracker") and hasattr(world, "robot"):
+        robot, bench = world.robot, Bench.from_world(world)
+    else:
+        missing = [k for k in ("robot", "sfe", "tracker") if getattr(world, k, None) is None]
+        if missing:
+            raise TypeError(f"world_or_bench must be a World or have robot, sfe and tracker; "
+                            f"{type(world).__name__} lacks {', '.join(missing)}")
+        robot, bench = world.robot, Bench(world.sfe, world.tracker)
+    tree = procedure_tree(robot, bench, surgeon, options=options)
+    options = tree.blackboard["options"]
+    tissue = getattr(world, "tissue", None)  # the simulator's truth, only read, never given to the tree
+    round_tissue = []
+    # even "as fast as it goes" leaves the workers the interpreter: a loop that never sleeps holds the
+    # GIL against every numpy and OpenCV call of the worker threads (measured: 20x slower)
+    period = 0.002 if options.tick_hz is None else 1.0 / options.tick_hz
+    next_time = time.monotonic()
+    while True:
+        status = tree.tick()
+        if on_tick is not None:
+            on_tick(tree)
+        if tissue is not None and len(tree.blackboard.get("history", [])) > len(round_tissue):
+            round_tissue.append(tissue.outcome())  # the truth at the time of each check
+        if status is not Status.RUNNING:
+            break
+        next_time += period
+        delay = next_time - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        else:
+            next_time = time.monotonic()
+    bb = tree.blackboard
+    history = list(bb.get("history", []))
+    timings = pd.DataFrame(bb.get("timings", []), columns=["round", "action", "wall_s", "robot_s"])
+    result = ProcedureResult(tree, status, history, timings, bb.get("halted"), round_tissue=round_tissue)
+    if tissue is not None:
+        from ..evaluation import procedure_outcome
+
+        result.tissue = tissue.outcome()
+        result.outcome = procedure_outcome(world.phantom, result.tissue, history, round_tissue)
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        tree.log.save(out / "procedure_ticks.jsonl")
+    return result

@@ -1,0 +1,406 @@
+"""The procedure of thesis Fig. 2.4 on the toolkit's real functions.
+
+The tree::
+
+    (-) ablation procedure                      Recovery (max_retries)
+        until no tumor is left                  RepeatUntil, at most max_rounds rounds
+            -> treatment round                  Sequence
+                () scanning                     worker: the 7x7 raster, tracked SFE poses
+                -> model creation
+                    () 3D reconstruction        worker: structure from motion + TPS surface
+                    () tumor localization
+                until every residue is treated  RepeatUntil
+                    ? residue to treat
+                        [?] none left
+                        -> treat next residue
+                            () contour smoothing
+                            ? plan by area
+                                -> small residue
+                                    [?] area <= A_t
+                                    () small area planning
+                                => big residue  Parallel
+                                    () zigzag planning
+                                    () contour-parallel planning
+                                    () spiral planning
+                            () select           the Surgeon decides
+                            () execute          worker: execute_plan, stereo + SFE
+                () check                        worker: fluorescence re-imaging
+        -> recovery
+            () blackboard cleaning
+            () robot initialization             worker: E-stop cleared, to the safe pose
+
+The 13 actions are Fig. 2.4's. Long actions run in a worker (:class:`WorkerAction`), so the
+tree keeps ticking at ``options.tick_hz`` and a halt cancels them within a tick.
+
+Blackboard keys (what the thesis keeps there):
+
+``round``
+    The round (1-based), set by scanning.
+``progress``
+    ``{action: (done, total)}`` of the long actions.
+``frames``
+    The scan's SFE frames, with the tracked poses.
+``model``, ``surface``
+    The reconstruction (:class:`toolkit.reconstruction.Reconstruction`) and its TPS surface.
+``residues``
+    The residues localized this round; ``queue`` the ids still to treat; ``residue`` the one
+    being treated (contour smoothing sets it, with its ``outline`` on the guidance plane).
+``plans``
+    ``{residue id: [Plan, ...]}``, ranked best first by select.
+``choice``
+    ``{residue id: Decision}``.
+``execution``
+    ``{residue id: Execution}``.
+``check``
+    ``{residue id: CheckResult}``; ``tumor_left`` is True when a treated residue is not clean.
+``halted``
+    The reason, when the surgeon halted.
+``history``
+    One dict per round: its residues, plans, choices, executions and checks (recovery keeps it).
+``timings``
+    One dict per action run: ``round``, ``action``, ``wall_s``, ``robot_s`` (Table 6.1).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..bt import Action, BehaviorTree, Blackboard, Condition, Parallel, Recovery, RepeatUntil, Selector, Sequence
+from .check import check_residue
+from .surgeon import AutoSurgeon, Decision, Surgeon
+from .worker import WorkerAction
+
+__all__ = ["ProcedureOptions", "Bench", "procedure_tree", "ACTIONS"]
+
+#: the 13 actions of Fig. 2.4, in the order the tree lists them
+ACTIONS = ("scanning", "3D reconstruction", "tumor localization", "contour smoothing", "small area planning",
+           "zigzag planning", "contour-parallel planning", "spiral planning", "select", "execute", "check",
+           "blackboard cleaning", "robot initialization")
+
+
+@dataclass(frozen=True)
+class ProcedureOptions:
+    """The procedure's settings.
+
+    Attributes
+    ----------
+    max_rounds : int
+        Treatment rounds at most (scan, plan, execute, check).
+    max_retries : int
+        Recoveries at most (the Recovery node's C).
+    tick_hz : float or None
+        Tick rate of the tree (None: as fast as it goes).
+    scan_n, scan_spacing_mm, scan_height_mm : int, float, float
+        The raster (Table 6.1: 7x7 at 4 mm, 5 mm above the rim).
+    tool_area : float
+        The treatment disc's area A_t [mm^2]: residues up to it are small.
+    planner : dict
+        More options for :func:`toolkit.planning.plan_residue`.
+    tol_mm, speed_mm_s, correct_with_sfe : float, float, bool
+        For :func:`toolkit.control.execute_plan`.
+    clean_area_mm2 : float
+        The check calls a residue clean when less tumor than this is seen where it was.
+    max_replans : int
+        Re-plans the surgeon may ask for per residue.
+    safe_position : (3,) tuple
+        Where robot initialization brings the tool [mm].
+    """
+
+    max_rounds: int = 3
+    max_retries: int = 2
+    tick_hz: float | None = 10.0
+    scan_n: int = 7
+    scan_spacing_mm: float = 4.0
+    scan_height_mm: float = 5.0
+    tool_area: float = 7.07
+    planner: dict = field(default_factory=dict)
+    tol_mm: float = 0.5
+    speed_mm_s: float = 2.0
+    correct_with_sfe: bool = True
+    clean_area_mm2: float = 0.1
+    max_replans: int = 2
+    safe_position: tuple = (0.0, 0.0, 8.0)
+
+    def __post_init__(self):
+        for name in ("max_rounds", "scan_n"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"options.{name} must be an int >= 1, got {v!r}")
+        for name in ("max_retries", "max_replans"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"options.{name} must be an int >= 0, got {v!r}")
+        for name in ("scan_spacing_mm", "tool_area", "tol_mm", "speed_mm_s", "clean_area_mm2"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v) or v <= 0:
+                raise ValueError(f"options.{name} must be a positive number, got {v!r}")
+        if self.tick_hz is not None and (not isinstance(self.tick_hz, (int, float)) or self.tick_hz <= 0):
+            raise ValueError(f"options.tick_hz must be a positive number or None, got {self.tick_hz!r}")
+        if not isinstance(self.planner, dict):
+            raise TypeError(f"options.planner must be a dict of plan_residue options, got {type(self.planner).__name__}")
+
+
+@dataclass
+class Bench:
+    """What the procedure needs besides the robot: the SFE and the stereo tracker.
+
+    ``sfe`` has ``capture(fluorescence=False) -> Frame`` (the simulated ``World`` has it, and a
+    real SFE's driver would); ``tracker`` is a calibrated :class:`toolkit.control.StereoTracker`.
+    """
+
+    sfe: object
+    tracker: object
+
+    @classmethod
+    def from_world(cls, world) -> "Bench":
+        """The simulated bench's SFE and its calibrated webcams (``world.stereo_tracker()``)."""
+        return cls(world, world.stereo_tracker())
+
+
+def _clock(robot) -> float:
+    t = getattr(robot, "time", None)
+    return float(time.monotonic() if t is None else t)
+
+
+class _Steps:
+    """The action bodies, sharing the robot, the bench, the surgeon and the options."""
+
+    def __init__(self, robot, bench: Bench, surgeon: Surgeon, options: ProcedureOptions):
+        self.robot, self.bench, self.surgeon, self.options = robot, bench, surgeon, options
+
+    # -------------------------------------------------------------- bookkeeping
+
+    def timed(self, name, fn):
+        """``fn(bb, ...)`` with its wall and robot time appended to ``bb['timings']``."""
+        def run(bb, *args):
+            w0, r0 = time.perf_counter(), _clock(self.robot)
+            try:
+                return fn(bb, *args)
+            finally:
+                bb["timings"] = bb.get("timings", []) + [{"round": bb.get("round", 0), "action": name,
+                                                          "wall_s": time.perf_counter() - w0,
+                                                          "robot_s": _clock(self.robot) - r0}]
+        return run
+
+    @staticmethod
+    def _progress(bb, name):
+        def report(done, total):
+            bb["progress"] = {**bb.get("progress", {}), name: (done, total)}
+        return report
+
+    # -------------------------------------------------------------- the treatment round
+
+    def scanning(self, bb, cancel) -> bool:
+        from ..control import raster_scan
+
+        bb["round"] = bb.get("round", 0) + 1
+        for key in ("residues", "queue", "residue", "plans", "choice", "execution", "check", "tumor_left"):
+            if key in bb:
+                del bb[key]
+        o = self.options
+        frames = raster_scan(self.robot, self.bench.sfe, n=o.scan_n, spacing_mm=o.scan_spacing_mm,
+                             height_mm=o.scan_height_mm, tracker=self.bench.tracker, should_stop=cancel.is_set,
+                             progress=self._progress(bb, "scanning"))
+        if cancel.is_set():
+            return False
+        bb["frames"] = frames
+        return True
+
+    def reconstruction(self, bb, cancel) -> bool:
+        from ..reconstruction import fit_surface, reconstruct
+
+        rec = reconstruct(bb["frames"])
+        if cancel.is_set():
+            return False
+        bb["model"] = rec
+        bb["surface"] = fit_surface(rec.points, smoothing=1.0)
+        return True
+
+    def localization(self, bb) -> bool:
+        from ..imaging import segment_color
+        from ..reconstruction import localize_residues
+
+        frames, rec = bb["frames"], bb["model"]
+        segs = [segment_color(f.image) for f in frames]
+        residues = localize_residues(rec.refined_frames(frames), segs, bb["surface"])
+        bb["residues"] = residues
+        bb["queue"] = [r.id for r in residues]
+        for key in ("plans", "choice", "execution"):
+            bb[key] = {}
+        return True
+
+    def smoothing(self, bb) -> bool:
+        """Take the next residue from the queue, and its smoothed outline on the guidance plane."""
+        from ..planning.outline import read_outline, smooth_outline
+
+        queue = list(bb["queue"])
+        rid = queue.pop(0)
+        bb["queue"] = queue
+        residue = next(r for r in bb["residues"] if r.id == rid)
+        bb["residue"] = residue
+        plane = residue.guidance_plane
+        region = read_outline(plane.plane_from_world(residue.contour), ordered=None)
+        smoothed = smooth_outline(region, float(self.options.planner.get("smoothing_mm", 0.5)))
+        bb["outline"] = smoothed
+        bb["plans"] = {**bb["plans"], rid: []}
+        return True
+
+    def plan(self, pattern):
+        def run(bb) -> bool:
+            from ..planning import plan_residue
+
+            residue = bb["residue"]
+            surface = np.vstack([residue.interior, bb["model"].points]) if len(residue.interior) else bb["model"].points
+            options = {"tool_area": self.options.tool_area, **self.options.planner}
+            plans = plan_residue(residue.contour, surface, patterns=[pattern], **options)
+            bb["plans"] = {**bb["plans"], residue.id: bb["plans"].get(residue.id, []) + plans}
+            return bool(plans)
+        return run
+
+    def small(self, bb) -> bool:
+        return bb["residue"].area_mm2 <= self.options.tool_area
+
+    def select(self, bb) -> bool:
+        from ..planning import plan_residue, plan_score
+
+        residue = bb["residue"]
+        plans = sorted(bb["plans"].get(residue.id, []), key=plan_score)
+        for attempt in range(self.options.max_replans + 1):
+            bb["plans"] = {**bb["plans"], residue.id: plans}
+            decision = self.surgeon.choose(residue, plans, {"round": bb.get("round", 1), "attempt": attempt,
+                                                           "blackboard": bb})
+            if not isinstance(decision, Decision):
+                raise TypeError(f"surgeon.choose must return a Decision, got {type(decision).__name__}")
+            if decision.action != "replan":
+                break
+            surface = np.vstack([residue.interior, bb["model"].points])
+            options = {"tool_area": self.options.tool_area, **self.options.planner, **decision.options}
+            plans = plan_residue(residue.contour, surface, **options)
+        else:
+            decision = Decision.skip(f"still no plan after {self.options.max_replans} re-plans")
+        bb["choice"] = {**bb["choice"], residue.id: decision}
+        if decision.action == "halt":
+            bb["halted"] = decision.reason or "halted by the surgeon"
+            return False
+        return True
+
+    def execute(self, bb, cancel) -> bool:
+        from ..control import execute_plan
+
+        residue = bb["residue"]
+        decision = bb["choice"][residue.id]
+        if decision.action != "approve":
+            return True  # skipped: nothing to execute
+        plan = decision.plan
+        total = sum(len(s) for s in plan.segments)
+        report = self._progress(bb, "execute")
+        truth = getattr(self.robot, "true_tip_pose", None)  # the simulator's, for the log only
+        ex = execute_plan(self.robot, self.bench.tracker, plan, sfe=self.bench.sfe if self.options.correct_with_sfe else None,
+                          correct_with_sfe=self.options.correct_with_sfe, tol_mm=self.options.tol_mm,
+                          speed_mm_s=self.options.speed_mm_s, cancel=cancel,
+                          truth=None if truth is None else (lambda: truth()[:3, 3]),
+                          on_via_point=lambda vp: report(vp.index + 1 + sum(len(s) for s in plan.segments[:vp.segment]),
+                                                         total))
+        bb["execution"] = {**bb["execution"], residue.id: ex}
+        return ex.completed
+
+    def check(self, bb, cancel) -> bool:
+        treated = [r for r in bb.get("residues", []) if bb["choice"].get(r.id) is not None
+                   and bb["choice"][r.id].action == "approve"]
+        results = {}
+        for k, residue in enumerate(treated):
+            if cancel.is_set():
+                return False
+            results[residue.id] = check_residue(self.robot, self.bench.sfe, self.bench.tracker, residue,
+                                                height_mm=self.options.scan_height_mm,
+                                                clean_area_mm2=self.options.clean_area_mm2, tol_mm=self.options.tol_mm)
+            self._progress(bb, "check")(k + 1, len(treated))
+        bb["check"] = results
+        bb["tumor_left"] = any(not c.clean for c in results.values())
+        bb["history"] = bb.get("history", []) + [{
+            "round": bb.get("round", 1), "residues": list(bb.get("residues", [])), "plans": dict(bb["plans"]),
+            "choice": dict(bb["choice"]), "execution": dict(bb["execution"]), "check": results}]
+        return True
+
+    # -------------------------------------------------------------- recovery
+
+    def clean(self, bb) -> bool:
+        """Clear what the failed run produced (the thesis: the plans; here everything of the round).
+        A halt is not a failure to recover from: the recovery fails, and the procedure ends."""
+        for key in ("frames", "model", "surface", "residues", "queue", "residue", "outline", "plans", "choice",
+                    "execution", "check", "tumor_left", "progress"):
+            if key in bb:
+                del bb[key]
+        return "halted" not in bb
+
+    def initialise_robot(self, bb, cancel) -> bool:
+        """Clear an E-stop (runlevel back to pedal up) and bring the tool to the safe position."""
+        robot = self.robot
+        set_runlevel = getattr(robot, "set_runlevel", None)
+        if set_runlevel is not None and getattr(robot, "runlevel", 2) == 0:
+            set_runlevel(2)
+        robot.move_to(np.asarray(self.options.safe_position, float))
+        return not cancel.is_set()
+
+
+def procedure_tree(robot, sensors, surgeon=None, *, options=None) -> BehaviorTree:
+    """The procedure of Fig. 2.4 as a :class:`BehaviorTree` (see the module notes for its shape
+    and its blackboard keys).
+
+    Parameters
+    ----------
+    robot : toolkit.robot.Robot
+    sensors : Bench
+        The SFE and the stereo tracker (``Bench.from_world(world)`` in the simulator).
+    surgeon : Surgeon, optional
+        Decides at select; default ``AutoSurgeon()``.
+    options : ProcedureOptions or dict, optional
+    """
+    if options is None:
+        options = ProcedureOptions()
+    elif isinstance(options, dict):
+        options = ProcedureOptions(**options)
+    elif not isinstance(options, ProcedureOptions):
+        raise TypeError(f"options must be a ProcedureOptions, a dict or None, got {type(options).__name__}")
+    surgeon = AutoSurgeon() if surgeon is None else surgeon
+    if not callable(getattr(surgeon, "choose", None)):
+        raise TypeError(f"surgeon must have choose(residue, plans, context), got {type(surgeon).__name__}")
+    for name in ("sfe", "tracker"):
+        if getattr(sensors, name, None) is None:
+            raise TypeError(f"sensors must give .sfe and .tracker (a Bench), got {type(sensors).__name__} without .{name}")
+    s = _Steps(robot, sensors, surgeon, options)
+    stop = getattr(robot, "stop", None)
+
+    def worker(name, fn):
+        return WorkerAction(name, s.timed(name, fn), on_cancel=stop)
+
+    def action(name, fn):
+        return Action(name, s.timed(name, fn))
+
+    planning = Selector("plan by area", [
+        Sequence("small residue", [Condition("area <= A_t", s.small), action("small area planning", s.plan("small_area"))]),
+        Parallel("big residue", [action("zigzag planning", s.plan("zigzag")),
+                                 action("contour-parallel planning", s.plan("contour_parallel")),
+                                 action("spiral planning", s.plan("mixed"))], success_fraction=0.3),
+    ])
+    treat = Sequence("treat next residue", [action("contour smoothing", s.smoothing), planning,
+                                            action("select", s.select), worker("execute", s.execute)])
+    every = RepeatUntil("until every residue is treated",
+                        Selector("residue to treat", [Condition("none left", lambda bb: not bb.get("queue")), treat]),
+                        lambda bb: not bb.get("queue"), expected_iterations=2)
+    round_ = Sequence("treatment round", [
+        worker("scanning", s.scanning),
+        Sequence("model creation", [worker("3D reconstruction", s.reconstruction),
+                                    action("tumor localization", s.localization)]),
+        every,
+        worker("check", s.check),
+    ])
+    main = RepeatUntil("until no tumor is left", round_, lambda bb: not bb.get("tumor_left", False),
+                       max_iterations=options.max_rounds)
+    recovery = Sequence("recovery", [action("blackboard cleaning", s.clean),
+                                     worker("robot initialization", s.initialise_robot)])
+    root = Recovery("ablation procedure", main, recovery, max_retries=options.max_retries)
+    return BehaviorTree(root, blackboard=Blackboard(options=options), tick_hz=options.tick_hz)
