@@ -94,8 +94,13 @@ class BehaviorTree:
             bb._node = None
             ctx.flush()
 
-    def run(self, max_ticks: int | None = None) -> Status:
-        """Tick until the root is not RUNNING (or ``max_ticks`` ticks), at ``tick_hz``."""
+    def run(self, max_ticks: int | None = None, *, on_tick=None) -> Status:
+        """Tick until the root is not RUNNING (or ``max_ticks`` ticks), at ``tick_hz``.
+
+        ``on_tick(tree)``, when given, is called after every tick (a live view, a monitor).
+        """
+        if on_tick is not None and not callable(on_tick):
+            raise TypeError(f"on_tick must be callable, got {type(on_tick).__name__}")
         if max_ticks is not None and (isinstance(max_ticks, bool) or not isinstance(max_ticks, int) or max_ticks < 1):
             raise ValueError(f"max_ticks must be an int >= 1 or None, got {max_ticks!r}")
         period = None if self.tick_hz is None else 1.0 / self.tick_hz
@@ -104,6 +109,8 @@ class BehaviorTree:
         while True:
             status = self.tick()
             n += 1
+            if on_tick is not None:
+                on_tick(self)
             if status is not RUNNING or (max_ticks is not None and n >= max_ticks):
                 return status
             if period is not None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -90,22 +89,16 @@ def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_ti
     round_tissue = []
     # even "as fast as it goes" leaves the workers the interpreter: a loop that never sleeps holds the
     # GIL against every numpy and OpenCV call of the worker threads (measured: 20x slower)
-    period = 0.002 if options.tick_hz is None else 1.0 / options.tick_hz
-    next_time = time.monotonic()
-    while True:
-        status = tree.tick()
-        if on_tick is not None:
-            on_tick(tree)
-        if tissue is not None and len(tree.blackboard.get("history", [])) > len(round_tissue):
+    if tree.tick_hz is None:
+        tree.tick_hz = 500.0
+
+    def watch(t):
+        if tissue is not None and len(t.blackboard.get("history", [])) > len(round_tissue):
             round_tissue.append(tissue.outcome())  # the truth at the time of each check
-        if status is not Status.RUNNING:
-            break
-        next_time += period
-        delay = next_time - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
-        else:
-            next_time = time.monotonic()
+        if on_tick is not None:
+            on_tick(t)
+
+    status = tree.run(on_tick=watch)
     bb = tree.blackboard
     history = list(bb.get("history", []))
     timings = pd.DataFrame(bb.get("timings", []), columns=["round", "action", "wall_s", "robot_s"])
