@@ -100,9 +100,10 @@ def ablation(phantom, plan):
     print(f"{'':<30}{'path RMS mm':>12}{'dot left %':>12}{'healthy mm2':>13}{'x perfect':>10}{'collisions':>11}"
           f"{'robot s':>9}{'wall s':>8}")
     perfect = None
-    runs = (("perfect robot", None, 0.5), ("open loop", None, 0.5), ("stereo", False, 0.5), ("stereo + SFE", True, 0.5),
-            ("stereo, 0.3 mm sphere", False, 0.3), ("stereo + SFE, 0.3 mm sphere", True, 0.3))
-    for name, sfe, tol in runs:
+    runs = (("perfect robot", None, 0.5, 6), ("open loop", None, 0.5, 6), ("stereo", False, 0.5, 6),
+            ("stereo + SFE", True, 0.5, 6), ("stereo, 0.3 mm sphere", False, 0.3, 6),
+            ("stereo + SFE, 0.3 mm sphere", True, 0.3, 6), ("stereo, 0.3 mm, 10 frames", False, 0.3, 10))
+    for name, sfe, tol, frames in runs:
         with World(phantom, seed=SEED, error_model=None if name == "perfect robot" else "default") as world:
             t0 = time.perf_counter()
             s0 = world.robot.time
@@ -110,7 +111,7 @@ def ablation(phantom, plan):
                 rms = open_loop(world, plan)
             else:
                 tracker = world.stereo_tracker()
-                ex = execute_plan(world.robot, tracker, plan, sfe=world if sfe else None, tol_mm=tol,
+                ex = execute_plan(world.robot, tracker, plan, sfe=world if sfe else None, tol_mm=tol, frames_per_check=frames,
                                   truth=lambda w=world: w.robot.true_tip_pose()[:3, 3])
                 rms = ex.true_path_rms_mm
             o = world.tissue.outcome()
