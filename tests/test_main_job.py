@@ -16,12 +16,14 @@ def test_main_job_runs_and_writes_its_outputs(tmp_path, capsys):
     assert "missed where >= 5 % in view: 0; seen with nothing in view: 0" in text
     assert "Fluorescence frames 10 mm above each residue" in text
     assert "Localization: 2 residue(s) found on the surface, 2 in the phantom (0 missed, 0 extra)" in text
-    assert "Time per step (as in thesis Table 6.1):" in text and "reconstruct cavity" in text
+    assert "Time per subtask of the procedure (as in thesis Table 6.1" in text and "report reconstruction" in text
+    assert "Procedure (AutoSurgeon(rank=1)): SUCCESS after 1 round(s)" in text
+    assert "procedure success in ground truth (every residue detected and cleared, last check clean, no collision): True" in text
     assert "tracked camera poses off by" in text
-    assert "Execution of the top-ranked plans with stereo + SFE feedback" in text
+    assert "Execution of the top-ranked plans with stereo + SFE feedback" in text and "() check [SUCCESS]" in text
     assert "Outcome in ground truth (the simulator's tissue state):" in text and "wall collisions 0" in text
     for name in ("phantom_default.png", "plans_default.png", "scan_default.png", "segmentation_default.png",
-                 "reconstruction_default.png", "execution_default.png", "main_job_ticks.jsonl"):
+                 "reconstruction_default.png", "execution_default.png", "main_job_ticks.jsonl", "procedure_ticks.jsonl"):
         assert (tmp_path / name).stat().st_size > 0
     entries = [json.loads(line) for line in (tmp_path / "main_job_ticks.jsonl").read_text().splitlines()]
     assert entries[-1]["node"] == "procedure" and entries[-1]["new"] == "SUCCESS"

@@ -1,27 +1,23 @@
 """The main job: ``python -m toolkit`` (``make demo``).
 
-The job runs as a behavior tree (thesis chapter 2). A Recovery node sits over the sequence of
-steps, and its recovery side cleans the blackboard. The steps run the perception and planning
-chain of the thesis end to end on the simulated bench:
+The job runs the whole procedure of thesis Fig. 2.4 (``toolkit.procedure.run_procedure``) on the
+simulated bench, with ``AutoSurgeon`` (or, with ``--interactive``, a terminal prompt at every
+residue), and then reports what it did, judged against the phantom's ground truth:
 
 1. build the phantom (the built-in default unless told otherwise), and report its residues;
-2. calibrate the webcam pair from chessboard views and register it to the world with the board
-   on the rim (§5.2.2), then scan the cavity with the SFE on the simulated RAVEN II (7x7 at
-   4 mm, default error model), each frame's pose measured by the stereo tracker;
-3. reconstruct the cavity from the scan (structure from motion with the tracked poses as
-   priors, plus dense stereo), and fit the TPS surface model (thesis §4.1, eq. 4.15);
-4. segment the residues in every frame (the visible-light phantom's green lotion, §6.1.1), and
-   one fluorescence frame over each residue (Fig. 4.4) for its T/B;
-5. localize the residues on the surface (§4.3), and compare them with the ground truth;
-6. plan the ablation of every localized residue (chapter 3), print the plan table, and write
-   the figures: the point cloud with the residues (Fig. 6.6) and the plans;
-7. execute the top-ranked plan of every residue with stereo and SFE feedback (§5.3), and judge
-   the outcome against the ground truth: tumor left per true residue, healthy tissue removed,
-   wall collisions.
+2. run the procedure: calibrate the webcam pair and register it with the board on the rim
+   (§5.2.2); then, round after round until the check finds no tumor: scan the cavity (7x7 at
+   4 mm, poses from the stereo tracker), reconstruct it, localize the residues, plan each one,
+   let the surgeon choose, execute with stereo + SFE feedback (§5.3), and check by fluorescence;
+3. report the scan, the reconstruction against the true surface, the segmentation of every
+   frame, the localization against the true residues, the plans with their coverage of the true
+   residues, and the execution with the outcome in ground truth: tumor left per residue,
+   healthy tissue removed, wall collisions;
+4. write the figures: scan sheet, point cloud (Fig. 6.6), plans, executed paths.
 
-At the end it prints the time per step (as in Table 6.1), the tree with every node's status,
-and saves the tick log. A step that fails stops the job with its traceback and a non-zero exit
-code.
+At the end it prints the time per subtask (robot and wall, as in Table 6.1), the procedure's tree
+with every node's status, and saves the tick logs. A step that fails stops the job with its
+traceback and a non-zero exit code.
 """
 
 from __future__ import annotations
@@ -40,6 +36,8 @@ def _parser() -> argparse.ArgumentParser:
     src.add_argument("--phantom", default="default", help="phantom name in phantoms/ or a .json path (default: default)")
     src.add_argument("--seed", type=int, help="use a random phantom drawn from this seed instead")
     p.add_argument("--out", default="out", help="folder for figures and exports (default: out)")
+    p.add_argument("--interactive", action="store_true",
+                   help="ask at the terminal which plan to execute for every residue (default: the best ranked)")
     return p
 
 
@@ -71,38 +69,51 @@ def _report_residues(bb) -> bool:
     return True
 
 
-def _scan_cavity(bb) -> bool:
-    """Thesis Table 6.1: the 7x7 raster scan at 4 mm on the simulated RAVEN II (default error model),
-    with every frame's pose measured by the calibrated stereo tracker (§5.2.2)."""
+def _run_procedure(bb) -> bool:
+    """The whole procedure of Fig. 2.4 on the simulated bench (default error model)."""
+    from .procedure import AutoSurgeon, ProcedureOptions, TerminalSurgeon, run_procedure
+    from .sim import World
+
+    t0 = time.perf_counter()
+    world = World(bb["phantom"], seed=0)  # pybullet bench, default error model
+    bb["world"] = world
+    surgeon = TerminalSurgeon() if bb.get("interactive") else AutoSurgeon()
+    result = run_procedure(world, surgeon=surgeon, options=ProcedureOptions(tick_hz=None), out=bb["out"])
+    bb["result"] = result
+    cal, _, reg_rms = world.stereo_calibration
+    print(f"Stereo webcams: calibrated from {cal.n_views} chessboard views (reprojection RMS {cal.rms_px:.3f} px, "
+          f"baseline {cal.baseline_mm:.1f} mm) and registered with the rim board (fit RMS {reg_rms:.3f} mm)")
+    print(f"Procedure ({surgeon!r}): {result.status.name} after {len(result.rounds)} round(s), "
+          f"{world.robot.time:.0f} s of robot time, {time.perf_counter() - t0:.1f} s wall"
+          + (f"; halted: {result.halted}" if result.halted else "") + "\n")
+    proc = result.tree.blackboard
+    if not result.rounds:
+        return False
+    first = result.rounds[0]
+    bb["frames"], bb["reconstruction"], bb["surface"] = proc.get("frames"), proc.get("model"), proc.get("surface")
+    bb["residues"] = first["residues"]
+    bb["plans"] = first["plans"]
+    bb["executions"] = {rid: ex for rnd in result.rounds for rid, ex in rnd["execution"].items()}
+    bb["outcome"] = result.tissue
+    return bool(bb["frames"])
+
+
+def _report_scan(bb) -> bool:
+    """Thesis Table 6.1: the 7x7 raster at 4 mm, each frame's pose measured by the stereo tracker."""
     import cv2
     import numpy as np
 
-    from .sim import World
     from .viz import contact_sheet
 
-    t0 = time.perf_counter()
-    world = World(bb["phantom"], seed=0)  # pybullet bench, default error model; kept for the execution
-    bb["world"] = world
-    t_build = time.perf_counter() - t0
-    tracker = world.stereo_tracker()
-    cal, _, reg_rms = world.stereo_calibration
-    t_cal = time.perf_counter() - t0 - t_build
-    print(f"Stereo webcams: calibrated from {cal.n_views} chessboard views (reprojection RMS {cal.rms_px:.3f} px, "
-          f"baseline {cal.baseline_mm:.1f} mm) and registered with the rim board (fit RMS {reg_rms:.3f} mm) "
-          f"in {t_cal:.1f} s")
-    bb["tracker"] = tracker
-    t1 = time.perf_counter()
-    s0 = world.robot.time
-    frames = world.scan(tracker=tracker)
-    robot_time = world.robot.time - s0
+    frames = bb["frames"]
     tracked = np.array([f.pose_error_mm for f in frames])
-    print(f"Scan: {len(frames)} SFE frames (7x7 at 4 mm) in {time.perf_counter() - t1:.1f} s "
-          f"(bench built in {t_build:.1f} s; {robot_time:.0f} s of robot time); tracked camera poses off by "
+    scan = bb["result"].timings.query("action == 'scanning'")
+    print(f"Scan: {len(frames)} SFE frames (7x7 at 4 mm) in {scan['wall_s'].iloc[-1]:.1f} s "
+          f"({scan['robot_s'].iloc[-1]:.0f} s of robot time); tracked camera poses off by "
           f"{tracked.mean():.2f} mm on average (max {tracked.max():.2f})")
     sheet = bb["out"] / f"scan_{bb['phantom'].name}.png"
     cv2.imwrite(str(sheet), cv2.cvtColor(contact_sheet(frames), cv2.COLOR_RGB2BGR))
     print(f"contact sheet: {sheet}\n")
-    bb["frames"] = frames
     return True
 
 
@@ -117,16 +128,11 @@ def _timed(name, fn):
 
 
 def _reconstruct(bb) -> bool:
-    """Thesis §4.1: the cavity's point cloud from the scan, and its TPS surface (eq. 4.15)."""
+    """Thesis §4.1: the cavity's point cloud from the scan, and its TPS surface (eq. 4.15), against the truth."""
     import numpy as np
 
-    from .reconstruction import fit_surface, reconstruct
-
     phantom, frames = bb["phantom"], bb["frames"]
-    rec = reconstruct(frames)
-    t0 = time.perf_counter()
-    surface = fit_surface(rec.points, smoothing=1.0)
-    t_fit = time.perf_counter() - t0
+    rec, surface = bb["reconstruction"], bb["surface"]
     d = phantom.surface_distance(rec.points)
     before = np.mean([np.linalg.norm(f.world_from_camera[:3, 3] - f.true_world_from_camera[:3, 3]) for f in frames])
     after = np.mean([np.linalg.norm(T[:3, 3] - f.true_world_from_camera[:3, 3]) for T, f in zip(rec.poses, frames)])
@@ -137,9 +143,7 @@ def _reconstruct(bb) -> bool:
           f"poses {before:.2f} mm off before bundle adjustment, {after:.2f} mm after; from the robot's believed poses "
           f"the map is 1.2-1.3 mm off, benchmarks/reconstruction.py)")
     print(f"  TPS surface (lambda = 1): {surface.z.shape[1]}x{surface.z.shape[0]} grid at "
-          f"{surface.x[1] - surface.x[0]:.2f} mm, fitted in {t_fit:.2f} s, RMS residual "
-          f"{surface.rms_residual_mm:.3f} mm\n")
-    bb["reconstruction"], bb["surface"] = rec, surface
+          f"{surface.x[1] - surface.x[0]:.2f} mm, RMS residual {surface.rms_residual_mm:.3f} mm\n")
     return True
 
 
@@ -147,11 +151,10 @@ def _localize(bb) -> bool:
     """Thesis §4.3: residues on the surface from every frame's segmentation."""
     import pandas as pd
 
-    from .reconstruction import localize_residues
     from .viz import residue_comparison
 
-    phantom, rec = bb["phantom"], bb["reconstruction"]
-    residues = localize_residues(rec.refined_frames(bb["frames"]), bb["segmentations"], bb["surface"])
+    phantom = bb["phantom"]
+    residues = bb["residues"]  # what the procedure's localization found in its first round
     table = residue_comparison(residues, phantom.residues)
     matched = set(table["true residue"]) if len(table) else set()
     print(f"Localization: {len(residues)} residue(s) found on the surface, {len(phantom.residues)} in the phantom "
@@ -159,7 +162,6 @@ def _localize(bb) -> bool:
     with pd.option_context("display.width", 180, "display.float_format", "{:.3f}".format):
         print(table.to_string())
     print("  (the map is built on the tracked scan poses, so it is off by the tracker's error, tenths of a mm)\n")
-    bb["residues"] = residues
     return bool(residues)
 
 
@@ -237,25 +239,22 @@ def _segment_frames(bb) -> bool:
 
 
 def _plan_residues(bb) -> bool:
-    """Thesis chapter 3: plans for every localized residue, on the reconstructed surface."""
-    import numpy as np
+    """Thesis chapter 3: the plans the procedure made for every localized residue (first round), ranked."""
     import pandas as pd
 
-    from .planning import plan_residue
     from .viz import plan_table
 
-    residues = bb.get("residues") or bb["phantom"].residues
-    surface_pts = bb["reconstruction"].points if "reconstruction" in bb else bb["phantom"].sample_surface(40_000, seed=0)
-    plans, tables = {}, []
+    residues, plans = bb["residues"], bb["plans"]
+    choice = bb["result"].rounds[0]["choice"]
+    tables = []
     for res in residues:
-        t0 = time.perf_counter()
-        plans[res.id] = plan_residue(res.contour, np.vstack([res.interior, surface_pts]))
+        d = choice.get(res.id)
         print(f"Residue {res.id} ({res.label}, {res.area_mm2:.1f} mm^2, f_circ {res.circularity:.2f}): "
-              f"{len(plans[res.id])} plan(s) in {(time.perf_counter() - t0) * 1e3:.0f} ms")
-        tables.append(plan_table(plans[res.id], residue_id=res.id))
+              f"{len(plans.get(res.id, []))} plan(s); surgeon: {d.action if d else '-'}"
+              + (f" {d.plan.pattern}" if d is not None and d.plan is not None else ""))
+        tables.append(plan_table(plans.get(res.id, []), residue_id=res.id))
     with pd.option_context("display.width", 140, "display.float_format", "{:.3f}".format):
         print(pd.concat(tables, ignore_index=True).to_string(index=False))
-    bb["plans"] = plans
     _judge_plans(bb["phantom"], residues, plans)
     return True
 
@@ -303,31 +302,25 @@ def _plot_plans(bb) -> bool:
 
 
 def _execute_plans(bb) -> bool:
-    """Thesis §5.3: the top-ranked plan of every residue, executed with stereo + SFE feedback, and the
+    """Thesis §5.3: the approved plans as the procedure executed them (stereo + SFE feedback), and the
     outcome in ground truth (the simulator's tissue, not the procedure's belief)."""
     import matplotlib.pyplot as plt
     import numpy as np
     import pandas as pd
 
-    from .control import execute_plan
-
-    world, tracker, plans = bb["world"], bb["tracker"], bb["plans"]
-    truth = lambda: world.robot.true_tip_pose()[:3, 3]  # noqa: E731  (the log's true tip; never steers)
+    world, result = bb["world"], bb["result"]
     rows, executions = [], {}
-    for rid, ps in plans.items():
-        plan = ps[0]
-        t0 = time.perf_counter()
-        s0 = world.robot.time
-        ex = execute_plan(world.robot, tracker, plan, sfe=world, truth=truth)
-        executions[rid] = ex
-        rows.append({"residue": rid, "pattern": plan.pattern, "via-points": len(ex.via_points),
-                     "moved by SFE": ex.corrected, "path RMS tracked": ex.path_rms_mm,
-                     "path RMS true": ex.true_path_rms_mm, "robot s": world.robot.time - s0,
-                     "wall s": time.perf_counter() - t0, "stopped": ex.reason})
-        if not ex.completed:
-            break
+    for rnd in result.rounds:
+        for rid, ex in rnd["execution"].items():
+            plan = rnd["choice"][rid].plan
+            executions[rid] = ex
+            check = rnd["check"].get(rid)
+            rows.append({"round": rnd["round"], "residue": rid, "pattern": plan.pattern, "via-points": len(ex.via_points),
+                         "moved by SFE": ex.corrected, "path RMS tracked": ex.path_rms_mm,
+                         "path RMS true": ex.true_path_rms_mm, "robot s": ex.time_s, "stopped": ex.reason,
+                         "check": "-" if check is None else ("clean" if check.clean else f"{check.residual_mm2:.2f} mm2 seen")})
     with pd.option_context("display.width", 160, "display.float_format", "{:.3f}".format):
-        print("Execution of the top-ranked plans with stereo + SFE feedback (execute_plan, §5.3):")
+        print("Execution of the top-ranked plans with stereo + SFE feedback (execute_plan, §5.3), and the check:")
         print(pd.DataFrame(rows).to_string(index=False))
     o = world.tissue.outcome()
     out = pd.DataFrame({"true residue": list(o.initial_tumor_mm2), "label": [r.label for r in world.phantom.residues],
@@ -362,7 +355,10 @@ def _execute_plans(bb) -> bool:
     ax.legend(loc="upper left", fontsize=8)
     _save(fig, bb["out"] / f"execution_{ph.name}.png")
     bb["executions"], bb["outcome"] = executions, o
-    return all(ex.completed for ex in executions.values())
+    judged = result.outcome
+    print(f"  procedure success in ground truth (every residue detected and cleared, last check clean, no collision): "
+          f"{judged.success}; checks agreeing with the truth: {judged.check_agreement:.0%}")
+    return bool(executions) and all(ex.completed for ex in executions.values())
 
 
 def _save(fig, path) -> None:
@@ -375,7 +371,7 @@ def _save(fig, path) -> None:
 
 def _clean_blackboard(bb) -> bool:
     for key in ("executions", "outcome", "plans", "residues", "segmentations", "surface", "reconstruction", "frames",
-                "tracker"):
+                "result"):
         if key in bb:
             del bb[key]
     if "world" in bb:
@@ -384,25 +380,27 @@ def _clean_blackboard(bb) -> bool:
     return True
 
 
-def job_tree(*, phantom: str = "default", seed: int | None = None, out="out"):
+def job_tree(*, phantom: str = "default", seed: int | None = None, out="out", interactive: bool = False):
     """The main job as a behavior tree (steps as actions, a Recovery node over them)."""
     from .bt import Action, Blackboard, BehaviorTree, Recovery, Sequence
 
     steps = Sequence("main job", [
         Action("build phantom", _timed("build phantom", _build_phantom)),
         Action("report residues", _timed("report residues", _report_residues)),
-        Action("scan cavity", _timed("scan cavity", _scan_cavity)),
-        Action("reconstruct cavity", _timed("reconstruct cavity", _reconstruct)),
-        Action("segment frames", _timed("segment frames", _segment_frames)),
-        Action("localize residues", _timed("localize residues", _localize)),
-        Action("plan residues", _timed("plan residues", _plan_residues)),
+        Action("run procedure", _timed("run procedure", _run_procedure)),
+        Action("report scan", _timed("report scan", _report_scan)),
+        Action("report reconstruction", _timed("report reconstruction", _reconstruct)),
+        Action("report segmentation", _timed("report segmentation", _segment_frames)),
+        Action("report localization", _timed("report localization", _localize)),
+        Action("report plans", _timed("report plans", _plan_residues)),
         Action("plot plans", _timed("plot plans", _plot_plans)),
-        Action("execute plans", _timed("execute plans", _execute_plans)),
+        Action("report execution", _timed("report execution", _execute_plans)),
     ])
     root = Recovery("procedure", steps, Action("clean blackboard", _clean_blackboard), max_retries=0)
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    return BehaviorTree(root, blackboard=Blackboard(phantom_name=phantom, seed=seed, out=out_dir, timings={}))
+    return BehaviorTree(root, blackboard=Blackboard(phantom_name=phantom, seed=seed, out=out_dir, timings={},
+                                                    interactive=bool(interactive)))
 
 
 def main(argv=None) -> int:
@@ -412,7 +410,7 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     from .bt import Status
 
-    tree = job_tree(phantom=args.phantom, seed=args.seed, out=args.out)
+    tree = job_tree(phantom=args.phantom, seed=args.seed, out=args.out, interactive=args.interactive)
     try:
         status = tree.run()
     finally:
@@ -420,8 +418,18 @@ def main(argv=None) -> int:
             tree.blackboard["world"].close()
     log_path = tree.log.save(Path(args.out) / "main_job_ticks.jsonl")
     timings = tree.blackboard["timings"]
+    result = tree.blackboard.get("result")
+    if result is not None and result.timings is not None and len(result.timings):
+        print("Time per subtask of the procedure (as in thesis Table 6.1; robot time is motion and waiting for "
+              "frames, wall time is compute and the simulator's rendering):")
+        table = result.time_table()
+        for name, row in table.iterrows():
+            print(f"  {name:<28} robot {row['robot_s']:7.1f} s   wall {row['wall_s']:6.2f} s")
+        print(f"  {'total':<28} robot {table['robot_s'].sum():7.1f} s   wall {table['wall_s'].sum():6.2f} s\n")
+        print("The procedure's tree (Fig. 2.4):")
+        print(result.tree.to_ascii() + "\n")
     if timings:
-        print("Time per step (as in thesis Table 6.1):")
+        print("Time per step of the job:")
         for name, sec in timings.items():
             print(f"  {name:<20} {sec:7.2f} s")
         print(f"  {'total':<20} {sum(timings.values()):7.2f} s\n")

@@ -267,7 +267,12 @@ class _Steps:
         from ..planning import plan_residue, plan_score
 
         residue = bb["residue"]
-        plans = sorted(bb["plans"].get(residue.id, []), key=plan_score)
+        plans, seen = [], set()
+        for p in sorted(bb["plans"].get(residue.id, []), key=plan_score):  # one of each, as plan_residue merges them
+            key = b"".join(np.round(np.asarray(g, float), 6).tobytes() for g in p.segments)
+            if key not in seen:
+                seen.add(key)
+                plans.append(p)
         for attempt in range(self.options.max_replans + 1):
             bb["plans"] = {**bb["plans"], residue.id: plans}
             decision = self.surgeon.choose(residue, plans, {"round": bb.get("round", 1), "attempt": attempt,
