@@ -71,3 +71,11 @@ def test_contact_sheet_lays_jittered_scan_frames_on_the_grid():
     sheet = contact_sheet(frames, tile_px=10)
     assert sheet.shape == (30, 40, 3)  # 3 rows x 4 columns despite the jitter
     assert sheet[25, 5, 0] == int(10 * 1 + 1) and sheet[5, 35, 0] == int(10 * 13 + 9)  # +y up, +x right
+
+
+def test_interactive_asks_at_the_terminal(tmp_path):
+    from toolkit.__main__ import _parser
+
+    assert _parser().parse_args(["--interactive"]).interactive
+    assert job_tree(out=tmp_path, interactive=True).blackboard["interactive"] is True
+    assert job_tree(out=tmp_path).blackboard["interactive"] is False
