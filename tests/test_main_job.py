@@ -1,5 +1,6 @@
 """The main job (``python -m toolkit``) end to end."""
 
+import html
 import json
 
 from toolkit.__main__ import job_tree, main
@@ -25,16 +26,39 @@ def test_main_job_runs_and_writes_its_outputs(tmp_path, capsys):
     for name in ("phantom_default.png", "plans_default.png", "scan_default.png", "segmentation_default.png",
                  "reconstruction_default.png", "execution_default.png", "main_job_ticks.jsonl", "procedure_ticks.jsonl"):
         assert (tmp_path / name).stat().st_size > 0
+    report = (tmp_path / "report.html").read_text()
+    for section in ("Summary", "The procedure's tree (Fig. 2.4), final status", "Time per subtask (Table 6.1)", "Scan",
+                    "Point cloud and residues (Fig. 6.6)", "Plans", "Executed paths", "Check images",
+                    "Outcome in ground truth"):
+        assert f"<h2>{html.escape(section)}</h2>" in report
+    assert report.count("data:image/png;base64,") >= 7 and "<img" in report and 'src="out/' not in report
+    from toolkit.planning import load_plans
+
+    plans = load_plans(tmp_path / "plans_default.json")
+    assert set(plans) == {1, 2} and all(len(ps) >= 1 for ps in plans.values())
+    import open3d as o3d
+
+    assert len(o3d.io.read_point_cloud(str(tmp_path / "cloud_default.ply")).points) > 10_000
     entries = [json.loads(line) for line in (tmp_path / "main_job_ticks.jsonl").read_text().splitlines()]
     assert entries[-1]["node"] == "procedure" and entries[-1]["new"] == "SUCCESS"
 
 
+def test_bad_command_line_input_gets_one_line_and_exit_code_2(tmp_path, capsys):
+    import pytest
+
+    with pytest.raises(SystemExit) as stop:
+        main(["--phantom", "no-such-phantom", "--out", str(tmp_path)])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "argument --phantom: 'no-such-phantom' is neither a phantom in phantoms/" in err[-1] and "default" in err[-1]
+    assert not any("Traceback" in line for line in err)
+
+
 def test_main_job_reports_a_failing_step(tmp_path, capsys):
-    assert main(["--phantom", "no-such-phantom", "--out", str(tmp_path)]) == 1
-    captured = capsys.readouterr()
-    assert "step 'build phantom' failed" in captured.err
-    assert "name must be one of" in captured.err
-    assert "() clean blackboard [SUCCESS]" in captured.out  # the recovery side ran
+    tree = job_tree(phantom="no-such-phantom", out=tmp_path)  # past the command line, a step fails in the tree
+    assert tree.run() is Status.FAILURE
+    assert "name must be one of" in tree.node("build phantom").error
+    assert tree.node("clean blackboard").status is Status.SUCCESS  # the recovery side ran
 
 
 def test_job_tree_plans_a_random_phantom(tmp_path):

@@ -690,3 +690,24 @@ def test_offset_survives_a_simplification_that_splits_the_ring():
     inner = offset(poly, -1.0)
     assert inner and all(p.is_valid for p in inner)
     assert sum(p.area for p in inner) < poly.area
+
+
+def test_plans_round_trip_through_json(tmp_path):
+    from toolkit.phantom import load_phantom
+    from toolkit.planning import load_plans, save_plans
+
+    ph = load_phantom()
+    dot = ph.residues[0]
+    plans = plan_residue(dot.contour, np.vstack([dot.interior, ph.sample_surface(20000, seed=0)]))
+    path = save_plans({dot.id: plans}, tmp_path / "plans.json")
+    back = load_plans(path)
+    assert list(back) == [dot.id] and len(back[dot.id]) == len(plans)
+    for a, b in zip(plans, back[dot.id]):
+        assert a.pattern == b.pattern and a.metrics == b.metrics and a.tool_radius == b.tool_radius
+        for sa, sb in zip(a.segments + a.segments_2d, b.segments + b.segments_2d):
+            np.testing.assert_array_equal(sa, sb)
+        np.testing.assert_array_equal(a.outline, b.outline)
+        np.testing.assert_array_equal(a.plane.u, b.plane.u)
+    (tmp_path / "other.json").write_text('{"format": "x"}')
+    with pytest.raises(ValueError, match="not a plans file"):
+        load_plans(tmp_path / "other.json")

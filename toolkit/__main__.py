@@ -13,7 +13,8 @@ residue), and then reports what it did, judged against the phantom's ground trut
    frame, the localization against the true residues, the plans with their coverage of the true
    residues, and the execution with the outcome in ground truth: tumor left per residue,
    healthy tissue removed, wall collisions;
-4. write the figures: scan sheet, point cloud (Fig. 6.6), plans, executed paths.
+4. write the figures (scan sheet, point cloud as in Fig. 6.6, plans, executed paths), the plans
+   as JSON, the point cloud as PLY, and ``report.html``, one self-contained page with them all.
 
 At the end it prints the time per subtask (robot and wall, as in Table 6.1), the procedure's tree
 with every node's status, and saves the tick logs. A step that fails stops the job with its
@@ -361,6 +362,78 @@ def _execute_plans(bb) -> bool:
     return bool(executions) and all(ex.completed for ex in executions.values())
 
 
+def _write_exports(bb) -> bool:
+    """The plans as JSON (``toolkit.planning.load_plans`` reads them back), the point cloud as PLY,
+    and ``report.html``: one self-contained page with every figure embedded."""
+    import base64
+    import html
+
+    import cv2
+    import numpy as np
+    import open3d as o3d
+    import pandas as pd
+
+    from .planning import save_plans
+
+    out, phantom, result = bb["out"], bb["phantom"], bb["result"]
+    name = phantom.name
+    plans_path = save_plans({rid: ps for rnd in result.rounds for rid, ps in rnd["plans"].items()},
+                            out / f"plans_{name}.json")
+    rec = bb["reconstruction"]
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(rec.points, float)))
+    if getattr(rec, "colors", None) is not None and len(rec.colors) == len(rec.points):
+        cloud.colors = o3d.utility.Vector3dVector(np.clip(np.asarray(rec.colors, float), 0, 1))
+    ply_path = out / f"cloud_{name}.ply"
+    o3d.io.write_point_cloud(str(ply_path), cloud)
+
+    def img(path_or_array, alt):
+        if isinstance(path_or_array, np.ndarray):
+            ok, buf = cv2.imencode(".png", cv2.cvtColor(path_or_array, cv2.COLOR_RGB2BGR))
+            data = buf.tobytes()
+        else:
+            data = path_or_array.read_bytes()
+        return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{base64.b64encode(data).decode()}">'
+
+    checks = []
+    for rnd in result.rounds:
+        for rid, c in rnd["check"].items():
+            view = c.frame.image.copy()
+            contours, _ = cv2.findContours(c.region.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+            cv2.drawContours(view, contours, -1, (255, 255, 0), 2)
+            view[c.mask] = (255, 0, 255)
+            checks.append(f"<figure>{img(view, f'check of residue {rid}')}<figcaption>round {rnd['round']}, residue "
+                          f"{rid}: {'clean' if c.clean else f'{c.residual_mm2:.2f} mm² seen'} (yellow: where it was "
+                          f"looked for; magenta: tumor seen)</figcaption></figure>")
+    outcome = pd.DataFrame(result.outcome.residues)
+    sections = [
+        ("Summary", f"<p>{html.escape(repr(phantom))}: procedure {result.status.name} after {len(result.rounds)} "
+                    f"round(s); in ground truth: success <b>{result.outcome.success}</b>, healthy tissue removed "
+                    f"{result.outcome.healthy_removed_mm2:.2f} mm², {result.outcome.collisions} collision(s), checks "
+                    f"agreeing with the truth {result.outcome.check_agreement:.0%}.</p>"),
+        ("The procedure's tree (Fig. 2.4), final status", result.tree.to_html()),
+        ("Time per subtask (Table 6.1)", result.time_table().round(2).to_html()),
+        ("Scan", img(out / f"scan_{name}.png", "scan contact sheet")),
+        ("Point cloud and residues (Fig. 6.6)", img(out / f"reconstruction_{name}.png", "point cloud")),
+        ("Residues", img(out / f"phantom_{name}.png", "phantom")),
+        ("Plans", img(out / f"plans_{name}.png", "plans")),
+        ("Executed paths", img(out / f"execution_{name}.png", "executed paths")),
+        ("Check images", "".join(checks) or "<p>no check</p>"),
+        ("Outcome in ground truth", outcome.round(3).to_html(index=False)),
+        ("Files", f"<p>plans: <code>{plans_path.name}</code> (<code>toolkit.planning.load_plans</code>), point "
+                  f"cloud: <code>{ply_path.name}</code>, tick logs: <code>procedure_ticks.jsonl</code>, "
+                  f"<code>main_job_ticks.jsonl</code></p>"),
+    ]
+    page = ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>Ablation procedure report</title>"
+            "<style>body{font-family:sans-serif;max-width:1100px;margin:auto} img{max-width:100%} "
+            "figure{display:inline-block;width:48%;margin:0.5%} table{border-collapse:collapse} "
+            "td,th{border:1px solid #ccc;padding:2px 6px}</style></head><body><h1>Ablation procedure report</h1>"
+            + "".join(f"<h2>{html.escape(t)}</h2>{body}" for t, body in sections) + "</body></html>")
+    report = out / "report.html"
+    report.write_text(page)
+    print(f"exports: {plans_path}, {ply_path}; report: {report}")
+    return True
+
+
 def _save(fig, path) -> None:
     import matplotlib.pyplot as plt
 
@@ -395,6 +468,7 @@ def job_tree(*, phantom: str = "default", seed: int | None = None, out="out", in
         Action("report plans", _timed("report plans", _plan_residues)),
         Action("plot plans", _timed("plot plans", _plot_plans)),
         Action("report execution", _timed("report execution", _execute_plans)),
+        Action("write exports", _timed("write exports", _write_exports)),
     ])
     root = Recovery("procedure", steps, Action("clean blackboard", _clean_blackboard), max_retries=0)
     out_dir = Path(out)
@@ -404,7 +478,15 @@ def job_tree(*, phantom: str = "default", seed: int | None = None, out="out", in
 
 
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.seed is None:
+        from .phantom import phantom_names
+
+        name = Path(args.phantom)
+        if not (name.suffix == ".json" and name.is_file()) and args.phantom not in phantom_names():
+            parser.error(f"argument --phantom: {args.phantom!r} is neither a phantom in phantoms/ "
+                         f"({', '.join(phantom_names())}) nor a .json file")  # one line, exit code 2
     import matplotlib
 
     matplotlib.use("Agg")

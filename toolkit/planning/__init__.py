@@ -12,6 +12,7 @@ coverage judged on the input residue on the surface.
 from .contour_parallel import contour_parallel
 from .mixed import mixed
 from .outline import is_ordered_contour, outline_region, read_outline, smooth_outline
+from .io import load_plans, save_plans
 from .plan import PATTERNS, Plan, PlanMetrics, TimeModel, plan_residue, plan_score
 from .small_area import centroid_coverage, small_area
 from .zigzag import zigzag
@@ -26,7 +27,9 @@ __all__ = [
     "is_ordered_contour",
     "mixed",
     "outline_region",
+    "load_plans",
     "plan_residue",
+    "save_plans",
     "plan_score",
     "read_outline",
     "small_area",
