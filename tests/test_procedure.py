@@ -14,7 +14,7 @@ FAST = ProcedureOptions(tick_hz=200.0)
 @pytest.fixture(scope="module")
 def run():
     with World(seed=0) as world:
-        yield world, run_procedure(world, options=FAST)
+        yield world, run_procedure(world, options=FAST, progress=True)
 
 
 def test_the_tree_is_fig_2_4():
@@ -54,6 +54,7 @@ def test_bad_arguments_are_refused():
 
 def test_the_default_phantom_is_cleared_in_one_round(run):
     world, result = run
+    assert result.tree.blackboard["progress"]["scanning"] == (49, 49)  # what the bars showed
     assert result.status is Status.SUCCESS and len(result.rounds) == 1
     o = result.outcome  # ground truth, judged after the run
     assert o.success and all(r["cleared"] and r["detected"] for r in o.residues) and o.collisions == 0

@@ -79,7 +79,8 @@ def _run_procedure(bb) -> bool:
     world = World(bb["phantom"], seed=0)  # pybullet bench, default error model
     bb["world"] = world
     surgeon = TerminalSurgeon() if bb.get("interactive") else AutoSurgeon()
-    result = run_procedure(world, surgeon=surgeon, options=ProcedureOptions(tick_hz=None), out=bb["out"])
+    result = run_procedure(world, surgeon=surgeon, options=ProcedureOptions(tick_hz=None), out=bb["out"],
+                           progress=not bb.get("interactive"))  # bars would garble the prompt
     bb["result"] = result
     cal, _, reg_rms = world.stereo_calibration
     print(f"Stereo webcams: calibrated from {cal.n_views} chessboard views (reprojection RMS {cal.rms_px:.3f} px, "

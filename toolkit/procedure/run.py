@@ -56,7 +56,41 @@ class ProcedureResult:
         return t.groupby("action", sort=False)[["wall_s", "robot_s"]].sum()
 
 
-def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_tick=None) -> ProcedureResult:
+class _Bars:
+    """One progress bar per long action, fed from the blackboard's ``progress`` (tqdm: a text bar in
+    a terminal, an ipywidgets bar in a notebook)."""
+
+    def __init__(self):
+        from tqdm.auto import tqdm
+
+        self.tqdm = tqdm
+        self.bars: dict = {}
+        self.seen: dict = {}
+
+    def update(self, tree) -> None:
+        progress = tree.blackboard.get("progress", {})
+        round_ = tree.blackboard.get("round", 1)
+        for name, (done, total) in progress.items():
+            key = (round_, name)
+            if self.seen.get(key) == (done, total):
+                continue
+            self.seen[key] = (done, total)
+            bar = self.bars.get(key)
+            if bar is None or bar.total != total or done < bar.n:
+                if bar is not None:
+                    bar.close()
+                bar = self.bars[key] = self.tqdm(total=total, desc=f"round {round_}: {name}", leave=True)
+            bar.update(done - bar.n)
+            if done >= total:
+                bar.close()  # its time stops when the action's work is done
+
+    def close(self) -> None:
+        for bar in self.bars.values():
+            bar.close()
+
+
+def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_tick=None,
+                  progress: bool = False) -> ProcedureResult:
     """Run the whole procedure and return its :class:`ProcedureResult`.
 
     Parameters
@@ -71,6 +105,9 @@ def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_ti
         Folder for the tick log (``procedure_ticks.jsonl``).
     on_tick : callable, optional
         ``on_tick(tree)`` after every tick (a live view).
+    progress : bool
+        Show a progress bar per long action (scan, execute, check): tqdm in a terminal, an
+        ipywidgets bar in a notebook.
     """
     import pandas as pd
 
@@ -92,13 +129,21 @@ def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_ti
     if tree.tick_hz is None:
         tree.tick_hz = 500.0
 
+    bars = _Bars() if progress else None
+
     def watch(t):
+        if bars is not None:
+            bars.update(t)
         if tissue is not None and len(t.blackboard.get("history", [])) > len(round_tissue):
             round_tissue.append(tissue.outcome())  # the truth at the time of each check
         if on_tick is not None:
             on_tick(t)
 
-    status = tree.run(on_tick=watch)
+    try:
+        status = tree.run(on_tick=watch)
+    finally:
+        if bars is not None:
+            bars.close()
     bb = tree.blackboard
     history = list(bb.get("history", []))
     timings = pd.DataFrame(bb.get("timings", []), columns=["round", "action", "wall_s", "robot_s"])
