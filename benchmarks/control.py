@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from toolkit.control import execute_plan, move_check_correct
+from toolkit.control import execute_open_loop, execute_plan, move_check_correct
 from toolkit.geometry import invert_transform
 from toolkit.phantom import load_phantom
 from toolkit.planning import plan_residue
@@ -76,24 +76,6 @@ def random_moves(world, tracker, n=40, tol_mm=0.5):
           f"not reached: {int(np.isnan(corrections).sum())}   (goal: <= 0.15 mm on every axis)")
 
 
-def open_loop(world, plan, lift_mm=0.5, speed_mm_s=2.0):
-    """The plan as the robot believes it, tool-down moves at the same speed limit as execute_plan
-    (so the tissue is sampled along the path, not only at the via-points)."""
-    robot = world.robot
-    normal = plan.plane.normal if plan.plane.normal[2] > 0 else -plan.plane.normal
-    truth, planned = [], []
-    for seg in plan.segments:
-        path = seg + lift_mm * normal
-        robot.move_to(path[0] + 3.0 * normal)
-        robot.move_to(path[0])
-        for p in path:
-            robot.follow_path(p[None], speed_mm_s=speed_mm_s)
-            truth.append(robot.true_tip_pose()[:3, 3])
-            planned.append(p)
-        robot.move_to(path[-1] + 3.0 * normal)
-    return float(np.sqrt(np.mean(np.sum((np.array(truth) - np.array(planned)) ** 2, axis=1))))
-
-
 def ablation(phantom, plan):
     print("\n3. Executing the dot's contour-parallel plan "
           f"({sum(len(s) for s in plan.segments)} via-points), default error model, ground truth")
@@ -108,7 +90,8 @@ def ablation(phantom, plan):
             t0 = time.perf_counter()
             s0 = world.robot.time
             if sfe is None:
-                rms = open_loop(world, plan)
+                rms = execute_open_loop(world.robot, plan, truth=lambda w=world: w.robot.true_tip_pose()[:3, 3]
+                                        ).true_path_rms_mm
             else:
                 tracker = world.stereo_tracker()
                 ex = execute_plan(world.robot, tracker, plan, sfe=world if sfe else None, tol_mm=tol, frames_per_check=frames,

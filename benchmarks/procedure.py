@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from toolkit.control import execute_open_loop
 from toolkit.procedure import ProcedureOptions, run_procedure
 from toolkit.sim import World
 
@@ -28,18 +29,11 @@ COMPUTE = ("3D reconstruction", "tumor localization", "contour smoothing", "smal
            "contour-parallel planning", "spiral planning", "select")
 
 
-def perfect_robot(phantom, plans, lift_mm=0.5, speed_mm_s=2.0):
+def perfect_robot(phantom, plans):
     """Healthy tissue the chosen plans remove when a perfect robot follows them as planned."""
     with World(phantom, seed=0, error_model=None) as world:
-        robot = world.robot
         for plan in plans:
-            normal = plan.plane.normal if plan.plane.normal[2] > 0 else -plan.plane.normal
-            for seg in plan.segments:
-                path = seg + lift_mm * normal
-                robot.move_to(path[0] + 3.0 * normal)
-                for p in path:
-                    robot.follow_path(p[None], speed_mm_s=speed_mm_s)
-                robot.move_to(path[-1] + 3.0 * normal)
+            execute_open_loop(world.robot, plan)
         return world.tissue.outcome()
 
 

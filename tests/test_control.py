@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from toolkit.control import (KalmanFilter, StereoCalibration, StereoTracker, calibrate_stereo, correct_target,
-                             detect_markers, execute_plan, fit_rigid, move_check_correct)
+                             detect_markers, execute_open_loop, execute_plan, fit_rigid, move_check_correct)
 from toolkit.control.sfe_view import inside_distance_mm, look_position, plan_insets_mm, warp_mask
 from toolkit.frames import Frame
 from toolkit.geometry import Intrinsics, Plane, invert_transform, look_at, project_points, rigid_transform, rotation_about
@@ -386,3 +386,15 @@ def test_a_track_started_at_rest_averages_like_the_mean():
     assert np.std(at_rest) == pytest.approx(0.3 / np.sqrt(6), rel=0.1)
     assert np.std(unknown) > 1.5 * np.std(at_rest)
 
+
+
+def test_open_loop_on_a_perfect_robot_is_the_plan_as_planned():
+    seg = np.array([[0.0, 0.0, -4.0], [1.0, 0.0, -4.0], [2.0, 0.5, -4.0]])
+    plan = _Plan([seg, seg + [0, 2.0, 0]])
+    with World(seed=0, error_model=None) as w:
+        ex = execute_open_loop(w.robot, plan, truth=lambda: w.robot.true_tip_pose()[:3, 3])
+    assert ex.completed and len(ex.via_points) == 6 and ex.true_path_rms_mm < 1e-6
+    np.testing.assert_allclose(ex.via_points[-1].true, seg[-1] + [0, 2.0, 0.5], atol=1e-6)  # 0.5 mm above the wall
+    assert np.isnan(ex.path_rms_mm)  # nothing tracked it
+    with pytest.raises(ValueError, match="segment"):
+        execute_open_loop(w.robot, _Plan([]))

@@ -7,7 +7,7 @@ a real RAVEN II with real webcams.
 
 from ..geometry import fit_rigid
 from .calibration import StereoCalibration, calibrate_stereo, register_to_world
-from .execute import Execution, PlanExecution, ViaPoint, execute_plan
+from .execute import Execution, PlanExecution, ViaPoint, execute_open_loop, execute_plan
 from .kalman import KalmanFilter
 from .markers import detect_markers
 from .motion import MoveResult, move_check_correct, settle
@@ -27,6 +27,7 @@ __all__ = [
     "calibrate_stereo",
     "correct_target",
     "detect_markers",
+    "execute_open_loop",
     "execute_plan",
     "fit_rigid",
     "move_check_correct",

@@ -30,7 +30,7 @@ from .motion import move_check_correct
 from .sfe_correction import correct_target
 from .sfe_view import inside_distance_mm, look_position, plan_insets_mm, warp_mask
 
-__all__ = ["Execution", "ViaPoint", "PlanExecution", "execute_plan"]
+__all__ = ["Execution", "ViaPoint", "PlanExecution", "execute_open_loop", "execute_plan"]
 
 
 @dataclass(frozen=True)
@@ -348,17 +348,54 @@ class PlanExecution:
                 break
             retract = path[-1] + self.retract_mm * self.normal
             self.robot.move_to(retract + (offset if offset is not None else 0.0))  # retract
-        def rms(a, b):
-            return float(np.sqrt(np.nanmean(np.sum((a - b) ** 2, axis=1)))) if len(a) else float("nan")
+        return _summary(log, self.truth is not None, self._clock() - t0, reason, n_corr, tuple(self._looks))
 
-        planned = np.array([v.planned for v in log]).reshape(-1, 3)
-        target = np.array([v.target for v in log]).reshape(-1, 3)
-        tracked = np.array([v.tracked if v.tracked is not None else (np.nan,) * 3 for v in log]).reshape(-1, 3)
-        true = np.array([v.true for v in log]).reshape(-1, 3) if self.truth is not None else np.full_like(target, np.nan)
-        path_rms, true_rms = rms(tracked, target), rms(true, target)
-        deviation = rms(true if self.truth is not None else tracked, planned)
-        return Execution(tuple(log), path_rms, true_rms, self._clock() - t0, reason, n_corr, tuple(self._looks),
-                         deviation)
+
+def _summary(log, with_truth: bool, time_s: float, reason: str, corrected: int = 0, looks=()) -> Execution:
+    """The :class:`Execution` of a via-point log: the RMS figures computed one way for every executor."""
+    def rms(a, b):
+        d = np.sum((a - b) ** 2, axis=1)
+        return float(np.sqrt(np.mean(d[np.isfinite(d)]))) if np.isfinite(d).any() else float("nan")
+
+    planned = np.array([v.planned for v in log]).reshape(-1, 3)
+    target = np.array([v.target for v in log]).reshape(-1, 3)
+    tracked = np.array([v.tracked if v.tracked is not None else (np.nan,) * 3 for v in log]).reshape(-1, 3)
+    true = np.array([v.true for v in log]).reshape(-1, 3) if with_truth else np.full_like(target, np.nan)
+    deviation = rms(true if with_truth else tracked, planned)
+    return Execution(tuple(log), rms(tracked, target), rms(true, target), time_s, reason, corrected, tuple(looks),
+                     deviation)
+
+
+def execute_open_loop(robot, plan, *, lift_mm: float = 0.5, retract_mm: float = 3.0, speed_mm_s: float = 2.0,
+                      truth=None) -> Execution:
+    """Execute ``plan`` as the robot believes it, with no feedback: the baseline of §6.2.2.
+
+    The same path as :func:`execute_plan` (``lift_mm`` above the wall along the guidance plane's
+    normal, above each segment first, back ``retract_mm`` after it), with the tool-down moves at
+    ``speed_mm_s``, so the tissue is sampled along the path. On a perfect robot this is the
+    plan as planned. ``truth()`` (simulator only) logs the true tip.
+    """
+    segs = getattr(plan, "segments", None)
+    if segs is None or not len(segs):
+        raise ValueError("plan must have at least one tool-down segment (plan.segments)")
+    lift = as_finite_float(lift_mm, "lift_mm")
+    retract = as_positive_float(retract_mm, "retract_mm")
+    speed = as_positive_float(speed_mm_s, "speed_mm_s")
+    normal = getattr(getattr(plan, "plane", None), "normal", None)
+    normal = np.array([0.0, 0.0, 1.0]) if normal is None else np.asarray(normal, float)
+    normal = -normal if normal[2] < 0 else normal
+    clock = lambda: float(getattr(robot, "time", None) if getattr(robot, "time", None) is not None  # noqa: E731
+                          else _time.monotonic())
+    t0, log = clock(), []
+    for s, seg in enumerate(segs):
+        path = np.asarray(seg, float).reshape(-1, 3) + lift * normal
+        robot.move_to(path[0] + retract * normal)
+        for i, p in enumerate(path):
+            robot.follow_path(p[None], speed_mm_s=speed)
+            true = tuple(np.asarray(truth(), float)) if truth is not None else None
+            log.append(ViaPoint(s, i, tuple(p), tuple(p), tuple(robot.tip_position()), None, true, 0, True, clock()))
+        robot.move_to(path[-1] + retract * normal)
+    return _summary(log, truth is not None, clock() - t0, "done")
 
 
 def execute_plan(robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = True, tol_mm: float = 0.5,

@@ -44,7 +44,9 @@ Blackboard keys (what the thesis keeps there):
     The reconstruction (:class:`toolkit.reconstruction.Reconstruction`) and its TPS surface.
 ``residues``
     The residues localized this round; ``queue`` the ids still to treat; ``residue`` the one
-    being treated (contour smoothing sets it, with its ``outline`` on the guidance plane).
+    being treated (contour smoothing sets it, with its smoothed ``outline`` on the guidance
+    plane, for views; the planning actions pass the same ``smoothing_mm`` to ``plan_residue``,
+    which smooths again inside, so that each pattern's plan is judged on the input contour).
 ``plans``
     ``{residue id: [Plan, ...]}``, ranked best first by select.
 ``choice``
