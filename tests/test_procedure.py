@@ -155,3 +155,46 @@ def test_surgeons_decide():
     assert d.action == "approve" and any("not an answer" in s for s in said)
     assert t.choose(None, [P()], {}) == Decision.replan("re-plan asked at the terminal", stepover=0.9)
     assert t.choose(None, [P()], {}).action == "halt"
+
+
+def test_a_forbidden_zone_is_never_entered_and_what_it_leaves_is_reported():
+    from toolkit.planning import ForbiddenZone
+
+    class MarksAZone:
+        """Marks a vessel across the first residue it sees, then approves the best plan."""
+
+        def __init__(self):
+            self.zone, self.seen = None, []
+
+        def choose(self, residue, plans, context):
+            self.seen.append((residue.id, context["attempt"], [p.forbidden_zones for p in plans]))
+            if self.zone is None:
+                self.zone = ForbiddenZone.from_disc(residue.centroid[:2] + [1.5, 0.0], 1.0, label="vessel")
+                return Decision.replan("a vessel there", forbidden_zones=[self.zone])
+            return Decision.approve(plans[0])
+
+    surgeon = MarksAZone()
+    with World(seed=0) as world:
+        result = run_procedure(world, surgeon=surgeon, options=FAST)
+        zone = surgeon.zone
+        assert surgeon.seen[1][1] == 1 and all(z == (zone,) for z in surgeon.seen[1][2])  # re-planned with it
+        bb = result.tree.blackboard
+        assert bb["forbidden_zones"] == (zone,)
+        rnd = result.rounds[0]
+        first = surgeon.seen[0][0]
+        plan = rnd["choice"][first].plan
+        assert plan.metrics.forbidden_untreated_mm2 > 2.5  # at least the tumor under the 1 mm disc
+        # the simulator's tissue: nothing inside the zone was touched (0.05 mm in from its edge)
+        tissue = world.tissue
+        ppm, (x0, _, _, y1) = tissue.ppm, world.phantom.texture_extent
+        rows, cols = np.mgrid[0:tissue.labels.shape[0], 0:tissue.labels.shape[1]]
+        x, y = x0 + (cols + 0.5) / ppm, y1 - (rows + 0.5) / ppm
+        core = np.hypot(x - zone.polygon.centroid.x, y - zone.polygon.centroid.y) < 0.95
+        assert core.sum() > 100
+        assert not tissue.removed_healthy[core].any()
+        assert (tissue.remaining[core] == (tissue.labels[core] > 0)).all()
+        # the check does not count what the surgeon left: one round, that residue clean, tumor excluded
+        check = rnd["check"][first]
+        assert check.clean and check.excluded_mm2 > 1.0 and len(result.rounds) == 1
+        truth = next(r for r in result.outcome.residues if r["left_mm2"] > 1.0)  # the truth says what is left
+        assert not truth["cleared"] and not result.outcome.success

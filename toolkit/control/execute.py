@@ -26,6 +26,7 @@ from scipy import ndimage
 
 from .._validate import as_finite_float, as_positive_float
 from ..geometry import project_points
+from ..zones import as_zones, zone_clearance
 from .motion import move_check_correct
 from .sfe_correction import correct_target
 from .sfe_view import inside_distance_mm, look_position, plan_insets_mm, warp_mask
@@ -100,10 +101,11 @@ class PlanExecution:
     def __init__(self, robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = True, tol_mm: float = 0.5,
                  speed_mm_s: float = 2.0, lift_mm: float = 0.5, retract_mm: float = 3.0, frames_per_check: int = 6,
                  max_corrections: int = 10, segment_fluorescence=None, truth=None, on_via_point=None,
-                 sfe_margin_mm: float = 0.0, offset_gain: float = 1.0):
+                 sfe_margin_mm: float = 0.0, offset_gain: float = 1.0, forbidden_zones=(), zone_margin_mm: float = 0.5):
         segs = getattr(plan, "segments", None)
         if segs is None or not len(segs):
             raise ValueError("plan must have at least one tool-down segment (plan.segments)")
+        self.zones = tuple(getattr(plan, "forbidden_zones", ()) or ()) + as_zones(forbidden_zones)
         self.robot, self.tracker, self.plan = robot, tracker, plan
         self.sfe = sfe
         self.correct_with_sfe = bool(correct_with_sfe) and sfe is not None
@@ -135,6 +137,10 @@ class PlanExecution:
         self.tool_radius = float(getattr(plan, "tool_radius", float("nan")))
         if not np.isfinite(self.tool_radius):
             self.tool_radius = 1.5
+        if self.zones:
+            _refuse_zone_entry(segs, self.zones, self.tool_radius)
+        self.zone_guarded = 0
+        self.zone_margin_mm = as_finite_float(zone_margin_mm, "zone_margin_mm")
         self._intrinsics = None
         self._memory = None
         self._looks = []
@@ -326,6 +332,12 @@ class PlanExecution:
                 target = planned
                 if look is not None:  # the via-point kept on the tumor the SFE saw
                     target = targets[i]
+                    if self.zones and np.linalg.norm(target - planned) > 1e-9:
+                        # a correction never takes the disc nearer a forbidden zone than the plan's margin
+                        near = zone_clearance(np.vstack([target, planned]), self.zones)
+                        if near[0] < min(near[1], self.tool_radius + self.zone_margin_mm):
+                            target = planned
+                            self.zone_guarded += 1
                     if np.linalg.norm(target - planned) > 1e-9:
                         n_corr += 1
                 res = move_check_correct(self.robot, self.tracker, target, tol_mm=self.tol_mm,
@@ -349,6 +361,21 @@ class PlanExecution:
             retract = path[-1] + self.retract_mm * self.normal
             self.robot.move_to(retract + (offset if offset is not None else 0.0))  # retract
         return _summary(log, self.truth is not None, self._clock() - t0, reason, n_corr, tuple(self._looks))
+
+
+def _refuse_zone_entry(segments, zones, tool_radius: float) -> None:
+    """Raise if a via-point is inside a forbidden zone or within the tool radius of one."""
+    for k, seg in enumerate(segments):
+        seg = np.asarray(seg, float).reshape(-1, 3)
+        for z in zones:
+            d = z.distance(seg)
+            bad = np.flatnonzero(d < tool_radius - 1e-9)
+            if len(bad):
+                i = int(bad[np.argmin(d[bad])])
+                name = f" {z.label!r}" if z.label else ""
+                raise ValueError(f"execute_plan refuses the plan: via-point {i} of segment {k} at "
+                                 f"{np.round(seg[i], 2).tolist()} mm is {d[i]:.2f} mm from forbidden zone{name}, "
+                                 f"within the tool radius {tool_radius:.2f} mm (plan again with the zone)")
 
 
 def _summary(log, with_truth: bool, time_s: float, reason: str, corrected: int = 0, looks=()) -> Execution:
@@ -424,7 +451,17 @@ def execute_plan(robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = Tru
         ``cancel`` (a ``threading.Event`` that stops the run when set), ``sfe_margin_mm`` (0:
         how much of each via-point's planned clearance the SFE correction may give up),
         ``offset_gain`` (1: the share of each check's measured robot error that updates the
-        feed-forward; below 1 it low-passes the checks' noise, and lags the error).
+        feed-forward; below 1 it low-passes the checks' noise, and lags the error),
+        ``forbidden_zones`` (ForbiddenZone objects, on top of ``plan.forbidden_zones``),
+        ``zone_margin_mm`` (0.5: an SFE correction may not bring the tool nearer a zone than the
+        tool radius plus this, unless the plan itself is nearer).
+
+    Raises
+    ------
+    ValueError
+        When a via-point of the plan is inside a forbidden zone or within the tool radius of
+        one: the plan is refused before the robot moves. An SFE correction that would take a
+        target there is dropped (the planned via-point is used).
     """
     cancel = options.pop("cancel", None)
     run = PlanExecution(robot, tracker, plan, sfe=sfe, correct_with_sfe=correct_with_sfe, tol_mm=tol_mm,

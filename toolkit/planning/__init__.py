@@ -16,9 +16,11 @@ from .io import load_plans, save_plans
 from .plan import PATTERNS, Plan, PlanMetrics, TimeModel, plan_residue, plan_score
 from .small_area import centroid_coverage, small_area
 from .zigzag import zigzag
+from ..zones import ForbiddenZone, zone_clearance
 
 __all__ = [
     "PATTERNS",
+    "ForbiddenZone",
     "Plan",
     "PlanMetrics",
     "TimeModel",
@@ -35,4 +37,5 @@ __all__ = [
     "small_area",
     "smooth_outline",
     "zigzag",
+    "zone_clearance",
 ]

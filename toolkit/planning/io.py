@@ -16,6 +16,7 @@ import numpy as np
 
 from ..geometry import Plane
 from .plan import Plan, PlanMetrics
+from ..zones import ForbiddenZone
 
 __all__ = ["save_plans", "load_plans", "plan_to_dict", "plan_from_dict"]
 
@@ -33,7 +34,8 @@ def plan_to_dict(plan: Plan) -> dict:
     plane = None if plan.plane is None else {k: _arr(getattr(plan.plane, k)) for k in ("origin", "normal", "u", "v")}
     return {"pattern": plan.pattern, "segments": [_arr(s) for s in plan.segments],
             "segments_2d": [_arr(s) for s in plan.segments_2d], "metrics": asdict(plan.metrics), "plane": plane,
-            "outline": _arr(plan.outline), "tool_radius": float(plan.tool_radius)}
+            "outline": _arr(plan.outline), "tool_radius": float(plan.tool_radius),
+            "forbidden_zones": [z.to_dict() for z in plan.forbidden_zones]}
 
 
 def plan_from_dict(data: dict) -> Plan:
@@ -44,7 +46,8 @@ def plan_from_dict(data: dict) -> Plan:
         return Plan(data["pattern"], [np.asarray(s, float).reshape(-1, 3) for s in data["segments"]],
                     PlanMetrics(**data["metrics"]), [np.asarray(s, float).reshape(-1, 2) for s in data["segments_2d"]],
                     plane, None if data["outline"] is None else np.asarray(data["outline"], float),
-                    float(data["tool_radius"]))
+                    float(data["tool_radius"]),
+                    tuple(ForbiddenZone.from_dict(z) for z in data.get("forbidden_zones", ())))
     except (KeyError, TypeError) as exc:
         raise ValueError(f"not a plan written by plan_to_dict: {exc}") from None
 

@@ -11,8 +11,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import shapely
 from scipy.spatial import cKDTree
-from shapely.geometry import LineString
+from shapely.geometry import LineString, Point
+from shapely.ops import nearest_points, unary_union
 
 from .._validate import as_finite_float, as_points, as_positive_float
 from ..geometry import Plane, split_edges
@@ -24,6 +26,7 @@ from .projection import DepthMap, guidance_plane, interpolate_on_surface
 from .surface_coverage import SurfaceSamples, planning_radius
 from .small_area import _small_area_target
 from .zigzag import _zigzag_target
+from ..zones import ForbiddenZone, as_zones, keep_out_on_plane
 
 __all__ = ["Plan", "PlanMetrics", "TimeModel", "plan_residue", "plan_score", "PATTERNS"]
 
@@ -77,6 +80,10 @@ class PlanMetrics:
     plane_coverage : float
         Share of the input residue's area swept by the disc on the guidance plane (the
         thesis' figure; it can exceed the surface figure on a curved wall).
+    forbidden_untreated_mm2 : float
+        Tumor left untreated because of forbidden zones [mm^2]: the input residue's area, on
+        the guidance plane, within two tool radii and the margin of a zone, that the disc does
+        not sweep (0 without zones).
     """
 
     n_via: int
@@ -86,6 +93,7 @@ class PlanMetrics:
     coverage: float
     over_cover_mm2: float
     plane_coverage: float = float("nan")
+    forbidden_untreated_mm2: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,6 +115,9 @@ class Plan:
         The smoothed residue outline on the guidance plane (the largest part).
     tool_radius : float
         Radius of the treatment disc [mm].
+    forbidden_zones : tuple of ForbiddenZone
+        The zones the plan was made to keep out of; :func:`toolkit.control.execute_plan`
+        refuses it if a via-point is within ``tool_radius`` of one.
     """
 
     pattern: str
@@ -116,6 +127,7 @@ class Plan:
     plane: Plane | None = field(repr=False, default=None)
     outline: np.ndarray | None = field(repr=False, default=None)
     tool_radius: float = float("nan")
+    forbidden_zones: tuple = ()
 
 
 def _check_int(value, name, lo):
@@ -126,7 +138,7 @@ def _check_int(value, name, lo):
 
 def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=0.5, min_circularity=0.8,
                  stepover=None, patterns=None, search_radius_mm=0.5, max_spacing_mm=1.0, time_model=None,
-                 healthy_weight_s_per_mm2=2.0, ordered=None) -> list[Plan]:
+                 healthy_weight_s_per_mm2=2.0, ordered=None, forbidden_zones=(), zone_margin_mm=0.5) -> list[Plan]:
     """Plan the ablation of one residue: 1 to ``max_plans`` plans, best first.
 
     Parameters
@@ -161,13 +173,21 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         used as that polygon, however uneven its vertex spacing). ``False``: an unordered cloud,
         closed with the guarantee of :func:`~toolkit.planning.outline.read_outline`. ``None``
         (default): decided by :func:`~toolkit.planning.outline.is_ordered_contour`.
+    forbidden_zones : sequence of ForbiddenZone
+        Where no plan may go (:mod:`toolkit.planning.zones`): the residue is clipped by them,
+        every via-point stays at least the tool radius from them, and each plan reports the
+        tumor left untreated because of them (``metrics.forbidden_untreated_mm2``).
+    zone_margin_mm : float
+        Via-points keep the tool radius plus this from every zone: room for the robot's
+        following error under vision feedback (0.17 mm RMS, 0.4 mm at worst on the bench).
 
     Returns
     -------
     list of Plan
         Ranked by ``est_time_s + healthy_weight * over_cover_mm2``; identical plans are merged.
-        Each plan covers at least 99.5 % of the input residue on the surface
-        (``metrics.coverage``).
+        Without forbidden zones each plan covers at least 99.5 % of the input residue on the
+        surface (``metrics.coverage``); with them, what the zones allow. Empty when the zones
+        leave nothing of the residue to treat.
 
     Raises
     ------
@@ -214,6 +234,11 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     if ordered is not None and not isinstance(ordered, (bool, np.bool_)):
         raise TypeError(f"ordered must be True, False or None, got {type(ordered).__name__}")
 
+    zones = as_zones(forbidden_zones)
+    zone_margin = as_finite_float(zone_margin_mm, "zone_margin_mm")
+    if zone_margin < 0:
+        raise ValueError(f"zone_margin_mm must be >= 0, got {zone_margin}")
+
     plane = guidance_plane(c3, s3)
     if ordered is None:
         ordered = is_ordered_contour(plane.plane_from_world(c3))
@@ -223,6 +248,13 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     region = read_outline(c2, ordered=bool(ordered))  # the residue as given: what coverage is judged on
     target = as_target(smooth_outline(region, rho), "contour")  # what the patterns cover
     area = target.area
+    keep_out = keep_out_on_plane(zones, plane)
+    if keep_out is not None:
+        target = target.difference(keep_out)  # the tumor the zones leave to treat
+        target = unary_union([g for g in parts(target) if g.area > 1e-3]) if not target.is_empty else target
+        if target.is_empty:
+            return []
+        target = as_target(target, "contour")
     if patterns is None:
         chosen = ["small_area"] if area <= At else ["zigzag", "contour_parallel", "mixed"]
     else:
@@ -251,6 +283,11 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     samples = SurfaceSamples(region, project)
 
     outline = np.asarray(parts(target)[0].exterior.coords)[:-1]
+    tilt_margin = 0.0
+    if zones:  # a zone is a prism along its own normal: off the plane, by depth d, it shifts d tan(tilt)
+        d = float(np.max(np.abs(plane.signed_distance(samples.points)))) if len(samples.points) else 0.0
+        cos = min(abs(float(z.plane.normal @ plane.normal)) for z in zones)
+        tilt_margin = d * math.sqrt(max(0.0, 1 - cos * cos)) / max(cos, 0.1)
     plans, seen = [], []
     for name in chosen:
         segs2d = _pattern(name, target, r_plan, s_plan, fmin, ctx)
@@ -261,15 +298,34 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         # drop vertices within 0.01 mm of the path (Clipper's arcs are flattened to 5 um) so that
         # via-points are where the path bends, then interpolate to max_spacing on the surface
         segs2d = [_simplify(g, 0.01) for g in segs2d]
-        segs2d, segs3d, coverage = _pl_cover_surface(segs2d, samples, project, spacing, r, r_plan)
+        no_go = None
+        if keep_out is not None:  # the disc's centre stays a tool radius (and a hair) from every zone
+            no_go = keep_out.buffer(r * (1 + 1e-3) + zone_margin + 0.02 + tilt_margin, quad_segs=32)
+            segs2d = _clip_segments(segs2d, no_go) + _around(no_go, target.buffer(0.999 * r))
+            if not segs2d:
+                continue
+        segs2d, segs3d, coverage = _pl_cover_surface(segs2d, samples, project, spacing, r, r_plan, no_go)
+        if zones:  # the rule the executor enforces, on the via-points themselves (off the plane, on the wall)
+            kept = _keep_clear(segs3d, zones, r * (1 + 1e-3) + zone_margin)
+            if kept is not segs3d:
+                segs3d = kept
+                segs2d = [plane.plane_from_world(g) for g in segs3d]
+                coverage, _ = samples.coverage(segs3d, r)
+            if not segs3d:
+                continue
         plane_cov, over = plane_figures(segs2d, region, r)
+        untreated = 0.0
+        if keep_out is not None:
+            swept = unary_union([LineString(g).buffer(r, quad_segs=16) if len(g) > 1 else Point(g[0]).buffer(r, quad_segs=16)
+                                 for g in segs2d])
+            untreated = float(region.intersection(keep_out.buffer(2 * r + zone_margin)).difference(swept).area)
         length = float(sum(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)) for p in segs3d))
         n_via = int(sum(len(p) for p in segs3d))
         n_ret = max(0, len(segs3d) - 1)
         n_spots = sum(1 for p in segs3d if len(p) == 1)
         metrics = PlanMetrics(n_via, n_ret, length, model.estimate(length, n_via, n_ret, n_spots), coverage, over,
-                              plane_cov)
-        plans.append(Plan(name, segs3d, metrics, segs2d, plane, outline, r))
+                              plane_cov, untreated)
+        plans.append(Plan(name, segs3d, metrics, segs2d, plane, outline, r, zones))
     plans.sort(key=lambda p: plan_score(p, healthy_weight_s_per_mm2=weight))
     return plans[:n_max]
 
@@ -305,8 +361,69 @@ def _pl_densify_contour(c3: np.ndarray, s3: np.ndarray, step: float) -> np.ndarr
     return pts
 
 
-def _pl_cover_surface(segs2d, samples, project, spacing, r, r_plan):
-    """Interpolate the segments on the surface; add rest spots where surface points are still missed."""
+def _keep_clear(segs3d, zones, clearance: float):
+    """The via-points at least ``clearance`` from every zone, segments split where some are not
+    (``segs3d`` itself when all are)."""
+    from ..zones import zone_clearance
+
+    ok = [zone_clearance(g, zones) >= clearance for g in segs3d]
+    if all(m.all() for m in ok):
+        return segs3d
+    out = []
+    for g, m in zip(segs3d, ok):
+        breaks = np.flatnonzero(np.diff(np.r_[0, m.astype(int), 0]))
+        for a, b in zip(breaks[::2], breaks[1::2]):
+            out.append(g[a:b])
+    return out
+
+
+def _out_of(no_go, spot: np.ndarray, reach: float):
+    """``spot`` (1, 2), or the nearest point just outside ``no_go`` when it is inside (None if
+    that is further than ``reach``: it would no longer cover what it was placed for)."""
+    p = Point(spot[0])
+    if not no_go.contains(p):
+        return spot
+    q = np.asarray(nearest_points(no_go.boundary, p)[0].coords[0])
+    d = q - spot[0]
+    n = float(np.linalg.norm(d))
+    if n > reach or n < 1e-12:
+        return None
+    q = q + 1e-3 * d / n
+    return q.reshape(1, 2)
+
+
+def _around(no_go, target) -> list[np.ndarray]:
+    """Passes just outside ``no_go``'s edge, where it crosses the tumor: their disc sweeps the band
+    between a zone and the clipped pattern, which nothing else can reach."""
+    ring = no_go.buffer(2e-3, quad_segs=32).boundary.intersection(target)
+    out = []
+    for piece in getattr(ring, "geoms", [ring]):
+        if isinstance(piece, LineString) and not piece.is_empty:
+            c = np.asarray(piece.coords)
+            out.append(_simplify(c, 0.01) if piece.length > 0.05 else c[:1])
+    return out
+
+
+def _clip_segments(segs2d, no_go) -> list[np.ndarray]:
+    """The parts of each segment outside ``no_go``, in order (a cut segment becomes several)."""
+    out = []
+    for g in segs2d:
+        g = np.asarray(g, float)
+        if len(g) == 1:
+            if not no_go.contains(Point(g[0])):
+                out.append(g)
+            continue
+        rest = LineString(g).difference(no_go)
+        pieces = [rest] if isinstance(rest, LineString) else list(getattr(rest, "geoms", []))
+        for piece in pieces:
+            if isinstance(piece, LineString) and not piece.is_empty:
+                out.append(np.asarray(piece.coords))
+    return out
+
+
+def _pl_cover_surface(segs2d, samples, project, spacing, r, r_plan, no_go=None):
+    """Interpolate the segments on the surface; add rest spots where surface points are still missed
+    (never inside ``no_go``, where the disc may not go)."""
     segs2d = list(segs2d)
     segs3d = [interpolate_on_surface(g, project, spacing)[1] for g in segs2d]
     coverage, missed = samples.coverage(segs3d, r)
@@ -315,8 +432,17 @@ def _pl_cover_surface(segs2d, samples, project, spacing, r, r_plan):
             break
         uv = samples.uv[missed]
         reach = 0.9 * r_plan
+        if no_go is not None:  # only what a disc outside no_go can reach
+            outside = ~shapely.contains_xy(no_go, uv[:, 0], uv[:, 1])
+            uv = uv[outside | (shapely.distance(no_go.boundary, shapely.points(uv)) <= reach)]
+            if not len(uv):
+                break
         centres = greedy_discs(uv, reach, lambda q: np.zeros(len(q)), samples.spacing)
         spots = [np.asarray(c, float).reshape(1, 2) for c in centres]
+        if no_go is not None:
+            spots = [c for c in (_out_of(no_go, c, reach) for c in spots) if c is not None]
+            if not spots:
+                break
         segs2d.extend(spots)
         segs3d.extend(project(c) for c in spots)
         coverage, missed = samples.coverage(segs3d, r)

@@ -4,7 +4,7 @@
 :class:`Bench` (the SFE and the stereo tracker); :func:`run_procedure` builds it on a
 simulated ``World`` (or a bench), runs it to the end and returns a :class:`ProcedureResult`.
 The surgeon decides at the select action (:class:`Surgeon`: :class:`AutoSurgeon`,
-:class:`TerminalSurgeon`). Nothing here imports the simulator; ground truth is read after the
+:class:`TerminalSurgeon`, and the widget :class:`PlanChooser`). Nothing here imports the simulator; ground truth is read after the
 run, by :mod:`toolkit.evaluation`.
 """
 
@@ -14,8 +14,20 @@ from .surgeon import AutoSurgeon, Decision, Surgeon, TerminalSurgeon
 from .tree import ACTIONS, Bench, ProcedureOptions, procedure_tree
 from .worker import WorkerAction
 
+
+
+def __getattr__(name):
+    # the plan chooser is a widget: it lives in toolkit.viz, and loads only when asked for
+    if name == "PlanChooser":
+        from ..viz.chooser import PlanChooser
+
+        return PlanChooser
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
     "ACTIONS",
+    "PlanChooser",
     "AutoSurgeon",
     "Bench",
     "CheckResult",

@@ -16,6 +16,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..geometry import project_points
+from ..zones import as_zones
 
 __all__ = ["CheckResult", "check_residue"]
 
@@ -36,7 +37,10 @@ class CheckResult:
     mask : (H, W) bool ndarray
         The tumor counted.
     region : (H, W) bool ndarray
-        Where it was looked for (the residue, grown by the tool's radius).
+        Where it was looked for (the residue, grown by the tool's radius, less what forbidden
+        zones put out of reach).
+    excluded_mm2 : float
+        Tumor seen out of reach of the forbidden zones, not counted [mm^2].
     """
 
     residue_id: int
@@ -45,6 +49,7 @@ class CheckResult:
     frame: object
     mask: np.ndarray
     region: np.ndarray
+    excluded_mm2: float = 0.0
 
 
 def _view_position(residue, world_from_tool, tool_from_sfe, height_mm: float) -> np.ndarray:
@@ -59,7 +64,7 @@ def _view_position(residue, world_from_tool, tool_from_sfe, height_mm: float) ->
 
 
 def check_residue(robot, sfe, tracker, residue, *, height_mm: float = 5.0, clean_area_mm2: float = 0.1,
-                  tol_mm: float = 0.5, tool_radius_mm: float = 1.5, segment=None) -> CheckResult:
+                  tol_mm: float = 0.5, tool_radius_mm: float = 1.5, segment=None, forbidden_zones=()) -> CheckResult:
     """Re-image ``residue`` in fluorescence from ``height_mm`` and say whether it is clean.
 
     Parameters
@@ -79,6 +84,9 @@ def check_residue(robot, sfe, tracker, residue, *, height_mm: float = 5.0, clean
         How far around the residue to look.
     segment : callable, optional
         ``image -> mask or Segmentation``; default :func:`toolkit.imaging.segment_fluorescence`.
+    forbidden_zones : sequence of ForbiddenZone
+        Tumor the surgeon put out of reach (in a zone, or within the tool radius of one) is not
+        counted: it is left on purpose (``excluded_mm2``).
 
     Raises
     ------
@@ -108,6 +116,19 @@ def check_residue(robot, sfe, tracker, residue, *, height_mm: float = 5.0, clean
     if grow > 0:
         region = cv2.dilate(region, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1)))
     region = region.astype(bool)
+    px_mm2 = (distance / K.fx) * (distance / K.fy)
+    excluded = 0.0
+    zones = as_zones(forbidden_zones)
+    if zones:  # out of the tool's reach: the zone, grown by the tool's radius
+        out = np.zeros((h, w), np.uint8)
+        for z in zones:
+            zuv = project_points(z.outline_world(), pose, K, distort=False)
+            cv2.fillPoly(out, [np.round(zuv).astype(np.int32).reshape(-1, 1, 2)], 1)
+        if grow > 0:
+            out = cv2.dilate(out, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1)))
+        out = out.astype(bool)
+        excluded = float(np.count_nonzero(seen & region & out)) * px_mm2
+        region &= ~out
     counted = seen & region
-    area = float(np.count_nonzero(counted)) * (distance / K.fx) * (distance / K.fy)
-    return CheckResult(residue.id, area < clean_area_mm2, area, frame, counted, region)
+    area = float(np.count_nonzero(counted)) * px_mm2
+    return CheckResult(residue.id, area < clean_area_mm2, area, frame, counted, region, excluded)

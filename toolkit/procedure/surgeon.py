@@ -13,6 +13,8 @@ import builtins
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
+from ..zones import as_zones
+
 __all__ = ["Decision", "Surgeon", "AutoSurgeon", "TerminalSurgeon"]
 
 ACTIONS = ("approve", "replan", "skip", "halt")
@@ -34,26 +36,31 @@ class Decision:
         Free text, kept in the log.
     options : dict
         Planner options for a re-plan.
+    forbidden_zones : tuple of ForbiddenZone
+        Zones the surgeon marked (:mod:`toolkit.zones`): no plan may enter them, from now on,
+        for every residue. Approving a plan that enters a new zone re-plans with it and asks again.
     """
 
     action: str
     plan: object = None
     reason: str = ""
     options: dict = field(default_factory=dict)
+    forbidden_zones: tuple = ()
 
     def __post_init__(self):
         if self.action not in ACTIONS:
             raise ValueError(f"action must be one of {ACTIONS}, got {self.action!r}")
         if self.action == "approve" and self.plan is None:
             raise ValueError("an 'approve' decision needs the plan it approves")
+        object.__setattr__(self, "forbidden_zones", as_zones(self.forbidden_zones, "forbidden_zones"))
 
     @classmethod
-    def approve(cls, plan, reason: str = "") -> "Decision":
-        return cls("approve", plan, reason)
+    def approve(cls, plan, reason: str = "", *, forbidden_zones=()) -> "Decision":
+        return cls("approve", plan, reason, forbidden_zones=forbidden_zones)
 
     @classmethod
-    def replan(cls, reason: str = "", **options) -> "Decision":
-        return cls("replan", None, reason, options)
+    def replan(cls, reason: str = "", *, forbidden_zones=(), **options) -> "Decision":
+        return cls("replan", None, reason, options, forbidden_zones)
 
     @classmethod
     def skip(cls, reason: str = "") -> "Decision":
@@ -69,7 +76,10 @@ class Surgeon(Protocol):
     """Anything with ``choose(residue, plans, context) -> Decision``.
 
     ``plans`` are ranked best first. ``context`` is a dict with at least ``round`` (1-based),
-    ``attempt`` (re-plans so far for this residue) and ``blackboard`` (read only, by convention).
+    ``attempt`` (re-plans so far for this residue), ``blackboard`` (read only, by convention) and
+    ``cancel`` (a ``threading.Event``, set when the procedure is halted: a surgeon that waits on
+    a person returns when it is set). ``choose`` runs in a worker thread, so the tree keeps
+    ticking while the surgeon thinks.
     """
 
     def choose(self, residue, plans, context) -> Decision: ...

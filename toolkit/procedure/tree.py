@@ -22,7 +22,7 @@ The tree::
                                     () zigzag planning
                                     () contour-parallel planning
                                     () spiral planning
-                            () select           the Surgeon decides
+                            () select           worker: the Surgeon decides
                             () execute          worker: execute_plan, stereo + SFE
                 () check                        worker: fluorescence re-imaging
         -> recovery
@@ -55,6 +55,10 @@ Blackboard keys (what the thesis keeps there):
     ``{residue id: Execution}``.
 ``check``
     ``{residue id: CheckResult}``; ``tumor_left`` is True when a treated residue is not clean.
+``forbidden_zones``
+    The zones the surgeon marked (a tuple of :class:`toolkit.zones.ForbiddenZone`); they hold
+    for the rest of the procedure (recovery keeps them): planning, execution and the check
+    honour them.
 ``halted``
     The reason, when the surgeon halted.
 ``history``
@@ -162,6 +166,14 @@ class Bench:
         return cls(world, world.stereo_tracker())
 
 
+def _enters(plan, zones) -> bool:
+    """A via-point of ``plan`` within its tool radius of a zone."""
+    from ..zones import zone_clearance
+
+    r = float(getattr(plan, "tool_radius", 1.5))
+    return any(np.any(zone_clearance(np.asarray(g, float).reshape(-1, 3), zones) < r) for g in plan.segments)
+
+
 def _clock(robot) -> float:
     t = getattr(robot, "time", None)
     return float(time.monotonic() if t is None else t)
@@ -256,16 +268,19 @@ class _Steps:
 
             residue = bb["residue"]
             surface = np.vstack([residue.interior, bb["model"].points]) if len(residue.interior) else bb["model"].points
-            options = {"tool_area": self.options.tool_area, **self.options.planner}
+            options = {"tool_area": self.options.tool_area, **self.options.planner,
+                       "forbidden_zones": bb.get("forbidden_zones", ())}
             plans = plan_residue(residue.contour, surface, patterns=[pattern], **options)
             bb["plans"] = {**bb["plans"], residue.id: bb["plans"].get(residue.id, []) + plans}
-            return bool(plans)
+            return bool(plans) or bool(options["forbidden_zones"])  # none: the zones cover the residue
         return run
 
     def small(self, bb) -> bool:
         return bb["residue"].area_mm2 <= self.options.tool_area
 
-    def select(self, bb) -> bool:
+    def select(self, bb, cancel) -> bool:
+        """Ask the surgeon (in a worker: a person may take minutes, and the tree keeps ticking;
+        a halt sets ``cancel``, which ``context['cancel']`` hands to the surgeon)."""
         from ..planning import plan_residue, plan_score
 
         residue = bb["residue"]
@@ -278,13 +293,22 @@ class _Steps:
         for attempt in range(self.options.max_replans + 1):
             bb["plans"] = {**bb["plans"], residue.id: plans}
             decision = self.surgeon.choose(residue, plans, {"round": bb.get("round", 1), "attempt": attempt,
-                                                           "blackboard": bb})
+                                                           "blackboard": bb, "cancel": cancel})
+            if cancel.is_set():
+                return False
             if not isinstance(decision, Decision):
                 raise TypeError(f"surgeon.choose must return a Decision, got {type(decision).__name__}")
+            new_zones = tuple(z for z in decision.forbidden_zones if z not in bb.get("forbidden_zones", ()))
+            if new_zones:
+                bb["forbidden_zones"] = tuple(bb.get("forbidden_zones", ())) + new_zones
+            if decision.action == "approve" and bb.get("forbidden_zones") and \
+                    _enters(decision.plan, bb["forbidden_zones"]):
+                decision = Decision.replan("the approved plan enters a forbidden zone")
             if decision.action != "replan":
                 break
             surface = np.vstack([residue.interior, bb["model"].points])
-            options = {"tool_area": self.options.tool_area, **self.options.planner, **decision.options}
+            options = {"tool_area": self.options.tool_area, **self.options.planner, **decision.options,
+                       "forbidden_zones": bb.get("forbidden_zones", ())}
             plans = plan_residue(residue.contour, surface, **options)
         else:
             decision = Decision.skip(f"still no plan after {self.options.max_replans} re-plans")
@@ -308,6 +332,7 @@ class _Steps:
         ex = execute_plan(self.robot, self.bench.tracker, plan, sfe=self.bench.sfe if self.options.correct_with_sfe else None,
                           correct_with_sfe=self.options.correct_with_sfe, tol_mm=self.options.tol_mm,
                           speed_mm_s=self.options.speed_mm_s, cancel=cancel,
+                          forbidden_zones=bb.get("forbidden_zones", ()),
                           truth=None if truth is None else (lambda: truth()[:3, 3]),
                           on_via_point=lambda vp: report(vp.index + 1 + sum(len(s) for s in plan.segments[:vp.segment]),
                                                          total))
@@ -323,7 +348,8 @@ class _Steps:
                 return False
             results[residue.id] = check_residue(self.robot, self.bench.sfe, self.bench.tracker, residue,
                                                 height_mm=self.options.scan_height_mm,
-                                                clean_area_mm2=self.options.clean_area_mm2, tol_mm=self.options.tol_mm)
+                                                clean_area_mm2=self.options.clean_area_mm2, tol_mm=self.options.tol_mm,
+                                                forbidden_zones=bb.get("forbidden_zones", ()))
             self._progress(bb, "check")(k + 1, len(treated))
         bb["check"] = results
         bb["tumor_left"] = any(not c.clean for c in results.values())
@@ -394,7 +420,8 @@ def procedure_tree(robot, sensors, surgeon=None, *, options=None) -> BehaviorTre
                                  action("spiral planning", s.plan("mixed"))], success_fraction=0.3),
     ])
     treat = Sequence("treat next residue", [action("contour smoothing", s.smoothing), planning,
-                                            action("select", s.select), worker("execute", s.execute)])
+                                            WorkerAction("select", s.timed("select", s.select)),
+                                            worker("execute", s.execute)])
     every = RepeatUntil("until every residue is treated",
                         Selector("residue to treat", [Condition("none left", lambda bb: not bb.get("queue")), treat]),
                         lambda bb: not bb.get("queue"), expected_iterations=2)

@@ -3,6 +3,7 @@
 Nothing in the algorithm modules imports this package; it imports them.
 """
 
+from .chooser import PlanChooser
 from .figures import (contact_sheet, phantom_figure, plot_cross_section, plot_height_map, plot_residue_outlines,
                       plot_texture)
 from .imaging import plot_segmentation, plot_segmentation_steps, segmentation_table
@@ -11,6 +12,7 @@ from .planning import plan_table, plot_plan, plot_plans, plot_segments
 from .tables import residue_comparison, residue_table
 
 __all__ = [
+    "PlanChooser",
     "contact_sheet",
     "phantom_figure",
     "plan_table",

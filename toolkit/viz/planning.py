@@ -94,14 +94,16 @@ def plan_table(plans, *, residue_id=None) -> pd.DataFrame:
     """The metrics the surgeon sees (section 3.2.6), one row per plan, best first.
 
     ``coverage`` is the share of the input residue covered on the surface, in 3D;
-    ``plane_coverage`` the thesis' figure on the guidance plane.
+    ``plane_coverage`` the thesis' figure on the guidance plane; ``left_by_zones_mm2`` the tumor
+    that forbidden zones leave untreated.
     """
     rows = []
     for rank, plan in enumerate(plans, start=1):
         m = plan.metrics
         row = {"rank": rank, "pattern": plan.pattern, "via_points": m.n_via, "retractions": m.n_retractions,
                "length_mm": m.length_mm, "est_time_s": m.est_time_s, "coverage": m.coverage,
-               "plane_coverage": m.plane_coverage, "healthy_swept_mm2": m.over_cover_mm2}
+               "plane_coverage": m.plane_coverage, "healthy_swept_mm2": m.over_cover_mm2,
+               "left_by_zones_mm2": m.forbidden_untreated_mm2}
         if residue_id is not None:
             row = {"residue": residue_id, **row}
         rows.append(row)
