@@ -198,3 +198,5 @@ def test_a_forbidden_zone_is_never_entered_and_what_it_leaves_is_reported():
         assert check.clean and check.excluded_mm2 > 1.0 and len(result.rounds) == 1
         truth = next(r for r in result.outcome.residues if r["left_mm2"] > 1.0)  # the truth says what is left
         assert not truth["cleared"] and not result.outcome.success
+        assert truth["left_in_zones_mm2"] > 0.9 * truth["left_mm2"] and truth["cleared_where_allowed"]
+        assert result.outcome.check_agreement == 1.0  # the check and the truth agree on what was left to do

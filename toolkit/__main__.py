@@ -280,9 +280,8 @@ def _judge_plans(phantom, residues, plans) -> None:
 
 
 def _plot_plans(bb) -> bool:
-    import matplotlib.pyplot as plt
-
-    from .viz import plot_plan, plot_point_cloud
+    from .viz import plot_point_cloud
+    from .viz.report import plot_plan_grid
 
     phantom, plans = bb["phantom"], bb["plans"]
     if "reconstruction" in bb:
@@ -290,15 +289,7 @@ def _plot_plans(bb) -> bool:
         axes = plot_point_cloud(rec.points, rec.colors, residues=bb.get("residues", ()), truth=phantom.residues,
                                 title=f"reconstruction: {len(rec.points)} points; localized (yellow), true (cyan)")
         _save(axes[0].figure, bb["out"] / f"reconstruction_{phantom.name}.png")
-    n_cols = max(len(p) for p in plans.values())
-    fig, axes = plt.subplots(len(plans), n_cols, figsize=(4.4 * n_cols, 4.4 * len(plans)), layout="constrained",
-                             squeeze=False)
-    for row, (rid, ps) in zip(axes, plans.items()):
-        for ax, plan in zip(row, ps):
-            plot_plan(plan, ax=ax)
-            ax.set_title(f"residue {rid}: " + ax.get_title(), fontsize=8)
-        for ax in row[len(ps):]:
-            ax.axis("off")
+    fig = plot_plan_grid(plans)
     _save(fig, bb["out"] / f"plans_{phantom.name}.png")
     return True
 
@@ -306,8 +297,6 @@ def _plot_plans(bb) -> bool:
 def _execute_plans(bb) -> bool:
     """Thesis §5.3: the approved plans as the procedure executed them (stereo + SFE feedback), and the
     outcome in ground truth (the simulator's tissue, not the procedure's belief)."""
-    import matplotlib.pyplot as plt
-    import numpy as np
     import pandas as pd
 
     world, result = bb["world"], bb["result"]
@@ -335,26 +324,10 @@ def _execute_plans(bb) -> bool:
         print(out.to_string(index=False))
     print(f"  healthy tissue removed {o.healthy_removed_mm2:.2f} mm^2, wall collisions {len(o.collisions)}, "
           f"{o.removed_fraction:.1%} of all tumor removed")
-    fig, ax = plt.subplots(figsize=(6.5, 6.5), layout="constrained")
+    from .viz.report import plot_execution
+
     ph = world.phantom
-    shown = np.zeros(ph.labels.shape + (3,))
-    shown[ph.labels > 0] = (0.35, 0.9, 0.35)  # removed tumor: green
-    shown[world.tissue.remaining] = (0.9, 0.1, 0.1)  # tumor left: red
-    shown[world.tissue.removed_healthy] = (0.55, 0.55, 0.55)  # healthy removed: grey
-    ax.imshow(shown, extent=ph.texture_extent, origin="upper")
-    first = True
-    for ex in executions.values():
-        for seg in sorted({v.segment for v in ex.via_points}):  # tool-down segments; the tool retracts between
-            vs = [v for v in ex.via_points if v.segment == seg]
-            planned, true = np.array([v.planned for v in vs]), np.array([v.true for v in vs])
-            ax.plot(planned[:, 0], planned[:, 1], ".-", color="tab:blue", lw=0.8, ms=2, label="plan" if first else None)
-            ax.plot(true[:, 0], true[:, 1], "-", color="gold", lw=0.8, label="true tip" if first else None)
-            first = False
-    pts = np.vstack([np.array([v.planned for v in ex.via_points]) for ex in executions.values()])
-    lo, hi = pts[:, :2].min(axis=0) - 3, pts[:, :2].max(axis=0) + 3
-    ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), xlabel="x [mm]", ylabel="y [mm]",
-           title="after execution: tumor removed (green), left (red),\nhealthy tissue removed (grey)")
-    ax.legend(loc="upper left", fontsize=8)
+    fig = plot_execution(ph, world.tissue, list(executions.values())).figure
     _save(fig, bb["out"] / f"execution_{ph.name}.png")
     bb["executions"], bb["outcome"] = executions, o
     judged = result.outcome
@@ -365,16 +338,13 @@ def _execute_plans(bb) -> bool:
 
 def _write_exports(bb) -> bool:
     """The plans as JSON (``toolkit.planning.load_plans`` reads them back), the point cloud as PLY,
-    and ``report.html``: one self-contained page with every figure embedded."""
-    import base64
-    import html
-
-    import cv2
+    and ``report.html`` (:func:`toolkit.viz.report.write_report`): one self-contained page with
+    every figure embedded."""
     import numpy as np
     import open3d as o3d
-    import pandas as pd
 
     from .planning import save_plans
+    from .viz.report import write_report
 
     out, phantom, result = bb["out"], bb["phantom"], bb["result"]
     name = phantom.name
@@ -386,51 +356,9 @@ def _write_exports(bb) -> bool:
         cloud.colors = o3d.utility.Vector3dVector(np.clip(np.asarray(rec.colors, float), 0, 1))
     ply_path = out / f"cloud_{name}.ply"
     o3d.io.write_point_cloud(str(ply_path), cloud)
-
-    def img(path_or_array, alt):
-        if isinstance(path_or_array, np.ndarray):
-            ok, buf = cv2.imencode(".png", cv2.cvtColor(path_or_array, cv2.COLOR_RGB2BGR))
-            data = buf.tobytes()
-        else:
-            data = path_or_array.read_bytes()
-        return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{base64.b64encode(data).decode()}">'
-
-    checks = []
-    for rnd in result.rounds:
-        for rid, c in rnd["check"].items():
-            view = c.frame.image.copy()
-            contours, _ = cv2.findContours(c.region.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-            cv2.drawContours(view, contours, -1, (255, 255, 0), 2)
-            view[c.mask] = (255, 0, 255)
-            checks.append(f"<figure>{img(view, f'check of residue {rid}')}<figcaption>round {rnd['round']}, residue "
-                          f"{rid}: {'clean' if c.clean else f'{c.residual_mm2:.2f} mm² seen'} (yellow: where it was "
-                          f"looked for; magenta: tumor seen)</figcaption></figure>")
-    outcome = pd.DataFrame(result.outcome.residues)
-    sections = [
-        ("Summary", f"<p>{html.escape(repr(phantom))}: procedure {result.status.name} after {len(result.rounds)} "
-                    f"round(s); in ground truth: success <b>{result.outcome.success}</b>, healthy tissue removed "
-                    f"{result.outcome.healthy_removed_mm2:.2f} mm², {result.outcome.collisions} collision(s), checks "
-                    f"agreeing with the truth {result.outcome.check_agreement:.0%}.</p>"),
-        ("The procedure's tree (Fig. 2.4), final status", result.tree.to_html()),
-        ("Time per subtask (Table 6.1)", result.time_table().round(2).to_html()),
-        ("Scan", img(out / f"scan_{name}.png", "scan contact sheet")),
-        ("Point cloud and residues (Fig. 6.6)", img(out / f"reconstruction_{name}.png", "point cloud")),
-        ("Residues", img(out / f"phantom_{name}.png", "phantom")),
-        ("Plans", img(out / f"plans_{name}.png", "plans")),
-        ("Executed paths", img(out / f"execution_{name}.png", "executed paths")),
-        ("Check images", "".join(checks) or "<p>no check</p>"),
-        ("Outcome in ground truth", outcome.round(3).to_html(index=False)),
-        ("Files", f"<p>plans: <code>{plans_path.name}</code> (<code>toolkit.planning.load_plans</code>), point "
-                  f"cloud: <code>{ply_path.name}</code>, tick logs: <code>procedure_ticks.jsonl</code>, "
-                  f"<code>main_job_ticks.jsonl</code></p>"),
-    ]
-    page = ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>Ablation procedure report</title>"
-            "<style>body{font-family:sans-serif;max-width:1100px;margin:auto} img{max-width:100%} "
-            "figure{display:inline-block;width:48%;margin:0.5%} table{border-collapse:collapse} "
-            "td,th{border:1px solid #ccc;padding:2px 6px}</style></head><body><h1>Ablation procedure report</h1>"
-            + "".join(f"<h2>{html.escape(t)}</h2>{body}" for t, body in sections) + "</body></html>")
-    report = out / "report.html"
-    report.write_text(page)
+    report = write_report(result, out / "report.html", phantom=phantom, tissue=bb["world"].tissue,
+                          files={"plans (toolkit.planning.load_plans)": plans_path.name, "point cloud": ply_path.name,
+                                 "tick logs": "procedure_ticks.jsonl, main_job_ticks.jsonl"})
     print(f"exports: {plans_path}, {ply_path}; report: {report}")
     return True
 

@@ -185,14 +185,18 @@ class ProcedureOutcome:
     residues : list of dict
         Per true residue: ``id``, ``label``, ``area_mm2``, ``left_mm2``, ``left_pct``,
         ``cleared`` (at most ``cleared_pct`` left), ``detected`` (a localized residue in some
-        round lies within ``match_mm`` of it).
+        round lies within ``match_mm`` of it); when the surgeon marked forbidden zones, also
+        ``left_in_zones_mm2`` (tumor left out of reach of them, by choice) and
+        ``cleared_where_allowed`` (cleared but for that).
     healthy_removed_mm2 : float
     collisions : int
     checks : list of dict
         Per check of a residue: ``round``, ``residue_id``, ``true_id``, ``check_clean`` (what
-        the procedure believed), ``truth_clean`` (the tissue at that time), ``agree``.
+        the procedure believed), ``truth_clean`` (the tissue at that time, less what forbidden
+        zones put out of reach, which the check does not count either), ``agree``.
     success : bool
-        Every residue detected and cleared, the last check clean, and no collision.
+        Every residue detected and cleared, the last check clean, and no collision (tumor left
+        in forbidden zones counts as left: the surgeon chose to leave it).
     """
 
     residues: list
@@ -232,13 +236,19 @@ def procedure_outcome(phantom, tissue_outcome, history, round_outcomes=(), *, cl
         return float(np.sqrt(t.area_mm2 / np.pi))
 
     detected = {nearest(r) for rnd in history for r in rnd.get("residues", [])} - {None}
+    zoned = bool(getattr(tissue_outcome, "residual_in_zones_mm2", None))
     rows = []
     for t in truth:
         area = tissue_outcome.initial_tumor_mm2[t.id]
         left = tissue_outcome.residual_tumor_mm2[t.id]
         pct = 100.0 * left / area if area else 0.0
-        rows.append({"id": t.id, "label": t.label, "area_mm2": area, "left_mm2": left, "left_pct": pct,
-                     "cleared": pct <= cleared_pct, "detected": t.id in detected})
+        row = {"id": t.id, "label": t.label, "area_mm2": area, "left_mm2": left, "left_pct": pct,
+               "cleared": pct <= cleared_pct, "detected": t.id in detected}
+        if zoned:
+            in_zones = tissue_outcome.residual_in_zones_mm2.get(t.id, 0.0)
+            row["left_in_zones_mm2"] = in_zones
+            row["cleared_where_allowed"] = 100.0 * (left - in_zones) / area <= cleared_pct if area else True
+        rows.append(row)
     checks = []
     for k, rnd in enumerate(history):
         state = round_outcomes[k] if k < len(round_outcomes) else tissue_outcome
@@ -249,7 +259,8 @@ def procedure_outcome(phantom, tissue_outcome, history, round_outcomes=(), *, cl
                 truth_clean = True  # nothing there to clean
             else:
                 area = state.initial_tumor_mm2[tid]
-                truth_clean = 100.0 * state.residual_tumor_mm2[tid] / area <= cleared_pct if area else True
+                left = state.residual_tumor_mm2[tid] - state.residual_in_zones_mm2.get(tid, 0.0)  # the check's task
+                truth_clean = 100.0 * left / area <= cleared_pct if area else True
             checks.append({"round": rnd.get("round", k + 1), "residue_id": rid, "true_id": tid,
                            "check_clean": bool(c.clean), "truth_clean": bool(truth_clean),
                            "agree": bool(c.clean) == bool(truth_clean)})

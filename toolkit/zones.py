@@ -32,7 +32,12 @@ from shapely.ops import unary_union
 from ._validate import as_finite_float, as_points, as_positive_float
 from .geometry import Plane
 
-__all__ = ["ForbiddenZone", "as_zones", "zone_clearance", "keep_out_on_plane"]
+__all__ = ["ForbiddenZone", "as_zones", "zone_clearance", "keep_out_on_plane", "OUT_OF_REACH_MM"]
+
+#: Tumor closer than this to a zone is out of the tool's reach by design: the planner keeps the
+#: disc's centre the tool radius plus a 0.5 mm margin from every zone, and a tilted wall takes up
+#: to a quarter of a millimetre more. The check does not count it, and the evaluation reports it.
+OUT_OF_REACH_MM = 0.75
 
 _WORLD_XY = Plane.from_point_normal([0.0, 0.0, 0.0], [0.0, 0.0, 1.0])
 

@@ -26,7 +26,7 @@ from .projection import DepthMap, guidance_plane, interpolate_on_surface
 from .surface_coverage import SurfaceSamples, planning_radius
 from .small_area import _small_area_target
 from .zigzag import _zigzag_target
-from ..zones import ForbiddenZone, as_zones, keep_out_on_plane
+from ..zones import as_zones, keep_out_on_plane
 
 __all__ = ["Plan", "PlanMetrics", "TimeModel", "plan_residue", "plan_score", "PATTERNS"]
 

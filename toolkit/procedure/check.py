@@ -16,7 +16,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..geometry import project_points
-from ..zones import as_zones
+from ..zones import OUT_OF_REACH_MM, as_zones
 
 __all__ = ["CheckResult", "check_residue"]
 
@@ -85,8 +85,8 @@ def check_residue(robot, sfe, tracker, residue, *, height_mm: float = 5.0, clean
     segment : callable, optional
         ``image -> mask or Segmentation``; default :func:`toolkit.imaging.segment_fluorescence`.
     forbidden_zones : sequence of ForbiddenZone
-        Tumor the surgeon put out of reach (in a zone, or within the tool radius of one) is not
-        counted: it is left on purpose (``excluded_mm2``).
+        Tumor the surgeon put out of reach (in a zone, or within ``OUT_OF_REACH_MM`` of one) is
+        not counted: it is left on purpose (``excluded_mm2``).
 
     Raises
     ------
@@ -119,13 +119,14 @@ def check_residue(robot, sfe, tracker, residue, *, height_mm: float = 5.0, clean
     px_mm2 = (distance / K.fx) * (distance / K.fy)
     excluded = 0.0
     zones = as_zones(forbidden_zones)
-    if zones:  # out of the tool's reach: the zone, grown by the tool's radius
+    if zones:  # out of the tool's reach by design: the zone, grown by OUT_OF_REACH_MM
         out = np.zeros((h, w), np.uint8)
         for z in zones:
             zuv = project_points(z.outline_world(), pose, K, distort=False)
             cv2.fillPoly(out, [np.round(zuv).astype(np.int32).reshape(-1, 1, 2)], 1)
-        if grow > 0:
-            out = cv2.dilate(out, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1)))
+        reach = int(round(OUT_OF_REACH_MM * K.fx / max(distance, 1e-6)))
+        if reach > 0:
+            out = cv2.dilate(out, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1)))
         out = out.astype(bool)
         excluded = float(np.count_nonzero(seen & region & out)) * px_mm2
         region &= ~out

@@ -135,7 +135,7 @@ def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_ti
         if bars is not None:
             bars.update(t)
         if tissue is not None and len(t.blackboard.get("history", [])) > len(round_tissue):
-            round_tissue.append(tissue.outcome())  # the truth at the time of each check
+            round_tissue.append(tissue.outcome(t.blackboard.get("forbidden_zones", ())))  # the truth at each check
         if on_tick is not None:
             on_tick(t)
 
@@ -151,7 +151,7 @@ def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_ti
     if tissue is not None:
         from ..evaluation import procedure_outcome
 
-        result.tissue = tissue.outcome()
+        result.tissue = tissue.outcome(bb.get("forbidden_zones", ()))
         result.outcome = procedure_outcome(world.phantom, result.tissue, history, round_tissue)
     if out is not None:
         out = Path(out)

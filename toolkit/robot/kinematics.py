@@ -116,6 +116,14 @@ class RavenKinematics:
         q = self._q(q)
         return self.world_from_base @ self._axis_local(q[0], q[1])
 
+    def joint_axes(self, q) -> tuple:
+        """The spherical mechanism's three axes through the RCM, as world unit vectors: shoulder,
+        elbow and insertion (the shaft, pointing into the patient)."""
+        q = self._q(q)
+        B = self.world_from_base
+        return (B @ np.array([0.0, 0.0, 1.0]), B @ _rz(q[0]) @ _rx(RAVEN_ALPHA_1) @ np.array([0.0, 0.0, 1.0]),
+                self.shaft_direction(q))
+
     def fk(self, q) -> np.ndarray:
         """Pose ``world_from_tool`` (4x4, mm) of the tool tip for joints ``q``.
 

@@ -31,6 +31,7 @@ class Outcome:
     initial_tumor_mm2: dict
     healthy_removed_mm2: float
     collisions: tuple = field(default_factory=tuple)
+    residual_in_zones_mm2: dict = field(default_factory=dict)  # residue id -> left out of reach of forbidden zones
 
     @property
     def residual_total_mm2(self) -> float:
@@ -133,7 +134,22 @@ class Tissue:
             self._dirty = False
         return self._texture
 
-    def outcome(self) -> Outcome:
+    def outcome(self, forbidden_zones=()) -> Outcome:
+        """The tissue now. With ``forbidden_zones``, also the tumor left within
+        ``toolkit.zones.OUT_OF_REACH_MM`` of them (out of the tool's reach by the surgeon's choice)."""
         residual = {i: float(np.count_nonzero((self.labels == i) & self.remaining)) * self.cell_mm2 for i in self._initial}
+        in_zones = {}
+        if forbidden_zones:
+            from ..zones import OUT_OF_REACH_MM, zone_clearance
+
+            rows, cols = np.nonzero(self.remaining)
+            x = self._x0 + (cols + 0.5) / self.ppm
+            y = self._y1 - (rows + 0.5) / self.ppm
+            pts = np.column_stack([x, y, self.phantom.height(x, y)])
+            if self.offset is not None:  # the tissue moved with the drift
+                pts = pts + np.asarray(self.offset(), float)
+            near = zone_clearance(pts, forbidden_zones) < OUT_OF_REACH_MM if len(pts) else np.zeros(0, bool)
+            labels = self.labels[rows, cols]
+            in_zones = {i: float(np.count_nonzero(near & (labels == i))) * self.cell_mm2 for i in self._initial}
         return Outcome(residual, dict(self._initial), float(np.count_nonzero(self.removed_healthy)) * self.cell_mm2,
-                       tuple(self.collisions))
+                       tuple(self.collisions), in_zones)

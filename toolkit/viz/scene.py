@@ -21,7 +21,7 @@ import meshcat.geometry as g
 import numpy as np
 
 __all__ = ["SCENE_SCALE", "open_visualizer", "close_visualizer", "visualizer", "add_phantom", "add_polyline",
-           "add_points", "add_plan", "add_surface", "add_tool", "animate_tool", "frame_view"]
+           "add_points", "add_plan", "add_surface", "add_tool", "add_raven", "animate_tool", "frame_view"]
 
 SCENE_SCALE = 0.025  # scene units per mm
 
@@ -146,6 +146,58 @@ def add_tool(vis: meshcat.Visualizer, path: str, adapter, *, shaft_mm: float = 6
     for k, m in enumerate(np.asarray(adapter.markers, float)):
         vis[f"{path}/marker_{k}"].set_object(g.Sphere(2.0), g.MeshLambertMaterial(color=0x2050ff))
         vis[f"{path}/marker_{k}"].set_transform(np.block([[np.eye(3), m[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
+
+
+def _rod(vis, path: str, a, b, radius_mm: float, color: int) -> None:
+    """A cylinder from ``a`` to ``b`` [mm] (meshcat cylinders run along their y axis)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    d = b - a
+    length = float(np.linalg.norm(d))
+    if length < 1e-9:
+        return
+    y = d / length
+    x = np.cross(y, [0.0, 0.0, 1.0] if abs(y[2]) < 0.9 else [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, y, np.cross(x, y)])
+    T[:3, 3] = (a + b) / 2
+    vis[path].set_object(g.Cylinder(length, radius_mm), g.MeshLambertMaterial(color=color))
+    vis[path].set_transform(T)
+
+
+def add_raven(vis: meshcat.Visualizer, path: str, kinematics, q, *, radius_mm: float = 90.0,
+              adapter=None) -> None:
+    """One RAVEN II arm at joints ``q``: its spherical mechanism (two curved links between the
+    shoulder, elbow and insertion axes, all through the remote centre of motion), the tool shaft
+    through the RCM down to the wrist, and, with ``adapter``, the suction tool, the SFE and the
+    markers at the tip (:func:`add_tool`).
+
+    The links are arcs of radius ``radius_mm`` about the RCM, as on the real arm (thesis Fig. 5.1).
+    """
+    q = np.asarray(q, float)
+    rcm = np.asarray(kinematics.rcm, float)
+    shoulder, elbow, tool = kinematics.joint_axes(q)
+    # the mechanism sits above the RCM, on the side away from the patient
+    points = [rcm - radius_mm * a for a in (shoulder, elbow, tool)]
+    vis[path].delete()
+    grey, dark = 0xb8bcc4, 0x5a6070
+    for name, a, b in (("link_1", shoulder, elbow), ("link_2", elbow, tool)):
+        angle = np.arccos(np.clip(np.dot(a, b), -1.0, 1.0))
+        ts = np.linspace(0.0, 1.0, 9)
+        arc = [rcm - radius_mm * (np.sin((1 - t) * angle) * a + np.sin(t * angle) * b) / max(np.sin(angle), 1e-9)
+               for t in ts]
+        for k in range(len(arc) - 1):
+            _rod(vis, f"{path}/{name}/{k}", arc[k], arc[k + 1], 6.0, grey)
+    _rod(vis, f"{path}/base", points[0] - 40.0 * shoulder, points[0], 9.0, dark)
+    for k, pt in enumerate(points):
+        vis[f"{path}/joint_{k}"].set_object(g.Sphere(9.0), g.MeshLambertMaterial(color=dark))
+        vis[f"{path}/joint_{k}"].set_transform(np.block([[np.eye(3), pt[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
+    _rod(vis, f"{path}/shaft", points[2], kinematics.wrist_point(q), 2.5, 0xd0d0d0)
+    vis[f"{path}/rcm"].set_object(g.Sphere(2.5), g.MeshLambertMaterial(color=0xff3030))
+    vis[f"{path}/rcm"].set_transform(np.block([[np.eye(3), rcm[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
+    if adapter is not None:
+        add_tool(vis, f"{path}/tool", adapter, shaft_mm=12.0)
+        vis[f"{path}/tool"].set_transform(kinematics.fk(q))
 
 
 def animate_tool(vis: meshcat.Visualizer, path: str, poses, *, fps: float = 10.0, play: bool = True) -> None:
