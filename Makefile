@@ -7,12 +7,12 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench setup sysdeps clean
+.PHONY: demo test bench setup sysdeps browser clean
 
 demo: setup
 	$(PY) -m toolkit
 
-test: setup
+test: setup browser
 	TOOLKIT_TEST=1 MPLBACKEND=Agg $(PY) -m pytest
 
 bench: setup
@@ -21,7 +21,8 @@ bench: setup
 
 setup: sysdeps $(STAMP)
 
-# open3d imports libusb-1.0 at load time; Debian ships it as libusb-1.0-0.
+# open3d imports libusb-1.0 at load time; Debian ships it as libusb-1.0-0. The real-browser test
+# (tests/test_browser.py) drives Debian's chromium with playwright; `make test` installs it.
 sysdeps:
 	@if ! /sbin/ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then \
 	  if command -v apt-get >/dev/null 2>&1; then \
@@ -30,6 +31,17 @@ sysdeps:
 	    $$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0 >/dev/null; \
 	  else \
 	    echo "warning: libusb-1.0 not found and apt-get unavailable; install it for open3d" >&2; \
+	  fi; \
+	fi
+
+browser:
+	@if ! command -v chromium >/dev/null 2>&1; then \
+	  if command -v apt-get >/dev/null 2>&1; then \
+	    echo "Installing chromium (the real-browser test drives it)"; \
+	    SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	    $$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+	  else \
+	    echo "warning: chromium not found and apt-get unavailable; tests/test_browser.py will fail" >&2; \
 	  fi; \
 	fi
 

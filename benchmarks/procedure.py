@@ -10,7 +10,9 @@ ground truth after the run (``toolkit.evaluation.procedure_outcome``):
 - healthy tissue removed against what the same chosen plans remove with a perfect robot
   (executed as planned, open loop, at the same speed);
 - robot time against the thesis' 6 minutes, and the time per subtask against Table 6.1: wall
-  time (compute, and rendering for the simulated scan, execution and check) and robot time.
+  time (compute, and rendering for the simulated scan, execution and check) and robot time;
+- with a forbidden zone marked by the surgeon: the tumor the plan leaves, the clearance kept,
+  and whether the simulator's tissue inside the zone was touched.
 """
 
 from __future__ import annotations
@@ -72,6 +74,57 @@ def main():
     print(f"compute (reconstruction, localization, planning, select; no rendering): {compute:.2f} s in "
           f"{len(result.rounds)} round(s) (thesis about 8 s; goal <= 5 s per round). Wall time of scanning, execute "
           "and check is mostly the simulator's rendering.")
+    forbidden_zone()
+
+
+class _MarksAVessel:
+    """A surgeon who marks a 1 mm vessel beside the centre of the first residue, re-plans, and
+    approves the best plan of every residue."""
+
+    def __init__(self):
+        self.zone = None
+
+    def choose(self, residue, plans, context):
+        from toolkit.procedure import Decision
+        from toolkit.zones import ForbiddenZone
+
+        if self.zone is None:
+            self.zone = ForbiddenZone.from_disc(residue.centroid[:2] + [1.5, 0.0], 1.0, label="vessel")
+            return Decision.replan("a vessel", forbidden_zones=[self.zone])
+        return Decision.approve(plans[0])
+
+
+def forbidden_zone():
+    """The same procedure with a forbidden zone: what the plans leave, and whether the tissue in
+    the zone was touched (ground truth)."""
+    from toolkit.planning.outline import read_outline
+    from toolkit.zones import zone_clearance
+
+    surgeon = _MarksAVessel()
+    with World(seed=0) as world:
+        result = run_procedure(world, surgeon=surgeon, options=ProcedureOptions(tick_hz=10.0))
+        zone, t = surgeon.zone, world.tissue
+        x0, _, _, y1 = world.phantom.texture_extent
+        rows, cols = np.mgrid[0:t.labels.shape[0], 0:t.labels.shape[1]]
+        x, y = x0 + (cols.ravel() + 0.5) / t.ppm, y1 - (rows.ravel() + 0.5) / t.ppm
+        inside = (zone.distance(np.column_stack([x, y, world.phantom.height(x, y)])) == 0).reshape(t.labels.shape)
+        touched = int(np.count_nonzero(t.removed_healthy[inside] | ((t.labels[inside] > 0) & ~t.remaining[inside])))
+        rnd = result.rounds[0]
+        rid = next(r for r, d in rnd["choice"].items() if d.plan is not None and d.plan.forbidden_zones)
+        plan, residue = rnd["choice"][rid].plan, next(r for r in rnd["residues"] if r.id == rid)
+        region = read_outline(plan.plane.plane_from_world(residue.contour), ordered=None)
+        under = region.intersection(zone.on_plane(plan.plane)).area
+        via = zone_clearance(np.vstack(plan.segments), [zone]).min()
+        true = zone_clearance(np.array([v.true for v in rnd["execution"][rid].via_points]), [zone]).min()
+        o = result.outcome
+        left = next(r for r in o.residues if r["left_mm2"] > 0.5)
+    print(f"\nwith a 1 mm forbidden zone on residue {rid} ({residue.area_mm2:.1f} mm2): the plan leaves "
+          f"{plan.metrics.forbidden_untreated_mm2:.2f} mm2 ({under:.2f} mm2 under the zone itself), via-points >= "
+          f"{via:.2f} mm from it (tool radius {plan.tool_radius:.2f} + 0.5 margin), the true tip >= {true:.2f} mm; "
+          f"tissue cells in the zone touched: {touched} of {int(inside.sum())}; true tumor left {left['left_mm2']:.2f} "
+          f"mm2, {left['left_in_zones_mm2']:.2f} of it by the zone; cleared where allowed: "
+          f"{all(r.get('cleared_where_allowed', r['cleared']) for r in o.residues)}; rounds {len(result.rounds)}; "
+          f"checks agreeing {o.check_agreement:.0%}")
 
 
 if __name__ == "__main__":

@@ -52,6 +52,7 @@ def test_the_procedure_goes_on_with_the_plan_the_person_picked():
     try:
         with World(seed=0) as world, chooser.ui_ticks() as on_tick:
             result = run_procedure(world, surgeon=chooser, options=FAST, on_tick=on_tick)
+            tissue, phantom = world.tissue, world.phantom
     finally:
         chooser.close()
     assert result.status is Status.SUCCESS
@@ -68,7 +69,22 @@ def test_the_procedure_goes_on_with_the_plan_the_person_picked():
     assert approved is rnd["plans"][first][1] and approved.forbidden_zones == (zone,)
     assert rnd["execution"][first].completed
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and "left_by_zones_mm2" in table and "<iframe srcdoc=" in view
-    assert approved.metrics.forbidden_untreated_mm2 > 0
+    assert approved.metrics.forbidden_untreated_mm2 > 2.5  # at least the tumor under the 1 mm disc
+    # the simulator's tissue: nothing inside the zone was touched (the wall under each tissue cell)
+    x0, _, _, y1 = phantom.texture_extent
+    rows, cols = np.mgrid[0:tissue.labels.shape[0], 0:tissue.labels.shape[1]]
+    x, y = x0 + (cols.ravel() + 0.5) / tissue.ppm, y1 - (rows.ravel() + 0.5) / tissue.ppm
+    inside = (zone.distance(np.column_stack([x, y, phantom.height(x, y)])) == 0).reshape(tissue.labels.shape)
+    assert inside.sum() > 100
+    assert not tissue.removed_healthy[inside].any()
+    assert (tissue.remaining[inside] == (tissue.labels[inside] > 0)).all()
+    # the check does not count what the surgeon left: one round, that residue clean, tumor excluded
+    check = rnd["check"][first]
+    assert check.clean and check.excluded_mm2 > 1.0 and len(result.rounds) == 1
+    truth = next(r for r in result.outcome.residues if r["left_mm2"] > 1.0)  # the truth says what is left
+    assert not truth["cleared"] and not result.outcome.success
+    assert truth["left_in_zones_mm2"] > 0.9 * truth["left_mm2"] and truth["cleared_where_allowed"]
+    assert result.outcome.check_agreement == 1.0  # the check and the truth agree on what was left to do
 
 
 def test_halt_in_the_chooser_ends_the_procedure():

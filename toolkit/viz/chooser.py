@@ -7,8 +7,9 @@ select, the panel shows the residue and its ranked plans:
   :func:`toolkit.reconstruction.plane_mosaic`), and on the guidance plane with its tool discs;
 - the metrics table, styled (the picked plan highlighted);
 - a meshcat view of the plans on the reconstructed points;
-- forbidden zones: a disc (centre and radius) or a polygon (its vertices), in the mosaic's
-  millimetres, previewed on the image as they are typed, added with *Add zone*;
+- forbidden zones: open *Forbidden zones* and type a disc (centre and radius) or a polygon (its
+  vertices), in the mosaic's millimetres; it is previewed on the images as it is typed, and
+  *Add zone* keeps it;
 - *Approve* the picked plan, *Re-plan* (with the stepover given, and the zones), *Skip* the
   residue, or *Halt* the procedure.
 
@@ -108,9 +109,9 @@ class PlanChooser:
                            W.HBox([self.add_zone_button, self.clear_zones_button])])
         decide_row = W.HBox([self.approve_button, self.replan_button, self.stepover, self.skip_button,
                              self.halt_button])
-        self.panel = W.VBox([self.header, self.plan_picker, self.figure, self.table,
-                             W.Accordion(children=[zone_row], titles=("Forbidden zones",)), decide_row, self.status,
-                             self.view3d])
+        self.zone_section = W.Accordion(children=[zone_row], titles=("Forbidden zones",))
+        self.panel = W.VBox([self.header, self.plan_picker, self.figure, self.table, self.zone_section, decide_row,
+                             self.status, self.view3d])
         self._buttons = [self.approve_button, self.replan_button, self.skip_button, self.halt_button,
                          self.add_zone_button, self.clear_zones_button]
         self._enable(False)
@@ -118,6 +119,7 @@ class PlanChooser:
         self.plan_picker.observe(lambda _: self._redraw(), names="value")
         for w in (self.zone_kind, self.zone_u, self.zone_v, self.zone_r, self.zone_vertices):
             w.observe(lambda _: self._redraw(), names="value")
+        self.zone_section.observe(lambda _: self._redraw(), names="selected_index")
         self.add_zone_button.on_click(lambda _: self._add_zone())
         self.clear_zones_button.on_click(lambda _: self._clear_zones())
         self.approve_button.on_click(lambda _: self._decide("approve"))
@@ -169,6 +171,7 @@ class PlanChooser:
 
     def add_disc(self, u: float, v: float, radius_mm: float, label: str = "") -> ForbiddenZone:
         """Add a disc zone on the residue's guidance plane (the mosaic's mm)."""
+        self.zone_section.selected_index = 0
         self.zone_kind.value = "disc"
         self.zone_u.value, self.zone_v.value, self.zone_r.value = float(u), float(v), float(radius_mm)
         self.zone_label.value = label
@@ -176,6 +179,7 @@ class PlanChooser:
 
     def add_polygon(self, vertices, label: str = "") -> ForbiddenZone:
         """Add a polygon zone on the residue's guidance plane (``(N, 2)`` vertices [mm])."""
+        self.zone_section.selected_index = 0
         self.zone_kind.value = "polygon"
         self.zone_vertices.value = ", ".join(f"{float(a):g} {float(b):g}" for a, b in np.asarray(vertices, float))
         self.zone_label.value = label
@@ -193,6 +197,10 @@ class PlanChooser:
             in_kernel = get_ipython() is not None and hasattr(get_ipython(), "kernel")
         except ImportError:
             in_kernel = False
+        if in_kernel and not hasattr(get_ipython().kernel, "do_one_iteration"):
+            raise RuntimeError("this kernel cannot hand widget clicks to a running cell (ipykernel 7 removed "
+                               "do_one_iteration, which jupyter-ui-poll needs): install 'ipykernel<7', as the "
+                               "toolkit's requirements say, or run the procedure in a thread")
         stack = contextlib.ExitStack()
         poll = stack.enter_context(ui_events()) if in_kernel else (lambda n: None)
 
@@ -351,7 +359,7 @@ class PlanChooser:
         n = max(1, len(plans))
         fig, axes = plt.subplots(2, n, figsize=(3.6 * n, 7.0), squeeze=False, layout="constrained")
         picked = self._picked()
-        preview, _ = self._zone_preview()
+        preview = self._zone_preview()[0] if self.zone_section.selected_index == 0 else None  # while marking
         zones = list(self._known_zones) + list(self.zones) + ([preview] if preview is not None else [])
         plane = self._plane()
         for k in range(n):
@@ -410,7 +418,7 @@ class PlanChooser:
                 near = np.flatnonzero(np.linalg.norm(pts[:, :2] - c[:2], axis=1) < 10.0)
                 near = near[:: max(1, len(near) // 12000)]  # enough to read the wall; the page stays small
                 colors = None if model.colors is None else np.asarray(model.colors)[near] / 255.0
-                add_points(vis, "toolkit/model", pts[near], colors=colors, size_mm=0.25)
+                add_points(vis, "toolkit/model", pts[near], colors=colors, size_mm=0.4)
             add_polyline(vis, "toolkit/residue", self._residue.contour, closed=True, color=0xffd700)
             for k, p in enumerate(self._plans, 1):
                 add_plan(vis, f"toolkit/plans/{k}_{p.pattern}", p, lift_mm=0.15)

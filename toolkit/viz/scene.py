@@ -84,11 +84,15 @@ def add_polyline(vis: meshcat.Visualizer, path: str, points, *, closed: bool = F
     vis[path].set_object(g.Line(g.PointsGeometry(pts.T.astype(np.float32)), g.LineBasicMaterial(color=color)))
 
 
-def add_points(vis: meshcat.Visualizer, path: str, points, *, colors=None, size_mm: float = 0.15) -> None:
-    """A point cloud of ``(N, 3)`` points [mm], optionally with ``(N, 3)`` RGB colours in [0, 1]."""
+def add_points(vis: meshcat.Visualizer, path: str, points, *, colors=None, size_mm: float = 0.35) -> None:
+    """A point cloud of ``(N, 3)`` points [mm], optionally with ``(N, 3)`` RGB colours in [0, 1].
+
+    ``size_mm`` is each point's size in the scene's millimetres (three.js sizes points in scene
+    units, whatever the parent's scale, so it is scaled by ``SCENE_SCALE`` here).
+    """
     pts = np.asarray(points, dtype=np.float32)
     col = None if colors is None else np.asarray(colors, dtype=np.float32).T
-    vis[path].set_object(g.Points(g.PointsGeometry(pts.T, color=col), g.PointsMaterial(size=size_mm)))
+    vis[path].set_object(g.Points(g.PointsGeometry(pts.T, color=col), g.PointsMaterial(size=size_mm * SCENE_SCALE)))
 
 
 def add_surface(vis: meshcat.Visualizer, path: str, surface, *, spacing_mm: float = 0.5, radius_mm: float | None = None,
@@ -118,7 +122,7 @@ def add_plan(vis: meshcat.Visualizer, path: str, plan, *, lift_mm: float = 0.1, 
     for i, seg in enumerate(plan.segments):
         pts = seg + lift_mm * plan.plane.normal
         if len(pts) == 1:
-            add_points(vis, f"{path}/spot_{i}", pts, colors=np.tile(np.array([[1.0, 0.4, 0.9]]), (1, 1)), size_mm=0.6)
+            add_points(vis, f"{path}/spot_{i}", pts, colors=np.tile(np.array([[1.0, 0.4, 0.9]]), (1, 1)), size_mm=1.0)
         else:
             add_polyline(vis, f"{path}/segment_{i}", pts, color=colour)
 
@@ -229,3 +233,4 @@ def frame_view(vis: meshcat.Visualizer, target_mm, *, distance_mm: float = 30.0,
     # the camera's position is in meshcat's y-up frame under /Cameras/default/rotated: (x, z_world, -y_world)
     vis["/Cameras/default/rotated/<object>"].set_property("position", [off[0], off[2], -off[1]])
     vis["/Grid"].set_property("visible", bool(grid))
+    vis["/Axes"].set_property("visible", bool(grid))
