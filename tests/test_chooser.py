@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from toolkit.bt import Status
-from toolkit.procedure import Bench, Decision, PlanChooser, ProcedureOptions, procedure_tree, run_procedure
+from toolkit.procedure import Bench, PlanChooser, ProcedureOptions, procedure_tree, run_procedure
 from toolkit.sim import World
 
 FAST = ProcedureOptions(tick_hz=200.0)

@@ -1,6 +1,5 @@
 """The whole procedure: the tree of Fig. 2.4 on the real functions (thesis §2.3, §5.4, §6.2.3-6.2.4)."""
 
-import numpy as np
 import pytest
 
 from toolkit.bt import Parallel, Recovery, RepeatUntil, Selector, Sequence, Status
