@@ -126,7 +126,7 @@ class FakeArm:
 @pytest.fixture
 def server():
     arm = FakeArm()
-    srv = ItpServer(arm, port=0, timeout_s=0.3).start()
+    srv = ItpServer(arm, port=0, timeout_s=0.3, replies=True).start()  # a NET_SEND build: replies to read
     yield srv
     srv.stop()
 
@@ -143,15 +143,50 @@ def test_server_applies_increments_in_pedal_down(server):
     assert server.target.holds == 1  # engaging reset the commanded pose
 
 
-def test_server_applies_only_increasing_sequences(server):
-    send(server, packet_from_increment(5, (1.0, 0, 0)))
-    send(server, packet_from_increment(5, (1.0, 0, 0)))  # duplicate
-    send(server, packet_from_increment(3, (1.0, 0, 0)))  # old: a replay
-    send(server, packet_from_increment(6, (0, 1.0, 0)))
-    assert server.target.moves == [(0, (1.0, 0.0, 0.0)), (0, (0.0, 1.0, 0.0))]
-    assert (server.stats.duplicates, server.stats.skipped_old, server.stats.applied) == (1, 1, 2)
+def test_server_follows_the_ravens_sequence_rules(server):
+    """network_layer.cpp: only seq + 1 is applied; a gap moves seq without applying; duplicates
+    and older packets are ignored; seq 0 is reflected."""
+    outcomes = lambda: [r["outcome"] for r in server.receive_log]  # noqa: E731
+    send(server, packet_from_increment(1, (1.0, 0, 0)))   # seq 0 -> 1: applied
+    send(server, packet_from_increment(3, (2.0, 0, 0)))   # 2 was lost: the gap is logged, 3 is NOT applied
+    send(server, packet_from_increment(3, (3.0, 0, 0)))   # duplicate
+    send(server, packet_from_increment(2, (4.0, 0, 0)))   # older: out of sequence (a late or replayed packet)
+    send(server, packet_from_increment(4, (0, 1.0, 0)))   # seq + 1: applied
+    assert server.target.moves == [(0, (1.0, 0.0, 0.0)), (0, (0.0, 1.0, 0.0))]  # every loss costs two packets
+    assert outcomes() == ["applied", "gap", "duplicate", "out of sequence", "applied"]
+    assert (server.stats.gaps, server.stats.duplicates, server.stats.skipped_old, server.stats.applied) == (1, 1, 1, 2)
+    assert any("skipped (dropped?) packets 2 - 2" in text for _, text in server.stats.events)
     reflect = send(server, ItpPacket(sequence=0))
-    assert reflect.last_sequence == 6 and server.stats.reflected == 1
+    assert reflect.last_sequence == 4 and server.stats.reflected == 1 and outcomes()[-1] == "reflect"
+
+
+def test_server_resets_the_numbering_after_a_restart(server):
+    send(server, packet_from_increment(1, (1.0, 0, 0)))
+    send(server, packet_from_increment(1500, (1.0, 0, 0)))  # a gap: seq = 1500, not applied
+    send(server, packet_from_increment(600, (1.0, 0, 0)))   # older, but not by more than 1000: ignored
+    send(server, packet_from_increment(1, (1.0, 0, 0)))     # seq > 1000 and 1 < seq - 1000: reset to 1, not applied
+    send(server, packet_from_increment(2, (0, 0, 1.0)))     # seq + 1 again: applied
+    assert [r["outcome"] for r in server.receive_log] == ["applied", "gap", "out of sequence", "reset", "applied"]
+    assert server.target.moves == [(0, (1.0, 0.0, 0.0)), (0, (0.0, 0.0, 1.0))] and server.stats.resets == 1
+    assert server.last_sequence == 2
+
+
+def test_a_stock_server_never_replies():
+    arm = FakeArm()
+    with ItpServer(arm, port=0) as srv:  # NET_SEND is off by default, as upstream
+        assert srv.send_and_wait(encode(packet_from_increment(1, (1.0, 0, 0)))) is None
+        assert srv.send_and_wait(encode(ItpPacket(sequence=0))) is None
+        assert arm.moves == [(0, (1.0, 0.0, 0.0))] and len(srv.receive_log) == 2
+
+
+def test_the_receive_log_holds_every_datagram(server):
+    sent = [packet_from_increment(k, (0.1, 0, 0)) for k in (1, 2, 2, 5, 6, 3)]
+    for pk in sent:
+        send(server, pk)
+    server.send_and_wait(b"\x01" * 7)
+    log = server.receive_log
+    assert [r["sequence"] for r in log] == [1, 2, 2, 5, 6, 3, None] and log[-1]["outcome"] == "wrong size"
+    assert sum(r["outcome"] == "applied" for r in log) == server.stats.applied == 3
 
 
 def test_server_moves_only_when_engaged(server):
@@ -186,7 +221,7 @@ def test_server_checksum_verification_is_optional():
         bad = ItpPacket(sequence=1, delx=(1000, 0), surgeon_mode=1, checksum=12345)
         srv.send_and_wait(encode(bad))
         assert arm.moves == [] and srv.stats.bad_checksum == 1
-        srv.send_and_wait(encode(with_checksum(ItpPacket(sequence=2, delx=(1000, 0), surgeon_mode=1))))
+        srv.send_and_wait(encode(with_checksum(ItpPacket(sequence=1, delx=(1000, 0), surgeon_mode=1))))
         assert arm.moves == [(0, (1.0, 0.0, 0.0))]
 
 

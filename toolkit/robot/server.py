@@ -1,17 +1,33 @@
 """A UDP server that listens the way a RAVEN II does (ITP, see :mod:`toolkit.robot.itp`).
 
 It runs in a thread on the loopback interface, so the hardware cell can be tested end to end
-against the simulated robot exactly as against the real one. Its rules follow the RAVEN
-software:
+against the simulated robot exactly as against the real one. It handles each datagram as the
+RAVEN's ``network_layer.cpp`` (uw-biorobotics/raven2, ``src/raven/network_layer.cpp``) does,
+with ``seq`` the last sequence number it took:
 
-- packets of the wrong size are rejected;
-- only packets whose sequence is greater than the last applied one are applied (sequence 0
-  asks for a reply only); older and duplicate ones are counted and skipped;
-- motion happens only in runlevel PEDAL_DN. A packet with ``surgeon_mode`` 1 engages it, and
-  one with ``surgeon_mode`` 0 releases it. On engaging, the commanded pose is reset to the
-  current one (``target.hold()``), so idle increments do not pile up;
-- after ``timeout_s`` (5 s) without a packet, the surgeon is disengaged (back to PEDAL_UP);
-- every packet is answered with a ``v_struct`` carrying the runlevel and last sequence.
+- a datagram of the wrong size is rejected;
+- sequence 0 asks for the packet to be reflected (logged; not applied);
+- a sequence that skips ahead (``u.sequence > seq + 1``) logs the gap, sets ``seq`` to it, and
+  is **not applied**: every lost packet costs two packets of motion;
+- a duplicate (``u.sequence == seq``) is ignored;
+- only ``u.sequence == seq + 1`` is applied;
+- when ``seq > 1000`` and ``u.sequence < seq - 1000`` the numbering is reset to it, without
+  applying the packet;
+- anything else older is ignored ("out of sequence").
+
+The checksum is computed upstream but never checked (``verify_checksum=True`` checks it, beyond
+upstream). Replies (``v_struct``) are sent only in builds with ``NET_SEND``, off by default:
+``replies=True`` sends one per datagram of the right size, so by default a client hears nothing
+back and must close its loop on something else (the stereo tracker).
+
+On top of the network layer, as the RAVEN's control loop does: motion happens only in runlevel
+PEDAL_DN. A packet with ``surgeon_mode`` 1 engages it, and one with ``surgeon_mode`` 0 releases
+it. On engaging, the commanded pose is reset to the current one (``target.hold()``), so idle
+increments do not pile up. After ``timeout_s`` (5 s) without a packet, the surgeon is
+disengaged (back to PEDAL_UP).
+
+Every datagram is recorded in ``receive_log`` (its time, size, sequence and what became of it):
+the judge of what reached the robot, independent of any client's own log.
 
 The target is any object with ``increment(arm, delta_mm)`` and ``hold()``; ``SimRaven``
 implements both. The server converts the packets' microns to millimetres.
@@ -55,6 +71,8 @@ class ServerStats:
     ignored_runlevel: int = 0
     bad_checksum: int = 0
     timeouts: int = 0
+    gaps: int = 0
+    resets: int = 0
     events: list = field(default_factory=list)
 
 
@@ -69,14 +87,21 @@ class ItpServer:
     ...     def hold(self): pass
     >>> from toolkit.robot.itp import decode_reply, encode, packet_from_increment
     >>> arm = Arm()
-    >>> with ItpServer(arm, port=0) as server:
+    >>> with ItpServer(arm, port=0) as server:   # as a stock RAVEN: no replies
+    ...     server.send_and_wait(encode(packet_from_increment(1, (0.5, 0.0, 0.0))))
+    ...     server.send_and_wait(encode(packet_from_increment(3, (0.5, 0.0, 0.0))))  # 2 was lost
+    ...     server.send_and_wait(encode(packet_from_increment(4, (0.5, 0.0, 0.0))))
+    >>> arm.moves, [r["outcome"] for r in server.receive_log]
+    ([(0, (0.5, 0.0, 0.0)), (0, (0.5, 0.0, 0.0))], ['applied', 'gap', 'applied'])
+    >>> with ItpServer(arm, port=0, replies=True) as server:   # a NET_SEND build
     ...     reply = decode_reply(server.send_and_wait(encode(packet_from_increment(1, (0.5, 0.0, 0.0)))))
-    >>> arm.moves, reply.runlevel, reply.last_sequence
-    ([(0, (0.5, 0.0, 0.0))], 3, 1)
+    >>> reply.runlevel, reply.last_sequence
+    (3, 1)
     """
 
     def __init__(self, target, *, host: str = "127.0.0.1", port: int = 36000, timeout_s: float = 5.0,
-                 runlevel: int = PEDAL_UP, verify_checksum: bool = False, clock=time.monotonic):
+                 runlevel: int = PEDAL_UP, verify_checksum: bool = False, replies: bool = False,
+                 clock=time.monotonic):
         for name in ("increment", "hold"):
             if not callable(getattr(target, name, None)):
                 raise TypeError(f"target must have a callable {name}(), got {type(target).__name__}")
@@ -87,7 +112,9 @@ class ItpServer:
         self.target = target
         self.timeout_s = float(timeout_s)
         self.verify_checksum = verify_checksum
+        self.replies = bool(replies)
         self.clock = clock
+        self.receive_log: list = []  # one dict per datagram: t, size, sequence, outcome
         self.stats = ServerStats()
         self.last_sequence = 0
         self._runlevel = runlevel
@@ -147,38 +174,62 @@ class ItpServer:
             self._runlevel = runlevel
 
     def handle(self, data: bytes) -> bytes | None:
-        """Apply one datagram; returns the reply bytes (None for a rejected datagram)."""
+        """Take one datagram as the RAVEN does; returns the reply bytes when ``replies`` is on
+        (None otherwise, and for a datagram of the wrong size)."""
         with self._lock:
             self.stats.received += 1
+            now = self.clock()
             if len(data) != PACKET_SIZE:
                 self.stats.rejected_size += 1
-                self.stats.events.append((self.clock(), f"rejected a {len(data)}-byte datagram"))
+                self.stats.events.append((now, f"rejected a {len(data)}-byte datagram"))
+                self.receive_log.append({"t": now, "size": len(data), "sequence": None, "outcome": "wrong size"})
                 return None
             packet = decode(data)
-            self._last_packet = self.clock()
-            if packet.sequence == 0:
-                self.stats.reflected += 1
-            elif packet.sequence <= self.last_sequence:
-                if packet.sequence == self.last_sequence:
-                    self.stats.duplicates += 1
-                else:
-                    self.stats.skipped_old += 1
-            elif self.verify_checksum and packet.checksum != checksum(packet):
+            self._last_packet = now
+            seq, u = self.last_sequence, packet.sequence
+            if self.verify_checksum and packet.checksum != checksum(packet):  # upstream's commented-out check
                 self.stats.bad_checksum += 1
+                outcome = "bad checksum"
+            elif u == 0:  # zero sequence: reflect the packet to the sender
+                self.stats.reflected += 1
+                outcome = "reflect"
+            elif u > seq + 1:  # skipped (dropped?) packets: seq jumps, the packet is not applied
+                self.stats.gaps += 1
+                self.stats.events.append((now, f"skipped (dropped?) packets {seq + 1} - {u - 1}"))
+                self.last_sequence = u
+                outcome = "gap"
+            elif u == seq:
+                self.stats.duplicates += 1
+                outcome = "duplicate"
+            elif u > seq:  # u == seq + 1: the one packet that is applied
+                self.last_sequence = u
+                outcome = self._apply(packet)
+            elif seq > 1000 and u < seq - 1000:  # numbering reset, the packet not applied
+                self.stats.resets += 1
+                self.stats.events.append((now, f"sequence numbering reset from {seq} to {u}"))
+                self.last_sequence = u
+                outcome = "reset"
             else:
-                self.last_sequence = packet.sequence
-                if self._runlevel in (PEDAL_UP, PEDAL_DN):
-                    self._set(PEDAL_DN if packet.surgeon_mode == 1 else PEDAL_UP, "surgeon_mode")
-                if self._runlevel == PEDAL_DN:
-                    for arm in (0, 1):
-                        delta = increment_mm(packet, arm)
-                        if any(delta):
-                            self.target.increment(arm, delta)
-                    self.stats.applied += 1
-                else:
-                    self.stats.ignored_runlevel += 1
+                self.stats.skipped_old += 1
+                outcome = "out of sequence"
+            self.receive_log.append({"t": now, "size": len(data), "sequence": u, "outcome": outcome})
+            if not self.replies:
+                return None
             return encode_reply(RobotReply(sequence=packet.sequence, last_sequence=self.last_sequence,
                                            pactyp=packet.pactyp, version=packet.version, runlevel=self._runlevel))
+
+    def _apply(self, packet) -> str:
+        if self._runlevel in (PEDAL_UP, PEDAL_DN):
+            self._set(PEDAL_DN if packet.surgeon_mode == 1 else PEDAL_UP, "surgeon_mode")
+        if self._runlevel != PEDAL_DN:
+            self.stats.ignored_runlevel += 1
+            return "ignored: runlevel"
+        for arm in (0, 1):
+            delta = increment_mm(packet, arm)
+            if any(delta):
+                self.target.increment(arm, delta)
+        self.stats.applied += 1
+        return "applied"
 
     def check_timeout(self) -> None:
         """Disengage if no packet arrived for ``timeout_s`` (called by the serving loop)."""
@@ -210,7 +261,8 @@ class ItpServer:
     def send_and_wait(self, data: bytes, *, timeout: float = 2.0) -> bytes | None:
         """Send ``data`` to the server from a client socket and wait until it is handled.
 
-        Returns the reply (None when the datagram was rejected). A test and notebook helper.
+        Returns the reply (None without ``replies``, and for a rejected datagram). A test and
+        notebook helper.
         """
         with self._handled:
             before = self._count
@@ -219,6 +271,8 @@ class ItpServer:
             client.sendto(data, self.address)
             with self._handled:
                 self._handled.wait_for(lambda: self._count > before, timeout=timeout)
+            if not self.replies:
+                return None
             client.settimeout(0.2)  # handled by now: a reply is already on its way, or none comes
             try:
                 reply, _ = client.recvfrom(4096)
