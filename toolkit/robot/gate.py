@@ -1,0 +1,171 @@
+"""The safety gate: every increment the hardware cell would send passes it first.
+
+``SafetyGate.check(current, next, now) -> Verdict`` looks at the tool tip where the tracker
+sees it (``current``), where the next increment would take it (``next``) and the time. In this
+order, it refuses (motion stops, and the refusal is logged with its reason):
+
+1. a position that is not finite (NaN, inf) or not a 3-vector;
+2. tracker feedback older than ``feedback_timeout_s`` (``note_feedback(t)`` tells the gate when
+   the tracker last saw the markers): the robot is never moved blind;
+3. a jump beyond ``reject_jump_mm`` from the current position (CRTK ``servo_cp`` practice: a
+   set-point that far away is a bug, not a move);
+4. a target outside the workspace box (the cavity plus a margin);
+5. a target inside a forbidden zone (:mod:`toolkit.zones`).
+
+Then it limits: a step longer than ``max_step_mm`` is clamped to it, and so is a step faster
+than ``max_speed_mm_s`` since the last check. A clamped step is allowed (``Verdict.clamped``);
+nothing is dropped silently: every verdict that is not a plain pass goes to ``gate.log``.
+
+Examples
+--------
+>>> gate = SafetyGate(((-20, -20, -10), (20, 20, 20)), max_step_mm=0.5, max_speed_mm_s=10.0,
+...                   feedback_timeout_s=0.5)
+>>> gate.note_feedback(0.0)
+>>> v = gate.check([0, 0, 0], [0.2, 0, 0], 0.1)
+>>> v.ok, v.clamped
+(True, False)
+>>> v = gate.check([0, 0, 0], [3.0, 0, 0], 0.2)       # too long a step: clamped
+>>> v.ok, v.clamped, v.target.tolist()
+(True, True, [0.5, 0.0, 0.0])
+>>> gate.check([0, 0, 0], [0, 0, 30.0], 0.3).reason    # out of the box
+'target outside the workspace'
+>>> gate.check([0, 0, 0], [0.1, 0, 0], 0.9).reason     # the tracker went quiet
+'tracker feedback is 0.90 s old (timeout 0.50 s)'
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validate import as_positive_float
+from ..zones import as_zones, zone_clearance
+
+__all__ = ["SafetyGate", "Verdict"]
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What the gate decided about one increment.
+
+    Attributes
+    ----------
+    ok : bool
+        The increment may go out (to ``target``).
+    target : (3,) ndarray or None
+        Where the tip may go (the clamped target); None when refused.
+    reason : str
+        Why it was refused or clamped ("" for a plain pass).
+    clamped : bool
+        The step was shortened (``max_step_mm`` or ``max_speed_mm_s``).
+    time : float
+    """
+
+    ok: bool
+    target: np.ndarray | None
+    reason: str = ""
+    clamped: bool = False
+    time: float = 0.0
+
+
+def _box(workspace) -> tuple[np.ndarray, np.ndarray]:
+    lo = getattr(workspace, "lo", None)
+    hi = getattr(workspace, "hi", None)
+    if lo is None or hi is None:
+        try:
+            lo, hi = workspace
+        except (TypeError, ValueError):
+            raise TypeError(f"workspace must be ((xmin, ymin, zmin), (xmax, ymax, zmax)) [mm], got {workspace!r}") \
+                from None
+    lo, hi = np.asarray(lo, float).reshape(-1), np.asarray(hi, float).reshape(-1)
+    if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))) \
+            or np.any(hi <= lo):
+        raise ValueError(f"workspace must be two finite 3-vectors with max > min, got {lo.tolist()}, {hi.tolist()}")
+    return lo, hi
+
+
+class SafetyGate:
+    """Checks every increment before it is encoded (see the module notes for the rules).
+
+    Parameters
+    ----------
+    workspace : ((xmin, ymin, zmin), (xmax, ymax, zmax))
+        The box the tip may be in [mm]: the cavity plus a margin.
+    forbidden_zones : sequence of ForbiddenZone
+    max_step_mm : float
+        Longest step per increment.
+    max_speed_mm_s : float
+        Fastest the tip may be commanded to go.
+    reject_jump_mm : float
+        A target this far from the current tip is refused outright.
+    feedback_timeout_s : float
+        Tracker feedback older than this stops motion.
+    """
+
+    def __init__(self, workspace, *, forbidden_zones=(), max_step_mm: float = 0.5, max_speed_mm_s: float = 5.0,
+                 reject_jump_mm: float = 75.0, feedback_timeout_s: float = 0.5):
+        self.lo, self.hi = _box(workspace)
+        self.zones = as_zones(forbidden_zones)
+        self.max_step_mm = as_positive_float(max_step_mm, "max_step_mm")
+        self.max_speed_mm_s = as_positive_float(max_speed_mm_s, "max_speed_mm_s")
+        self.reject_jump_mm = as_positive_float(reject_jump_mm, "reject_jump_mm")
+        self.feedback_timeout_s = as_positive_float(feedback_timeout_s, "feedback_timeout_s")
+        self.log: list = []  # every refusal and clamp, as dicts
+        self._feedback_t = None
+        self._last_t = None
+
+    def note_feedback(self, t: float) -> None:
+        """The tracker saw the markers at time ``t`` [s]."""
+        self._feedback_t = float(t)
+
+    def _refuse(self, reason: str, now: float, current, nxt) -> Verdict:
+        self.log.append({"t": now, "verdict": "refused", "reason": reason, "current": _list(current),
+                         "next": _list(nxt)})
+        return Verdict(False, None, reason, False, now)
+
+    def check(self, current, next, now) -> Verdict:  # noqa: A002 - the issue's name for it
+        """May the tip go from ``current`` to ``next`` [mm] at time ``now`` [s]?"""
+        now = float(now)
+        try:
+            c, n = np.asarray(current, float).reshape(-1), np.asarray(next, float).reshape(-1)
+        except (TypeError, ValueError):
+            return self._refuse("position not a finite 3-vector", now, current, next)
+        if c.shape != (3,) or n.shape != (3,) or not (np.all(np.isfinite(c)) and np.all(np.isfinite(n))):
+            return self._refuse("position not a finite 3-vector", now, current, next)
+        if self._feedback_t is None:
+            return self._refuse("no tracker feedback yet", now, c, n)
+        age = now - self._feedback_t
+        if age > self.feedback_timeout_s:
+            return self._refuse(f"tracker feedback is {age:.2f} s old (timeout {self.feedback_timeout_s:.2f} s)",
+                                now, c, n)
+        step = n - c
+        length = float(np.linalg.norm(step))
+        if length > self.reject_jump_mm:
+            return self._refuse(f"jump of {length:.1f} mm (limit {self.reject_jump_mm:.1f} mm)", now, c, n)
+        limit, why = self.max_step_mm, "step"
+        if self._last_t is not None and now > self._last_t:
+            by_speed = self.max_speed_mm_s * (now - self._last_t)
+            if by_speed < limit:
+                limit, why = by_speed, "speed"
+        clamped = length > limit
+        target = c + step * (limit / length) if clamped else n
+        ends = np.vstack([n, target])  # the target asked for, and the step towards it
+        if np.any(ends < self.lo) or np.any(ends > self.hi):
+            return self._refuse("target outside the workspace", now, c, n)
+        if self.zones and np.any(zone_clearance(ends, self.zones) == 0.0):
+            return self._refuse("target inside a forbidden zone", now, c, n)
+        self._last_t = now
+        if clamped:
+            reason = f"{why} limit: {length:.3f} mm clamped to {limit:.3f} mm"
+            self.log.append({"t": now, "verdict": "clamped", "reason": reason, "current": _list(c),
+                             "next": _list(n)})
+            return Verdict(True, target, reason, True, now)
+        return Verdict(True, target, "", False, now)
+
+
+def _list(v):
+    try:
+        return [float(x) for x in np.asarray(v, float).reshape(-1)]
+    except (TypeError, ValueError):
+        return repr(v)
