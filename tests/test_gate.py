@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from toolkit.robot import SafetyGate
@@ -71,19 +71,20 @@ def test_bad_settings_name_the_parameter():
         SafetyGate(5)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=400, deadline=None)
 @given(c=st.lists(st.floats(-30, 30), min_size=3, max_size=3), n=st.lists(st.floats(-100, 100) | st.just(np.nan),
                                                                           min_size=3, max_size=3),
        dt=st.floats(0.0005, 0.2))
+@example(c=[0.0, 0.0, 20.5], n=[0.0, 0.0, 0.0], dt=0.03125)  # from outside the box: refused, then one step in
 def test_whatever_is_asked_what_passes_is_inside_and_short(c, n, dt):
     zone = ForbiddenZone.from_disc([5.0, 0.0], 1.0)
     g = gate(forbidden_zones=[zone])
-    g.check(c, c, 0.0)  # sets the clock
+    first = g.check(c, c, 0.0)  # a pass sets the clock the speed limit counts from
     v = g.check(c, n, dt)
     if v.ok:
         t = v.target
         assert np.all(t >= np.array(BOX[0])) and np.all(t <= np.array(BOX[1]))
         assert zone.distance(t[None])[0] > 0
-        assert np.linalg.norm(t - np.asarray(c)) <= min(0.5, 10.0 * dt) + 1e-9
+        assert np.linalg.norm(t - np.asarray(c)) <= (min(0.5, 10.0 * dt) if first.ok else 0.5) + 1e-9
     else:
         assert v.target is None and g.log[-1]["verdict"] == "refused"
