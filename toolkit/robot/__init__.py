@@ -7,8 +7,9 @@ increment passes the :class:`SafetyGate` first.
 """
 
 from . import itp
+from .approval import Approval, plan_digest
 from .gate import SafetyGate, Verdict
 from .interface import Robot
 from .server import ItpServer, ServerStats
 
-__all__ = ["ItpServer", "Robot", "SafetyGate", "ServerStats", "Verdict", "itp"]
+__all__ = ["Approval", "ItpServer", "Robot", "SafetyGate", "ServerStats", "Verdict", "itp", "plan_digest"]
