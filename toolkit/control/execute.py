@@ -26,6 +26,7 @@ from scipy import ndimage
 
 from .._validate import as_finite_float, as_positive_float
 from ..geometry import project_points
+from ..robot.interface import MotionRefused
 from ..zones import as_zones, zone_clearance
 from .motion import move_check_correct
 from .sfe_correction import correct_target
@@ -68,7 +69,8 @@ class Execution:
     time_s : float
         Robot time taken [s] (wall time for robots without a clock).
     reason : str
-        "done", "stopped", "markers lost" or "max corrections".
+        "done", "stopped", "markers lost", or "refused: ..." when the robot refused a motion
+        (:class:`toolkit.robot.MotionRefused`: its safety gate, an E-stop, stale tracking).
     corrected : int
         Via-points the SFE moved.
     looks : tuple of dict
@@ -300,7 +302,15 @@ class PlanExecution:
 
     def run(self) -> Execution:
         t0 = self._clock()
-        log, reason, n_corr = [], "done", 0
+        log, counts = [], [0]
+        try:
+            reason = self._run(log, counts)
+        except MotionRefused as exc:  # the robot refused a motion (its safety gate): stop, report why
+            reason = f"refused: {exc}"
+        return _summary(log, self.truth is not None, self._clock() - t0, reason, counts[0], tuple(self._looks))
+
+    def _run(self, log: list, counts: list) -> str:
+        reason = "done"
         offset = None
         for s, seg in enumerate(self.plan.segments):
             path = np.asarray(seg, float).reshape(-1, 3) + self.lift_mm * self.normal
@@ -339,7 +349,7 @@ class PlanExecution:
                             target = planned
                             self.zone_guarded += 1
                     if np.linalg.norm(target - planned) > 1e-9:
-                        n_corr += 1
+                        counts[0] += 1
                 res = move_check_correct(self.robot, self.tracker, target, tol_mm=self.tol_mm,
                                          max_corrections=self.max_corrections, frames_per_check=self.frames_per_check,
                                          feedforward=offset, speed_mm_s=self.speed_mm_s,
@@ -360,7 +370,7 @@ class PlanExecution:
                 break
             retract = path[-1] + self.retract_mm * self.normal
             self.robot.move_to(retract + (offset if offset is not None else 0.0))  # retract
-        return _summary(log, self.truth is not None, self._clock() - t0, reason, n_corr, tuple(self._looks))
+        return reason
 
 
 def _refuse_zone_entry(segments, zones, tool_radius: float) -> None:

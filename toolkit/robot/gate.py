@@ -13,7 +13,9 @@ order, it refuses (motion stops, and the refusal is logged with its reason):
 5. a target inside a forbidden zone (:mod:`toolkit.zones`).
 
 Then it limits: a step longer than ``max_step_mm`` is clamped to it, and so is a step faster
-than ``max_speed_mm_s`` since the last check. A clamped step is allowed (``Verdict.clamped``);
+than ``max_speed_mm_s`` since the last check. The step is then cut to whole ``quantum_mm``
+(the protocol's micron, each axis towards zero), so the target it passes, and checks against
+the box and the zones, is exactly the one the packet will carry. A clamped step is allowed (``Verdict.clamped``);
 nothing is dropped silently: every verdict that is not a plain pass goes to ``gate.log``.
 
 Examples
@@ -101,16 +103,19 @@ class SafetyGate:
         A target this far from the current tip is refused outright.
     feedback_timeout_s : float
         Tracker feedback older than this stops motion.
+    quantum_mm : float
+        The resolution of an increment (ITP: a micron).
     """
 
     def __init__(self, workspace, *, forbidden_zones=(), max_step_mm: float = 0.5, max_speed_mm_s: float = 5.0,
-                 reject_jump_mm: float = 75.0, feedback_timeout_s: float = 0.5):
+                 reject_jump_mm: float = 75.0, feedback_timeout_s: float = 0.5, quantum_mm: float = 0.001):
         self.lo, self.hi = _box(workspace)
         self.zones = as_zones(forbidden_zones)
         self.max_step_mm = as_positive_float(max_step_mm, "max_step_mm")
         self.max_speed_mm_s = as_positive_float(max_speed_mm_s, "max_speed_mm_s")
         self.reject_jump_mm = as_positive_float(reject_jump_mm, "reject_jump_mm")
         self.feedback_timeout_s = as_positive_float(feedback_timeout_s, "feedback_timeout_s")
+        self.quantum_mm = as_positive_float(quantum_mm, "quantum_mm")
         self.log: list = []  # every refusal and clamp, as dicts
         self._feedback_t = None
         self._last_t = None
@@ -124,9 +129,17 @@ class SafetyGate:
                          "next": _list(nxt)})
         return Verdict(False, None, reason, False, now)
 
+    def check_target(self, current, target, now) -> Verdict:
+        """Rules 1-5 for a move's final ``target``, before its first increment: a move to a
+        target the gate would refuse is refused before it starts (no limits applied, nothing
+        passed; an accepted target is not logged)."""
+        return self._judge(current, target, float(now), limit=False)
+
     def check(self, current, next, now) -> Verdict:  # noqa: A002 - the issue's name for it
         """May the tip go from ``current`` to ``next`` [mm] at time ``now`` [s]?"""
-        now = float(now)
+        return self._judge(current, next, float(now), limit=True)
+
+    def _judge(self, current, next, now: float, *, limit: bool) -> Verdict:  # noqa: A002
         try:
             c, n = np.asarray(current, float).reshape(-1), np.asarray(next, float).reshape(-1)
         except (TypeError, ValueError):
@@ -143,13 +156,20 @@ class SafetyGate:
         length = float(np.linalg.norm(step))
         if length > self.reject_jump_mm:
             return self._refuse(f"jump of {length:.1f} mm (limit {self.reject_jump_mm:.1f} mm)", now, c, n)
-        limit, why = self.max_step_mm, "step"
+        if not limit:
+            if np.any(n < self.lo) or np.any(n > self.hi):
+                return self._refuse("target outside the workspace", now, c, n)
+            if self.zones and np.any(zone_clearance(n[None], self.zones) == 0.0):
+                return self._refuse("target inside a forbidden zone", now, c, n)
+            return Verdict(True, n, "", False, now)
+        bound, why = self.max_step_mm, "step"
         if self._last_t is not None and now > self._last_t:
             by_speed = self.max_speed_mm_s * (now - self._last_t)
-            if by_speed < limit:
-                limit, why = by_speed, "speed"
-        clamped = length > limit
-        target = c + step * (limit / length) if clamped else n
+            if by_speed < bound:
+                bound, why = by_speed, "speed"
+        clamped = length > bound * (1.0 + 1e-9) + 1e-12  # a step of exactly the limit is not clamped
+        allowed = step * (bound / length) if clamped else step
+        target = c + np.trunc(allowed / self.quantum_mm + 1e-9 * np.sign(allowed)) * self.quantum_mm
         ends = np.vstack([n, target])  # the target asked for, and the step towards it
         if np.any(ends < self.lo) or np.any(ends > self.hi):
             return self._refuse("target outside the workspace", now, c, n)
@@ -157,7 +177,7 @@ class SafetyGate:
             return self._refuse("target inside a forbidden zone", now, c, n)
         self._last_t = now
         if clamped:
-            reason = f"{why} limit: {length:.3f} mm clamped to {limit:.3f} mm"
+            reason = f"{why} limit: {length:.3f} mm clamped to {bound:.3f} mm"
             self.log.append({"t": now, "verdict": "clamped", "reason": reason, "current": _list(c),
                              "next": _list(n)})
             return Verdict(True, target, reason, True, now)

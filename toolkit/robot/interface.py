@@ -10,7 +10,12 @@ import abc
 
 import numpy as np
 
-__all__ = ["Robot"]
+__all__ = ["MotionRefused", "Robot"]
+
+
+class MotionRefused(RuntimeError):
+    """A robot refused a motion: its safety gate, an E-stop, lost or stale tracking, or a robot
+    that does not respond. The motion stopped where it was; the message says why."""
 
 
 class Robot(abc.ABC):
@@ -31,7 +36,9 @@ class Robot(abc.ABC):
 
     @abc.abstractmethod
     def move_to(self, point, **options) -> None:
-        """Move the tool tip to a world point (mm), as the robot believes it."""
+        """Move the tool tip to a world point (mm), as the robot believes it.
+
+        Raises :class:`MotionRefused` when the robot will not make the motion."""
 
     @abc.abstractmethod
     def follow_path(self, points, *, speed_mm_s: float, **options) -> None:

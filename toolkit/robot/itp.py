@@ -15,10 +15,17 @@ Index 0 is the gold arm and index 1 the green arm. The robot answers with a 52-b
 
 Microns are the protocol's unit; everything else in the toolkit is in millimetres, and the
 conversion happens only here (:func:`increment_mm`, :func:`packet_from_increment`).
+
+**Authenticated datagrams** (beyond upstream, off by default): :func:`sign` appends a 16-byte
+session nonce and an HMAC-SHA256 tag over nonce and packet (124 + 16 + 32 = 172 bytes);
+:func:`verify` checks the tag in constant time. A stock RAVEN rejects a 172-byte datagram as
+the wrong size, so both ends must be built for it.
 """
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import struct
 from dataclasses import dataclass, fields
 
@@ -26,6 +33,7 @@ __all__ = [
     "ItpPacket", "RobotReply", "encode", "decode", "encode_reply", "decode_reply", "checksum",
     "with_checksum", "increment_mm", "packet_from_increment", "PACKET_FORMAT", "PACKET_SIZE",
     "REPLY_FORMAT", "REPLY_SIZE", "E_STOP", "INIT", "PEDAL_UP", "PEDAL_DN", "RAVEN_PORT",
+    "sign", "verify", "datagram_digest", "NONCE_SIZE", "TAG_SIZE", "AUTH_SIZE",
 ]
 
 PACKET_FORMAT = "<3I6i8d2i2iii"
@@ -34,6 +42,9 @@ REPLY_FORMAT = "<4I6iiIi"
 REPLY_SIZE = struct.calcsize(REPLY_FORMAT)  # 52
 RAVEN_PORT = 36000
 E_STOP, INIT, PEDAL_UP, PEDAL_DN = 0, 1, 2, 3  # runlevels
+NONCE_SIZE = 16
+TAG_SIZE = 32
+AUTH_SIZE = PACKET_SIZE + NONCE_SIZE + TAG_SIZE  # 172
 
 _INT32 = (-(2**31), 2**31 - 1)
 _UINT32 = (0, 2**32 - 1)
@@ -194,3 +205,47 @@ def decode_reply(data: bytes) -> RobotReply:
         raise ValueError(f"data must be {REPLY_SIZE} bytes (an ITP v_struct), got {len(data)}")
     v = struct.unpack(REPLY_FORMAT, bytes(data))
     return RobotReply(v[0], v[1], v[2], v[3], (v[4], v[5]), (v[6], v[7]), (v[8], v[9]), v[10], v[11], v[12])
+
+
+def _key(key) -> bytes:
+    if isinstance(key, str):
+        key = key.encode("utf-8")
+    if not isinstance(key, (bytes, bytearray)) or len(key) < 16:
+        raise ValueError(f"hmac_key must be at least 16 bytes (or a str of them), got {type(key).__name__} "
+                         f"of length {len(key) if hasattr(key, '__len__') else '?'}")
+    return bytes(key)
+
+
+def sign(packet_bytes: bytes, key, nonce: bytes) -> bytes:
+    """An authenticated datagram: ``packet || nonce || HMAC-SHA256(key, nonce || packet)``.
+
+    Examples
+    --------
+    >>> data = sign(encode(ItpPacket(sequence=1)), b"k" * 32, b"n" * 16)
+    >>> len(data), verify(data, b"k" * 32)[1] == b"n" * 16, verify(data, b"x" * 32)
+    (172, True, None)
+    """
+    if len(packet_bytes) != PACKET_SIZE:
+        raise ValueError(f"packet_bytes must be {PACKET_SIZE} bytes, got {len(packet_bytes)}")
+    if not isinstance(nonce, (bytes, bytearray)) or len(nonce) != NONCE_SIZE:
+        raise ValueError(f"nonce must be {NONCE_SIZE} bytes, got {nonce!r}")
+    tag = hmac.new(_key(key), bytes(nonce) + bytes(packet_bytes), hashlib.sha256).digest()
+    return bytes(packet_bytes) + bytes(nonce) + tag
+
+
+def verify(data: bytes, key) -> tuple[bytes, bytes] | None:
+    """``(packet bytes, nonce)`` of an authenticated datagram whose tag is right, else None
+    (wrong size, altered, or signed with another key). ValueError for a key under 16 bytes."""
+    key = _key(key)
+    if len(data) != AUTH_SIZE:
+        return None
+    packet, nonce, tag = data[:PACKET_SIZE], data[PACKET_SIZE:PACKET_SIZE + NONCE_SIZE], data[-TAG_SIZE:]
+    good = hmac.new(key, bytes(nonce) + bytes(packet), hashlib.sha256).digest()
+    return (bytes(packet), bytes(nonce)) if hmac.compare_digest(good, bytes(tag)) else None
+
+
+def datagram_digest(data: bytes) -> str:
+    """A datagram's identity in the logs: the first 16 hex digits of its SHA-256. The cell's
+    command log and the server's receive log both record it, so each can be checked against
+    the other."""
+    return hashlib.sha256(bytes(data)).hexdigest()[:16]

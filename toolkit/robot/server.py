@@ -26,8 +26,17 @@ it. On engaging, the commanded pose is reset to the current one (``target.hold()
 increments do not pile up. After ``timeout_s`` (5 s) without a packet, the surgeon is
 disengaged (back to PEDAL_UP).
 
-Every datagram is recorded in ``receive_log`` (its time, size, sequence and what became of it):
-the judge of what reached the robot, independent of any client's own log.
+Every datagram is recorded in ``receive_log`` (its time, size, sequence, digest, increment,
+sender and what became of it): the judge of what reached the robot, independent of any
+client's own log.
+
+**Authenticated mode** (``hmac_key``, beyond upstream): every datagram must be 172 bytes, the
+ITP packet followed by a 16-byte session nonce and an HMAC-SHA256 tag
+(:func:`toolkit.robot.itp.sign`). A datagram whose tag does not verify is rejected ("bad
+tag"); so are one from a session seen before but no longer current ("replayed session") and,
+within the session, any sequence not above the highest one authenticated ("replay"). A new
+session (a nonce not seen before) restarts the numbering. Only then do the network rules
+above apply.
 
 The target is any object with ``increment(arm, delta_mm)`` and ``hold()``; ``SimRaven``
 implements both. The server converts the packets' microns to millimetres.
@@ -41,6 +50,7 @@ import time
 from dataclasses import dataclass, field
 
 from .itp import (
+    AUTH_SIZE,
     E_STOP,
     INIT,
     PACKET_SIZE,
@@ -48,9 +58,11 @@ from .itp import (
     PEDAL_UP,
     RobotReply,
     checksum,
+    datagram_digest,
     decode,
     encode_reply,
     increment_mm,
+    verify,
 )
 
 __all__ = ["ItpServer", "ServerStats"]
@@ -73,6 +85,9 @@ class ServerStats:
     timeouts: int = 0
     gaps: int = 0
     resets: int = 0
+    bad_tag: int = 0
+    replays: int = 0
+    sessions: int = 0
     events: list = field(default_factory=list)
 
 
@@ -101,7 +116,7 @@ class ItpServer:
 
     def __init__(self, target, *, host: str = "127.0.0.1", port: int = 36000, timeout_s: float = 5.0,
                  runlevel: int = PEDAL_UP, verify_checksum: bool = False, replies: bool = False,
-                 clock=time.monotonic):
+                 hmac_key=None, clock=time.monotonic):
         for name in ("increment", "hold"):
             if not callable(getattr(target, name, None)):
                 raise TypeError(f"target must have a callable {name}(), got {type(target).__name__}")
@@ -113,6 +128,13 @@ class ItpServer:
         self.timeout_s = float(timeout_s)
         self.verify_checksum = verify_checksum
         self.replies = bool(replies)
+        self.hmac_key = hmac_key
+        if hmac_key is not None:
+            verify(b"", hmac_key)  # validates the key (ValueError when too short)
+        self._session = None
+        self._sessions_seen: set = set()
+        self._auth_sequence = 0
+        self.silent = False  # a server gone silent: takes nothing in (faults.silence)
         self.clock = clock
         self.receive_log: list = []  # one dict per datagram: t, size, sequence, outcome
         self.stats = ServerStats()
@@ -173,18 +195,53 @@ class ItpServer:
                 self.target.hold()  # engaging: commanded pose := current pose
             self._runlevel = runlevel
 
-    def handle(self, data: bytes) -> bytes | None:
+    def _authenticate(self, data: bytes, now: float):
+        """(packet bytes, None) for an authenticated datagram that may go on, else (None, outcome)."""
+        got = verify(data, self.hmac_key)
+        if got is None:
+            self.stats.bad_tag += 1
+            return None, "bad tag"
+        packet_bytes, nonce = got
+        if nonce != self._session:
+            if nonce in self._sessions_seen:
+                self.stats.replays += 1
+                return None, "replayed session"
+            self._session = nonce
+            self._sessions_seen.add(nonce)
+            self._auth_sequence = 0
+            self.last_sequence = 0
+            self.stats.sessions += 1
+            self.stats.events.append((now, f"new authenticated session {nonce.hex()[:8]}"))
+        sequence = int.from_bytes(packet_bytes[:4], "little")
+        if sequence <= self._auth_sequence:
+            self.stats.replays += 1
+            return None, "replay"
+        self._auth_sequence = sequence
+        return packet_bytes, None
+
+    def handle(self, data: bytes, peer=None) -> bytes | None:
         """Take one datagram as the RAVEN does; returns the reply bytes when ``replies`` is on
         (None otherwise, and for a datagram of the wrong size)."""
         with self._lock:
             self.stats.received += 1
             now = self.clock()
-            if len(data) != PACKET_SIZE:
+            record = {"t": now, "size": len(data), "sequence": None, "digest": datagram_digest(data),
+                      "peer": None if peer is None else f"{peer[0]}:{peer[1]}", "delta_mm": None}
+            size = PACKET_SIZE if self.hmac_key is None else AUTH_SIZE
+            if len(data) != size:
                 self.stats.rejected_size += 1
                 self.stats.events.append((now, f"rejected a {len(data)}-byte datagram"))
-                self.receive_log.append({"t": now, "size": len(data), "sequence": None, "outcome": "wrong size"})
+                self.receive_log.append({**record, "outcome": "wrong size"})
                 return None
+            if self.hmac_key is not None:
+                data, outcome = self._authenticate(bytes(data), now)
+                if data is None:
+                    self.receive_log.append({**record, "outcome": outcome})
+                    return None
             packet = decode(data)
+            record["sequence"] = packet.sequence
+            record["delta_mm"] = [increment_mm(packet, 0), increment_mm(packet, 1)]
+            record["surgeon_mode"] = packet.surgeon_mode
             self._last_packet = now
             seq, u = self.last_sequence, packet.sequence
             if self.verify_checksum and packet.checksum != checksum(packet):  # upstream's commented-out check
@@ -212,7 +269,7 @@ class ItpServer:
             else:
                 self.stats.skipped_old += 1
                 outcome = "out of sequence"
-            self.receive_log.append({"t": now, "size": len(data), "sequence": u, "outcome": outcome})
+            self.receive_log.append({**record, "outcome": outcome})
             if not self.replies:
                 return None
             return encode_reply(RobotReply(sequence=packet.sequence, last_sequence=self.last_sequence,
@@ -247,8 +304,10 @@ class ItpServer:
                 continue
             except OSError:
                 break
+            if self.silent:
+                continue
             try:
-                reply = self.handle(data)
+                reply = self.handle(data, peer)
                 if reply is not None:
                     self._sock.sendto(reply, peer)
             except Exception as exc:  # never let a bad datagram kill the robot's network loop

@@ -11,6 +11,7 @@ together in a pybullet DIRECT world with the phantom mesh and our own RAVEN II U
 from .camera import SfeCamera, raster_scan, scan_positions
 from .chessboard import Chessboard, render_chessboard
 from .error_model import CableState, ErrorModel
+from .point import PointArm, PointTracker
 from .raven import SimRaven, ToolAdapter
 from .render import Fluorescence, HeightField, render_view
 from .sfe import SfeOptics
@@ -20,6 +21,8 @@ from .webcam import WebcamSensor
 from .world import StereoCameras, World
 
 __all__ = [
+    "PointArm",
+    "PointTracker",
     "CableState",
     "Chessboard",
     "Collision",

@@ -19,7 +19,7 @@ import numpy as np
 
 from .._validate import as_points, as_positive_float
 from ..geometry import rigid_transform, rotation_about
-from ..robot.interface import Robot
+from ..robot.interface import MotionRefused, Robot
 from ..robot.itp import E_STOP, INIT, PEDAL_DN, PEDAL_UP
 from ..robot.kinematics import RavenKinematics
 from .error_model import ErrorModel
@@ -172,7 +172,7 @@ class SimRaven(Robot):
     def move_to(self, point, **options) -> None:
         """Move the tool tip to a world point [mm], as the robot believes it (smooth joint motion)."""
         if self._runlevel == E_STOP:
-            raise RuntimeError("robot is in E_STOP: motion refused")
+            raise MotionRefused("robot is in E_STOP: motion refused")
         p = as_points(np.atleast_2d(point), "point", dim=3)[0]
         # aim the believed tip: the encoders see the commanded joints (plus noise), so command the IK
         self._drive(self._ik(p))
@@ -180,7 +180,7 @@ class SimRaven(Robot):
     def follow_path(self, points, *, speed_mm_s: float = 1.0, **options) -> None:
         """Follow world points (N, 3) [mm] at a Cartesian speed limit, as the robot believes them."""
         if self._runlevel == E_STOP:
-            raise RuntimeError("robot is in E_STOP: motion refused")
+            raise MotionRefused("robot is in E_STOP: motion refused")
         pts = as_points(points, "points", dim=3)
         v = as_positive_float(speed_mm_s, "speed_mm_s")
         for a, b in zip(np.vstack([self.tip_position(), pts[:-1]]), pts):

@@ -1,0 +1,390 @@
+"""The hardware cell against the stand-in server: dry run, arming, the gate, E-stop, faults,
+authenticated datagrams, approvals and the command log. The judge is the server's receive log
+and the point arm's own path, never the cell's belief."""
+
+import socket
+import threading
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from toolkit.robot import (Approval, ItpServer, MotionRefused, NotApproved, RavenItpRobot, RealClock, SafetyGate,
+                           SimClock, send_plan)
+from toolkit.robot.commandlog import read_log
+from toolkit.robot.faults import FrozenTracker, Spoofer, UdpFaultProxy, replay, silence
+from toolkit.robot.itp import encode, packet_from_increment
+from toolkit.sim import PointArm, PointTracker
+from toolkit.zones import ForbiddenZone
+
+BOX = ((-20.0, -20.0, -10.0), (20.0, 20.0, 20.0))
+KEY = b"a key for the tests, 32 bytes.."
+
+
+class Bench:
+    """A point arm behind a stand-in server (and optionally a fault proxy), a tracker, a cell."""
+
+    def __init__(self, tmp_path, *, proxy=None, hmac_key=None, server_key="same", zones=(), noise_mm=0.0,
+                 gain=(1.04, 0.97, 1.0), real_time=False, rate_hz=100.0, **cell):
+        self.arm = PointArm(gain=gain)
+        self.clock = RealClock() if real_time else SimClock(self.arm)
+        self.tracker = PointTracker(self.arm, clock=self.clock, noise_mm=noise_mm, fps=30.0)
+        key = hmac_key if server_key == "same" else server_key
+        self.server = ItpServer(self.arm, port=0, clock=self.clock.now, hmac_key=key).start()
+        self.proxy = None
+        address = self.server.address
+        if proxy is not None:
+            self.proxy = UdpFaultProxy(self.server.address, clock=self.clock, **proxy).start()
+            address = self.proxy.address
+        self.gate = SafetyGate(BOX, forbidden_zones=zones, max_speed_mm_s=5.0, feedback_timeout_s=0.5)
+        self.log_path = tmp_path / "cell.jsonl"
+        self.cell = RavenItpRobot(address, cell.pop("tracker", self.tracker), gate=self.gate, log_path=self.log_path,
+                                  clock=self.clock, hmac_key=hmac_key, rate_hz=rate_hz, **cell)
+
+    def records(self, event=None):
+        return [r for r in read_log(self.log_path) if event is None or r["event"] == event]
+
+    def settle_network(self):
+        if self.proxy is not None:
+            self.proxy.flush_held()
+            self.proxy.wait_idle()
+        time.sleep(0.02)
+
+    def close(self):
+        self.cell.close()
+        if self.proxy is not None:
+            self.proxy.stop()
+        self.server.stop()
+
+
+@pytest.fixture
+def bench(tmp_path):
+    made = []
+
+    def make(**kw):
+        b = Bench(tmp_path / f"b{len(made)}", **kw)
+        made.append(b)
+        return b
+
+    yield make
+    for b in made:
+        b.close()
+
+
+def plan_of(points, **kw):
+    return SimpleNamespace(pattern="zigzag", segments=[np.asarray(points, float)], plane=None, tool_radius=1.5,
+                           forbidden_zones=(), **kw)
+
+
+def inside(points, box=BOX):
+    p = np.asarray(points)
+    return bool(np.all(p >= np.asarray(box[0]) - 1e-9) and np.all(p <= np.asarray(box[1]) + 1e-9))
+
+
+# ---------------------------------------------------------------- dry run and arming
+
+
+def test_the_cell_starts_in_dry_run_and_sends_nothing(bench):
+    b = bench()
+    assert b.cell.dry_run and b.cell.runlevel == 1  # INIT
+    b.cell.move_to((2.0, 1.0, 5.0))
+    b.settle_network()
+    assert b.server.receive_log == [] and len(b.arm.path) == 1  # nothing reached the robot
+    dry = b.records("dry-run")
+    assert len(dry) == b.cell.counts["dry_run"] > 0 and b.cell.counts["sent"] == 0
+    # the dry run's perfect robot got there: the increments logged add up to the move
+    total = np.sum([r["delta_um"] for r in dry], axis=0) / 1000.0
+    assert np.allclose(np.array([0.0, 0.0, 8.0]) + total, (2.0, 1.0, 5.0), atol=0.002)
+
+
+def test_armed_the_tracked_tip_reaches_the_target_and_every_datagram_is_in_the_log(bench):
+    b = bench(noise_mm=0.02)
+    b.cell.arm()
+    for target in [(0.0, 0.0, 6.0), (3.0, 2.0, 2.0), (-2.0, 1.0, 0.0)]:
+        b.cell.move_to(target)
+        assert np.linalg.norm(b.arm.true_tip() - target) < 0.3
+    b.settle_network()
+    sent = {r["digest"] for r in b.records("sent")}
+    assert len(b.server.receive_log) == b.cell.counts["sent"] > 50
+    assert all(r["digest"] in sent for r in b.server.receive_log)
+    assert b.records()[0]["event"] == "configure" and any(r["event"] == "arm" for r in b.records())
+
+
+def test_the_log_is_on_disk_before_the_cell_goes_on(bench):
+    b = bench()
+    b.cell.arm()
+    b.cell.move_to((1.0, 0.0, 8.0))
+    on_disk = read_log(b.log_path)  # read while the cell still holds the file open
+    assert len([r for r in on_disk if r["event"] == "sent"]) == b.cell.counts["sent"] > 0
+
+
+# ---------------------------------------------------------------- the gate
+
+
+def test_a_target_outside_the_workspace_is_refused_at_the_boundary(bench):
+    b = bench()
+    b.cell.arm()
+    with pytest.raises(MotionRefused, match="outside the workspace"):
+        b.cell.move_to((0.0, 0.0, 30.0))
+    b.settle_network()
+    assert inside(b.arm.path) and b.cell.counts["refused"] == 1
+    assert b.records("refused")[0]["reason"] == "target outside the workspace"
+
+
+def test_a_path_through_a_forbidden_zone_stops_before_it(bench):
+    zone = ForbiddenZone.from_disc((0.0, 3.0), 1.0)  # a prism along z around (0, 3)
+    b = bench(zones=[zone])
+    b.cell.arm()
+    with pytest.raises(MotionRefused, match="forbidden zone"):
+        b.cell.move_to((0.0, 6.0, 8.0))
+    b.settle_network()
+    assert np.all(zone.distance(np.array(b.arm.path)) > 0.0)
+    assert b.arm.true_tip()[1] < 2.0 + 1e-6
+
+
+def test_nan_targets_are_refused_and_nothing_is_sent(bench):
+    b = bench()
+    b.cell.arm()
+    with pytest.raises(MotionRefused, match="finite"):
+        b.cell.move_to((np.nan, 0.0, 5.0))
+    assert b.cell.counts["sent"] == 0
+
+
+# ---------------------------------------------------------------- stopping
+
+
+def test_estop_stops_within_one_packet_and_refuses_motion_until_armed(bench):
+    b = bench(real_time=True, rate_hz=200.0)
+    b.cell.arm()
+    done = threading.Event()
+    errors = []
+
+    def run():
+        try:
+            b.cell.move_to((0.0, 0.0, 0.0))  # 8 mm at 5 mm/s: 1.6 s
+        except MotionRefused as exc:
+            errors.append(exc)
+        done.set()
+
+    threading.Thread(target=run, daemon=True).start()
+    time.sleep(0.3)
+    b.cell.estop()
+    assert done.wait(2.0)
+    records = b.records()
+    at = next(i for i, r in enumerate(records) if r["event"] == "estop")
+    after = [r for r in records[at:] if r["event"] == "sent"]
+    assert after == []  # the pedal-up packet is logged before the estop record; nothing moves after it
+    pedal_up = [r for r in records[:at] if r["event"] == "sent" and r.get("surgeon_mode") == 0]
+    assert len(pedal_up) == 1 and b.cell.runlevel == 0
+    with pytest.raises(MotionRefused, match="E-stop"):
+        b.cell.move_to((1.0, 0.0, 8.0))
+    b.cell.arm()
+    b.cell.move_to(b.arm.true_tip() + [0.5, 0.0, 0.0])  # armed again: moves
+
+
+def test_a_frozen_tracker_stops_motion_within_one_feedback_timeout(bench, tmp_path):
+    arm_bench = bench()
+    frozen = FrozenTracker(arm_bench.tracker, freeze_at_s=1.0, clock=arm_bench.clock)
+    b = bench(tracker=frozen)
+    frozen._tracker = b.tracker  # follow this bench's arm
+    frozen.clock = b.clock
+    b.cell.arm()
+    with pytest.raises(MotionRefused, match="frozen|old"):
+        b.cell.move_to((0.0, 0.0, -5.0))  # 13 mm: 2.6 s, so the freeze comes mid-move
+    b.settle_network()
+    applied = [r["t"] for r in b.server.receive_log if r["outcome"] == "applied"]
+    assert frozen.frozen_at is not None and max(applied) <= frozen.frozen_at + b.gate.feedback_timeout_s
+
+
+def test_a_silent_robot_is_noticed_and_a_silent_cell_disengages_it(bench):
+    b = bench()
+    b.cell.arm()
+    b.cell.move_to((1.0, 0.0, 8.0))
+    assert b.server.runlevel == 3  # PEDAL_DN while the cell streams
+    b.arm.wait(5.5)  # the cell says nothing for 5.5 s
+    deadline = time.monotonic() + 2.0
+    while b.server.runlevel != 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert b.server.runlevel == 2 and b.server.stats.timeouts == 1  # disengaged after 5 s, as upstream
+    silence(b.server)
+    with pytest.raises(MotionRefused, match="not responding"):
+        b.cell.move_to((5.0, 0.0, 8.0))
+    assert b.cell.counts["faults"] == 1
+
+
+# ---------------------------------------------------------------- a damaged link
+
+
+def test_twenty_percent_loss_and_jitter_only_slow_the_cell_down(bench):
+    clean = bench(noise_mm=0.02)
+    lossy = bench(noise_mm=0.02, proxy={"loss": 0.2, "jitter_s": 0.02, "seed": 3})
+    times = []
+    for b in (clean, lossy):
+        b.cell.arm()
+        t0 = b.clock.now()
+        for target in [(0.0, 0.0, 4.0), (4.0, -3.0, 2.0)]:
+            b.cell.move_to(target)
+            assert np.linalg.norm(b.arm.true_tip() - target) < 0.5
+        times.append(b.clock.now() - t0)
+    assert lossy.server.stats.gaps > 10 and times[1] > times[0]
+
+
+def test_the_proxy_loses_duplicates_and_reorders_as_told(bench):
+    arm = PointArm()
+    with ItpServer(arm, port=0) as server:
+        for options, outcome in [({"loss": 1.0}, None), ({"duplicate": 1.0}, "duplicate"),
+                                 ({"reorder": 1.0}, "gap")]:
+            with UdpFaultProxy(server.address, seed=0, **options) as proxy:
+                base = server.last_sequence
+                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                    for k in range(1, 5):
+                        s.sendto(encode(packet_from_increment(base + k, (0.01, 0, 0))), proxy.address)
+                        time.sleep(0.005)
+                proxy.flush_held()
+                proxy.wait_idle()
+                time.sleep(0.02)
+                fates = {r["fate"] for r in proxy.log}
+            outcomes = [r["outcome"] for r in server.receive_log]
+            if outcome is None:
+                assert fates == {"dropped"} and outcomes == []
+            else:
+                assert outcome in outcomes
+            server.receive_log.clear()
+
+
+def test_delay_counts_on_the_given_clock(bench):
+    arm = PointArm()
+    clock = SimClock(arm)
+    with ItpServer(arm, port=0, clock=clock.now) as server, \
+            UdpFaultProxy(server.address, delay_s=1.0, clock=clock) as proxy:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.sendto(encode(packet_from_increment(1, (0.01, 0, 0))), proxy.address)
+        time.sleep(0.05)
+        assert server.receive_log == [] and proxy.pending() == 1  # held for a simulated second
+        arm.wait(1.01)
+        proxy.wait_idle()
+        assert len(server.receive_log) == 1
+
+
+# ---------------------------------------------------------------- authenticated mode
+
+
+def test_authenticated_cell_drives_an_authenticated_server(bench):
+    b = bench(hmac_key=KEY)
+    b.cell.arm()
+    b.cell.move_to((2.0, 0.0, 8.0))
+    assert np.linalg.norm(b.arm.true_tip() - (2.0, 0.0, 8.0)) < 0.3
+    assert b.server.stats.bad_tag == 0 and b.server.stats.sessions == 1
+    assert {len(bytes(0) or b"x" * r["size"]) for r in b.server.receive_log} == {172}
+
+
+def test_spoofed_and_replayed_datagrams_are_all_rejected_with_hmac(bench):
+    b = bench(hmac_key=KEY, proxy={})
+    b.cell.arm()
+    b.cell.move_to((2.0, 0.0, 8.0))
+    b.settle_network()
+    path_before = len(b.arm.path)
+    forged = Spoofer(b.server.address, hmac_key=b"not the key, but the attacker's").send(
+        50, first_sequence=b.cell.sequence + 1)
+    replayed = replay(b.proxy.captured, b.server.address)
+    b.settle_network()
+    tail = b.server.receive_log[-(len(forged) + replayed):]
+    assert len(tail) == 50 + replayed and replayed > 10
+    assert {r["outcome"] for r in tail[:50]} == {"bad tag"}
+    assert {r["outcome"] for r in tail[50:]} <= {"replay", "replayed session"}
+    assert len(b.arm.path) == path_before  # not one of them moved the arm
+    # a new session of the cell (re-armed) is accepted; the old session replayed is not
+    b.cell.disarm()
+    b.cell.arm()
+    b.cell.move_to((2.0, 1.0, 8.0))
+    old = replay(b.proxy.captured[:20], b.server.address)
+    b.settle_network()
+    assert {r["outcome"] for r in b.server.receive_log[-old:]} == {"replayed session"}
+
+
+def test_without_hmac_a_spoofer_moves_the_robot_and_a_stock_server_rejects_signed_datagrams(bench):
+    b = bench()
+    Spoofer(b.server.address, seed=1).send(5, first_sequence=1)
+    b.settle_network()
+    assert [r["outcome"] for r in b.server.receive_log].count("applied") == 5  # why authenticated mode exists
+    stock = bench(hmac_key=KEY, server_key=None)
+    stock.cell.arm()
+    with pytest.raises(MotionRefused, match="not responding"):
+        stock.cell.move_to((3.0, 0.0, 8.0))
+    assert {r["outcome"] for r in stock.server.receive_log} == {"wrong size"}
+
+
+# ---------------------------------------------------------------- approvals and send_plan
+
+
+def test_send_plan_refuses_a_plan_changed_after_approval(bench):
+    b = bench()
+    b.cell.arm()
+    plan = plan_of([[0.0, 0.0, 4.0], [1.0, 0.0, 4.0]])
+    approval = Approval.of(plan, "Dr. Test")
+    plan.segments[0][1, 0] += 1e-6  # moved by a nanometre
+    with pytest.raises(NotApproved, match="changed after approval"):
+        send_plan(b.cell, plan, approval, tracker=b.tracker)
+    assert b.cell.counts["sent"] == 0 and b.records("refused")[-1]["reason"] == "plan does not match its approval"
+    with pytest.raises(TypeError, match="approval"):
+        send_plan(b.cell, plan, "yes", tracker=b.tracker)
+
+
+def test_send_plan_executes_an_approved_plan(bench):
+    b = bench(noise_mm=0.02)
+    b.cell.arm()
+    points = [[0.0, 0.0, 4.0], [1.0, 0.0, 4.0], [2.0, 0.5, 4.0], [2.0, 1.5, 4.0]]
+    plan = plan_of(points)
+    ex = send_plan(b.cell, plan, Approval.of(plan, "Dr. Test"), tracker=b.tracker, lift_mm=0.0, retract_mm=2.0,
+                   truth=b.arm.true_tip)
+    assert ex.completed and ex.true_path_rms_mm < 0.3
+    assert [r["event"] for r in b.records() if r["event"].startswith("plan")] == ["plan", "plan end"]
+
+
+def test_dry_run_of_a_plan_goes_through_every_via_point_without_sending(bench):
+    b = bench()
+    plan = plan_of([[0.0, 0.0, 4.0], [3.0, 0.0, 4.0], [3.0, 3.0, 4.0]])
+    ex = send_plan(b.cell, plan, Approval.of(plan, "Dr. Test"), tracker=b.tracker, lift_mm=0.0)
+    b.settle_network()
+    assert ex.completed and len(ex.via_points) == 3 and ex.path_rms_mm < 0.01
+    assert b.server.receive_log == [] and b.cell.counts["dry_run"] > 0
+
+
+def test_a_plan_with_a_nan_via_point_is_refused_before_any_motion(bench):
+    b = bench()
+    b.cell.arm()
+    plan = plan_of([[0.0, 0.0, 4.0], [np.nan, 0.0, 4.0]])
+    with pytest.raises(ValueError, match="via-point 1 of segment 0 is not a finite"):
+        send_plan(b.cell, plan, Approval.of(plan, "Dr. Test"), tracker=b.tracker)
+    assert b.cell.counts["sent"] == 0
+
+
+@pytest.mark.parametrize("points, reason", [([[0.0, 0.0, 4.0], [0.0, 0.0, -30.0]], "outside the workspace"),
+                                            ([[0.0, 0.0, 4.0], [0.0, 0.0, 4000.0]], "jump")])
+def test_a_hostile_plan_stops_at_the_gate(bench, points, reason):
+    b = bench()
+    b.cell.arm()
+    plan = plan_of(points)
+    ex = send_plan(b.cell, plan, Approval.of(plan, "Dr. Test"), tracker=b.tracker, lift_mm=0.0)
+    b.settle_network()
+    assert ex.reason.startswith("refused:") and reason in ex.reason
+    assert inside(b.arm.path)
+
+
+def test_configuration_errors_name_the_parameter(tmp_path):
+    arm = PointArm()
+    tracker = PointTracker(arm)
+    gate = SafetyGate(BOX)
+    with pytest.raises(TypeError, match="gate"):
+        RavenItpRobot(("127.0.0.1", 36000), tracker, gate=None, log_path=tmp_path / "a.jsonl")
+    with pytest.raises(TypeError, match="tracker"):
+        RavenItpRobot(("127.0.0.1", 36000), object(), gate=gate, log_path=tmp_path / "a.jsonl")
+    with pytest.raises(ValueError, match="arm"):
+        RavenItpRobot(("127.0.0.1", 36000), tracker, arm=2, gate=gate, log_path=tmp_path / "a.jsonl")
+    with pytest.raises(ValueError, match="hmac_key"):
+        RavenItpRobot(("127.0.0.1", 36000), tracker, gate=gate, log_path=tmp_path / "a.jsonl", hmac_key=b"short")
+    with pytest.raises(TypeError, match="address"):
+        RavenItpRobot("localhost", tracker, gate=gate, log_path=tmp_path / "a.jsonl")
+    with pytest.raises(TypeError, match="log_path"):
+        RavenItpRobot(("127.0.0.1", 36000), tracker, gate=gate, log_path=None)

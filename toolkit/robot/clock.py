@@ -1,0 +1,78 @@
+"""The hardware cell's time: the wall clock on a real robot, the simulator's clock on the bench.
+
+The cell, the fault proxy and the stand-in server ask a clock for ``now()`` and wait with
+``sleep_until(t)``. :class:`RealClock` is ``time.monotonic``; :class:`SimClock` is the time of a
+simulated robot (``toolkit.sim.SimRaven``): waiting advances it (``robot.wait``, which runs the
+simulator's listeners: ablation, contact checks), so a plan that takes the robot two minutes
+runs in seconds, and the stereo tracker's frame times, the gate's feedback ages and the
+server's 5 s disengagement all count the same seconds.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+__all__ = ["RealClock", "SimClock"]
+
+
+class RealClock:
+    """``time.monotonic``; ``sleep_until`` sleeps to a deadline (no drift over a stream)."""
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep_until(self, t: float) -> None:
+        d = t - time.monotonic()
+        if d > 0:
+            time.sleep(d)
+
+    def sleep(self, seconds: float) -> None:
+        self.sleep_until(self.now() + seconds)
+
+    def __repr__(self) -> str:
+        return "RealClock()"
+
+
+class SimClock:
+    """A simulated robot's time (``robot.time``, advanced by ``robot.wait(seconds)``).
+
+    Waits shorter than the robot's time step are pooled, so streaming at 1 kHz does not run
+    the simulator's listeners a thousand times a second. Each wait also yields the processor
+    for ``yield_s`` of real time, so the server and proxy threads handle what was sent.
+    """
+
+    def __init__(self, robot, *, yield_s: float = 0.0):
+        if not callable(getattr(robot, "wait", None)) or not hasattr(robot, "time"):
+            raise TypeError(f"robot must have time and wait(seconds) (a SimRaven), got {type(robot).__name__}")
+        self.robot = robot
+        self.yield_s = float(yield_s)
+        self._pending = 0.0
+        self._lock = threading.Lock()
+
+    def now(self) -> float:
+        return float(self.robot.time) + self._pending
+
+    def sleep_until(self, t: float) -> None:
+        with self._lock:
+            d = t - self.now()
+            if d > 0:
+                self._pending += d
+            step = float(getattr(self.robot, "dt", 0.0))
+            if self._pending >= step:
+                pending, self._pending = self._pending, 0.0
+                self.robot.wait(pending)
+        time.sleep(self.yield_s)
+
+    def sleep(self, seconds: float) -> None:
+        self.sleep_until(self.now() + seconds)
+
+    def flush(self) -> None:
+        """Let the robot catch up with the pooled waits."""
+        with self._lock:
+            pending, self._pending = self._pending, 0.0
+            if pending > 0:
+                self.robot.wait(pending)
+
+    def __repr__(self) -> str:
+        return f"SimClock(t={self.now():.3f} s)"
