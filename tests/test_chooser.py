@@ -67,6 +67,7 @@ def test_the_procedure_goes_on_with_the_plan_the_person_picked():
     header, options, png, table, view = hand.shown[1]
     assert "attempt 2" in header and options[1].startswith("2 ")
     assert approved is rnd["plans"][first][1] and approved.forbidden_zones == (zone,)
+    assert d[1].approval.matches(approved) and d[1].approval.approved_by == chooser.surgeon  # for the cell
     assert rnd["execution"][first].completed
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and "left_by_zones_mm2" in table and "<iframe srcdoc=" in view
     assert approved.metrics.forbidden_untreated_mm2 > 2.5  # at least the tumor under the 1 mm disc

@@ -134,24 +134,29 @@ def test_halting_mid_execution_stops_the_robot_within_a_tick():
 
 
 def test_surgeons_decide():
-    plans = ["best", "second"]
-    assert AutoSurgeon().choose(None, plans, {}).plan == "best"
-    assert AutoSurgeon(rank=5).choose(None, plans, {}).plan == "second"
+    from types import SimpleNamespace
+
+    plans = [SimpleNamespace(pattern=name, segments=[[[0.0, 0.0, -6.0]]], tool_radius=1.5) for name in ("best", "second")]
+    assert AutoSurgeon().choose(None, plans, {}).plan.pattern == "best"
+    d = AutoSurgeon(rank=5).choose(None, plans, {})
+    assert d.plan.pattern == "second" and d.approval.matches(plans[1]) and not d.approval.matches(plans[0])
+    assert d.approval.approved_by == "AutoSurgeon(rank=5)"
     assert AutoSurgeon().choose(None, [], {}).action == "skip"
     with pytest.raises(ValueError, match="rank"):
         AutoSurgeon(rank=0)
 
     class P:
-        pattern = "zigzag"
+        pattern, segments, tool_radius, forbidden_zones, plane = "zigzag", [[[0.0, 0.0, -6.0]]], 1.5, (), None
 
         class metrics:
             n_via, n_retractions, length_mm, est_time_s, over_cover_mm2 = 10, 1, 12.0, 40.0, 2.0
 
     said = []
     answers = iter(["x", "2", "r", "0.9", "h"])
-    t = TerminalSurgeon(input=lambda prompt: next(answers), output=said.append)
+    t = TerminalSurgeon(name="Dr. T", input=lambda prompt: next(answers), output=said.append)
     d = t.choose(None, [P(), P()], {"round": 1})
     assert d.action == "approve" and any("not an answer" in s for s in said)
+    assert d.approval.approved_by == "Dr. T" and d.approval.matches(P())  # what the hardware cell checks
     assert t.choose(None, [P()], {}) == Decision.replan("re-plan asked at the terminal", stepover=0.9)
     assert t.choose(None, [P()], {}).action == "halt"
 

@@ -90,7 +90,7 @@ class _Bars:
 
 
 def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_tick=None,
-                  progress: bool = False) -> ProcedureResult:
+                  progress: bool = False, executor=None) -> ProcedureResult:
     """Run the whole procedure and return its :class:`ProcedureResult`.
 
     Parameters
@@ -108,18 +108,22 @@ def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_ti
     progress : bool
         Show a progress bar per long action (scan, execute, check): tqdm in a terminal, an
         ipywidgets bar in a notebook.
+    executor : callable, optional
+        Executes each approved plan instead of :func:`toolkit.control.execute_plan` (see
+        :class:`Bench`): :func:`toolkit.robot.cell.cell_executor` sends it through the hardware cell.
     """
     import pandas as pd
 
     world = world_or_bench
     if hasattr(world, "stereo_tracker") and hasattr(world, "robot"):
         robot, bench = world.robot, Bench.from_world(world)
+        bench = Bench(bench.sfe, bench.tracker, executor)
     else:
         missing = [k for k in ("robot", "sfe", "tracker") if getattr(world, k, None) is None]
         if missing:
             raise TypeError(f"world_or_bench must be a World or have robot, sfe and tracker; "
                             f"{type(world).__name__} lacks {', '.join(missing)}")
-        robot, bench = world.robot, Bench(world.sfe, world.tracker)
+        robot, bench = world.robot, Bench(world.sfe, world.tracker, executor)
     tree = procedure_tree(robot, bench, surgeon, options=options)
     options = tree.blackboard["options"]
     tissue = getattr(world, "tissue", None)  # the simulator's truth, only read, never given to the tree

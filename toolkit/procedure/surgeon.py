@@ -13,6 +13,7 @@ import builtins
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
+from ..robot.approval import Approval
 from ..zones import as_zones
 
 __all__ = ["Decision", "Surgeon", "AutoSurgeon", "TerminalSurgeon"]
@@ -39,6 +40,9 @@ class Decision:
     forbidden_zones : tuple of ForbiddenZone
         Zones the surgeon marked (:mod:`toolkit.zones`): no plan may enter them, from now on,
         for every residue. Approving a plan that enters a new zone re-plans with it and asks again.
+    approval : toolkit.robot.Approval or None
+        For "approve": the digest of the plan approved, who approved it and when. The hardware
+        cell (:func:`toolkit.robot.send_plan`) executes the plan only with it.
     """
 
     action: str
@@ -46,17 +50,23 @@ class Decision:
     reason: str = ""
     options: dict = field(default_factory=dict)
     forbidden_zones: tuple = ()
+    approval: object = None
 
     def __post_init__(self):
         if self.action not in ACTIONS:
             raise ValueError(f"action must be one of {ACTIONS}, got {self.action!r}")
         if self.action == "approve" and self.plan is None:
             raise ValueError("an 'approve' decision needs the plan it approves")
+        if self.approval is not None and not isinstance(self.approval, Approval):
+            raise TypeError(f"approval must be a toolkit.robot.Approval, got {type(self.approval).__name__}")
         object.__setattr__(self, "forbidden_zones", as_zones(self.forbidden_zones, "forbidden_zones"))
 
     @classmethod
-    def approve(cls, plan, reason: str = "", *, forbidden_zones=()) -> "Decision":
-        return cls("approve", plan, reason, forbidden_zones=forbidden_zones)
+    def approve(cls, plan, reason: str = "", *, forbidden_zones=(), approved_by: str = "unnamed surgeon") -> "Decision":
+        """Approve ``plan``: the decision carries its :class:`toolkit.robot.Approval` (now, by
+        ``approved_by``)."""
+        return cls("approve", plan, reason, forbidden_zones=forbidden_zones,
+                   approval=Approval.of(plan, approved_by))
 
     @classmethod
     def replan(cls, reason: str = "", *, forbidden_zones=(), **options) -> "Decision":
@@ -97,7 +107,8 @@ class AutoSurgeon:
     def choose(self, residue, plans, context) -> Decision:
         if not plans:
             return Decision.skip("no plan")
-        return Decision.approve(plans[min(self.rank, len(plans)) - 1], f"rank {min(self.rank, len(plans))}")
+        return Decision.approve(plans[min(self.rank, len(plans)) - 1], f"rank {min(self.rank, len(plans))}",
+                                approved_by=repr(self))
 
     def __repr__(self) -> str:
         return f"AutoSurgeon(rank={self.rank})"
@@ -108,9 +119,13 @@ class TerminalSurgeon:
 
     Answers: a plan's number approves it; ``r`` re-plans (then asks for a stepover in mm),
     ``s`` skips the residue, ``h`` halts. ``input`` and ``output`` can be replaced (tests).
+    An approval is signed with ``name`` (the surgeon's).
     """
 
-    def __init__(self, *, input=None, output=None):
+    def __init__(self, *, name: str = "surgeon at the terminal", input=None, output=None):
+        if not isinstance(name, str) or not name.strip():
+            raise ValueError(f"name must name the surgeon, got {name!r}")
+        self.name = name
         self.input = builtins.input if input is None else input
         self.output = print if output is None else output
 
@@ -126,7 +141,7 @@ class TerminalSurgeon:
         while True:
             answer = str(self.input(f"approve 1-{len(plans)}, r = re-plan, s = skip, h = halt: ")).strip().lower()
             if answer.isdigit() and 1 <= int(answer) <= len(plans):
-                return Decision.approve(plans[int(answer) - 1], "approved at the terminal")
+                return Decision.approve(plans[int(answer) - 1], "approved at the terminal", approved_by=self.name)
             if answer == "s":
                 return Decision.skip("skipped at the terminal")
             if answer == "h":

@@ -155,10 +155,14 @@ class Bench:
 
     ``sfe`` has ``capture(fluorescence=False) -> Frame`` (the simulated ``World`` has it, and a
     real SFE's driver would); ``tracker`` is a calibrated :class:`toolkit.control.StereoTracker`.
+    ``executor``, when given, executes each approved plan instead of
+    :func:`toolkit.control.execute_plan`: ``executor(plan, approval, tracker=..., sfe=..., **options)
+    -> Execution``, for example the hardware cell's (:func:`toolkit.robot.cell.cell_executor`).
     """
 
     sfe: object
     tracker: object
+    executor: object = None
 
     @classmethod
     def from_world(cls, world) -> "Bench":
@@ -329,13 +333,16 @@ class _Steps:
         total = sum(len(s) for s in plan.segments)
         report = self._progress(bb, "execute")
         truth = getattr(self.robot, "true_tip_pose", None)  # the simulator's, for the log only
-        ex = execute_plan(self.robot, self.bench.tracker, plan, sfe=self.bench.sfe if self.options.correct_with_sfe else None,
-                          correct_with_sfe=self.options.correct_with_sfe, tol_mm=self.options.tol_mm,
-                          speed_mm_s=self.options.speed_mm_s, cancel=cancel,
-                          forbidden_zones=bb.get("forbidden_zones", ()),
-                          truth=None if truth is None else (lambda: truth()[:3, 3]),
-                          on_via_point=lambda vp: report(vp.index + 1 + sum(len(s) for s in plan.segments[:vp.segment]),
-                                                         total))
+        kwargs = dict(sfe=self.bench.sfe if self.options.correct_with_sfe else None, tol_mm=self.options.tol_mm,
+                      speed_mm_s=self.options.speed_mm_s, cancel=cancel, forbidden_zones=bb.get("forbidden_zones", ()),
+                      truth=None if truth is None else (lambda: truth()[:3, 3]),
+                      on_via_point=lambda vp: report(vp.index + 1 + sum(len(s) for s in plan.segments[:vp.segment]),
+                                                     total))
+        if self.bench.executor is not None:  # e.g. the hardware cell: it checks the approval
+            ex = self.bench.executor(plan, decision.approval, tracker=self.bench.tracker, **kwargs)
+        else:
+            ex = execute_plan(self.robot, self.bench.tracker, plan, correct_with_sfe=self.options.correct_with_sfe,
+                              **kwargs)
         bb["execution"] = {**bb["execution"], residue.id: ex}
         return ex.completed
 

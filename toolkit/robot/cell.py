@@ -47,7 +47,7 @@ from .gate import SafetyGate
 from .interface import MotionRefused, Robot
 from .itp import E_STOP, INIT, PEDAL_DN, PEDAL_UP, NONCE_SIZE, datagram_digest, encode, packet_from_increment, sign
 
-__all__ = ["NotApproved", "RavenItpRobot", "send_plan", "cavity_workspace"]
+__all__ = ["NotApproved", "RavenItpRobot", "send_plan", "cavity_workspace", "cell_executor"]
 
 RUNLEVEL_NAMES = {E_STOP: "E_STOP", INIT: "INIT", PEDAL_UP: "PEDAL_UP", PEDAL_DN: "PEDAL_DN"}
 
@@ -558,3 +558,30 @@ def send_plan(robot: RavenItpRobot, plan, approval, *, tracker, sfe=None, **opti
     robot.log.write(robot.time, "plan end", reason=ex.reason, via_points=len(ex.via_points),
                     path_rms_mm=ex.path_rms_mm)
     return ex
+
+
+def cell_executor(cell: RavenItpRobot):
+    """An executor for :func:`toolkit.procedure.run_procedure`: each approved plan goes through
+    :func:`send_plan` on ``cell``, with the decision's approval. A halt of the procedure
+    (``cancel``) stops the cell's motion at once."""
+    if not isinstance(cell, RavenItpRobot):
+        raise TypeError(f"cell must be a RavenItpRobot, got {type(cell).__name__}")
+
+    def execute(plan, approval, *, tracker, sfe=None, cancel=None, **options):
+        if approval is None:
+            cell.log.write(cell.time, "refused", reason="no approval")
+            raise NotApproved("the plan has no approval: the cell executes only approved plans")
+        done = threading.Event()
+        if cancel is not None:
+            def watch():
+                while not done.is_set():
+                    if cancel.wait(0.02):
+                        cell.stop()
+                        return
+            threading.Thread(target=watch, name="cell-cancel", daemon=True).start()
+        try:
+            return send_plan(cell, plan, approval, tracker=tracker, sfe=sfe, cancel=cancel, **options)
+        finally:
+            done.set()
+
+    return execute

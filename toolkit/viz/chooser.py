@@ -59,6 +59,9 @@ class PlanChooser:
         Pixel size of the SFE mosaic [mm].
     margin_mm : float
         The mosaic shows this much around the residue.
+    surgeon : str
+        Who approves: each approval (:class:`toolkit.robot.Approval`, in ``Decision.approval``)
+        carries the name, the time and the plan's digest.
 
     Attributes
     ----------
@@ -68,7 +71,11 @@ class PlanChooser:
         Every decision taken, in order.
     """
 
-    def __init__(self, *, meshcat: bool = True, mosaic_px_mm: float = 0.05, margin_mm: float = 3.0):
+    def __init__(self, *, meshcat: bool = True, mosaic_px_mm: float = 0.05, margin_mm: float = 3.0,
+                 surgeon: str = "surgeon in the plan chooser"):
+        if not isinstance(surgeon, str) or not surgeon.strip():
+            raise ValueError(f"surgeon must name who approves, got {surgeon!r}")
+        self.surgeon = surgeon
         self.meshcat = bool(meshcat)
         self.mosaic_px_mm = float(mosaic_px_mm)
         self.margin_mm = float(margin_mm)
@@ -282,7 +289,8 @@ class PlanChooser:
                 self.status.value = "<span style='color:#b00'>no plan to approve: re-plan or skip</span>"
                 return
             decision = Decision.approve(plan, f"approved in the plan chooser (rank "
-                                              f"{self._plans.index(plan) + 1}, {plan.pattern})", forbidden_zones=zones)
+                                              f"{self._plans.index(plan) + 1}, {plan.pattern})", forbidden_zones=zones,
+                                      approved_by=self.surgeon)
         elif action == "replan":
             options = {"stepover": float(self.stepover.value)} if self.stepover.value > 0 else {}
             decision = Decision.replan("re-plan asked in the plan chooser", forbidden_zones=zones, **options)
