@@ -39,13 +39,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import as_positive_float
-from .approval import Approval
-from .clock import RealClock
-from .commandlog import CommandLog
-from .gate import SafetyGate
-from .interface import MotionRefused, Robot
-from .itp import E_STOP, INIT, PEDAL_DN, PEDAL_UP, NONCE_SIZE, datagram_digest, encode, packet_from_increment, sign
+from ..._validate import as_positive_float
+from ..approval import Approval
+from ..clock import RealClock
+from ..commandlog import CommandLog
+from ..gate import SafetyGate
+from ..interface import MotionRefused, Robot
+from ..itp import E_STOP, INIT, PEDAL_DN, PEDAL_UP, NONCE_SIZE, datagram_digest, encode, packet_from_increment, sign
 
 __all__ = ["NotApproved", "RavenItpRobot", "send_plan", "cavity_workspace", "cell_executor"]
 
@@ -528,7 +528,7 @@ def send_plan(robot: RavenItpRobot, plan, approval, *, tracker, sfe=None, **opti
     :class:`toolkit.control.Execution`; its ``reason`` starts with "refused:" when the gate,
     the tracker or an E-stop stopped it.
     """
-    from ..control import execute_plan
+    from ...control import execute_plan
 
     if not isinstance(robot, RavenItpRobot):
         raise TypeError(f"robot must be a RavenItpRobot (the cell), got {type(robot).__name__}")
