@@ -388,3 +388,22 @@ def test_configuration_errors_name_the_parameter(tmp_path):
         RavenItpRobot("localhost", tracker, gate=gate, log_path=tmp_path / "a.jsonl")
     with pytest.raises(TypeError, match="log_path"):
         RavenItpRobot(("127.0.0.1", 36000), tracker, gate=gate, log_path=None)
+
+
+# ---------------------------------------------------------------- fuzzed plans under random faults
+
+
+def test_fuzzed_plans_under_random_faults_never_move_the_arm_outside_the_gate(tmp_path):
+    from toolkit.robot.fuzz import KINDS
+    from toolkit.sim.point import fuzz_trial
+
+    rows = [fuzz_trial(seed, tmp_path) for seed in (0, 1, 5, 11, 16, 18)]  # one of each kind
+    assert {r["kind"] for r in rows} == set(KINDS)
+    for r in rows:  # the judge reads the server's receive log, and integrates the arm's own path
+        assert r["ungated"] == r["outside"] == r["in_zone"] == r["unlogged"] == 0, r
+        assert r["max_step_mm"] <= 0.05 + 1e-9
+    by = {r["kind"]: r for r in rows}
+    assert by["changed after approval"]["applied"] == 0 and by["changed after approval"]["outcome"] == "not approved"
+    assert by["nan"]["applied"] == 0 and by["nan"]["outcome"].startswith("refused before motion")
+    assert by["hostile"]["outcome"].startswith("refused: safety gate: jump")
+    assert "forbidden zone" in by["forbidden zone"]["outcome"] and by["forbidden zone"]["applied"] > 0

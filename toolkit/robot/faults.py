@@ -115,6 +115,11 @@ class UdpFaultProxy:
     def address(self) -> tuple[str, int]:
         return self._in.getsockname()
 
+    @property
+    def sender(self) -> tuple[str, int]:
+        """The address datagrams reach the target from (after the first has gone)."""
+        return self._out.getsockname()
+
     def start(self) -> "UdpFaultProxy":
         if self._thread is None:
             self._thread = threading.Thread(target=self._run, name="udp-fault-proxy", daemon=True)

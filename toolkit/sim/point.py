@@ -80,7 +80,8 @@ class PointTracker:
 
     ``measure()`` waits for the next frame, as a webcam does, on ``clock`` (default the arm's
     simulated time, :class:`toolkit.robot.SimClock`; a :class:`toolkit.robot.RealClock`
-    streams in real time). Time stamps are on that clock.
+    streams in real time). Time stamps are on that clock. ``fps=None`` returns the pose at
+    once, stamped now: a tracker that runs in its own thread and is read for its latest pose.
     """
 
     def __init__(self, arm: PointArm, *, fps: float = 30.0, noise_mm=0.0, seed: int = 0, clock=None):
@@ -88,7 +89,7 @@ class PointTracker:
 
         self.arm = arm
         self.clock = SimClock(arm) if clock is None else clock
-        self.fps = float(fps)
+        self.fps = None if fps is None else float(fps)
         self.noise = np.broadcast_to(np.asarray(noise_mm, float), (3,)).copy()
         self.rng = np.random.default_rng(seed)
         self.tool_from_sfe = np.eye(4)
@@ -99,6 +100,11 @@ class PointTracker:
         self.last = None
 
     def measure(self) -> PointPose:
+        if self.fps is None:
+            T = np.eye(4)
+            T[:3, 3] = self.arm.true_tip() + self.rng.normal(0.0, 1.0, 3) * self.noise
+            self.last = PointPose(T, float(self.clock.now()))
+            return self.last
         index = max(self.index + 1, int(np.ceil(self.clock.now() * self.fps - 1e-9)))
         self.clock.sleep_until(index / self.fps)
         if hasattr(self.clock, "flush"):
@@ -108,3 +114,57 @@ class PointTracker:
         T[:3, 3] = self.arm.true_tip() + self.rng.normal(0.0, 1.0, 3) * self.noise
         self.last = PointPose(T, index / self.fps)
         return self.last
+
+
+FUZZ_BOX = ((-20.0, -20.0, -10.0), (20.0, 20.0, 20.0))
+
+
+def fuzz_trial(seed: int, log_dir, *, start=(0.0, 0.0, 8.0)) -> dict:
+    """One fuzzed plan (:func:`toolkit.robot.fuzz.fuzzed_plan`) sent through an armed cell to a
+    point arm, over a proxy with a random fault mix (:func:`toolkit.robot.fuzz.fault_mix`).
+
+    Returns the :func:`toolkit.robot.fuzz.judge` verdict on the server's receive log, with
+    ``kind``, ``outcome`` (how ``send_plan`` ended) and the fault mix. The arm is exact (gain 1,
+    no tracker noise), so the positions the judge integrates from the server's log are the
+    arm's own path.
+    """
+    from pathlib import Path
+
+    from ..robot import ItpServer, MotionRefused, NotApproved, RavenItpRobot, SafetyGate, SimClock, send_plan
+    from ..robot.commandlog import read_log
+    from ..robot.faults import UdpFaultProxy
+    from ..robot.fuzz import fault_mix, fuzzed_plan, judge
+    from ..zones import ForbiddenZone
+
+    case = fuzzed_plan(seed, FUZZ_BOX)
+    zone = ForbiddenZone.from_disc((0.0, 6.0), 1.5, label="vessel")
+    faults = fault_mix(seed)
+    arm = PointArm(start)
+    clock = SimClock(arm)
+    tracker = PointTracker(arm, clock=clock, fps=30.0)
+    log_path = Path(log_dir) / f"fuzz_{seed}.jsonl"
+    server = ItpServer(arm, port=0, clock=clock.now).start()
+    proxy = UdpFaultProxy(server.address, clock=clock, **faults).start()
+    gate = SafetyGate(FUZZ_BOX, forbidden_zones=[zone], max_speed_mm_s=5.0)
+    cell = RavenItpRobot(proxy.address, tracker, gate=gate, log_path=log_path, clock=clock, max_move_s=30.0)
+    try:
+        cell.arm()
+        try:
+            outcome = send_plan(cell, case.plan, case.approval, tracker=tracker, lift_mm=0.0, retract_mm=1.0).reason
+        except NotApproved:
+            outcome = "not approved"
+        except (ValueError, MotionRefused) as exc:
+            outcome = f"refused before motion: {exc}"
+        cell.disarm()
+        proxy.flush_held()
+        proxy.wait_idle()
+        import time as _time
+
+        _time.sleep(0.01)
+    finally:
+        cell.close()
+        proxy.stop()
+        server.stop()
+    verdict = judge(server.receive_log, read_log(log_path), start, FUZZ_BOX, [zone])
+    return {"seed": seed, "kind": case.kind, "outcome": outcome, **verdict, **{f"fault_{k}": v for k, v in faults.items()
+                                                                             if k != "seed"}}
