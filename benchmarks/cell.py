@@ -32,12 +32,12 @@ import pandas as pd
 
 from toolkit.phantom import load_phantom
 from toolkit.planning import plan_residue
-from toolkit.robot import Approval, ItpServer, MotionRefused, RavenItpRobot, RealClock, SafetyGate, SimClock, send_plan
+from toolkit.robot import Approval, MotionRefused, send_plan
 from toolkit.robot.commandlog import read_log
-from toolkit.robot.faults import FrozenTracker, Spoofer, UdpFaultProxy, replay
+from toolkit.robot.faults import FrozenTracker, Spoofer, replay
 from toolkit.robot.standin import StandIn
-from toolkit.sim import PointArm, PointTracker, World
-from toolkit.sim.point import FUZZ_BOX, fuzz_trial
+from toolkit.sim import PointBench, World
+from toolkit.sim.point import fuzz_trial
 
 KEY = b"benchmark key: thirty-two bytes!"
 
@@ -99,25 +99,11 @@ def _unlogged(receive_log, log_path) -> int:
     return sum(r["digest"] not in sent for r in receive_log)
 
 
-def point_bench(tmp: Path, name: str, *, real_time=False, rate_hz=100.0, fps=30.0, hmac_key=None, tracker=None,
-                **gate):
-    arm = PointArm()
-    clock = RealClock() if real_time else SimClock(arm)
-    trk = PointTracker(arm, clock=clock, fps=fps)
-    server = ItpServer(arm, port=0, clock=clock.now, hmac_key=hmac_key).start()
-    g = SafetyGate(FUZZ_BOX, **{"max_speed_mm_s": 5.0, "feedback_timeout_s": 0.5, **gate})
-    cell = RavenItpRobot(server.address, tracker(trk, clock) if tracker else trk, gate=g, log_path=tmp / name,
-                         clock=clock, rate_hz=rate_hz, hmac_key=hmac_key)
-    return arm, clock, server, cell
-
-
 def stopping(tmp: Path) -> dict:
     print("\n3. stopping:")
     res = {}
-    frozen = {}
-    arm, clock, server, cell = point_bench(tmp, "frozen.jsonl",
-                                           tracker=lambda t, c: frozen.setdefault("t", FrozenTracker(t, freeze_at_s=1.0,
-                                                                                                     clock=c)))
+    b = PointBench(tmp / "frozen.jsonl", tracker=lambda t, c: FrozenTracker(t, freeze_at_s=1.0, clock=c))
+    arm, server, cell = b.arm, b.server, b.cell
     cell.arm()
     try:
         cell.move_to((0.0, 0.0, -8.0))
@@ -126,7 +112,7 @@ def stopping(tmp: Path) -> dict:
         reason = str(exc)
     time.sleep(0.05)
     applied = [r["t"] for r in server.receive_log if r["outcome"] == "applied"]
-    res["frozen"] = max(applied) - frozen["t"].frozen_at
+    res["frozen"] = max(applied) - b.tracker.frozen_at
     print(f"   frozen tracker: last increment applied {res['frozen'] * 1000:.0f} ms after the freeze (feedback timeout "
           f"{cell.gate.feedback_timeout_s * 1000:.0f} ms); the cell: {reason!r}")
     last = max(r["t"] for r in server.receive_log)
@@ -139,11 +125,10 @@ def stopping(tmp: Path) -> dict:
     res["disengage"] = t_off - last
     print(f"   silent cell: the stand-in disengaged (PEDAL_DN -> PEDAL_UP) {res['disengage']:.2f} s after the last packet "
           "(upstream: 5 s)")
-    cell.close()
-    server.stop()
+    b.close()
     # E-stop at 1 kHz, in real time
-    arm, clock, server, cell = point_bench(tmp, "estop.jsonl", real_time=True, rate_hz=1000.0, fps=None,
-                                           max_speed_mm_s=2.0)
+    b = PointBench(tmp / "estop.jsonl", real_time=True, rate_hz=1000.0, fps=None, gate={"max_speed_mm_s": 2.0})
+    server, cell = b.server, b.cell
     cell.arm()
     lat = []
     for k in range(5):
@@ -157,8 +142,7 @@ def stopping(tmp: Path) -> dict:
         moving = [r["t"] for r in server.receive_log if r.get("surgeon_mode") == 1]
         lat.append(max(moving) - t_stop)
         cell.arm()
-    cell.close()
-    server.stop()
+    b.close()
     res["estop_ms"] = 1000 * max(lat)
     after = sum(x > 0 for x in lat)
     print(f"   E-stop at 1 kHz, 5 times: a moving packet arrived after estop() was called in {after} of 5; the last "
@@ -175,9 +159,8 @@ def _quiet(fn, *args):
 
 def authenticated(tmp: Path) -> dict:
     print("\n4. authenticated mode (HMAC-SHA256 over packet and session nonce):")
-    arm, clock, server, cell = point_bench(tmp, "hmac.jsonl", hmac_key=KEY)
-    proxy = UdpFaultProxy(server.address, clock=clock).start()
-    cell.address = proxy.address
+    b = PointBench(tmp / "hmac.jsonl", hmac_key=KEY, proxy={})
+    arm, server, cell, proxy = b.arm, b.server, b.cell, b.proxy
     cell.arm()
     cell.move_to((3.0, 1.0, 6.0))
     proxy.wait_idle()
@@ -198,21 +181,20 @@ def authenticated(tmp: Path) -> dict:
     rejected = sum(r["outcome"] in ("bad tag", "replay", "replayed session") for r in attacks)
     moved = len(arm.path) - path
     own = [r for r in log if r["peer"].rsplit(":", 1)[1] == own_port and r["outcome"] == "applied"]
-    print(f"   {len(forged)} spoofed + {n_replay} replayed in-session + {old} replayed after a new session: "
-          f"{rejected} of {len(attacks)} rejected ({rejected / len(attacks):.1%}); the arm moved {moved} times, "
+    print(f"   {len(forged)} spoofed + {n_replay} replayed in-session + {old} replayed after a new session sent, "
+          f"{len(attacks)} reached the server (a full socket buffer drops the rest): {rejected} of them rejected "
+          f"({rejected / len(attacks):.1%}); the arm moved {moved} times, "
           f"all by the cell's own {len(own)} datagrams of its new session")
-    proxy.stop()
-    cell.close()
-    server.stop()
+    b.close()
     return {"rejected": rejected / len(attacks)}
 
 
 def load(tmp: Path, seconds: float) -> dict:
     print(f"\n6. load: 1 kHz for {seconds:.0f} s over loopback (real time, the point arm, a tracker read for its "
           "latest pose):")
-    arm, clock, server, cell = point_bench(tmp, "load.jsonl", real_time=True, rate_hz=1000.0, fps=None,
-                                           max_speed_mm_s=30.0 / seconds)
-    arm.position = np.array([-15.0, 0.0, 8.0])
+    b = PointBench(tmp / "load.jsonl", real_time=True, rate_hz=1000.0, fps=None, start=(-15.0, 0.0, 8.0),
+                   gate={"max_speed_mm_s": 30.0 / seconds})
+    server, cell = b.server, b.cell
     cell.arm()
     r0, w0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
     cell.move_to((15.0, 0.0, 8.0))
@@ -227,8 +209,7 @@ def load(tmp: Path, seconds: float) -> dict:
           f"(goal p99 <= 2 ms); sent p50 {np.percentile(sent, 50):.3f}, p99 {np.percentile(sent, 99):.3f} ms; "
           f"CPU {cpu:.1f} s = {cpu / wall:.0%} of one core (cell, server and log together); the longest gaps are "
           "the tracker settling at the target")
-    cell.close()
-    server.stop()
+    b.close()
     return {"p99_ms": float(np.percentile(recv, 99)), "cpu": cpu / wall}
 
 

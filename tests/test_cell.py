@@ -10,52 +10,16 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from toolkit.robot import (Approval, ItpServer, MotionRefused, NotApproved, RavenItpRobot, RealClock, SafetyGate,
+from toolkit.robot import (Approval, ItpServer, MotionRefused, NotApproved, RavenItpRobot, SafetyGate,
                            SimClock, send_plan)
 from toolkit.robot.commandlog import read_log
 from toolkit.robot.faults import FrozenTracker, Spoofer, UdpFaultProxy, replay, silence
 from toolkit.robot.itp import encode, packet_from_increment
-from toolkit.sim import PointArm, PointTracker
+from toolkit.sim import PointArm, PointBench, PointTracker
 from toolkit.zones import ForbiddenZone
 
 BOX = ((-20.0, -20.0, -10.0), (20.0, 20.0, 20.0))
 KEY = b"a key for the tests, 32 bytes.."
-
-
-class Bench:
-    """A point arm behind a stand-in server (and optionally a fault proxy), a tracker, a cell."""
-
-    def __init__(self, tmp_path, *, proxy=None, hmac_key=None, server_key="same", zones=(), noise_mm=0.0,
-                 gain=(1.04, 0.97, 1.0), real_time=False, rate_hz=100.0, **cell):
-        self.arm = PointArm(gain=gain)
-        self.clock = RealClock() if real_time else SimClock(self.arm)
-        self.tracker = PointTracker(self.arm, clock=self.clock, noise_mm=noise_mm, fps=30.0)
-        key = hmac_key if server_key == "same" else server_key
-        self.server = ItpServer(self.arm, port=0, clock=self.clock.now, hmac_key=key).start()
-        self.proxy = None
-        address = self.server.address
-        if proxy is not None:
-            self.proxy = UdpFaultProxy(self.server.address, clock=self.clock, **proxy).start()
-            address = self.proxy.address
-        self.gate = SafetyGate(BOX, forbidden_zones=zones, max_speed_mm_s=5.0, feedback_timeout_s=0.5)
-        self.log_path = tmp_path / "cell.jsonl"
-        self.cell = RavenItpRobot(address, cell.pop("tracker", self.tracker), gate=self.gate, log_path=self.log_path,
-                                  clock=self.clock, hmac_key=hmac_key, rate_hz=rate_hz, **cell)
-
-    def records(self, event=None):
-        return [r for r in read_log(self.log_path) if event is None or r["event"] == event]
-
-    def settle_network(self):
-        if self.proxy is not None:
-            self.proxy.flush_held()
-            self.proxy.wait_idle()
-        time.sleep(0.02)
-
-    def close(self):
-        self.cell.close()
-        if self.proxy is not None:
-            self.proxy.stop()
-        self.server.stop()
 
 
 @pytest.fixture
@@ -63,7 +27,7 @@ def bench(tmp_path):
     made = []
 
     def make(**kw):
-        b = Bench(tmp_path / f"b{len(made)}", **kw)
+        b = PointBench(tmp_path / f"b{len(made)}.jsonl", **{"gain": (1.04, 0.97, 1.0), **kw})
         made.append(b)
         return b
 
@@ -115,7 +79,7 @@ def test_the_log_is_on_disk_before_the_cell_goes_on(bench):
     b = bench()
     b.cell.arm()
     b.cell.move_to((1.0, 0.0, 8.0))
-    on_disk = read_log(b.log_path)  # read while the cell still holds the file open
+    on_disk = read_log(b.cell.log.path)  # read while the cell still holds the file open
     assert len([r for r in on_disk if r["event"] == "sent"]) == b.cell.counts["sent"] > 0
 
 
@@ -183,12 +147,9 @@ def test_estop_stops_within_one_packet_and_refuses_motion_until_armed(bench):
     b.cell.move_to(b.arm.true_tip() + [0.5, 0.0, 0.0])  # armed again: moves
 
 
-def test_a_frozen_tracker_stops_motion_within_one_feedback_timeout(bench, tmp_path):
-    arm_bench = bench()
-    frozen = FrozenTracker(arm_bench.tracker, freeze_at_s=1.0, clock=arm_bench.clock)
-    b = bench(tracker=frozen)
-    frozen._tracker = b.tracker  # follow this bench's arm
-    frozen.clock = b.clock
+def test_a_frozen_tracker_stops_motion_within_one_feedback_timeout(bench):
+    b = bench(tracker=lambda tracker, clock: FrozenTracker(tracker, freeze_at_s=1.0, clock=clock))
+    frozen = b.tracker
     b.cell.arm()
     with pytest.raises(MotionRefused, match="frozen|old"):
         b.cell.move_to((0.0, 0.0, -5.0))  # 13 mm: 2.6 s, so the freeze comes mid-move

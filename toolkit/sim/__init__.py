@@ -11,7 +11,7 @@ together in a pybullet DIRECT world with the phantom mesh and our own RAVEN II U
 from .camera import SfeCamera, raster_scan, scan_positions
 from .chessboard import Chessboard, render_chessboard
 from .error_model import CableState, ErrorModel
-from .point import PointArm, PointTracker
+from .point import PointArm, PointBench, PointTracker
 from .raven import SimRaven, ToolAdapter
 from .render import Fluorescence, HeightField, render_view
 from .sfe import SfeOptics
@@ -22,6 +22,7 @@ from .world import StereoCameras, World
 
 __all__ = [
     "PointArm",
+    "PointBench",
     "PointTracker",
     "CableState",
     "Chessboard",

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PointArm", "PointTracker", "PointPose"]
+__all__ = ["PointArm", "PointTracker", "PointPose", "PointBench", "fuzz_trial", "FUZZ_BOX"]
 
 
 class PointArm:
@@ -119,6 +119,84 @@ class PointTracker:
 FUZZ_BOX = ((-20.0, -20.0, -10.0), (20.0, 20.0, 20.0))
 
 
+class PointBench:
+    """A point arm behind a stand-in server (and, with ``proxy``, a fault proxy), its tracker,
+    a gate over ``box`` and the hardware cell pointed at it all: the cell's lightest test bench.
+
+    Parameters
+    ----------
+    log_path : path
+        The cell's command log.
+    proxy : dict, optional
+        :class:`toolkit.robot.faults.UdpFaultProxy` options.
+    hmac_key : bytes, optional
+        For the cell; the server gets ``server_key`` ("same": the cell's; None: a stock server).
+    zones : sequence of ForbiddenZone
+        For the gate.
+    noise_mm, gain, fps
+        The tracker's noise and frame rate (None: read for its latest pose), the arm's gain.
+    real_time : bool
+        Stream on the wall clock (default: the arm's simulated time).
+    tracker : callable, optional
+        ``tracker(point_tracker, clock) -> tracker`` wraps the tracker (a
+        :class:`~toolkit.robot.faults.FrozenTracker`, say).
+    gate : dict, optional
+        :class:`~toolkit.robot.SafetyGate` options (default 5 mm/s, 0.5 s feedback timeout).
+    **cell
+        :class:`~toolkit.robot.RavenItpRobot` options.
+    """
+
+    def __init__(self, log_path, *, proxy=None, hmac_key=None, server_key="same", zones=(), noise_mm=0.0,
+                 gain=1.0, fps=30.0, real_time=False, start=(0.0, 0.0, 8.0), box=FUZZ_BOX, tracker=None,
+                 gate=None, **cell):
+        from ..robot import ItpServer, RavenItpRobot, RealClock, SafetyGate, SimClock
+        from ..robot.faults import UdpFaultProxy
+
+        self.arm = PointArm(start, gain=gain)
+        self.clock = RealClock() if real_time else SimClock(self.arm)
+        self.point_tracker = PointTracker(self.arm, clock=self.clock, noise_mm=noise_mm, fps=fps)
+        self.tracker = self.point_tracker if tracker is None else tracker(self.point_tracker, self.clock)
+        key = hmac_key if server_key == "same" else server_key
+        self.server = ItpServer(self.arm, port=0, clock=self.clock.now, hmac_key=key).start()
+        self.proxy = None
+        address = self.server.address
+        if proxy is not None:
+            self.proxy = UdpFaultProxy(self.server.address, clock=self.clock, **proxy).start()
+            address = self.proxy.address
+        self.box = box
+        self.gate = SafetyGate(box, forbidden_zones=zones, **{"max_speed_mm_s": 5.0, "feedback_timeout_s": 0.5,
+                                                              **(gate or {})})
+        self.cell = RavenItpRobot(address, self.tracker, gate=self.gate, log_path=log_path, clock=self.clock,
+                                  hmac_key=hmac_key, **cell)
+
+    def records(self, event=None) -> list:
+        """The cell's command log (records of ``event`` only, when given)."""
+        from ..robot.commandlog import read_log
+
+        return [r for r in read_log(self.cell.log.path) if event is None or r["event"] == event]
+
+    def settle_network(self) -> None:
+        """Let what is in flight arrive (held-back and delayed datagrams included)."""
+        import time
+
+        if self.proxy is not None:
+            self.proxy.flush_held()
+            self.proxy.wait_idle()
+        time.sleep(0.02)
+
+    def close(self) -> None:
+        self.cell.close()
+        if self.proxy is not None:
+            self.proxy.stop()
+        self.server.stop()
+
+    def __enter__(self) -> "PointBench":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def fuzz_trial(seed: int, log_dir, *, start=(0.0, 0.0, 8.0)) -> dict:
     """One fuzzed plan (:func:`toolkit.robot.fuzz.fuzzed_plan`) sent through an armed cell to a
     point arm, over a proxy with a random fault mix (:func:`toolkit.robot.fuzz.fault_mix`).
@@ -130,41 +208,28 @@ def fuzz_trial(seed: int, log_dir, *, start=(0.0, 0.0, 8.0)) -> dict:
     """
     from pathlib import Path
 
-    from ..robot import ItpServer, MotionRefused, NotApproved, RavenItpRobot, SafetyGate, SimClock, send_plan
-    from ..robot.commandlog import read_log
-    from ..robot.faults import UdpFaultProxy
+    from ..robot import MotionRefused, NotApproved, send_plan
     from ..robot.fuzz import fault_mix, fuzzed_plan, judge
     from ..zones import ForbiddenZone
 
     case = fuzzed_plan(seed, FUZZ_BOX)
     zone = ForbiddenZone.from_disc((0.0, 6.0), 1.5, label="vessel")
     faults = fault_mix(seed)
-    arm = PointArm(start)
-    clock = SimClock(arm)
-    tracker = PointTracker(arm, clock=clock, fps=30.0)
-    log_path = Path(log_dir) / f"fuzz_{seed}.jsonl"
-    server = ItpServer(arm, port=0, clock=clock.now).start()
-    proxy = UdpFaultProxy(server.address, clock=clock, **faults).start()
-    gate = SafetyGate(FUZZ_BOX, forbidden_zones=[zone], max_speed_mm_s=5.0)
-    cell = RavenItpRobot(proxy.address, tracker, gate=gate, log_path=log_path, clock=clock, max_move_s=30.0)
+    bench = PointBench(Path(log_dir) / f"fuzz_{seed}.jsonl", proxy=faults, zones=[zone], start=start, max_move_s=30.0)
     try:
-        cell.arm()
+        bench.cell.arm()
         try:
-            outcome = send_plan(cell, case.plan, case.approval, tracker=tracker, lift_mm=0.0, retract_mm=1.0).reason
+            outcome = send_plan(bench.cell, case.plan, case.approval, tracker=bench.tracker, lift_mm=0.0,
+                                retract_mm=1.0).reason
         except NotApproved:
             outcome = "not approved"
         except (ValueError, MotionRefused) as exc:
             outcome = f"refused before motion: {exc}"
-        cell.disarm()
-        proxy.flush_held()
-        proxy.wait_idle()
-        import time as _time
-
-        _time.sleep(0.01)
+        bench.cell.disarm()
+        bench.settle_network()
+        records = bench.records()
     finally:
-        cell.close()
-        proxy.stop()
-        server.stop()
-    verdict = judge(server.receive_log, read_log(log_path), start, FUZZ_BOX, [zone])
-    return {"seed": seed, "kind": case.kind, "outcome": outcome, **verdict, **{f"fault_{k}": v for k, v in faults.items()
-                                                                             if k != "seed"}}
+        bench.close()
+    verdict = judge(bench.server.receive_log, records, start, FUZZ_BOX, [zone])
+    return {"seed": seed, "kind": case.kind, "outcome": outcome, **verdict,
+            **{f"fault_{k}": v for k, v in faults.items() if k != "seed"}}
