@@ -368,3 +368,27 @@ def test_fuzzed_plans_under_random_faults_never_move_the_arm_outside_the_gate(tm
     assert by["nan"]["applied"] == 0 and by["nan"]["outcome"].startswith("refused before motion")
     assert by["hostile"]["outcome"].startswith("refused: safety gate: jump")
     assert "forbidden zone" in by["forbidden zone"]["outcome"] and by["forbidden zone"]["applied"] > 0
+
+
+def test_the_status_panel_shows_the_cell_and_its_estop_button_stops_it(bench):
+    from toolkit.viz.cellpanel import CellPanel
+
+    b = bench()
+    panel = CellPanel(b.cell)
+    assert "dry run" in panel.status.value and "INIT" in panel.status.value
+    panel.arm_button.click()
+    assert b.cell.armed and "ARMED" in panel.status.value
+    plan = plan_of([[0.0, 0.0, 6.0], [2.0, 0.0, 6.0], [4.0, 0.0, 6.0], [6.0, 0.0, 6.0]])
+    seen = []
+
+    def press(vp):
+        seen.append(vp)
+        if len(seen) == 2:
+            panel.estop_button.click()
+
+    ex = panel.run(send_plan, b.cell, plan, Approval.of(plan, "Dr. Test"), tracker=b.tracker, lift_mm=0.0,
+                   on_via_point=press)
+    assert ex.reason.startswith("refused: E-stop") and len(ex.via_points) == 2
+    assert "E_STOP" in panel.status.value and "E-stop button" in panel.status.value
+    with pytest.raises(TypeError, match="cell"):
+        CellPanel(object())

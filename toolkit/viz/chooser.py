@@ -197,19 +197,10 @@ class PlanChooser:
         """A context that yields an ``on_tick(tree)`` for :func:`toolkit.procedure.run_procedure`:
         at every tick it updates ``view`` (an ``ipywidgets.HTML``, with the tree) and lets the
         kernel handle pending widget events, so the panel's clicks arrive while the cell runs."""
-        try:
-            from jupyter_ui_poll import ui_events
-            from IPython import get_ipython
+        from .uipoll import kernel_events
 
-            in_kernel = get_ipython() is not None and hasattr(get_ipython(), "kernel")
-        except ImportError:
-            in_kernel = False
-        if in_kernel and not hasattr(get_ipython().kernel, "do_one_iteration"):
-            raise RuntimeError("this kernel cannot hand widget clicks to a running cell (ipykernel 7 removed "
-                               "do_one_iteration, which jupyter-ui-poll needs): install 'ipykernel<7', as the "
-                               "toolkit's requirements say, or run the procedure in a thread")
         stack = contextlib.ExitStack()
-        poll = stack.enter_context(ui_events()) if in_kernel else (lambda n: None)
+        poll = stack.enter_context(kernel_events())
 
         def on_tick(tree):
             if view is not None:

@@ -172,6 +172,7 @@ class RavenItpRobot(Robot):
         self.last_reason = ""
         self.target: np.ndarray | None = None
         self._armed = False
+        self._ever_armed = False
         self._estopped = False
         self._moving = False
         self._sock: socket.socket | None = None
@@ -243,6 +244,9 @@ class RavenItpRobot(Robot):
         if self._armed:
             return
         self._virtual_t = None
+        if not self._ever_armed:  # a dry run's numbers were never sent: the robot's first packet is 1
+            self.sequence = 0
+            self._ever_armed = True
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._nonce = os.urandom(NONCE_SIZE) if self.hmac_key is not None else None
         self._armed = True
