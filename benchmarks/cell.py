@@ -193,11 +193,14 @@ def load(tmp: Path, seconds: float) -> dict:
     print(f"\n6. load: 1 kHz for {seconds:.0f} s over loopback (real time, the point arm, a tracker read for its "
           "latest pose):")
     b = PointBench(tmp / "load.jsonl", real_time=True, rate_hz=1000.0, fps=None, start=(-15.0, 0.0, 8.0),
-                   gate={"max_speed_mm_s": 30.0 / seconds})
+                   gate={"max_speed_mm_s": 3.0})
     server, cell = b.server, b.cell
     cell.arm()
     r0, w0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
-    cell.move_to((15.0, 0.0, 8.0))
+    k = 0
+    while time.monotonic() - w0 < seconds:  # 30 mm legs at 3 mm/s (3 microns a packet), back and forth
+        cell.move_to((15.0 if k % 2 == 0 else -15.0, 0.0, 8.0))
+        k += 1
     r1, wall = resource.getrusage(resource.RUSAGE_SELF), time.monotonic() - w0
     time.sleep(0.05)
     cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
@@ -208,7 +211,7 @@ def load(tmp: Path, seconds: float) -> dict:
           f"{np.percentile(recv, 50):.3f} ms, p99 {np.percentile(recv, 99):.3f} ms, max {recv.max():.2f} ms "
           f"(goal p99 <= 2 ms); sent p50 {np.percentile(sent, 50):.3f}, p99 {np.percentile(sent, 99):.3f} ms; "
           f"CPU {cpu:.1f} s = {cpu / wall:.0%} of one core (cell, server and log together); the longest gaps are "
-          "the tracker settling at the target")
+          "the link wait and the tracker settling at each end of a leg")
     b.close()
     return {"p99_ms": float(np.percentile(recv, 99)), "cpu": cpu / wall}
 

@@ -392,3 +392,18 @@ def test_the_status_panel_shows_the_cell_and_its_estop_button_stops_it(bench):
     assert "E_STOP" in panel.status.value and "E-stop button" in panel.status.value
     with pytest.raises(TypeError, match="cell"):
         CellPanel(object())
+
+
+def test_a_slow_link_does_not_carry_the_tip_into_a_zone(bench):
+    # 40 ms of delay: increments still in flight when a frame is taken would land after it and
+    # carry the tip past the boundary the gate stopped at; the cell waits out the link first
+    zone = ForbiddenZone.from_disc((0.0, 3.0), 1.0)
+    for seed in range(3):
+        b = bench(zones=[zone], proxy={"delay_s": 0.04, "seed": seed}, link_latency_s=0.05)
+        b.cell.arm()
+        with pytest.raises(MotionRefused, match="forbidden zone"):
+            b.cell.move_to((0.0, 6.0, 8.0))
+        b.settle_network()
+        assert zone.distance(np.array(b.arm.path)).min() > 0.0
+    with pytest.raises(ValueError, match="link_latency_s"):
+        bench(link_latency_s=0.4)

@@ -40,15 +40,37 @@ class SimClock:
     Waits shorter than the robot's time step are pooled, so streaming at 1 kHz does not run
     the simulator's listeners a thousand times a second. Each wait also yields the processor
     for ``yield_s`` of real time, so the server and proxy threads handle what was sent.
+
+    Simulated time runs faster than the threads around it, so a link that delays datagrams
+    (:class:`toolkit.robot.faults.UdpFaultProxy`) attaches itself (:meth:`attach`): every time
+    the clock moves, the link sends on what is due by then, and :meth:`flush` (called before
+    each tracker frame) gives the server ``settle_real_s`` of real time to take it in. A
+    datagram due before a frame therefore lands before it, as on a real link.
     """
 
-    def __init__(self, robot, *, yield_s: float = 0.0):
+    def __init__(self, robot, *, yield_s: float = 0.0, settle_real_s: float = 0.002):
         if not callable(getattr(robot, "wait", None)) or not hasattr(robot, "time"):
             raise TypeError(f"robot must have time and wait(seconds) (a SimRaven), got {type(robot).__name__}")
         self.robot = robot
         self.yield_s = float(yield_s)
+        self.settle_real_s = float(settle_real_s)
         self._pending = 0.0
         self._lock = threading.Lock()
+        self._links: list = []
+
+    def attach(self, link) -> None:
+        """``link.drain()`` is called whenever the clock moves (a delaying link's due datagrams)."""
+        if not callable(getattr(link, "drain", None)):
+            raise TypeError(f"link must have drain(), got {type(link).__name__}")
+        self._links.append(link)
+
+    def detach(self, link) -> None:
+        if link in self._links:
+            self._links.remove(link)
+
+    def _drain(self) -> None:
+        for link in list(self._links):
+            link.drain()
 
     def now(self) -> float:
         return float(self.robot.time) + self._pending
@@ -62,6 +84,7 @@ class SimClock:
             if self._pending >= step:
                 pending, self._pending = self._pending, 0.0
                 self.robot.wait(pending)
+        self._drain()
         time.sleep(self.yield_s)
 
     def sleep(self, seconds: float) -> None:
@@ -73,6 +96,9 @@ class SimClock:
             pending, self._pending = self._pending, 0.0
             if pending > 0:
                 self.robot.wait(pending)
+        self._drain()
+        if self._links:
+            time.sleep(self.settle_real_s)
 
     def __repr__(self) -> str:
         return f"SimClock(t={self.now():.3f} s)"

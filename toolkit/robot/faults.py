@@ -62,7 +62,8 @@ class UdpFaultProxy:
     duplicate : float
         Probability that a datagram is sent twice.
     reorder : float
-        Probability that a datagram is held back until the next one has gone.
+        Probability that a datagram is held back until the next one has gone (the two swap
+        places, however long the next one takes to come).
     seed : int
     clock : RealClock or SimClock
         Delays count on this clock (the cell's).
@@ -110,6 +111,8 @@ class UdpFaultProxy:
         self._out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._stop = threading.Event()
         self._thread = None
+        if callable(getattr(self.clock, "attach", None)):
+            self.clock.attach(self)  # simulated time: send on what is due whenever the clock moves
 
     @property
     def address(self) -> tuple[str, int]:
@@ -128,11 +131,23 @@ class UdpFaultProxy:
 
     def stop(self) -> None:
         self._stop.set()
+        if callable(getattr(self.clock, "detach", None)):
+            self.clock.detach(self)
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
         self._in.close()
         self._out.close()
+
+    def drain(self) -> None:
+        """Take in what has arrived, and send on every datagram due by now (the clock's)."""
+        while True:
+            try:
+                data, _ = self._in.recvfrom(4096, socket.MSG_DONTWAIT)
+            except (BlockingIOError, socket.timeout, OSError):
+                break
+            self._take(data)
+        self._release()
 
     def __enter__(self) -> "UdpFaultProxy":
         return self.start()
@@ -140,10 +155,11 @@ class UdpFaultProxy:
     def __exit__(self, *exc) -> None:
         self.stop()
 
-    def _schedule(self, data: bytes, now: float) -> None:
+    def _schedule(self, data: bytes, now: float) -> float:
         hold = self.delay_s + (self.rng.uniform(0.0, self.jitter_s) if self.jitter_s > 0 else 0.0)
         self._n += 1
         heapq.heappush(self._queue, (now + hold, self._n, data))
+        return now + hold
 
     def _take(self, data: bytes) -> None:
         now = self.clock.now()
@@ -159,11 +175,11 @@ class UdpFaultProxy:
                 self.log.append({**record, "fate": "held back"})
                 return
             for _ in range(copies):
-                self._schedule(data, now)
+                release = self._schedule(data, now)
             self.log.append({**record, "fate": "duplicated" if copies == 2 else "forwarded"})
-            if self._held is not None:  # the held one goes after this one
+            if self._held is not None:  # the held one goes right after this one: the two swap places
                 self._n += 1
-                heapq.heappush(self._queue, (self._queue[0][0] if self._queue else now, self._n, self._held))
+                heapq.heappush(self._queue, (release, self._n, self._held))
                 self._held = None
 
     def _release(self) -> None:

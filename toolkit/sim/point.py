@@ -181,6 +181,9 @@ class PointBench:
 
         if self.proxy is not None:
             self.proxy.flush_held()
+            if hasattr(self.clock, "flush"):  # simulated time stands still unless something waits
+                self.clock.sleep(self.proxy.delay_s + self.proxy.jitter_s + 0.05)
+                self.clock.flush()
             self.proxy.wait_idle()
         time.sleep(0.02)
 

@@ -43,7 +43,7 @@ from ..._validate import as_positive_float
 from ..approval import Approval
 from ..clock import RealClock
 from ..commandlog import CommandLog
-from ..gate import SafetyGate
+from ..gate import SafetyGate, Verdict
 from ..interface import MotionRefused, Robot
 from ..itp import E_STOP, INIT, PEDAL_DN, PEDAL_UP, NONCE_SIZE, datagram_digest, encode, packet_from_increment, sign
 
@@ -132,11 +132,19 @@ class RavenItpRobot(Robot):
         The longest a single move may take.
     max_misses : int
         Frames in a row without the markers that end a move.
+    link_latency_s : float
+        The longest a datagram may take to reach the robot. Before each tracker frame the cell
+        waits this long after its last packet, so the frame sees every increment that will
+        ever land; and each burst starts with a **fence**, a zero increment that skips one
+        sequence number, so a packet still later than that is ignored by the robot's own rule
+        (older than the last taken). Without the wait, a delayed increment could land after the
+        frame the next burst is planned from, and carry the tip past a gate boundary.
     """
 
     def __init__(self, address, tracker, *, arm: int = 0, rate_hz: float = 100.0, gate, log_path,
                  hmac_key=None, clock=None, tol_mm: float = 0.15, approach_mm: float = 1.0, settle_frames: int = 6,
-                 stall_s: float = 2.0, max_move_s: float = 120.0, max_misses: int = 3, near_tries: int = 3):
+                 stall_s: float = 2.0, max_move_s: float = 120.0, max_misses: int = 3, near_tries: int = 3,
+                 link_latency_s: float = 0.05):
         try:
             host, port = address
             address = (str(host), int(port))
@@ -166,6 +174,10 @@ class RavenItpRobot(Robot):
         self.max_move_s = as_positive_float(max_move_s, "max_move_s")
         self.max_misses = int(max_misses)
         self.near_tries = int(near_tries)
+        self.link_latency_s = float(link_latency_s)
+        if not 0.0 <= self.link_latency_s < 0.5 * gate.feedback_timeout_s:
+            raise ValueError(f"link_latency_s must be in [0, feedback_timeout_s / 2), got {link_latency_s!r}")
+        self._last_send_t = -math.inf
         self.log = CommandLog(log_path)
         self.sequence = 0
         self.counts = {"sent": 0, "dry_run": 0, "refused": 0, "clamped": 0, "faults": 0}
@@ -333,6 +345,9 @@ class RavenItpRobot(Robot):
             self.gate.note_feedback(self._now())
             self._pose = self._virtual_pose()
             return self._cmd.copy()
+        fresh_after = self._last_send_t + self.link_latency_s  # every increment not lost has landed by then
+        if self._now() < fresh_after:
+            self._sleep_until(fresh_after)
         if settle:
             self.tracker.reset(at_rest=True)
         misses, got, pose = 0, 0, None
@@ -345,7 +360,7 @@ class RavenItpRobot(Robot):
                     raise MotionRefused(self._fault("the tracker lost the markers"))
                 continue
             stamp = float(p.timestamp)
-            if stamp <= self._last_stamp:  # the same frame again: a frozen camera or tracker
+            if stamp <= self._last_stamp or stamp < fresh_after:  # the same frame again (frozen), or too old
                 if self._now() > deadline:
                     raise MotionRefused(self._fault(
                         f"tracker frozen: no fresh frame for {self.gate.feedback_timeout_s:.2f} s"))
@@ -375,9 +390,10 @@ class RavenItpRobot(Robot):
         data = encode(packet)
         return data if self.hmac_key is None else sign(data, self.hmac_key, self._nonce)
 
-    def _send_toward(self, nxt) -> bool:
+    def _send_toward(self, nxt, *, fence: bool = False) -> bool:
         """Gate, encode, log and (armed) send one increment from the command point towards
-        ``nxt``. False after a stop; MotionRefused when the gate refuses."""
+        ``nxt``. False after a stop; MotionRefused when the gate refuses. A ``fence`` is a zero
+        increment one sequence number ahead (see ``link_latency_s``)."""
         with self._send_lock:
             if self._stop.is_set():
                 return False
@@ -392,6 +408,10 @@ class RavenItpRobot(Robot):
                 self._moving = False
                 raise MotionRefused(f"safety gate: {v.reason}")
             step_um = np.rint((v.target - self._cmd) * 1000.0).astype(int)
+            if fence:
+                step_um[:] = 0
+                v = Verdict(True, self._cmd.copy(), "", False, now)
+                self.sequence += 1  # the number skipped: anything older that lands late is ignored
             self.sequence += 1
             packet = packet_from_increment(self.sequence, step_um / 1000.0, arm=self.arm_index, surgeon_mode=1)
             data = self._datagram(packet)
@@ -402,12 +422,13 @@ class RavenItpRobot(Robot):
                 except OSError as exc:
                     raise MotionRefused(self._fault(f"send failed: {exc}")) from None
                 self.counts["sent"] += 1
+                self._last_send_t = now
             else:
                 self.counts["dry_run"] += 1
             if v.clamped:
                 self.counts["clamped"] += 1
             self.log.write(now, event, seq=self.sequence, digest=datagram_digest(data), delta_um=step_um,
-                           to=v.target, **({"clamped": v.reason} if v.clamped else {}))
+                           to=v.target, **({"clamped": v.reason} if v.clamped else {}), **({"fence": True} if fence else {}))
             self._cmd = np.asarray(v.target, float)
             self._moving = True
             return True
@@ -463,12 +484,20 @@ class RavenItpRobot(Robot):
                     raise MotionRefused(self._fault(f"move took over {self.max_move_s:.0f} s ({e:.2f} mm to go)"))
                 self._cmd = tip
                 step = speed * period
+                if step < 2 * self.gate.quantum_mm:  # slower than two microns a packet: send less often
+                    step = 2 * self.gate.quantum_mm
+                    period = step / speed
                 if math.isfinite(e):  # this burst's end: along the line to the target, half a timeout away
                     goal = tip + err * (min(e, speed * burst_s) / e)
                     n = int(math.ceil(min(e, speed * burst_s) / step)) + 2
                 else:
                     goal, n = p, 1  # the gate refuses it, and says why
                 t_next = self._now()
+                if self._armed:
+                    if not self._send_toward(tip, fence=True):
+                        return
+                    t_next += period
+                    self._sleep_until(t_next)
                 for _ in range(n):
                     cmd = self._cmd
                     if self._stop.is_set() or cmd is None:
