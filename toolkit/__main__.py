@@ -16,6 +16,11 @@ residue), and then reports what it did, judged against the phantom's ground trut
 4. write the figures (scan sheet, point cloud as in Fig. 6.6, plans, executed paths), the plans
    as JSON, the point cloud as PLY, and ``report.html``, one self-contained page with them all.
 
+With ``--cell`` every approved plan is executed through the hardware cell instead
+(``toolkit.robot.RavenItpRobot`` and ``send_plan``): ITP datagrams over loopback to a stand-in
+RAVEN II that moves the simulated arm, behind the safety gate, only with the surgeon's
+approval, with every packet in ``out/cell.jsonl``.
+
 At the end it prints the time per subtask (robot and wall, as in Table 6.1), the procedure's tree
 with every node's status, and saves the tick logs. A step that fails stops the job with its
 traceback and a non-zero exit code.
@@ -39,6 +44,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out", help="folder for figures and exports (default: out)")
     p.add_argument("--interactive", action="store_true",
                    help="ask at the terminal which plan to execute for every residue (default: the best ranked)")
+    p.add_argument("--cell", action="store_true",
+                   help="execute through the hardware cell: ITP to a stand-in RAVEN II, behind the safety gate")
     return p
 
 
@@ -79,9 +86,19 @@ def _run_procedure(bb) -> bool:
     world = World(bb["phantom"], seed=0)  # pybullet bench, default error model
     bb["world"] = world
     surgeon = TerminalSurgeon() if bb.get("interactive") else AutoSurgeon()
+    executor = None
+    if bb.get("cell"):
+        from .robot.cell import cell_executor
+        from .robot.standin import StandIn
+
+        stand_in = bb["stand_in"] = StandIn(world, log_path=bb["out"] / "cell.jsonl")
+        stand_in.cell.arm()
+        executor = cell_executor(stand_in.cell)
     result = run_procedure(world, surgeon=surgeon, options=ProcedureOptions(tick_hz=None), out=bb["out"],
-                           progress=not bb.get("interactive"))  # bars would garble the prompt
+                           progress=not bb.get("interactive"), executor=executor)  # bars would garble the prompt
     bb["result"] = result
+    if bb.get("cell"):
+        _report_cell(bb["stand_in"])
     cal, _, reg_rms = world.stereo_calibration
     print(f"Stereo webcams: calibrated from {cal.n_views} chessboard views (reprojection RMS {cal.rms_px:.3f} px, "
           f"baseline {cal.baseline_mm:.1f} mm) and registered with the rim board (fit RMS {reg_rms:.3f} mm)")
@@ -98,6 +115,24 @@ def _run_procedure(bb) -> bool:
     bb["executions"] = {rid: ex for rnd in result.rounds for rid, ex in rnd["execution"].items()}
     bb["outcome"] = result.tissue
     return bool(bb["frames"])
+
+
+def _report_cell(stand_in) -> None:
+    """What went through the hardware cell, judged on the stand-in's own receive log."""
+    from .robot.commandlog import read_log
+
+    cell, server = stand_in.cell, stand_in.server
+    cell.disarm("procedure done")
+    records = read_log(cell.log.path)
+    sent = {r["digest"] for r in records if r["event"] == "sent"}
+    plans = [r for r in records if r["event"] == "plan"]
+    unlogged = sum(r["digest"] not in sent for r in server.receive_log)
+    print(f"Hardware cell: {len(plans)} approved plan(s) sent to the stand-in RAVEN II at "
+          f"{server.address[0]}:{server.address[1]} (approved by {', '.join(sorted({p['approved_by'] for p in plans}))}); "
+          f"{cell.counts['sent']} packets sent, {server.stats.applied} applied, {server.stats.gaps} gaps (fences "
+          f"included), {cell.counts['refused']} refused by the gate, {cell.counts['faults']} faults; datagrams "
+          f"received that are not in the command log: {unlogged}; log {cell.log.path}")
+    stand_in.close()
 
 
 def _report_scan(bb) -> bool:
@@ -382,7 +417,8 @@ def _clean_blackboard(bb) -> bool:
     return True
 
 
-def job_tree(*, phantom: str = "default", seed: int | None = None, out="out", interactive: bool = False):
+def job_tree(*, phantom: str = "default", seed: int | None = None, out="out", interactive: bool = False,
+             cell: bool = False):
     """The main job as a behavior tree (steps as actions, a Recovery node over them)."""
     from .bt import Action, Blackboard, BehaviorTree, Recovery, Sequence
 
@@ -403,7 +439,7 @@ def job_tree(*, phantom: str = "default", seed: int | None = None, out="out", in
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
     return BehaviorTree(root, blackboard=Blackboard(phantom_name=phantom, seed=seed, out=out_dir, timings={},
-                                                    interactive=bool(interactive)))
+                                                    interactive=bool(interactive), cell=bool(cell)))
 
 
 def main(argv=None) -> int:
@@ -421,10 +457,12 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     from .bt import Status
 
-    tree = job_tree(phantom=args.phantom, seed=args.seed, out=args.out, interactive=args.interactive)
+    tree = job_tree(phantom=args.phantom, seed=args.seed, out=args.out, interactive=args.interactive, cell=args.cell)
     try:
         status = tree.run()
     finally:
+        if "stand_in" in tree.blackboard:
+            tree.blackboard["stand_in"].close()
         if "world" in tree.blackboard:
             tree.blackboard["world"].close()
     log_path = tree.log.save(Path(args.out) / "main_job_ticks.jsonl")

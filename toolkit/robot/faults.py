@@ -15,6 +15,7 @@ Every proxy decision is logged in ``proxy.log``.
 from __future__ import annotations
 
 import heapq
+import select
 import socket
 import threading
 import time
@@ -143,8 +144,11 @@ class UdpFaultProxy:
         """Take in what has arrived, and send on every datagram due by now (the clock's)."""
         while True:
             try:
-                data, _ = self._in.recvfrom(4096, socket.MSG_DONTWAIT)
-            except (BlockingIOError, socket.timeout, OSError):
+                ready, _, _ = select.select([self._in], [], [], 0)
+                if not ready:
+                    break
+                data, _ = self._in.recvfrom(4096)
+            except (BlockingIOError, socket.timeout, OSError, ValueError):
                 break
             self._take(data)
         self._release()
@@ -219,12 +223,16 @@ class UdpFaultProxy:
                 self._held = None
 
     def wait_idle(self, timeout: float = 2.0) -> None:
-        """Wait (real time) until every delayed datagram has gone on."""
+        """Wait until every delayed datagram has gone on (``timeout`` in real time; on a
+        simulated clock, its time is let run on meanwhile)."""
         end = time.monotonic() + timeout
+        simulated = callable(getattr(self.clock, "attach", None))
         while time.monotonic() < end:
             with self._lock:
                 if not self._queue:
                     break
+            if simulated:  # simulated time stands still unless something waits: let it run on
+                self.clock.sleep(0.005)
             time.sleep(0.001)
         time.sleep(0.005)  # and the server has taken it
 
