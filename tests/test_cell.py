@@ -407,3 +407,54 @@ def test_a_slow_link_does_not_carry_the_tip_into_a_zone(bench):
         assert zone.distance(np.array(b.arm.path)).min() > 0.0
     with pytest.raises(ValueError, match="link_latency_s"):
         bench(link_latency_s=0.4)
+
+
+def test_cell_executor_needs_the_approval_and_stops_on_cancel(bench):
+    from toolkit.robot.cell import cell_executor
+
+    b = bench()
+    b.cell.arm()
+    execute = cell_executor(b.cell)
+    plan = plan_of([[0.0, 0.0, 6.0], [2.0, 0.0, 6.0], [4.0, 0.0, 6.0], [6.0, 0.0, 6.0]])
+    with pytest.raises(NotApproved, match="no approval"):
+        execute(plan, None, tracker=b.tracker)
+    cancel = threading.Event()
+    seen = []
+
+    def halt_after_two(vp):
+        seen.append(vp)
+        if len(seen) == 2:
+            cancel.set()  # the procedure was halted
+
+    ex = execute(plan, Approval.of(plan, "Dr. Test"), tracker=b.tracker, lift_mm=0.0, cancel=cancel,
+                 on_via_point=halt_after_two)
+    assert ex.reason == "stopped" and len(ex.via_points) == 2
+
+
+def test_the_command_line_dry_runs_an_approved_plan_on_the_stand_in(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    from toolkit.planning import plan_residue, save_plans
+    from toolkit.phantom import load_phantom
+
+    phantom = load_phantom()
+    dot = phantom.residues[0]
+    plan = plan_residue(dot.contour, np.vstack([dot.interior, phantom.sample_surface(30000, seed=0)]),
+                        patterns=["zigzag"])[0]
+    save_plans({1: [plan]}, tmp_path / "plans.json")
+    Approval.of(plan, "Dr. CLI").save(tmp_path / "approval.json")
+    run = [sys.executable, "-m", "toolkit.robot.cell", "--host", "127.0.0.1", "--port", "0", "--plan",
+           str(tmp_path / "plans.json"), "--stand-in", "--log", str(tmp_path / "cell.jsonl")]
+    done = subprocess.run(run + ["--approval", str(tmp_path / "approval.json")], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "dry run" in done.stdout and "0 sent" in done.stdout and "stand-in received 0 datagrams" in done.stdout
+    assert any(r["event"] == "dry-run" for r in read_log(tmp_path / "cell.jsonl"))
+    other = json.loads((tmp_path / "approval.json").read_text())
+    other["digest"] = "0" * 64
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    refused = subprocess.run(run + ["--approval", str(tmp_path / "other.json")], capture_output=True, text=True,
+                             timeout=300)
+    assert refused.returncode == 2 and "matches the approval" in refused.stderr
