@@ -7,7 +7,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench setup sysdeps browser clean
+.PHONY: demo test bench trials setup sysdeps browser clean
 
 demo: setup
 	$(PY) -m toolkit
@@ -18,6 +18,12 @@ test: setup browser
 bench: setup
 	$(PY) -m pip install -q -e '.[test,bench]'
 	@for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+# 100 randomized trials of the whole procedure on a local Dask cluster (resumes an interrupted run);
+# the stored result in data/trials/ is this run's table
+trials: setup
+	$(PY) -m toolkit.trials --n 100 --out out/trials
+	$(PY) -c "import pandas as pd; from toolkit.trials import load_results; load_results('out/trials').to_parquet('data/trials/trials_100.parquet', index=False)"
 
 setup: sysdeps $(STAMP)
 

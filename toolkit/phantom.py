@@ -35,7 +35,8 @@ from .geometry import Plane
 from .residue import Residue
 from .shapes import SHAPES, make_shape
 
-__all__ = ["Phantom", "Residue", "load_phantom", "make_phantom", "phantom_names", "PHANTOM_DIR"]
+__all__ = ["Phantom", "Residue", "load_phantom", "make_phantom", "phantom_names", "random_shape_params", "RANDOM_SHAPES",
+           "PHANTOM_DIR"]
 
 PHANTOM_DIR = Path(__file__).resolve().parent.parent / "phantoms"
 
@@ -601,10 +602,11 @@ def load_phantom(name: str = "default") -> Phantom:
     return _cached(json.dumps(spec, sort_keys=True))
 
 
-_RANDOM_SHAPES = ("dot", "ellipse", "serrated_blob", "star", "tendril_blob", "spot")
+RANDOM_SHAPES = _RANDOM_SHAPES = ("dot", "ellipse", "serrated_blob", "star", "tendril_blob", "spot")
 
 
-def _random_params(rng: np.random.Generator, shape: str) -> dict:
+def random_shape_params(rng: np.random.Generator, shape: str) -> dict:
+    """Random parameters for a residue of ``shape`` (one of the random shapes), from ``rng``."""
     if shape == "dot":
         return {"diameter_mm": round(float(rng.uniform(4.0, 7.0)), 3)}
     if shape == "spot":
@@ -670,7 +672,7 @@ def make_phantom(seed: int, *, n_residues: int | None = None, shapes=None, name:
     for _ in range(n_residues):
         for _attempt in range(400):
             shape = pool[int(rng.integers(len(pool)))]
-            params = _random_params(rng, shape)
+            params = random_shape_params(rng, shape)
             angle = float(rng.uniform(0, 2 * np.pi))
             outline = shapely.affinity.rotate(Polygon(make_shape(shape, **params)), angle, origin=(0, 0),
                                               use_radians=True)

@@ -1,0 +1,179 @@
+"""Monte-Carlo trials: specs deterministic per seed, the hard cases really drawn, Dask runs
+identical with 1 and 2 workers, resumed without redoing a trial, failures kept with their reason
+and traceback, the report, and one real trial judged by the tissue."""
+
+import json
+import threading
+
+import numpy as np
+import pandas as pd
+import pytest
+from shapely.geometry import Polygon
+
+from toolkit.trials import (HARD_CASES, REASONS, TrialResult, TrialSpec, load_results, run_trial, run_trials,
+                            summary, wilson_interval, write_report)
+
+
+def outlines(spec):
+    """The residues' outlines in x-y, as the spec places them."""
+    import shapely.affinity
+
+    from toolkit.shapes import make_shape
+
+    out = []
+    for r in spec.phantom["residues"]:
+        poly = shapely.affinity.rotate(Polygon(make_shape(r["shape"], **r["params"])), r["angle_rad"], origin=(0, 0),
+                                       use_radians=True)
+        out.append(shapely.affinity.translate(poly, *r["center_mm"]))
+    return out
+
+
+def test_the_same_seed_gives_the_same_trial_and_seeds_differ():
+    for seed in (0, 7, 123):
+        a, b = TrialSpec.from_seed(seed), TrialSpec.from_seed(seed)
+        assert a == b and a.to_json() == b.to_json()
+    assert len({TrialSpec.from_seed(s).to_json() for s in range(20)}) == 20
+
+
+def test_every_hard_case_is_drawn_and_is_what_it_says():
+    specs = [TrialSpec.from_seed(s) for s in range(60)]
+    assert {s.hard_case for s in specs} == set(HARD_CASES) | {""}
+    assert {n for s in specs for n in [len(s.shapes)]} == {1, 2, 3}
+    for s in specs:
+        polys = outlines(s)
+        cav = s.phantom["cavity"]
+        rim = np.sqrt(cav["curvature_radius_mm"] ** 2 - (cav["curvature_radius_mm"] - cav["depth_mm"]) ** 2)
+        far = max(float(np.max(np.hypot(*np.asarray(p.exterior.coords).T))) for p in polys)
+        if s.hard_case == "near the rim":
+            assert 0.90 * rim - 0.01 <= far <= 0.95 * rim + 0.01
+        else:
+            assert far <= 0.85 * rim + 0.01  # well within the scan's reach
+        if s.hard_case == "two close":
+            assert 0.9 <= polys[0].distance(polys[1]) <= 2.1
+        if s.hard_case == "small next to big":
+            assert s.shapes[1] == "spot" and polys[0].distance(polys[1]) <= 2.1 and polys[1].area < polys[0].area
+        if s.hard_case == "feature-sparse":
+            region = s.phantom["texture"]["bland_regions"][0]
+            on = [p for p, r in zip(polys, s.phantom["residues"]) if r["center_mm"] == region["center_mm"]]
+            from shapely.geometry import Point
+
+            assert on and on[0].hausdorff_distance(Point(region["center_mm"])) <= region["radius_mm"]  # all of it
+
+
+def test_overrides_replace_what_was_drawn_and_bad_ones_are_refused():
+    s = TrialSpec.from_seed(4, wet=True, options={"correct_with_sfe": False})
+    assert s.wet and s.procedure_options().correct_with_sfe is False
+    assert TrialSpec.from_seed(4, hard_case="two close").hard_case == "two close"
+    with pytest.raises(TypeError, match="unknown override"):
+        TrialSpec.from_seed(4, wetness=1)
+    with pytest.raises(TypeError, match="options"):
+        TrialSpec.from_seed(4, options={"speed": 3})
+    with pytest.raises(ValueError, match="hard_case"):
+        TrialSpec.from_seed(4, hard_case="easy")
+    with pytest.raises(TypeError, match="seed"):
+        TrialSpec.from_seed(-1)
+
+
+def test_wilson_interval():
+    assert wilson_interval(0, 10)[0] == pytest.approx(0.0) and wilson_interval(10, 10)[1] == pytest.approx(1.0)
+    lo, hi = wilson_interval(99, 100)
+    assert 0.945 < lo < 0.946 and 0.998 < hi < 0.999  # the textbook values for 99 of 100
+
+
+CALLS = []
+LOCK = threading.Lock()
+
+
+def fake_trial(spec):
+    """A stand-in for run_trial that depends only on the spec (the Dask machinery under test)."""
+    with LOCK:
+        CALLS.append(spec.seed)
+    if spec.seed == 3:
+        raise RuntimeError("the simulator fell over")
+    ok = spec.error_scale < 1.2
+    return TrialResult(seed=spec.seed, success=ok, reason="" if ok else "residue partially uncleaned",
+                       reasons=() if ok else ("residue partially uncleaned",), hard_case=spec.hard_case, wet=spec.wet,
+                       error_scale=spec.error_scale, shapes=spec.shapes, rounds=1,
+                       residues=tuple({"id": k + 1, "shape": sh, "area_mm2": 10.0, "left_mm2": 0.0, "left_pct": 0.0,
+                                       "detected": True, "cleared": ok} for k, sh in enumerate(spec.shapes)),
+                       patterns=("zigzag",), robot_s={"scanning": 60.0, "execute": 100.0},
+                       wall_s={"scanning": 7.0, "execute": 20.0}, robot_total_s=160.0, wall_total_s=27.0,
+                       picture=b"" if ok else b"\x89PNG\r\n\x1a\n")
+
+
+@pytest.fixture
+def threads_client():
+    from distributed import Client, LocalCluster
+
+    made = []
+
+    def make(n):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=False, dashboard_address=None)
+        client = Client(cluster)
+        made.append((client, cluster))
+        return client
+
+    yield make
+    for client, cluster in made:
+        client.close()
+        cluster.close()
+
+
+def test_one_or_two_workers_give_the_same_table_and_a_failure_keeps_its_traceback(threads_client, tmp_path):
+    one = run_trials(6, seed=1, client=threads_client(1), out=tmp_path / "one", progress=False, trial=fake_trial)
+    two = run_trials(6, seed=1, client=threads_client(2), out=tmp_path / "two", progress=False, trial=fake_trial)
+    keep = [c for c in one.columns if c != "wall_total_s"]
+    pd.testing.assert_frame_equal(one[keep], two[keep])
+    assert one["seed"].tolist() == [1, 2, 3, 4, 5, 6]
+    bad = one.set_index("seed").loc[3]
+    assert bad["reason"] == "procedure error" and "the simulator fell over" in bad["traceback"]
+    assert set(one["reason"]) <= set(REASONS) | {""}
+    assert len(list((tmp_path / "one").glob("part-*.parquet"))) == 6
+
+
+def test_an_interrupted_run_resumes_without_redoing_a_trial(threads_client, tmp_path):
+    client = threads_client(2)
+    first = run_trials(5, client=client, out=tmp_path, progress=False, trial=fake_trial)
+    (tmp_path / "part-0000002.parquet").unlink()  # as if the run had stopped before trial 2 finished
+    (tmp_path / ".part-0000004.999.tmp").write_bytes(b"half a file")  # a part being written when it stopped
+    CALLS.clear()
+    again = run_trials(5, client=client, out=tmp_path, progress=False, trial=fake_trial)
+    assert CALLS == [2]
+    keep = [c for c in first.columns if c != "wall_total_s"]
+    pd.testing.assert_frame_equal(first[keep], again[keep])
+    pd.testing.assert_frame_equal(load_results(tmp_path)[keep], again[keep])
+
+
+def test_the_report_of_a_tiny_run(threads_client, tmp_path):
+    df = run_trials(6, seed=10, client=threads_client(1), out=tmp_path, progress=False, trial=fake_trial)
+    s = summary(df)
+    page = write_report(df, tmp_path / "trials.html", pictures=tmp_path / "pictures").read_text()
+    assert f"{s['successes']} of 6 trials succeeded" in page and "Wilson 95 %" in page
+    assert "Table 6.2" in page and "Table 6.1" in page and "by residue shape" in page and "by pattern" in page
+    assert page.count("data:image/png;base64") >= 1 + sum(not x for x in df["success"])  # durations + each failure
+    with pytest.raises(TypeError, match="results table"):
+        write_report(pd.DataFrame({"x": [1]}), tmp_path / "x.html")
+
+
+def test_a_broken_trial_is_a_procedure_error_with_its_traceback():
+    spec = TrialSpec.from_seed(2, phantom={"residues": []})
+    r = run_trial(spec)
+    assert not r.success and r.reason == "procedure error" and "residues must be a list" in r.traceback
+    with pytest.raises(TypeError, match="TrialSpec"):
+        run_trial({"seed": 1})
+
+
+def test_a_real_trial_is_judged_by_the_tissue():
+    # one spot in the middle: a short procedure (a small-area plan), the whole chain all the same
+    spec = TrialSpec.from_seed(5, wet=False)
+    phantom = dict(spec.phantom, residues=[{"shape": "spot", "params": {"diameter_mm": 2.2}, "center_mm": [1.0, -2.0],
+                                            "angle_rad": 0.0}])
+    spec = TrialSpec.from_seed(5, wet=False, phantom=phantom, drift_mm_per_min=(0.0, 0.0))
+    r = run_trial(spec)
+    assert r.traceback == "", r.traceback
+    assert r.rounds >= 1 and r.patterns and r.robot_s["scanning"] > 0 and r.wall_s["execute"] > 0
+    (res,) = r.residues
+    assert res["shape"] == "spot" and res["detected"]
+    assert r.success == (res["cleared"] and r.collisions == 0 and r.reason == "")
+    row = r.to_row()
+    assert json.loads(row["residues"])[0]["shape"] == "spot" and row["robot_s_scanning"] > 0

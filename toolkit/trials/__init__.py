@@ -1,0 +1,17 @@
+"""Monte-Carlo trials of the whole procedure on Dask (thesis §6.2.3-6.2.4, Table 6.2 at scale).
+
+- :class:`TrialSpec` ``.from_seed(seed)``: one randomized trial (phantom, hard case, wet or dry,
+  robot error, webcam noise, tissue drift), the same on any machine;
+- :func:`run_trial`: the whole procedure with ``AutoSurgeon``, judged by the simulator's tissue;
+- :func:`run_trials`: many of them on a Dask cluster (a ``LocalCluster`` by default), one
+  Parquet part per trial, resumable;
+- :func:`write_report`: ``trials.html``.
+"""
+
+from .batch import load_results, run_trials
+from .report import summary, wilson_interval, write_report
+from .run import REASONS, TrialResult, run_trial
+from .spec import HARD_CASES, TrialSpec
+
+__all__ = ["HARD_CASES", "REASONS", "TrialResult", "TrialSpec", "load_results", "run_trial", "run_trials", "summary",
+           "wilson_interval", "write_report"]

@@ -1,0 +1,41 @@
+"""``python -m toolkit.trials --n 100 [--scheduler tcp://host:8786] [--out DIR]`` (``make trials``).
+
+Runs ``n`` randomized trials of the whole procedure on Dask (a local cluster sized to the
+machine unless ``--scheduler`` names one), writes one Parquet part per trial under ``DIR``
+(resuming a run that was interrupted), and then ``DIR/trials.html``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .batch import run_trials
+from .report import summary, write_report
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m toolkit.trials", description=__doc__.split("\n\n")[0])
+    p.add_argument("--n", type=int, default=100, help="trials (default 100)")
+    p.add_argument("--seed", type=int, default=0, help="the first trial's seed (default 0)")
+    p.add_argument("--scheduler", default=None, help="a Dask scheduler's address (default: a local cluster)")
+    p.add_argument("--out", type=Path, default=Path("out/trials"), help="results folder (default out/trials)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    if args.n < 1:
+        p.error(f"argument --n: must be >= 1, got {args.n}")
+    df = run_trials(args.n, seed=args.seed, client=args.scheduler, out=args.out, progress=not args.no_progress)
+    s = summary(df)
+    lo, hi = s["wilson_95"]
+    page = write_report(df, args.out / "trials.html", pictures=args.out / "pictures")
+    print(f"{s['successes']} of {s['n']} trials succeeded ({s['rate']:.1%}, Wilson 95 % {lo:.1%} to {hi:.1%})")
+    for reason, k in s["by_reason"].items():
+        if k:
+            print(f"  {reason}: {k}")
+    print(f"report: {page}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

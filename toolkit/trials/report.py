@@ -1,0 +1,165 @@
+"""``trials.html``: a run of trials as the thesis' Table 6.2, at scale.
+
+The page holds the success rate with its Wilson 95 % interval, failures by reason (with each
+failed trial's outcome picture, when the run stored one), a Table 6.2-style table of every
+trial, the duration of each subtask against Table 6.1, and success by pattern, residue shape
+and hard case. Every figure is embedded, so the page is one file.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .run import REASONS, SUBTASKS
+
+__all__ = ["wilson_interval", "write_report", "summary", "THESIS_TABLE_6_1"]
+
+THESIS_TABLE_6_1 = {"scanning": 196.0, "3D reconstruction": 2.0, "tumor localization": 3.0, "planning": 1.0,
+                    "execute": 136.0, "check": 2.0}
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion (95 % by default).
+
+    Examples
+    --------
+    >>> lo, hi = wilson_interval(7, 10)   # the thesis: 7 of 10
+    >>> round(lo, 3), round(hi, 3)
+    (0.397, 0.892)
+    """
+    if n <= 0:
+        return float("nan"), float("nan")
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+
+
+def summary(df: pd.DataFrame) -> dict:
+    """Success count, rate, interval and failures by reason of a results table."""
+    n = len(df)
+    k = int(df["success"].sum()) if n else 0
+    lo, hi = wilson_interval(k, n)
+    reasons = df.loc[~df["success"].astype(bool), "reason"].value_counts().reindex(REASONS, fill_value=0)
+    return {"n": n, "successes": k, "rate": k / n if n else float("nan"), "wilson_95": (lo, hi),
+            "by_reason": {r: int(v) for r, v in reasons.items()}}
+
+
+def _png(fig) -> str:
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=80)
+    plt.close(fig)
+    return "<img src='data:image/png;base64," + base64.b64encode(buf.getvalue()).decode() + "'>"
+
+
+def table_6_2(df: pd.DataFrame) -> pd.DataFrame:
+    """One row per trial, as Table 6.2: residues, detected, cleared, collision, success, reason."""
+    rows = []
+    for _, r in df.iterrows():
+        res = json.loads(r["residues"]) if isinstance(r["residues"], str) else []
+        shapes = json.loads(r["shapes"]) if isinstance(r["shapes"], str) else []
+        rows.append({"trial": int(r["seed"]), "residues": ", ".join(shapes), "hard case": r["hard_case"] or "—",
+                     "wet": "wet" if r["wet"] else "dry",
+                     "detected": f"{sum(x['detected'] for x in res)}/{len(res)}" if res else "—",
+                     "cleared": f"{sum(x['cleared'] for x in res)}/{len(res)}" if res else "—",
+                     "collision": "yes" if r["collisions"] else "no", "rounds": int(r["rounds"]),
+                     "success": "yes" if r["success"] else "NO", "reason": r["reason"] or "—"})
+    return pd.DataFrame(rows)
+
+
+def _per_residue(df: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for _, r in df.iterrows():
+        for x in json.loads(r["residues"]) if isinstance(r["residues"], str) else []:
+            rows.append({"shape": x["shape"], "cleared": x["cleared"], "detected": x["detected"]})
+    return pd.DataFrame(rows, columns=["shape", "cleared", "detected"])
+
+
+def _by(df: pd.DataFrame) -> dict:
+    out = {}
+    pats = []
+    for _, r in df.iterrows():
+        for p in json.loads(r["patterns"]) if isinstance(r["patterns"], str) else []:
+            pats.append({"pattern": p, "success": bool(r["success"])})
+    if pats:
+        t = pd.DataFrame(pats).groupby("pattern")["success"].agg(["size", "sum", "mean"])
+        out["by pattern (trials that used it)"] = t.rename(columns={"size": "trials", "sum": "succeeded",
+                                                                    "mean": "rate"})
+    res = _per_residue(df)
+    if len(res):
+        t = res.groupby("shape").agg(residues=("cleared", "size"), detected=("detected", "mean"),
+                                     cleared=("cleared", "mean"))
+        out["by residue shape (each residue)"] = t
+    t = df.assign(case=df["hard_case"].replace("", "none")).groupby("case")["success"].agg(["size", "sum", "mean"])
+    out["by hard case"] = t.rename(columns={"size": "trials", "sum": "succeeded", "mean": "rate"})
+    return out
+
+
+def _durations(df: pd.DataFrame) -> str:
+    import matplotlib.pyplot as plt
+
+    ok = df[df["reason"] != "procedure error"]
+    if not len(ok):
+        return ""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), layout="constrained")
+    names = [s for s in SUBTASKS if f"robot_s_{s}" in ok]
+    robot = [ok[f"robot_s_{s}"].to_numpy(float) for s in names]
+    wall = [ok[f"wall_s_{s}"].to_numpy(float) for s in names]
+    for ax, data, title in ((axes[0], robot, "robot time per trial [s]"), (axes[1], wall, "wall time per trial [s]")):
+        ax.boxplot(data, orientation="horizontal", tick_labels=names)
+        ax.set_title(title)
+        ax.set_xscale("symlog", linthresh=1.0)
+    for i, s in enumerate(names, 1):
+        if s in THESIS_TABLE_6_1:
+            axes[0].plot(THESIS_TABLE_6_1[s], i, "r*", ms=10, label="thesis Table 6.1" if i == 1 else None)
+    axes[0].legend(loc="lower right")
+    return _png(fig)
+
+
+def write_report(df: pd.DataFrame, path, *, pictures=None, title: str = "Monte-Carlo trials") -> Path:
+    """Write the trials page for results ``df`` (:func:`run_trials`' table) to ``path``.
+
+    ``pictures`` is the folder of failed trials' outcome pictures (``out/pictures``), if any.
+    """
+    if not isinstance(df, pd.DataFrame) or "success" not in df:
+        raise TypeError(f"df must be the results table of run_trials, got {type(df).__name__}")
+    path = Path(path)
+    s = summary(df)
+    lo, hi = s["wilson_95"]
+    parts = [f"<h1>{html.escape(title)}</h1>",
+             f"<p><b>{s['successes']} of {s['n']} trials succeeded</b> ({s['rate']:.1%}; Wilson 95 % interval "
+             f"{lo:.1%} to {hi:.1%}). The thesis: 7 of 10 (40 % to 89 %). Success is judged by the simulator's "
+             "tissue: every residue detected and cleared to at least 99.5 % of its area, the last check clean, "
+             "no collision.</p>", "<h2>Failures by reason</h2>"]
+    reasons = pd.DataFrame({"trials": s["by_reason"]})
+    parts.append(reasons.to_html())
+    failed = df[~df["success"].astype(bool)]
+    for _, r in failed.iterrows():
+        seed = int(r["seed"])
+        img = ""
+        if pictures is not None and (Path(pictures) / f"trial-{seed:07d}.png").exists():
+            data = (Path(pictures) / f"trial-{seed:07d}.png").read_bytes()
+            img = "<br><img src='data:image/png;base64," + base64.b64encode(data).decode() + "'>"
+        detail = html.escape(r["traceback"].strip().splitlines()[-1]) if r["traceback"] else ""
+        parts.append(f"<div style='display:inline-block;vertical-align:top;margin:4px;max-width:300px'>"
+                     f"<b>trial {seed}</b>: {html.escape(r['reason'])}<br><small>{detail}</small>{img}</div>")
+    parts += ["<h2>Every trial (Table 6.2)</h2>", table_6_2(df).to_html(index=False),
+              "<h2>Time per subtask against Table 6.1</h2>", _durations(df)]
+    for name, t in _by(df).items():
+        parts += [f"<h2>Success {html.escape(name)}</h2>", t.to_html(float_format=lambda v: f"{v:.2f}")]
+    page = ("<!doctype html><html><head><meta charset='utf-8'><title>" + html.escape(title) +
+            "</title><style>body{font-family:sans-serif;max-width:1100px;margin:auto}"
+            "table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}</style>"
+            "</head><body>" + "\n".join(parts) + "</body></html>")
+    path.write_text(page, encoding="utf-8")
+    return path

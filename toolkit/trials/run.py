@@ -1,0 +1,200 @@
+"""One trial, judged by the simulator's tissue (thesis §6.2.4): ``run_trial(spec) -> TrialResult``.
+
+A trial runs the whole procedure (:func:`toolkit.procedure.run_procedure`) with
+:class:`~toolkit.procedure.AutoSurgeon` on the spec's bench. Ground truth is the judge:
+success means every residue was detected and cleared to at least 99.5 % of its area, the
+final check passed, and there was no collision. A failed trial carries the first of these
+reasons that applies (all that apply are kept in ``reasons``):
+
+1. ``procedure error``: an exception (its traceback is kept): the trial never takes down a run;
+2. ``collision``: the tool touched the wall;
+3. ``residue missed``: a true residue no round localized;
+4. ``small residue uncleaned``: a residue no bigger than the tool's disc left uncleaned;
+5. ``residue partially uncleaned``: a larger residue left uncleaned;
+6. ``check disagreed with truth``: all cleared, but the last check said otherwise, or a check
+   called a residue clean that was not.
+
+These extend Table 6.2's failure modes (partly uncleaned, small residue left, bumping into the
+phantom).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import resource
+import time
+import traceback
+from dataclasses import asdict, dataclass, field
+
+__all__ = ["TrialResult", "run_trial", "REASONS"]
+
+REASONS = ("procedure error", "collision", "residue missed", "small residue uncleaned",
+           "residue partially uncleaned", "check disagreed with truth")
+SUBTASKS = ("scanning", "3D reconstruction", "tumor localization", "planning", "select", "execute", "check")
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """How one trial went (see the module notes for the reasons).
+
+    Attributes
+    ----------
+    seed, hard_case, wet, error_scale : the spec's
+    shapes : tuple of str
+        The true residues' shapes.
+    success : bool
+    reason : str
+        "" on success, else the first of :data:`REASONS` that applies.
+    reasons : tuple of str
+    traceback : str
+        For a procedure error.
+    status : str
+        The tree's final status.
+    rounds : int
+    residues : tuple of dict
+        Per true residue: id, shape, area, left, left %, detected, cleared.
+    healthy_removed_mm2 : float
+    collisions : int
+    check_agreement : float
+    patterns : tuple of str
+        The plan patterns approved, in order.
+    robot_s, wall_s : dict
+        Per subtask of Table 6.1 (scanning, reconstruction, localization, planning, select,
+        execute, check).
+    robot_total_s, wall_total_s : float
+    peak_rss_mb : float
+        The worker process's peak resident memory after the trial.
+    picture : bytes
+        For a failed trial: a PNG of its outcome on the tissue (b"" otherwise).
+    """
+
+    seed: int
+    success: bool
+    reason: str
+    reasons: tuple = ()
+    traceback: str = ""
+    status: str = ""
+    hard_case: str = ""
+    wet: bool = False
+    error_scale: float = 1.0
+    shapes: tuple = ()
+    rounds: int = 0
+    residues: tuple = ()
+    healthy_removed_mm2: float = float("nan")
+    collisions: int = 0
+    check_agreement: float = float("nan")
+    patterns: tuple = ()
+    robot_s: dict = field(default_factory=dict)
+    wall_s: dict = field(default_factory=dict)
+    robot_total_s: float = float("nan")
+    wall_total_s: float = float("nan")
+    peak_rss_mb: float = float("nan")
+    picture: bytes = field(default=b"", repr=False)
+
+    def to_row(self) -> dict:
+        """A flat row for a table (lists and dicts as JSON text; no picture)."""
+        row = asdict(self)
+        row.pop("picture")
+        for k in ("reasons", "shapes", "patterns", "residues", "robot_s", "wall_s"):
+            row[k] = json.dumps(row[k])
+        for name in SUBTASKS:
+            row[f"robot_s_{name}"] = self.robot_s.get(name, 0.0)
+            row[f"wall_s_{name}"] = self.wall_s.get(name, 0.0)
+        return row
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
+
+
+def _subtask(action: str) -> str:
+    return "planning" if action.endswith("planning") or action == "contour smoothing" else action
+
+
+def _picture(phantom, tissue, executions) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from ..viz.report import plot_execution
+
+    fig, ax = plt.subplots(figsize=(4.0, 4.0), layout="constrained")
+    plot_execution(phantom, tissue, executions, ax=ax)
+    rim = phantom.rim_radius_mm
+    ax.set_xlim(-rim, rim)
+    ax.set_ylim(-rim, rim)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=60)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def judge(spec, result, tool_area: float) -> tuple:
+    """The reasons a finished procedure failed, in the order of :data:`REASONS` (empty: success)."""
+    o = result.outcome
+    reasons = []
+    if o.collisions:
+        reasons.append("collision")
+    if any(not r["detected"] for r in o.residues):
+        reasons.append("residue missed")
+    uncleaned = [r for r in o.residues if r["detected"] and not r["cleared"]]
+    if any(r["area_mm2"] <= tool_area for r in uncleaned):
+        reasons.append("small residue uncleaned")
+    if any(r["area_mm2"] > tool_area for r in uncleaned):
+        reasons.append("residue partially uncleaned")
+    if not reasons and (not o.success or any(not c["agree"] for c in o.checks)):
+        reasons.append("check disagreed with truth")
+    return tuple(reasons)
+
+
+def run_trial(spec) -> TrialResult:
+    """The whole procedure on ``spec``'s bench, with ``AutoSurgeon``, judged by the tissue.
+
+    Never raises for a failure of the procedure: an exception becomes a "procedure error"
+    result with its traceback. (A ``spec`` that is not a :class:`TrialSpec` is a TypeError.)
+    """
+    from ..procedure import AutoSurgeon, run_procedure
+    from .spec import TrialSpec
+
+    if not isinstance(spec, TrialSpec):
+        raise TypeError(f"spec must be a TrialSpec, got {type(spec).__name__}")
+    base = dict(seed=spec.seed, hard_case=spec.hard_case, wet=spec.wet, error_scale=spec.error_scale,
+                shapes=spec.shapes)
+    t0 = time.perf_counter()
+    world = None
+    try:
+        world = spec.world()
+        options = spec.procedure_options()
+        result = run_procedure(world, surgeon=AutoSurgeon(), options=options)
+        reasons = judge(spec, result, options.tool_area)
+        robot, wall = {}, {}
+        for _, row in result.timings.iterrows():
+            name = _subtask(row["action"])
+            robot[name] = robot.get(name, 0.0) + float(row["robot_s"])
+            wall[name] = wall.get(name, 0.0) + float(row["wall_s"])
+        shapes = {r.id: r.label for r in world.phantom.residues}
+        residues = tuple({"id": int(r["id"]), "shape": shapes.get(r["id"], r["label"]),
+                          "area_mm2": round(float(r["area_mm2"]), 3), "left_mm2": round(float(r["left_mm2"]), 3),
+                          "left_pct": round(float(r["left_pct"]), 3), "detected": bool(r["detected"]),
+                          "cleared": bool(r["cleared"])} for r in result.outcome.residues)
+        patterns = tuple(d.plan.pattern for rnd in result.rounds for d in rnd["choice"].values()
+                         if d.action == "approve")
+        picture = b"" if not reasons else _picture(world.phantom, world.tissue,
+                                                   [ex for rnd in result.rounds for ex in rnd["execution"].values()])
+        return TrialResult(success=not reasons, reason=reasons[0] if reasons else "", reasons=reasons,
+                           status=result.status.name, rounds=len(result.rounds), residues=residues,
+                           healthy_removed_mm2=round(float(result.outcome.healthy_removed_mm2), 3),
+                           collisions=int(result.outcome.collisions),
+                           check_agreement=float(result.outcome.check_agreement), patterns=patterns,
+                           robot_s=robot, wall_s=wall, robot_total_s=float(world.robot.time),
+                           wall_total_s=time.perf_counter() - t0, peak_rss_mb=_peak_rss_mb(), picture=picture,
+                           **base)
+    except Exception:  # a trial never takes down the run
+        return TrialResult(success=False, reason="procedure error", reasons=("procedure error",),
+                           traceback=traceback.format_exc(), wall_total_s=time.perf_counter() - t0,
+                           peak_rss_mb=_peak_rss_mb(), **base)
+    finally:
+        if world is not None:
+            world.close()

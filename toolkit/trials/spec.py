@@ -1,0 +1,231 @@
+"""One randomized trial of the whole procedure: what ``TrialSpec.from_seed`` draws (thesis §6.2.3).
+
+A trial's phantom holds 1 to 3 residues from the shape catalogue, placed anywhere the scan can
+reach, the rim included. About half the trials are one of the thesis' hard cases:
+
+- ``"feature-sparse"``: a residue on a washed-out patch of texture, where the reconstruction
+  has few features (the thesis' trial #7);
+- ``"small next to big"``: a spot beside a larger residue;
+- ``"two close"``: two residues 1 to 2 mm apart;
+- ``"near the rim"``: a residue reaching out to 90-95 % of the rim radius (the others stay
+  within 85 %; the 7x7 scan at 4 mm sees out to the rim).
+
+Each trial also draws wet or dry, further feature-sparse patches, the robot's error model (its
+seed, and a scale of 0.5 to 1.5 on every magnitude), the webcams' sensor noise, and a slow
+tissue drift. Everything comes from ``numpy.random.default_rng([seed, ...])``, so the same seed
+gives the same trial on any machine and with any number of workers, and a spec is plain data:
+it pickles to a worker and prints as JSON.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields, replace
+
+import numpy as np
+import shapely.affinity
+from shapely.geometry import Polygon
+
+from ..phantom import RANDOM_SHAPES, Phantom, random_shape_params
+from ..shapes import make_shape
+
+__all__ = ["TrialSpec", "HARD_CASES"]
+
+HARD_CASES = ("feature-sparse", "small next to big", "two close", "near the rim")
+_REACH = 0.85  # residues lie within this share of the rim radius (well inside the scan's reach)
+_RIM_REACH = (0.90, 0.95)  # the "near the rim" residue reaches out to this share of it
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """Everything one trial is made of (see the module notes). Build it with :meth:`from_seed`.
+
+    Attributes
+    ----------
+    seed : int
+    hard_case : str
+        One of :data:`HARD_CASES`, or "" for an ordinary trial.
+    phantom : dict
+        The phantom's definition (``toolkit.phantom.Phantom(spec)``).
+    wet : bool
+    error_seed : int
+    error_scale : float
+        Factor on every magnitude of the default error model (1: 1 to 2 mm at the tip).
+    webcam_noise_dn : float
+        The webcams' sensor noise (the default sensor has 16).
+    drift_mm_per_min : tuple of float
+        The tissue's slow (x, y) drift.
+    options : dict
+        Overrides of :class:`toolkit.procedure.ProcedureOptions`.
+    """
+
+    seed: int
+    hard_case: str = ""
+    phantom: dict = field(default_factory=dict, repr=False)
+    wet: bool = False
+    error_seed: int = 0
+    error_scale: float = 1.0
+    webcam_noise_dn: float = 16.0
+    drift_mm_per_min: tuple = (0.0, 0.0)
+    options: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_seed(cls, seed: int, **overrides) -> "TrialSpec":
+        """The trial of ``seed``; ``overrides`` replace drawn fields (``wet=False``,
+        ``options={"correct_with_sfe": False}``, ``hard_case="two close"``, ...). A new
+        ``hard_case`` draws the phantom again for it."""
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise TypeError(f"seed must be an int >= 0, got {seed!r}")
+        names = {f.name for f in fields(cls)} - {"seed"}
+        unknown = set(overrides) - names
+        if unknown:
+            raise TypeError(f"from_seed got unknown override(s) {sorted(unknown)}; the fields are {sorted(names)}")
+        seed = int(seed)
+        rng = np.random.default_rng([seed, 15])
+        hard = HARD_CASES[int(rng.integers(len(HARD_CASES)))] if rng.random() < 0.5 else ""
+        hard = overrides.get("hard_case", hard)
+        if hard not in HARD_CASES + ("",):
+            raise ValueError(f"hard_case must be one of {HARD_CASES} or '', got {hard!r}")
+        wet = bool(rng.random() < 0.3)
+        error_seed = int(rng.integers(2**31))
+        error_scale = round(float(rng.uniform(0.5, 1.5)), 3)
+        noise = round(float(rng.uniform(10.0, 24.0)), 2)
+        drift = (0.0, 0.0)
+        if rng.random() < 0.3:
+            speed, angle = float(rng.uniform(0.05, 0.3)), float(rng.uniform(0, 2 * np.pi))
+            drift = (round(speed * np.cos(angle), 4), round(speed * np.sin(angle), 4))
+        phantom = overrides.get("phantom") or _phantom(seed, hard)
+        spec = cls(seed, hard, phantom, wet, error_seed, error_scale, noise, drift, {})
+        return replace(spec, **{k: v for k, v in overrides.items() if k not in ("hard_case", "phantom")})
+
+    def __post_init__(self):
+        object.__setattr__(self, "drift_mm_per_min", tuple(float(v) for v in self.drift_mm_per_min))
+        from ..procedure import ProcedureOptions
+
+        try:
+            ProcedureOptions(**self.options)
+        except TypeError as exc:
+            raise TypeError(f"options must be ProcedureOptions fields: {exc}") from None
+
+    # ---------------------------------------------------------------- building it
+
+    def build_phantom(self) -> Phantom:
+        return Phantom(self.phantom)
+
+    def world(self):
+        """The simulated bench of this trial."""
+        from ..sim import ErrorModel, World
+        from ..sim.webcam import WebcamSensor
+
+        d = ErrorModel()
+        k = self.error_scale
+        model = ErrorModel(self.error_seed, d.offset_deg * k, d.insertion_offset_mm * k, d.stretch_deg * k,
+                           d.stretch_mm * k, d.backlash_deg * k, d.encoder_noise_deg, d.encoder_noise_mm)
+        webcam = WebcamSensor(noise_dn=self.webcam_noise_dn, seed=self.seed)
+        return World(self.build_phantom(), seed=self.seed, error_model=model, wet=self.wet, webcam=webcam,
+                     tissue_drift_mm_per_min=self.drift_mm_per_min)
+
+    def procedure_options(self):
+        from ..procedure import ProcedureOptions
+
+        return ProcedureOptions(**{"tick_hz": None, **self.options})
+
+    @property
+    def shapes(self) -> tuple:
+        return tuple(r["shape"] for r in self.phantom.get("residues", []))
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), sort_keys=True)
+
+
+def _phantom(seed: int, hard: str) -> dict:
+    """A phantom definition for ``seed`` and its hard case."""
+    rng = np.random.default_rng([seed, 16])
+    R, d = 20.0, 7.0
+    rim = float(np.sqrt(R**2 - (R - d) ** 2))
+    placed, residues, bland = [], [], []
+
+    def outline(shape, params, angle):
+        return shapely.affinity.rotate(Polygon(make_shape(shape, **params)), angle, origin=(0, 0), use_radians=True)
+
+    def put(shape, params, angle, centre, gap=1.5, limit=_REACH):
+        poly = shapely.affinity.translate(outline(shape, params, angle), *centre)
+        far = float(np.max(np.hypot(*np.asarray(poly.exterior.coords).T)))
+        if far > limit * rim or any(poly.buffer(gap - 1e-6).intersects(o) for o in placed):
+            return False
+        placed.append(poly)
+        residues.append({"shape": shape, "params": params, "center_mm": [round(float(c), 3) for c in centre],
+                         "angle_rad": round(float(angle), 4)})
+        return True
+
+    def anywhere(shape=None, gap=1.5, room=_REACH):
+        for _ in range(400):
+            s = shape or RANDOM_SHAPES[int(rng.integers(len(RANDOM_SHAPES)))]
+            params, angle = random_shape_params(rng, s), float(rng.uniform(0, 2 * np.pi))
+            r, a = room * rim * np.sqrt(rng.random()), rng.uniform(0, 2 * np.pi)
+            if put(s, params, angle, (r * np.cos(a), r * np.sin(a)), gap):
+                return True
+        return False
+
+    def beside(shape, gap_range):
+        """A residue of ``shape`` placed gap_range mm from the first one."""
+        base = placed[0]
+        for _ in range(400):
+            params, angle = random_shape_params(rng, shape), float(rng.uniform(0, 2 * np.pi))
+            poly = outline(shape, params, angle)
+            gap = float(rng.uniform(*gap_range))
+            a = rng.uniform(0, 2 * np.pi)
+            direction = np.array([np.cos(a), np.sin(a)])
+            c0 = np.array(base.centroid.coords[0])
+            for t in np.linspace(0.0, 15.0, 151):  # slide out until the gap is reached
+                c = c0 + t * direction
+                moved = shapely.affinity.translate(poly, *c)
+                if moved.distance(base) >= gap:
+                    if put(shape, params, angle, c, gap=min(gap, 1.5) - 0.05):
+                        return True
+                    break
+        return False
+
+    n = int(rng.integers(1, 4))
+    if hard == "near the rim":  # reaching out to between 90 and 95 % of the rim radius
+        for _ in range(400):
+            s = RANDOM_SHAPES[int(rng.integers(len(RANDOM_SHAPES)))]
+            params, angle = random_shape_params(rng, s), float(rng.uniform(0, 2 * np.pi))
+            poly = outline(s, params, angle)
+            a = rng.uniform(0, 2 * np.pi)
+            direction = np.array([np.cos(a), np.sin(a)])
+            want = float(rng.uniform(_RIM_REACH[0], _RIM_REACH[1])) * rim
+            far_along = float(np.max(np.asarray(poly.exterior.coords) @ direction))  # its extent outwards
+            c = (want - far_along) * direction
+            moved = shapely.affinity.translate(poly, *c)
+            far = float(np.max(np.hypot(*np.asarray(moved.exterior.coords).T)))
+            if want - far_along > 0 and _RIM_REACH[0] * rim <= far <= _RIM_REACH[1] * rim \
+                    and put(s, params, angle, tuple(c), limit=_RIM_REACH[1]):
+                break
+    elif hard == "small next to big":
+        for _ in range(5):
+            if anywhere(shape=("dot", "ellipse", "serrated_blob")[int(rng.integers(3))], room=0.6):
+                break
+        beside("spot", (0.5, 2.0))
+        n = max(n, 2)
+    elif hard == "two close":
+        anywhere(room=0.6)
+        beside(RANDOM_SHAPES[int(rng.integers(len(RANDOM_SHAPES)))], (1.0, 2.0))
+        n = max(n, 2)
+    else:
+        anywhere()
+    while len(residues) < n:
+        if not anywhere():
+            break
+    if hard == "feature-sparse":  # the trial #7 case: one residue on a washed-out patch that covers it
+        k = int(rng.integers(len(residues)))
+        c = residues[k]["center_mm"]
+        extent = float(np.max(np.hypot(*(np.asarray(placed[k].exterior.coords) - c).T)))
+        bland.append({"center_mm": c, "radius_mm": round(max(float(rng.uniform(4.0, 6.0)), extent + 1.0), 3)})
+    if rng.random() < 0.3:  # and a patch anywhere
+        r, a = _REACH * rim * np.sqrt(rng.random()), rng.uniform(0, 2 * np.pi)
+        bland.append({"center_mm": [round(float(r * np.cos(a)), 3), round(float(r * np.sin(a)), 3)],
+                      "radius_mm": round(float(rng.uniform(2.0, 4.0)), 3)})
+    return {"name": f"trial-{seed}", "description": f"TrialSpec.from_seed({seed}), hard case {hard or 'none'}",
+            "seed": int(seed), "cavity": {"curvature_radius_mm": R, "depth_mm": d, "roughness_mm": 0.06},
+            "texture": {"px_per_mm": 40.0, "half_extent_mm": 18.0, "bland_regions": bland}, "residues": residues}
