@@ -23,7 +23,8 @@ bench: setup
 # the stored result in data/trials/ is this run's table
 trials: setup
 	$(PY) -m toolkit.trials --n 100 --out out/trials
-	$(PY) -c "import pandas as pd; from toolkit.trials import load_results; load_results('out/trials').to_parquet('data/trials/trials_100.parquet', index=False)"
+	@mkdir -p data/trials
+	$(PY) -c "from toolkit.trials import load_results; load_results('out/trials').to_parquet('data/trials/trials.parquet', index=False)"
 
 setup: sysdeps $(STAMP)
 

@@ -100,11 +100,15 @@ def test_a_path_through_a_forbidden_zone_stops_before_it(bench):
     zone = ForbiddenZone.from_disc((0.0, 3.0), 1.0)  # a prism along z around (0, 3)
     b = bench(zones=[zone])
     b.cell.arm()
+    b.cell.move_to((0.0, 0.0, 8.0) + np.array([0.0, 6.0, 0.0]))  # over it, high in the cavity: allowed
+    b.cell.move_to((0.0, 6.0, 1.0))
     with pytest.raises(MotionRefused, match="forbidden zone"):
-        b.cell.move_to((0.0, 6.0, 8.0))
+        b.cell.move_to((0.0, 0.0, 1.0))  # back, low, through its column: stopped at the edge
     b.settle_network()
-    assert np.all(zone.distance(np.array(b.arm.path)) > 0.0)
-    assert b.arm.true_tip()[1] < 2.0 + 1e-6
+    low = np.array(b.arm.path)
+    low = low[low[:, 2] <= 2.0]
+    assert np.all(zone.distance(low) > 0.0)
+    assert b.arm.true_tip()[1] > 4.0 - 1e-6
 
 
 def test_nan_targets_are_refused_and_nothing_is_sent(bench):
@@ -399,10 +403,10 @@ def test_a_slow_link_does_not_carry_the_tip_into_a_zone(bench):
     # carry the tip past the boundary the gate stopped at; the cell waits out the link first
     zone = ForbiddenZone.from_disc((0.0, 3.0), 1.0)
     for seed in range(3):
-        b = bench(zones=[zone], proxy={"delay_s": 0.04, "seed": seed}, link_latency_s=0.05)
+        b = bench(zones=[zone], proxy={"delay_s": 0.04, "seed": seed}, link_latency_s=0.05, start=(0.0, 0.0, 1.0))
         b.cell.arm()
         with pytest.raises(MotionRefused, match="forbidden zone"):
-            b.cell.move_to((0.0, 6.0, 8.0))
+            b.cell.move_to((0.0, 6.0, 1.0))
         b.settle_network()
         assert zone.distance(np.array(b.arm.path)).min() > 0.0
     with pytest.raises(ValueError, match="link_latency_s"):

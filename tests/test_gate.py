@@ -51,6 +51,8 @@ def test_targets_outside_the_box_or_in_a_zone_are_refused():
     assert g.check([0, 0, -9.9], [0, 0, -10.2], 0.02).reason == "target outside the workspace"
     assert g.check([3.8, 0, 0], [4.2, 0, 0], 0.03).reason == "target inside a forbidden zone"
     assert g.check([3.0, 0, 0], [3.3, 0, 0], 0.04).ok  # beside it
+    assert g.check([3.8, 0, 2.5], [4.2, 0, 2.5], 0.05).ok  # over it, above its 2 mm ceiling: the cavity's air
+    assert not gate(forbidden_zones=[zone], zone_ceiling_mm=np.inf).check([3.8, 0, 2.5], [4.2, 0, 2.5], 0.05).ok
 
 
 def test_long_and_fast_steps_are_clamped_and_logged():
@@ -84,7 +86,7 @@ def test_whatever_is_asked_what_passes_is_inside_and_short(c, n, dt):
     if v.ok:
         t = v.target
         assert np.all(t >= np.array(BOX[0])) and np.all(t <= np.array(BOX[1]))
-        assert zone.distance(t[None])[0] > 0
+        assert zone.distance(t[None])[0] > 0 or t[2] > 2.0  # over the zone only above its ceiling
         assert np.linalg.norm(t - np.asarray(c)) <= (min(0.5, 10.0 * dt) if first.ok else 0.5) + 1e-9
     else:
         assert v.target is None and g.log[-1]["verdict"] == "refused"

@@ -32,7 +32,7 @@ from shapely.ops import unary_union
 from ._validate import as_finite_float, as_points, as_positive_float
 from .geometry import Plane
 
-__all__ = ["ForbiddenZone", "as_zones", "zone_clearance", "keep_out_on_plane", "OUT_OF_REACH_MM"]
+__all__ = ["ForbiddenZone", "as_zones", "zone_clearance", "zone_contains", "keep_out_on_plane", "OUT_OF_REACH_MM"]
 
 #: Tumor closer than this to a zone is out of the tool's reach by design: the planner keeps the
 #: disc's centre the tool radius plus a 0.5 mm margin from every zone, and a tilted wall takes up
@@ -150,6 +150,24 @@ def zone_clearance(points, zones) -> np.ndarray:
     for z in as_zones(zones):
         d = np.minimum(d, z.distance(p))
     return d
+
+
+def zone_contains(points, zones, *, ceiling_mm: float = np.inf) -> np.ndarray:
+    """For world points ``(N, 3)``: inside a zone's prism and not more than ``ceiling_mm`` above
+    its plane (on the side its normal, turned upwards, points to; below the plane is in).
+
+    The prism runs through the wall. Well above the wall the tool is in the cavity's air,
+    where crossing over a vessel is harmless: the hardware cell's gate refuses only the
+    column up to the ceiling.
+    """
+    p = as_points(points, "points", dim=3)
+    inside = np.zeros(len(p), bool)
+    for z in as_zones(zones):
+        n = np.asarray(z.plane.normal, float)
+        n = -n if n[2] < 0 else n
+        height = (p - np.asarray(z.plane.origin, float)) @ n
+        inside |= (z.distance(p) == 0.0) & (height <= ceiling_mm)
+    return inside
 
 
 def keep_out_on_plane(zones, plane: Plane, margin_mm: float = 0.0):

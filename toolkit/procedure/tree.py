@@ -107,6 +107,10 @@ class ProcedureOptions:
         More options for :func:`toolkit.planning.plan_residue`.
     tol_mm, speed_mm_s, correct_with_sfe : float, float, bool
         For :func:`toolkit.control.execute_plan`.
+    open_loop : bool
+        Execute as the robot believes, with no stereo or SFE feedback
+        (:func:`toolkit.control.execute_open_loop`): the ablation that shows what the feedback
+        is worth.
     clean_area_mm2 : float
         The check calls a residue clean when less tumor than this is seen where it was.
     max_replans : int
@@ -126,6 +130,7 @@ class ProcedureOptions:
     tol_mm: float = 0.5
     speed_mm_s: float = 2.0
     correct_with_sfe: bool = True
+    open_loop: bool = False
     clean_area_mm2: float = 0.1
     max_replans: int = 2
     safe_position: tuple = (0.0, 0.0, 8.0)
@@ -338,7 +343,11 @@ class _Steps:
                       truth=None if truth is None else (lambda: truth()[:3, 3]),
                       on_via_point=lambda vp: report(vp.index + 1 + sum(len(s) for s in plan.segments[:vp.segment]),
                                                      total))
-        if self.bench.executor is not None:  # e.g. the hardware cell: it checks the approval
+        if self.options.open_loop:
+            from ..control import execute_open_loop
+
+            ex = execute_open_loop(self.robot, plan, speed_mm_s=self.options.speed_mm_s, truth=kwargs["truth"])
+        elif self.bench.executor is not None:  # e.g. the hardware cell: it checks the approval
             ex = self.bench.executor(plan, decision.approval, tracker=self.bench.tracker, **kwargs)
         else:
             ex = execute_plan(self.robot, self.bench.tracker, plan, correct_with_sfe=self.options.correct_with_sfe,

@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from .approval import Approval
-from ..zones import zone_clearance
+from ..zones import zone_contains
 
 __all__ = ["KINDS", "FuzzCase", "fuzzed_plan", "fault_mix", "judge"]
 
@@ -56,7 +56,7 @@ def fuzzed_plan(seed: int, box, zone_centre=(0.0, 6.0), zone_radius: float = 1.5
         segs[-1][-1] = p
     elif kind == "forbidden zone":
         c = np.asarray(zone_centre, float)
-        z = float(rng.uniform(inner_lo[2], inner_hi[2]))
+        z = float(rng.uniform(-1.0, 1.5))  # through the zone's column below its ceiling (2 mm over z = 0)
         a = float(rng.uniform(0, 2 * np.pi))
         segs = [np.array([[c[0] + 6 * np.cos(a), c[1] + 6 * np.sin(a), z],
                           [c[0] - 6 * np.cos(a), c[1] - 6 * np.sin(a), z]])]
@@ -83,7 +83,8 @@ def fault_mix(seed: int) -> dict:
             "reorder": some(rng.uniform(0, 0.1)), "seed": int(seed)}
 
 
-def judge(receive_log, command_log, start, box, zones=(), *, arm: int = 0, tol_mm: float = 1e-6) -> dict:
+def judge(receive_log, command_log, start, box, zones=(), *, arm: int = 0, tol_mm: float = 1e-6,
+          zone_ceiling_mm: float = 2.0) -> dict:
     """What reached the robot, judged on the server's ``receive_log``.
 
     Parameters
@@ -94,8 +95,8 @@ def judge(receive_log, command_log, start, box, zones=(), *, arm: int = 0, tol_m
         The cell's records (:func:`toolkit.robot.commandlog.read_log`).
     start : (3,) array_like
         Where the arm was before the first datagram [mm].
-    box, zones
-        The gate's workspace and forbidden zones.
+    box, zones, zone_ceiling_mm
+        The gate's workspace, forbidden zones and their ceiling.
 
     Returns
     -------
@@ -124,6 +125,6 @@ def judge(receive_log, command_log, start, box, zones=(), *, arm: int = 0, tol_m
         steps.append(float(np.linalg.norm(d)))
     path = np.array(path)
     outside = int(np.count_nonzero(np.any((path < lo) | (path > hi), axis=1)))
-    in_zone = int(np.count_nonzero(zone_clearance(path, zones) == 0.0)) if len(zones) else 0
+    in_zone = int(np.count_nonzero(zone_contains(path, zones, ceiling_mm=zone_ceiling_mm))) if len(zones) else 0
     return {"applied": applied, "unlogged": unlogged, "ungated": ungated, "outside": outside, "in_zone": in_zone,
             "max_step_mm": float(max(steps))}

@@ -10,7 +10,8 @@ order, it refuses (motion stops, and the refusal is logged with its reason):
 3. a jump beyond ``reject_jump_mm`` from the current position (CRTK ``servo_cp`` practice: a
    set-point that far away is a bug, not a move);
 4. a target outside the workspace box (the cavity plus a margin);
-5. a target inside a forbidden zone (:mod:`toolkit.zones`).
+5. a target inside a forbidden zone (:mod:`toolkit.zones`), up to ``zone_ceiling_mm`` above
+   its plane (higher, the tool passes over it in the cavity's air).
 
 Then it limits: a step longer than ``max_step_mm`` is clamped to it, and so is a step faster
 than ``max_speed_mm_s`` since the last check. The step is then cut to whole ``quantum_mm``
@@ -42,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validate import as_positive_float
-from ..zones import as_zones, zone_clearance
+from ..zones import as_zones, zone_contains
 
 __all__ = ["SafetyGate", "Verdict"]
 
@@ -105,10 +106,15 @@ class SafetyGate:
         Tracker feedback older than this stops motion.
     quantum_mm : float
         The resolution of an increment (ITP: a micron).
+    zone_ceiling_mm : float
+        A zone forbids its prism up to this height above its plane (the wall, for a zone drawn
+        on a residue's guidance plane): above it the tool is in the cavity's air, and may cross
+        over a vessel between segments. ``inf`` forbids the whole column.
     """
 
     def __init__(self, workspace, *, forbidden_zones=(), max_step_mm: float = 0.5, max_speed_mm_s: float = 5.0,
-                 reject_jump_mm: float = 75.0, feedback_timeout_s: float = 0.5, quantum_mm: float = 0.001):
+                 reject_jump_mm: float = 75.0, feedback_timeout_s: float = 0.5, quantum_mm: float = 0.001,
+                 zone_ceiling_mm: float = 2.0):
         self.lo, self.hi = _box(workspace)
         self.zones = as_zones(forbidden_zones)
         self.max_step_mm = as_positive_float(max_step_mm, "max_step_mm")
@@ -116,6 +122,9 @@ class SafetyGate:
         self.reject_jump_mm = as_positive_float(reject_jump_mm, "reject_jump_mm")
         self.feedback_timeout_s = as_positive_float(feedback_timeout_s, "feedback_timeout_s")
         self.quantum_mm = as_positive_float(quantum_mm, "quantum_mm")
+        self.zone_ceiling_mm = float(zone_ceiling_mm)
+        if not self.zone_ceiling_mm == self.zone_ceiling_mm:
+            raise ValueError(f"zone_ceiling_mm must be a number of mm (inf: the whole column), got {zone_ceiling_mm!r}")
         self.log: list = []  # every refusal and clamp, as dicts
         self._feedback_t = None
         self._last_t = None
@@ -159,7 +168,7 @@ class SafetyGate:
         if not limit:
             if np.any(n < self.lo) or np.any(n > self.hi):
                 return self._refuse("target outside the workspace", now, c, n)
-            if self.zones and np.any(zone_clearance(n[None], self.zones) == 0.0):
+            if self.zones and np.any(zone_contains(n[None], self.zones, ceiling_mm=self.zone_ceiling_mm)):
                 return self._refuse("target inside a forbidden zone", now, c, n)
             return Verdict(True, n, "", False, now)
         bound, why = self.max_step_mm, "step"
@@ -173,7 +182,7 @@ class SafetyGate:
         ends = np.vstack([n, target])  # the target asked for, and the step towards it
         if np.any(ends < self.lo) or np.any(ends > self.hi):
             return self._refuse("target outside the workspace", now, c, n)
-        if self.zones and np.any(zone_clearance(ends, self.zones) == 0.0):
+        if self.zones and np.any(zone_contains(ends, self.zones, ceiling_mm=self.zone_ceiling_mm)):
             return self._refuse("target inside a forbidden zone", now, c, n)
         self._last_t = now
         if clamped:

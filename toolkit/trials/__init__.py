@@ -8,10 +8,10 @@
 - :func:`write_report`: ``trials.html``.
 """
 
-from .batch import load_results, run_trials
+from .batch import STORED_RESULT, load_results, load_stored, run_trials
 from .report import summary, wilson_interval, write_report
 from .run import REASONS, TrialResult, run_trial
 from .spec import HARD_CASES, TrialSpec
 
-__all__ = ["HARD_CASES", "REASONS", "TrialResult", "TrialSpec", "load_results", "run_trial", "run_trials", "summary",
+__all__ = ["HARD_CASES", "REASONS", "STORED_RESULT", "load_stored", "TrialResult", "TrialSpec", "load_results", "run_trial", "run_trials", "summary",
            "wilson_interval", "write_report"]

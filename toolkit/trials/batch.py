@@ -19,7 +19,16 @@ import pandas as pd
 from .run import run_trial
 from .spec import TrialSpec
 
-__all__ = ["run_trials", "load_results", "trial_seeds"]
+__all__ = ["run_trials", "load_results", "load_stored", "trial_seeds", "STORED_RESULT"]
+
+STORED_RESULT = Path(__file__).resolve().parents[2] / "data" / "trials" / "trials.parquet"
+
+
+def load_stored() -> pd.DataFrame:
+    """The stored run's table (``make trials`` writes it to ``data/trials/trials.parquet``)."""
+    if not STORED_RESULT.exists():
+        raise FileNotFoundError(f"no stored trials at {STORED_RESULT}: run `make trials`")
+    return pd.read_parquet(STORED_RESULT)
 
 
 def trial_seeds(n: int, seed: int = 0) -> list[int]:

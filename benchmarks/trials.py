@@ -1,0 +1,92 @@
+"""Monte-Carlo trials of the whole procedure (issue 15, thesis §6.2.3-6.2.4).
+
+Run: ``python benchmarks/trials.py [--n 100] [--scale 4] [--ablation 20]``.
+
+1. **Success.** ``n`` randomized trials (``TrialSpec.from_seed(0 .. n-1)``) on a local Dask
+   cluster (two workers on this machine): successes with the Wilson 95 % interval, failures by
+   reason, the per-trial memory peak, trials per minute. (The stored run, ``make trials``, is
+   the same with n = 100.)
+2. **Scale.** The same ``scale`` specs with one worker and with two: trials per minute, the
+   ratio, and whether the two runs' outcomes are identical.
+3. **Faithfulness.** The failure modes of the thesis must be reachable: the same ``ablation``
+   specs with the SFE correction off and with no feedback at all (open loop, as the robot
+   believes), against the full procedure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+from distributed import Client, LocalCluster
+
+from toolkit.trials import run_trials, summary
+
+OUTCOME = ["seed", "success", "reason", "rounds", "healthy_removed_mm2", "collisions", "residues", "patterns"]
+
+
+def cluster(workers: int):
+    c = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                     memory_limit="4GB")
+    return c, Client(c)
+
+
+def run(n: int, workers: int, *, seed: int = 0, out=None, overrides=None):
+    c, client = cluster(workers)
+    try:
+        t0 = time.perf_counter()
+        df = run_trials(n, seed=seed, client=client, out=out, progress=False, overrides=overrides)
+        return df, time.perf_counter() - t0
+    finally:
+        client.close()
+        c.close()
+
+
+def show(name: str, df: pd.DataFrame, wall: float | None = None) -> dict:
+    s = summary(df)
+    lo, hi = s["wilson_95"]
+    why = ", ".join(f"{k} {v}" for k, v in s["by_reason"].items() if v) or "none"
+    rate = f"; {60 * len(df) / wall:.2f} trials/min" if wall else ""
+    print(f"   {name}: {s['successes']} of {s['n']} succeeded ({s['rate']:.0%}, Wilson 95 % {lo:.0%} to {hi:.0%}); "
+          f"failures: {why}{rate}")
+    return s
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser()
+    p.add_argument("--n", type=int, default=100, help="trials for the success rate (default 100)")
+    p.add_argument("--scale", type=int, default=4, help="trials for the scaling run (default 4)")
+    p.add_argument("--ablation", type=int, default=20, help="trials per ablation arm (default 20)")
+    args = p.parse_args(argv)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_trials_"))
+
+    print(f"1. success: {args.n} randomized trials on 2 workers")
+    df, wall = run(args.n, 2, out=tmp / "success")
+    show("full procedure (stereo + SFE)", df, wall)
+    print(f"   per-trial peak memory (worker RSS): median {df['peak_rss_mb'].median():.0f} MB, max "
+          f"{df['peak_rss_mb'].max():.0f} MB; robot time per trial median {df['robot_total_s'].median():.0f} s, wall "
+          f"{df['wall_total_s'].median():.0f} s")
+    table = df.assign(case=df["hard_case"].replace("", "ordinary")).groupby("case")["success"].agg(["size", "mean"])
+    print(table.rename(columns={"size": "trials", "mean": "success"}).to_string(float_format=lambda v: f"{v:.2f}"))
+
+    print(f"\n2. scale: the same {args.scale} specs on 1 worker and on 2")
+    one, t1 = run(args.scale, 1, seed=500)
+    two, t2 = run(args.scale, 2, seed=500)
+    same = one[OUTCOME].equals(two[OUTCOME])
+    print(f"   1 worker {60 * args.scale / t1:.2f} trials/min, 2 workers {60 * args.scale / t2:.2f} trials/min: "
+          f"{t1 / t2:.2f}x (goal >= 1.8x); outcomes identical: {same}")
+
+    print(f"\n3. faithfulness: the same {args.ablation} specs, full and ablated")
+    full = df[df["seed"] < args.ablation] if args.ablation <= args.n else run(args.ablation, 2)[0]
+    show("full procedure", full)
+    for name, options in [("SFE correction off (stereo only)", {"correct_with_sfe": False}),
+                          ("no feedback (open loop)", {"open_loop": True})]:
+        ablated, _ = run(args.ablation, 2, overrides={"options": options})
+        show(name, ablated)
+
+
+if __name__ == "__main__":
+    main()
