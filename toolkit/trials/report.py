@@ -111,18 +111,17 @@ def _durations(df: pd.DataFrame) -> str:
     ok = df[df["reason"] != "procedure error"]
     if not len(ok):
         return ""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), layout="constrained")
-    names = [s for s in SUBTASKS if f"robot_s_{s}" in ok]
-    robot = [ok[f"robot_s_{s}"].to_numpy(float) for s in names]
-    wall = [ok[f"wall_s_{s}"].to_numpy(float) for s in names]
-    for ax, data, title in ((axes[0], robot, "robot time per trial [s]"), (axes[1], wall, "wall time per trial [s]")):
-        ax.boxplot(data, orientation="horizontal", tick_labels=names)
-        ax.set_title(title)
-        ax.set_xscale("symlog", linthresh=1.0)
+    fig, ax = plt.subplots(figsize=(8, 3.6), layout="constrained")
+    motion = {"scanning", "execute", "check", "select"}  # robot time; the others are compute (wall time)
+    names = [s for s in SUBTASKS if f"robot_s_{s}" in ok and s != "select"]
+    data = [ok[f"{'robot' if s in motion else 'wall'}_s_{s}"].to_numpy(float) for s in names]
+    ax.boxplot(data, orientation="horizontal", tick_labels=names)
+    ax.set_xscale("symlog", linthresh=1.0)
+    ax.set_title("time per trial and subtask [s]: robot time for motion, wall time for compute")
     for i, s in enumerate(names, 1):
         if s in THESIS_TABLE_6_1:
-            axes[0].plot(THESIS_TABLE_6_1[s], i, "r*", ms=10, label="thesis Table 6.1" if i == 1 else None)
-    axes[0].legend(loc="lower right")
+            ax.plot(THESIS_TABLE_6_1[s], i, "r*", ms=10, label="thesis Table 6.1" if i == 1 else None)
+    ax.legend(loc="upper left")
     return _png(fig)
 
 

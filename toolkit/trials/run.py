@@ -11,8 +11,10 @@ reasons that applies (all that apply are kept in ``reasons``):
 3. ``residue missed``: a true residue no round localized;
 4. ``small residue uncleaned``: a residue no bigger than the tool's disc left uncleaned;
 5. ``residue partially uncleaned``: a larger residue left uncleaned;
-6. ``check disagreed with truth``: all cleared, but the last check said otherwise, or a check
-   called a residue clean that was not.
+6. ``check disagreed with truth``: all cleared, and yet the final check said tumor was left.
+   (A check that wrongly calls a residue clean leaves tumor, which 4 or 5 already report; an
+   earlier check that wrongly saw tumor costs a round, not the trial: ``check_agreement``
+   keeps the share of checks that agreed with the tissue.)
 
 These extend Table 6.2's failure modes (partly uncleaned, small residue left, bumping into the
 phantom).
@@ -144,7 +146,7 @@ def judge(spec, result, tool_area: float) -> tuple:
         reasons.append("small residue uncleaned")
     if any(r["area_mm2"] > tool_area for r in uncleaned):
         reasons.append("residue partially uncleaned")
-    if not reasons and (not o.success or any(not c["agree"] for c in o.checks)):
+    if not reasons and not o.success:  # all cleared, no collision: the final check said otherwise
         reasons.append("check disagreed with truth")
     return tuple(reasons)
 
