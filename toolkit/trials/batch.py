@@ -149,6 +149,7 @@ def run_trials(n: int, *, seed: int = 0, client=None, out=None, progress: bool =
             try:
                 for future in as_completed(futures):
                     result = future.result()
+                    future.release()  # its result is kept here; the cluster need not hold it
                     if out is not None:
                         _write(out, result)
                     rows.append(pd.DataFrame([result.to_row()]))
