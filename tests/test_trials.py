@@ -108,7 +108,7 @@ def threads_client():
     made = []
 
     def make(n):
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=False, dashboard_address=None)
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=False, dashboard_address=":0")
         client = Client(cluster)
         made.append((client, cluster))
         return client

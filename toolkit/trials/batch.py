@@ -75,9 +75,7 @@ def _run_safely(trial, spec):
     try:
         return trial(spec)
     except Exception:
-        return TrialResult(seed=spec.seed, success=False, reason="procedure error", reasons=("procedure error",),
-                           traceback=traceback.format_exc(), hard_case=spec.hard_case, wet=spec.wet,
-                           error_scale=spec.error_scale, shapes=spec.shapes, wall_total_s=time.perf_counter() - t0)
+        return TrialResult.procedure_error(spec, traceback.format_exc(), time.perf_counter() - t0)
 
 
 def _client(client):

@@ -94,6 +94,13 @@ class TrialResult:
     peak_rss_mb: float = float("nan")
     picture: bytes = field(default=b"", repr=False)
 
+    @classmethod
+    def procedure_error(cls, spec, trace: str, wall_s: float, peak_rss_mb: float = float("nan")) -> "TrialResult":
+        """The result of a trial whose procedure raised (``trace``: its traceback)."""
+        return cls(seed=spec.seed, success=False, reason="procedure error", reasons=("procedure error",),
+                   traceback=trace, hard_case=spec.hard_case, wet=spec.wet, error_scale=spec.error_scale,
+                   shapes=spec.shapes, wall_total_s=wall_s, peak_rss_mb=peak_rss_mb)
+
     def to_row(self) -> dict:
         """A flat row for a table (lists and dicts as JSON text; no picture)."""
         row = asdict(self)
@@ -163,7 +170,7 @@ def run_trial(spec) -> TrialResult:
     if not isinstance(spec, TrialSpec):
         raise TypeError(f"spec must be a TrialSpec, got {type(spec).__name__}")
     base = dict(seed=spec.seed, hard_case=spec.hard_case, wet=spec.wet, error_scale=spec.error_scale,
-                shapes=spec.shapes)
+                shapes=spec.shapes)  # the spec's, in every result
     t0 = time.perf_counter()
     world = None
     try:
@@ -194,9 +201,7 @@ def run_trial(spec) -> TrialResult:
                            wall_total_s=time.perf_counter() - t0, peak_rss_mb=_peak_rss_mb(), picture=picture,
                            **base)
     except Exception:  # a trial never takes down the run
-        return TrialResult(success=False, reason="procedure error", reasons=("procedure error",),
-                           traceback=traceback.format_exc(), wall_total_s=time.perf_counter() - t0,
-                           peak_rss_mb=_peak_rss_mb(), **base)
+        return TrialResult.procedure_error(spec, traceback.format_exc(), time.perf_counter() - t0, _peak_rss_mb())
     finally:
         if world is not None:
             world.close()
