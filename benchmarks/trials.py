@@ -1,16 +1,17 @@
 """Monte-Carlo trials of the whole procedure (issue 15, thesis §6.2.3-6.2.4).
 
-Run: ``python benchmarks/trials.py [--n 100] [--scale 4] [--ablation 20]``.
+Run: ``python benchmarks/trials.py [--n 100 | --stored [PARQUET]] [--scale 4] [--ablation 20]``.
 
 1. **Success.** ``n`` randomized trials (``TrialSpec.from_seed(0 .. n-1)``) on a local Dask
    cluster (two workers on this machine): successes with the Wilson 95 % interval, failures by
    reason, the per-trial memory peak, trials per minute. (The stored run, ``make trials``, is
-   the same with n = 100.)
+   the same with n = 100; ``--stored`` reads it instead of running it again.)
 2. **Scale.** The same ``scale`` specs with one worker and with two: trials per minute, the
    ratio, and whether the two runs' outcomes are identical.
 3. **Faithfulness.** The failure modes of the thesis must be reachable: the same ``ablation``
-   specs with the SFE correction off and with no feedback at all (open loop, as the robot
-   believes), against the full procedure.
+   specs with the SFE correction off, with no feedback at all (open loop, as the robot
+   believes) and with the thesis' own segmentation routine (``segment_fluorescence(method=
+   "thesis")`` in the check and the SFE correction), against the full procedure.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import pandas as pd
 from distributed import Client, LocalCluster
 
 from toolkit.trials import run_trials, summary
+from toolkit.trials.batch import STORED_RESULT
 
 OUTCOME = ["seed", "success", "reason", "rounds", "healthy_removed_mm2", "collisions", "residues", "patterns"]
 
@@ -58,14 +60,21 @@ def show(name: str, df: pd.DataFrame, wall: float | None = None) -> dict:
 def main(argv=None):
     p = argparse.ArgumentParser()
     p.add_argument("--n", type=int, default=100, help="trials for the success rate (default 100)")
+    p.add_argument("--stored", nargs="?", const=str(STORED_RESULT), default=None, metavar="PARQUET",
+                   help="read the success run from a stored result (default: make trials') instead")
     p.add_argument("--scale", type=int, default=4, help="trials for the scaling run (default 4)")
     p.add_argument("--ablation", type=int, default=20, help="trials per ablation arm (default 20)")
     args = p.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="bench_trials_"))
 
-    print(f"1. success: {args.n} randomized trials on 2 workers")
-    df, wall = run(args.n, 2, out=tmp / "success")
-    show("full procedure (stereo + SFE)", df, wall)
+    if args.stored:
+        df = pd.read_parquet(args.stored)
+        print(f"1. success: the stored run {args.stored} ({len(df)} randomized trials on 2 workers)")
+        show("full procedure (stereo + SFE)", df)
+    else:
+        print(f"1. success: {args.n} randomized trials on 2 workers")
+        df, wall = run(args.n, 2, out=tmp / "success")
+        show("full procedure (stereo + SFE)", df, wall)
     print(f"   per-trial peak memory (worker RSS): median {df['peak_rss_mb'].median():.0f} MB, max "
           f"{df['peak_rss_mb'].max():.0f} MB; robot time per trial median {df['robot_total_s'].median():.0f} s, wall "
           f"{df['wall_total_s'].median():.0f} s")
@@ -80,10 +89,11 @@ def main(argv=None):
           f"{t1 / t2:.2f}x (goal >= 1.8x); outcomes identical: {same}")
 
     print(f"\n3. faithfulness: the same {args.ablation} specs, full and ablated")
-    full = df[df["seed"] < args.ablation] if args.ablation <= args.n else run(args.ablation, 2)[0]
+    full = df[df["seed"] < args.ablation] if args.ablation <= len(df) else run(args.ablation, 2)[0]
     show("full procedure", full)
     for name, options in [("SFE correction off (stereo only)", {"correct_with_sfe": False}),
-                          ("no feedback (open loop)", {"open_loop": True})]:
+                          ("no feedback (open loop)", {"open_loop": True}),
+                          ("the thesis' segmentation routine", {"segmentation": "thesis"})]:
         ablated, _ = run(args.ablation, 2, overrides={"options": options})
         show(name, ablated)
 

@@ -398,3 +398,21 @@ def test_open_loop_on_a_perfect_robot_is_the_plan_as_planned():
     assert np.isnan(ex.path_rms_mm)  # nothing tracked it
     with pytest.raises(ValueError, match="segment"):
         execute_open_loop(w.robot, _Plan([]))
+
+
+def test_sfe_correction_farther_than_max_correction_mm_is_not_made():
+    # a via-point 0.8 mm past the dot's edge is pulled about 0.8 mm back onto it (the test
+    # above); with the bound below that, the correction is not made but counted, and the
+    # via-point stays as planned (a fresh world: the test above ablated this path)
+    with World(seed=0) as world:
+        tracker = world.stereo_tracker()
+        ph = world.phantom
+        xs = np.array([-4.0, -2.0, 0.0])
+        seg = np.column_stack([xs, np.full(3, -2.0), ph.height(xs, np.full(3, -2.0))])
+        plan = _Plan([seg])
+        plan.plane = Plane.from_point_normal(seg[0], [0.0, 0.0, 1.0])
+        ex = execute_plan(world.robot, tracker, plan, sfe=world, max_correction_mm=0.3)
+        assert ex.completed and ex.corrected == 0 and ex.rejected == 1
+        np.testing.assert_allclose([v.target for v in ex.via_points], [v.planned for v in ex.via_points])
+        with pytest.raises(ValueError, match="max_correction_mm"):
+            execute_plan(world.robot, tracker, plan, sfe=world, max_correction_mm=0.0)

@@ -357,6 +357,24 @@ def test_plan_residue_small_area_gives_one_spot_plan():
     check_plan_geometry(plans[0])
 
 
+@pytest.mark.parametrize("shape", [shapes.spot(2.8), shapes.tendril_blob(3.0, n_tendrils=3, seed=11)])
+def test_plan_residue_margin_covers_the_residue_grown_by_it(shape):
+    contour, surface = residue_on_cap(shape)
+    bare = plan_residue(contour, surface)
+    grown = plan_residue(contour, surface, margin_mm=0.8)
+    # the patterns go by the residue's area (identical plans merge, so some may be one)
+    assert grown and {p.pattern for p in grown} <= {p.pattern for p in bare}
+    by_pattern = {p.pattern: p for p in bare}
+    for b in grown:
+        a = by_pattern[b.pattern]
+        np.testing.assert_allclose(b.outline, a.outline)  # the outline reported is the residue's
+        # independent: the tool's discs cover the outline grown by 0.8 mm; without it they do not
+        ring = Polygon(a.outline).buffer(0.8)
+        assert coverage(b.segments_2d, ring.exterior.coords, b.tool_radius) >= 0.995
+        assert coverage(a.segments_2d, ring.exterior.coords, a.tool_radius) < 0.995
+        assert b.metrics.coverage >= a.metrics.coverage >= 0.995
+
+
 def test_plan_residue_max_plans_and_patterns():
     contour, surface = residue_on_cap(shapes.ellipse(4.0, 2.5))
     assert len(plan_residue(contour, surface, max_plans=1)) == 1
@@ -444,6 +462,7 @@ def test_time_model_by_hand():
         ({"max_plans": 0}, ValueError, "max_plans must be an int >= 1"),
         ({"patterns": ["spiral"]}, ValueError, "patterns must be drawn from"),
         ({"time_model": "fast"}, TypeError, "time_model must be a TimeModel"),
+        ({"margin_mm": -0.1}, ValueError, "margin_mm must be >= 0, got -0.1"),
     ],
 )
 def test_plan_residue_rejects_bad_input(kwargs, error, message):

@@ -5,6 +5,7 @@ import pytest
 from toolkit.bt import Parallel, Recovery, RepeatUntil, Selector, Sequence, Status
 from toolkit.procedure import (ACTIONS, AutoSurgeon, Bench, Decision, ProcedureOptions, TerminalSurgeon, WorkerAction,
                                check_residue, procedure_tree, run_procedure)
+from toolkit.imaging import field_of_view
 from toolkit.sim import World
 
 FAST = ProcedureOptions(tick_hz=200.0)
@@ -45,6 +46,10 @@ def test_bad_arguments_are_refused():
             procedure_tree(world.robot, Bench(world, object()), surgeon=object())
     with pytest.raises(ValueError, match="options.max_rounds"):
         ProcedureOptions(max_rounds=0)
+    with pytest.raises(ValueError, match="options.segmentation must be 'local' or 'thesis', got 'otsu'"):
+        ProcedureOptions(segmentation="otsu")
+    with pytest.raises(ValueError, match="options.margin_mm must be a number >= 0, got -0.2"):
+        ProcedureOptions(margin_mm=-0.2)
     with pytest.raises(TypeError, match="world_or_bench must be a World"):
         run_procedure(object())
     with pytest.raises(ValueError, match="action must be one of"):
@@ -92,6 +97,26 @@ def test_check_sees_an_untreated_residue(run):
         c = check_residue(fresh.robot, fresh, tracker, residue)
         assert not c.clean and c.residual_mm2 > 0.5 * residue.area_mm2
         assert c.mask.sum() > 0 and (c.mask <= c.region).all()
+
+
+def test_check_aims_the_true_optical_axis_at_the_residue(run):
+    # the tool turns about the remote centre as it moves: aimed once from the scan's orientation,
+    # the axis missed by 3-4 mm and the field cut off part of the residue
+    import numpy as np
+
+    world, result = run
+    with World(seed=1) as fresh:
+        tracker = fresh.stereo_tracker()
+        for residue in result.rounds[0]["residues"]:
+            fresh.robot.move_to(np.array([6.0, 6.0, 5.0]))  # start far off, as after another residue
+            c = check_residue(fresh.robot, fresh, tracker, residue)
+            pose = c.frame.true_world_from_camera  # the simulator's, not the tracker's
+            o, a = pose[:3, 3], pose[:3, 2]
+            truth = min(fresh.phantom.residues, key=lambda r: np.linalg.norm(r.centroid - residue.centroid))
+            miss = (truth.centroid - o) - ((truth.centroid - o) @ a) * a
+            assert np.linalg.norm(miss) < 0.6
+            # all of where it looks is in the field of view
+            assert c.region.sum() > 0 and not (c.region & ~field_of_view(c.frame.image)).any()
 
 
 def test_an_e_stop_during_execution_is_recovered(tmp_path):

@@ -73,6 +73,9 @@ class Execution:
         (:class:`toolkit.robot.MotionRefused`: its safety gate, an E-stop, stale tracking).
     corrected : int
         Via-points the SFE moved.
+    rejected : int
+        SFE corrections not made because they would have moved a via-point farther than
+        ``max_correction_mm``.
     looks : tuple of dict
         The SFE look frames (one per segment with ``correct_with_sfe``): ``frame`` (with the
         tracked SFE pose), ``seen`` (its tumor mask), ``mask`` (seen and remembered tumor),
@@ -88,6 +91,7 @@ class Execution:
     corrected: int = 0
     looks: tuple = ()
     plan_deviation_mm: float = float("nan")
+    rejected: int = 0
 
     @property
     def completed(self) -> bool:
@@ -103,7 +107,8 @@ class PlanExecution:
     def __init__(self, robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = True, tol_mm: float = 0.5,
                  speed_mm_s: float = 2.0, lift_mm: float = 0.5, retract_mm: float = 3.0, frames_per_check: int = 6,
                  max_corrections: int = 10, segment_fluorescence=None, truth=None, on_via_point=None,
-                 sfe_margin_mm: float = 0.0, offset_gain: float = 1.0, forbidden_zones=(), zone_margin_mm: float = 0.5):
+                 sfe_margin_mm: float = 0.0, offset_gain: float = 1.0, forbidden_zones=(), zone_margin_mm: float = 0.5,
+                 max_correction_mm: float = 1.5):
         segs = getattr(plan, "segments", None)
         if segs is None or not len(segs):
             raise ValueError("plan must have at least one tool-down segment (plan.segments)")
@@ -143,6 +148,8 @@ class PlanExecution:
             _refuse_zone_entry(segs, self.zones, self.tool_radius)
         self.zone_guarded = 0
         self.zone_margin_mm = as_finite_float(zone_margin_mm, "zone_margin_mm")
+        self.max_correction_mm = as_positive_float(max_correction_mm, "max_correction_mm")
+        self.rejected = 0  # SFE corrections larger than max_correction_mm, not made
         self._intrinsics = None
         self._memory = None
         self._looks = []
@@ -220,6 +227,12 @@ class PlanExecution:
         for i, p in enumerate(planned):
             keep = look["mask"] & (look["inside_mm"] >= insets[i] - 1e-9)
             q = correct_target(p, look["frame"], keep)
+            if np.linalg.norm(q - p) > self.max_correction_mm:
+                # more than the tracking error and the tissue's drift can account for: the SFE
+                # saw something else (the inset kept only a far corner of the tumor, another
+                # residue, glare), and the wall's height there is not known from the plan
+                self.rejected += 1
+                continue
             if np.linalg.norm(q - p) > 1e-9:
                 moved[i] = self._onto_wall(q, look["frame"].world_from_camera[:3, 3])
         changed = np.flatnonzero(np.linalg.norm(moved - planned, axis=1) > 1e-9)
@@ -307,7 +320,8 @@ class PlanExecution:
             reason = self._run(log, counts)
         except MotionRefused as exc:  # the robot refused a motion (its safety gate): stop, report why
             reason = f"refused: {exc}"
-        return _summary(log, self.truth is not None, self._clock() - t0, reason, counts[0], tuple(self._looks))
+        return _summary(log, self.truth is not None, self._clock() - t0, reason, counts[0], tuple(self._looks),
+                        self.rejected)
 
     def _run(self, log: list, counts: list) -> str:
         reason = "done"
@@ -388,7 +402,8 @@ def _refuse_zone_entry(segments, zones, tool_radius: float) -> None:
                                  f"within the tool radius {tool_radius:.2f} mm (plan again with the zone)")
 
 
-def _summary(log, with_truth: bool, time_s: float, reason: str, corrected: int = 0, looks=()) -> Execution:
+def _summary(log, with_truth: bool, time_s: float, reason: str, corrected: int = 0, looks=(),
+             rejected: int = 0) -> Execution:
     """The :class:`Execution` of a via-point log: the RMS figures computed one way for every executor."""
     def rms(a, b):
         d = np.sum((a - b) ** 2, axis=1)
@@ -400,7 +415,7 @@ def _summary(log, with_truth: bool, time_s: float, reason: str, corrected: int =
     true = np.array([v.true for v in log]).reshape(-1, 3) if with_truth else np.full_like(target, np.nan)
     deviation = rms(true if with_truth else tracked, planned)
     return Execution(tuple(log), rms(tracked, target), rms(true, target), time_s, reason, corrected, tuple(looks),
-                     deviation)
+                     deviation, rejected)
 
 
 def execute_open_loop(robot, plan, *, lift_mm: float = 0.5, retract_mm: float = 3.0, speed_mm_s: float = 2.0,
@@ -464,7 +479,10 @@ def execute_plan(robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = Tru
         feed-forward; below 1 it low-passes the checks' noise, and lags the error),
         ``forbidden_zones`` (ForbiddenZone objects, on top of ``plan.forbidden_zones``),
         ``zone_margin_mm`` (0.5: an SFE correction may not bring the tool nearer a zone than the
-        tool radius plus this, unless the plan itself is nearer).
+        tool radius plus this, unless the plan itself is nearer), ``max_correction_mm`` (1.5,
+        the tool's radius: an SFE correction that would move a via-point farther is not made;
+        the tracking error and the tissue's drift are smaller, and the wall's height far from
+        the plan is not known).
 
     Raises
     ------

@@ -138,7 +138,8 @@ def _check_int(value, name, lo):
 
 def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=0.5, min_circularity=0.8,
                  stepover=None, patterns=None, search_radius_mm=0.5, max_spacing_mm=1.0, time_model=None,
-                 healthy_weight_s_per_mm2=2.0, ordered=None, forbidden_zones=(), zone_margin_mm=0.5) -> list[Plan]:
+                 healthy_weight_s_per_mm2=2.0, ordered=None, forbidden_zones=(), zone_margin_mm=0.5,
+                 margin_mm=0.0) -> list[Plan]:
     """Plan the ablation of one residue: 1 to ``max_plans`` plans, best first.
 
     Parameters
@@ -180,6 +181,12 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     zone_margin_mm : float
         Via-points keep the tool radius plus this from every zone: room for the robot's
         following error under vision feedback (0.17 mm RMS, 0.4 mm at worst on the bench).
+    margin_mm : float
+        The patterns cover the smoothed outline grown by this much: room for the following
+        error at the residue's edge, where a tip a few tenths of a millimetre off leaves a sliver
+        of tumor (0: the outline itself). The choice of pattern goes by the area before it.
+        Within two tool radii and ``zone_margin_mm`` of a forbidden zone the outline is not
+        grown: there the zone's margin rules.
 
     Returns
     -------
@@ -234,6 +241,9 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     if ordered is not None and not isinstance(ordered, (bool, np.bool_)):
         raise TypeError(f"ordered must be True, False or None, got {type(ordered).__name__}")
 
+    margin = as_finite_float(margin_mm, "margin_mm")
+    if margin < 0:
+        raise ValueError(f"margin_mm must be >= 0, got {margin}")
     zones = as_zones(forbidden_zones)
     zone_margin = as_finite_float(zone_margin_mm, "zone_margin_mm")
     if zone_margin < 0:
@@ -248,13 +258,21 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     region = read_outline(c2, ordered=bool(ordered))  # the residue as given: what coverage is judged on
     target = as_target(smooth_outline(region, rho), "contour")  # what the patterns cover
     area = target.area
+    smoothed = target  # the residue's outline that the plan reports (Plan.outline)
     keep_out = keep_out_on_plane(zones, plane)
+    if margin > 0:
+        grown = target.buffer(margin, quad_segs=16)
+        if keep_out is not None:  # near a zone its own margin rules: the outline is not grown there
+            grown = grown.difference(keep_out.buffer(2 * r + zone_margin + margin)).union(target)
+        target = as_target(grown, "contour")
     if keep_out is not None:
         target = target.difference(keep_out)  # the tumor the zones leave to treat
         target = unary_union([g for g in parts(target) if g.area > 1e-3]) if not target.is_empty else target
         if target.is_empty:
             return []
         target = as_target(target, "contour")
+        if margin > 0:
+            smoothed = smoothed.difference(keep_out)
     if patterns is None:
         chosen = ["small_area"] if area <= At else ["zigzag", "contour_parallel", "mixed"]
     else:
@@ -282,7 +300,7 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     ctx = CoverageContext(target, r_plan)
     samples = SurfaceSamples(region, project)
 
-    outline = np.asarray(parts(target)[0].exterior.coords)[:-1]
+    outline = np.asarray(parts(smoothed if margin > 0 and not smoothed.is_empty else target)[0].exterior.coords)[:-1]
     tilt_margin = 0.0
     if zones:  # a zone is a prism along its own normal: off the plane, by depth d, it shifts d tan(tilt)
         d = float(np.max(np.abs(plane.signed_distance(samples.points)))) if len(samples.points) else 0.0

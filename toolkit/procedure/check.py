@@ -52,15 +52,45 @@ class CheckResult:
     excluded_mm2: float = 0.0
 
 
-def _view_position(residue, world_from_tool, tool_from_sfe, height_mm: float) -> np.ndarray:
-    """Tool tip at ``height_mm`` with the SFE's optical axis through the residue's centroid."""
+def _view_position(residue, world_from_tool, tool_from_sfe, height_mm: float, extent_mm: float,
+                   fov_tan: float) -> np.ndarray:
+    """Tool tip with the SFE's optical axis through the residue's centroid, at ``height_mm`` above
+    the rim or farther, so that ``extent_mm`` around the centroid fits in the field (``fov_tan``:
+    the tangent of the field's half-angle), for the orientation ``world_from_tool``."""
     R = np.asarray(world_from_tool, float)[:3, :3]
     s = np.asarray(tool_from_sfe, float)
     axis = R @ s[:3, 2]
     offset = R @ s[:3, 3]
     c = residue.centroid
     d = (c[2] - offset[2] - height_mm) / axis[2] if abs(axis[2]) > 1e-6 else 10.0
+    d = max(d, extent_mm / fov_tan)
     return c - d * axis - offset
+
+
+def _aim(robot, tracker, residue, *, height_mm, extent_mm, fov_tan, tol_mm, aim_tol_mm=0.3, max_aims=4):
+    """Move until the tracked optical axis passes within ``aim_tol_mm`` of the residue's centroid.
+
+    The tool's orientation changes as it moves (about the remote centre of motion), so the
+    viewing position worked out at the start misses by millimetres at the scan height: each
+    aim starts again from the orientation tracked at the last one.
+    """
+    from ..control import move_check_correct
+
+    tool_from_sfe = np.asarray(tracker.tool_from_sfe, float)
+    world_from_tool = robot.tip_pose()
+    c = residue.centroid
+    for _ in range(max_aims):
+        target = _view_position(residue, world_from_tool, tool_from_sfe, height_mm, extent_mm, fov_tan)
+        res = move_check_correct(robot, tracker, target, tol_mm=tol_mm)
+        if res.tracked is None or tracker.last is None:
+            raise RuntimeError(f"check of residue {residue.id}: the stereo tracker lost the markers ({res.reason})")
+        pose = np.asarray(tracker.last.world_from_sfe, float)
+        o, a = pose[:3, 3], pose[:3, 2]
+        miss = (c - o) - ((c - o) @ a) * a
+        if np.linalg.norm(miss) <= aim_tol_mm:
+            break
+        world_from_tool = pose @ np.linalg.inv(tool_from_sfe)
+    return pose
 
 
 def check_residue(robot, sfe, tracker, residue, *, height_mm: float = 5.0, clean_area_mm2: float = 0.1,
@@ -94,15 +124,15 @@ def check_residue(robot, sfe, tracker, residue, *, height_mm: float = 5.0, clean
         When the tracker cannot see the markers at the viewing pose (the check never judges
         from a guessed pose).
     """
-    from ..control import move_check_correct
-
     if segment is None:
         from ..imaging import segment_fluorescence as segment
-    target = _view_position(residue, robot.tip_pose(), tracker.tool_from_sfe, float(height_mm))
-    res = move_check_correct(robot, tracker, target, tol_mm=tol_mm)
-    if res.tracked is None or tracker.last is None:
-        raise RuntimeError(f"check of residue {residue.id}: the stereo tracker lost the markers ({res.reason})")
-    pose = tracker.last.world_from_sfe
+    K = getattr(sfe, "intrinsics", None)
+    # the field is the frame's inscribed disc (the SFE's is circular), less a tenth for the aim
+    fov_tan = (0.9 * min(K.cx, K.cy, K.width - K.cx, K.height - K.cy) / max(K.fx, K.fy)) if K is not None else 0.5
+    c = residue.centroid
+    extent = float(np.max(np.linalg.norm(residue.contour - c, axis=1))) + float(tool_radius_mm)
+    pose = _aim(robot, tracker, residue, height_mm=float(height_mm), extent_mm=extent, fov_tan=fov_tan,
+                tol_mm=tol_mm)
     frame = replace(sfe.capture(fluorescence=True), world_from_camera=pose)
     K = frame.intrinsics
     seg = segment(frame.image)

@@ -69,6 +69,7 @@ Blackboard keys (what the thesis keeps there):
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field, replace
 
@@ -103,6 +104,11 @@ class ProcedureOptions:
         The raster (Table 6.1: 7x7 at 4 mm, 5 mm above the rim).
     tool_area : float
         The treatment disc's area A_t [mm^2]: residues up to it are small.
+    margin_mm : float
+        The plans cover each residue grown by this much (``plan_residue(margin_mm=...)``): room
+        for the following error at the edge, where the move-check-correct threshold (``tol_mm``)
+        lets the tip be a few tenths of a millimetre off. 0.3 mm: in 100 trials without it,
+        the tumor left was slivers at the edge, 0.2-0.3 mm beyond the true tool disc.
     planner : dict
         More options for :func:`toolkit.planning.plan_residue`.
     tol_mm, speed_mm_s, correct_with_sfe : float, float, bool
@@ -111,6 +117,10 @@ class ProcedureOptions:
         Execute as the robot believes, with no stereo or SFE feedback
         (:func:`toolkit.control.execute_open_loop`): the ablation that shows what the feedback
         is worth.
+    segmentation : {"local", "thesis"}
+        The ``method`` of :func:`toolkit.imaging.segment_fluorescence` for the check and the SFE
+        correction. ``"thesis"`` is the thesis' own routine (§4.2), with no glare masking,
+        background fit or T/B floor: the ablation that shows what those steps are worth.
     clean_area_mm2 : float
         The check calls a residue clean when less tumor than this is seen where it was.
     max_replans : int
@@ -126,11 +136,13 @@ class ProcedureOptions:
     scan_spacing_mm: float = 4.0
     scan_height_mm: float = 5.0
     tool_area: float = 7.07
+    margin_mm: float = 0.3
     planner: dict = field(default_factory=dict)
     tol_mm: float = 0.5
     speed_mm_s: float = 2.0
     correct_with_sfe: bool = True
     open_loop: bool = False
+    segmentation: str = "local"
     clean_area_mm2: float = 0.1
     max_replans: int = 2
     safe_position: tuple = (0.0, 0.0, 8.0)
@@ -150,6 +162,11 @@ class ProcedureOptions:
                 raise ValueError(f"options.{name} must be a positive number, got {v!r}")
         if self.tick_hz is not None and (not isinstance(self.tick_hz, (int, float)) or self.tick_hz <= 0):
             raise ValueError(f"options.tick_hz must be a positive number or None, got {self.tick_hz!r}")
+        if not isinstance(self.margin_mm, (int, float)) or isinstance(self.margin_mm, bool) \
+                or not np.isfinite(self.margin_mm) or self.margin_mm < 0:
+            raise ValueError(f"options.margin_mm must be a number >= 0, got {self.margin_mm!r}")
+        if self.segmentation not in ("local", "thesis"):
+            raise ValueError(f"options.segmentation must be 'local' or 'thesis', got {self.segmentation!r}")
         if not isinstance(self.planner, dict):
             raise TypeError(f"options.planner must be a dict of plan_residue options, got {type(self.planner).__name__}")
 
@@ -193,6 +210,9 @@ class _Steps:
 
     def __init__(self, robot, bench: Bench, surgeon: Surgeon, options: ProcedureOptions):
         self.robot, self.bench, self.surgeon, self.options = robot, bench, surgeon, options
+        from ..imaging import segment_fluorescence
+
+        self._segment = functools.partial(segment_fluorescence, method=options.segmentation)
 
     # -------------------------------------------------------------- bookkeeping
 
@@ -277,7 +297,7 @@ class _Steps:
 
             residue = bb["residue"]
             surface = np.vstack([residue.interior, bb["model"].points]) if len(residue.interior) else bb["model"].points
-            options = {"tool_area": self.options.tool_area, **self.options.planner,
+            options = {"tool_area": self.options.tool_area, "margin_mm": self.options.margin_mm, **self.options.planner,
                        "forbidden_zones": bb.get("forbidden_zones", ())}
             plans = plan_residue(residue.contour, surface, patterns=[pattern], **options)
             bb["plans"] = {**bb["plans"], residue.id: bb["plans"].get(residue.id, []) + plans}
@@ -316,7 +336,7 @@ class _Steps:
             if decision.action != "replan":
                 break
             surface = np.vstack([residue.interior, bb["model"].points])
-            options = {"tool_area": self.options.tool_area, **self.options.planner, **decision.options,
+            options = {"tool_area": self.options.tool_area, "margin_mm": self.options.margin_mm, **self.options.planner, **decision.options,
                        "forbidden_zones": bb.get("forbidden_zones", ())}
             plans = plan_residue(residue.contour, surface, **options)
         else:
@@ -341,6 +361,7 @@ class _Steps:
         kwargs = dict(sfe=self.bench.sfe if self.options.correct_with_sfe else None, tol_mm=self.options.tol_mm,
                       speed_mm_s=self.options.speed_mm_s, cancel=cancel, forbidden_zones=bb.get("forbidden_zones", ()),
                       truth=None if truth is None else (lambda: truth()[:3, 3]),
+                      segment_fluorescence=self._segment,
                       on_via_point=lambda vp: report(vp.index + 1 + sum(len(s) for s in plan.segments[:vp.segment]),
                                                      total))
         if self.options.open_loop:
@@ -365,7 +386,8 @@ class _Steps:
             results[residue.id] = check_residue(self.robot, self.bench.sfe, self.bench.tracker, residue,
                                                 height_mm=self.options.scan_height_mm,
                                                 clean_area_mm2=self.options.clean_area_mm2, tol_mm=self.options.tol_mm,
-                                                forbidden_zones=bb.get("forbidden_zones", ()))
+                                                forbidden_zones=bb.get("forbidden_zones", ()),
+                                                segment=self._segment)
             self._progress(bb, "check")(k + 1, len(treated))
         bb["check"] = results
         bb["tumor_left"] = any(not c.clean for c in results.values())

@@ -227,6 +227,11 @@ class World:
             self.field.set_tumor(self.tissue.remaining)
             self._tissue_shown = self.tissue.version
 
+    @property
+    def intrinsics(self):
+        """The SFE's ideal camera, as its preprocessed frames carry it (``Frame.intrinsics``)."""
+        return self.sfe.optics.intrinsics
+
     def capture(self, *, raw: bool = False, fluorescence: bool = False) -> Frame:
         """An SFE frame now, showing the tissue as it now is."""
         self._refresh_tissue()

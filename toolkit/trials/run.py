@@ -121,7 +121,27 @@ def _subtask(action: str) -> str:
     return "planning" if action.endswith("planning") or action == "contour smoothing" else action
 
 
+def _failure_spot(phantom, tissue):
+    """Where a failed trial went wrong, in the world's x-y: the tumor left and the collisions,
+    as (lo, hi) corners padded by 2 mm, or None."""
+    import numpy as np
+
+    rows, cols = np.nonzero(tissue.remaining)
+    xmin, _, _, ymax = phantom.texture_extent
+    ppm = phantom.px_per_mm
+    pts = [np.column_stack([xmin + (cols + 0.5) / ppm, ymax - (rows + 0.5) / ppm])]
+    pts.append(np.array([c.position[:2] for c in tissue.collisions]).reshape(-1, 2))
+    pts = np.vstack(pts)
+    if not len(pts):
+        return None
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre, half = (lo + hi) / 2, max(float(np.max(hi - lo)) / 2 + 2.0, 2.5)
+    return centre - half, centre + half
+
+
 def _picture(phantom, tissue, executions) -> bytes:
+    """The outcome of a failed trial: the whole cavity, and beside it a zoom on what is left and
+    where the tool touched the wall (white crosses)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -129,11 +149,25 @@ def _picture(phantom, tissue, executions) -> bytes:
 
     from ..viz.report import plot_execution
 
-    fig, ax = plt.subplots(figsize=(4.0, 4.0), layout="constrained")
-    plot_execution(phantom, tissue, executions, ax=ax)
+    spot = _failure_spot(phantom, tissue)
+    fig, axes = plt.subplots(1, 2 if spot else 1, figsize=(8.0 if spot else 4.0, 4.0), layout="constrained",
+                             squeeze=False)
     rim = phantom.rim_radius_mm
-    ax.set_xlim(-rim, rim)
-    ax.set_ylim(-rim, rim)
+    for k, ax in enumerate(axes[0]):
+        plot_execution(phantom, tissue, executions, ax=ax)
+        if tissue.collisions:
+            hits = [c.position for c in tissue.collisions]
+            ax.plot([h[0] for h in hits], [h[1] for h in hits], "x", color="white", ms=6, mew=1.5,
+                    label=f"{len(hits)} collision samples")
+        if k == 0:
+            ax.set(xlim=(-rim, rim), ylim=(-rim, rim), title="the cavity after the procedure")
+            ax.legend(loc="upper left", fontsize=6)
+        else:
+            (x0, y0), (x1, y1) = spot
+            ax.set(xlim=(x0, x1), ylim=(y0, y1), title="where it failed: tumor left (red), collisions (x)")
+            if ax.get_legend() is not None:
+                ax.get_legend().remove()
+        ax.title.set_fontsize(8)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=60)
     plt.close(fig)
