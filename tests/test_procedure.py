@@ -89,7 +89,9 @@ def test_every_action_writes_its_documented_keys(run):
     assert all(ex.completed for ex in rnd["execution"].values()) and bb["tumor_left"] is False
 
 
-def test_check_sees_an_untreated_residue(run):
+def test_check_sees_an_untreated_residue_and_aims_at_it(run):
+    import numpy as np
+
     world, result = run
     with World(seed=1) as fresh:  # nothing ablated yet
         tracker = fresh.stereo_tracker()
@@ -97,16 +99,8 @@ def test_check_sees_an_untreated_residue(run):
         c = check_residue(fresh.robot, fresh, tracker, residue)
         assert not c.clean and c.residual_mm2 > 0.5 * residue.area_mm2
         assert c.mask.sum() > 0 and (c.mask <= c.region).all()
-
-
-def test_check_aims_the_true_optical_axis_at_the_residue(run):
-    # the tool turns about the remote centre as it moves: aimed once from the scan's orientation,
-    # the axis missed by 3-4 mm and the field cut off part of the residue
-    import numpy as np
-
-    world, result = run
-    with World(seed=1) as fresh:
-        tracker = fresh.stereo_tracker()
+        # the tool turns about the remote centre as it moves: aimed once from the scan's
+        # orientation, the axis missed by 3-4 mm and the field cut off part of the residue
         for residue in result.rounds[0]["residues"]:
             fresh.robot.move_to(np.array([6.0, 6.0, 5.0]))  # start far off, as after another residue
             c = check_residue(fresh.robot, fresh, tracker, residue)
