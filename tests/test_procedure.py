@@ -108,7 +108,7 @@ def test_check_sees_an_untreated_residue_and_aims_at_it(run):
             o, a = pose[:3, 3], pose[:3, 2]
             truth = min(fresh.phantom.residues, key=lambda r: np.linalg.norm(r.centroid - residue.centroid))
             miss = (truth.centroid - o) - ((truth.centroid - o) @ a) * a
-            assert np.linalg.norm(miss) < 0.6
+            assert np.linalg.norm(miss) < 0.6 and c.aim_miss_mm < 0.6  # the truth, and what it reports
             # all of where it looks is in the field of view
             assert c.region.sum() > 0 and not (c.region & ~field_of_view(c.frame.image)).any()
 

@@ -41,6 +41,9 @@ class CheckResult:
         zones put out of reach).
     excluded_mm2 : float
         Tumor seen out of reach of the forbidden zones, not counted [mm^2].
+    aim_miss_mm : float
+        How far the tracked optical axis passed from the residue's centroid [mm] (the aim stops
+        within 0.3 mm, or after four tries).
     """
 
     residue_id: int
@@ -50,6 +53,7 @@ class CheckResult:
     mask: np.ndarray
     region: np.ndarray
     excluded_mm2: float = 0.0
+    aim_miss_mm: float = float("nan")
 
 
 def _view_position(residue, world_from_tool, tool_from_sfe, height_mm: float, extent_mm: float,
@@ -68,7 +72,8 @@ def _view_position(residue, world_from_tool, tool_from_sfe, height_mm: float, ex
 
 
 def _aim(robot, tracker, residue, *, height_mm, extent_mm, fov_tan, tol_mm, aim_tol_mm=0.3, max_aims=4):
-    """Move until the tracked optical axis passes within ``aim_tol_mm`` of the residue's centroid.
+    """Move until the tracked optical axis passes within ``aim_tol_mm`` of the residue's centroid:
+    the tracked SFE pose, and how far the axis passed from the centroid [mm].
 
     The tool's orientation changes as it moves (about the remote centre of motion), so the
     viewing position worked out at the start misses by millimetres at the scan height: each
@@ -79,6 +84,7 @@ def _aim(robot, tracker, residue, *, height_mm, extent_mm, fov_tan, tol_mm, aim_
     tool_from_sfe = np.asarray(tracker.tool_from_sfe, float)
     world_from_tool = robot.tip_pose()
     c = residue.centroid
+    miss = np.full(3, np.nan)
     for _ in range(max_aims):
         target = _view_position(residue, world_from_tool, tool_from_sfe, height_mm, extent_mm, fov_tan)
         res = move_check_correct(robot, tracker, target, tol_mm=tol_mm)
@@ -90,7 +96,7 @@ def _aim(robot, tracker, residue, *, height_mm, extent_mm, fov_tan, tol_mm, aim_
         if np.linalg.norm(miss) <= aim_tol_mm:
             break
         world_from_tool = pose @ np.linalg.inv(tool_from_sfe)
-    return pose
+    return pose, float(np.linalg.norm(miss))
 
 
 def check_residue(robot, sfe, tracker, residue, *, height_mm: float = 5.0, clean_area_mm2: float = 0.1,
@@ -131,7 +137,7 @@ def check_residue(robot, sfe, tracker, residue, *, height_mm: float = 5.0, clean
     fov_tan = (0.9 * min(K.cx, K.cy, K.width - K.cx, K.height - K.cy) / max(K.fx, K.fy)) if K is not None else 0.5
     c = residue.centroid
     extent = float(np.max(np.linalg.norm(residue.contour - c, axis=1))) + float(tool_radius_mm)
-    pose = _aim(robot, tracker, residue, height_mm=float(height_mm), extent_mm=extent, fov_tan=fov_tan,
+    pose, aim_miss = _aim(robot, tracker, residue, height_mm=float(height_mm), extent_mm=extent, fov_tan=fov_tan,
                 tol_mm=tol_mm)
     frame = replace(sfe.capture(fluorescence=True), world_from_camera=pose)
     K = frame.intrinsics
@@ -162,4 +168,4 @@ def check_residue(robot, sfe, tracker, residue, *, height_mm: float = 5.0, clean
         region &= ~out
     counted = seen & region
     area = float(np.count_nonzero(counted)) * px_mm2
-    return CheckResult(residue.id, area < clean_area_mm2, area, frame, counted, region, excluded)
+    return CheckResult(residue.id, area < clean_area_mm2, area, frame, counted, region, excluded, aim_miss)

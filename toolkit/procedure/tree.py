@@ -291,14 +291,19 @@ class _Steps:
         bb["plans"] = {**bb["plans"], rid: []}
         return True
 
+    def _planner_options(self, bb, extra=None) -> dict:
+        """The options of :func:`toolkit.planning.plan_residue`: the procedure's, the planner's,
+        the surgeon's (``extra``), and the zones marked so far."""
+        return {"tool_area": self.options.tool_area, "margin_mm": self.options.margin_mm, **self.options.planner,
+                **(extra or {}), "forbidden_zones": bb.get("forbidden_zones", ())}
+
     def plan(self, pattern):
         def run(bb) -> bool:
             from ..planning import plan_residue
 
             residue = bb["residue"]
             surface = np.vstack([residue.interior, bb["model"].points]) if len(residue.interior) else bb["model"].points
-            options = {"tool_area": self.options.tool_area, "margin_mm": self.options.margin_mm, **self.options.planner,
-                       "forbidden_zones": bb.get("forbidden_zones", ())}
+            options = self._planner_options(bb)
             plans = plan_residue(residue.contour, surface, patterns=[pattern], **options)
             bb["plans"] = {**bb["plans"], residue.id: bb["plans"].get(residue.id, []) + plans}
             return bool(plans) or bool(options["forbidden_zones"])  # none: the zones cover the residue
@@ -336,9 +341,7 @@ class _Steps:
             if decision.action != "replan":
                 break
             surface = np.vstack([residue.interior, bb["model"].points])
-            options = {"tool_area": self.options.tool_area, "margin_mm": self.options.margin_mm, **self.options.planner, **decision.options,
-                       "forbidden_zones": bb.get("forbidden_zones", ())}
-            plans = plan_residue(residue.contour, surface, **options)
+            plans = plan_residue(residue.contour, surface, **self._planner_options(bb, decision.options))
         else:
             decision = Decision.skip(f"still no plan after {self.options.max_replans} re-plans")
         bb["choice"] = {**bb["choice"], residue.id: decision}
