@@ -516,7 +516,7 @@ def test_risk_table_and_validation():
     assert rows["a"]["expected_severity"] == pytest.approx(0.6)
     with pytest.raises(ValueError, match=r"failure_probability must be a probability in \[0, 1\]"):
         Action("a", lambda bb: True, failure_probability=1.5)
-    with pytest.raises(ValueError, match="severity must be a non-negative number"):
+    with pytest.raises(ValueError, match="severity must be >= 0"):
         Action("a", lambda bb: True, severity=-1)
 
 
@@ -646,3 +646,18 @@ def test_property_standard_nodes_match_py_trees(root):
         assert [n.status is R for n in ours.nodes] == [b.status.name == "RUNNING" for b in peer]
         assert [n.calls for n in ours.nodes if isinstance(n, Scripted)] == \
             [b.calls for b in peer if isinstance(b, CountingQueue)]
+
+
+def test_blackboard_is_attributed_to_a_writer_with_the_two_attributes():
+    bb = Blackboard()
+    with pytest.raises(TypeError, match="writer must have active_tick and active_node"):
+        bb.attribute_to(object())
+
+    class Writer:
+        active_tick, active_node = 7, "scan"
+
+    bb.attribute_to(Writer())
+    bb["frames"] = 1
+    bb.attribute_to(None)
+    bb["after"] = 2
+    assert [(a.tick, a.node, a.key) for a in bb.activity] == [(7, "scan", "frames"), (None, None, "after")]

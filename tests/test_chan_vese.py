@@ -93,7 +93,7 @@ def test_chessboard_start_by_hand():
     (dict(image=np.zeros((5, 5)), init="disk"), ValueError, "init must be 'circle', 'chessboard' or an array, got 'disk'"),
     (dict(image=np.zeros((5, 5)), mu=-1.0), ValueError, "mu >= 0"),
     (dict(image=np.zeros((5, 5)), dt=0.0), ValueError, "dt"),
-    (dict(image=np.zeros((5, 5)), max_iter=2.5), ValueError, "max_iter must be a non-negative integer"),
+    (dict(image=np.zeros((5, 5)), max_iter=2.5), TypeError, "max_iter must be an int, got float"),
     (dict(image=np.zeros((5, 5)), mask=np.zeros((5, 5), bool)), ValueError, "mask must select at least one pixel"),
 ])
 def test_bad_input_is_named(kwargs, exc, message):

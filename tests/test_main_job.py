@@ -1,46 +1,92 @@
-"""The main job (``python -m toolkit``) end to end."""
+"""The main job (``python -m toolkit``) end to end.
+
+The job runs once per test session (the ``main_job`` fixture in ``conftest.py``, on the default
+phantom); the tests read its results: the blackboard, the procedure's result, the simulator's
+tissue and the files written.
+"""
 
 import html
 import json
+
+import numpy as np
+import pytest
 
 from toolkit.__main__ import job_tree, main
 from toolkit.bt import Status
 
 
-def test_main_job_runs_and_writes_its_outputs(tmp_path, capsys):
-    assert main(["--out", str(tmp_path)]) == 0
-    text = capsys.readouterr().out
-    assert "Residues (measured on each residue's guidance plane):" in text
-    assert "tendril_blob" in text and "contour_parallel" in text
-    assert "(-) procedure C=0 [SUCCESS]" in text
-    assert "Scan: 49 SFE frames" in text
-    assert "missed where >= 5 % in view: 0; seen with nothing in view: 0" in text
-    assert "Fluorescence frames 10 mm above each residue" in text
-    assert "Localization: 2 residue(s) found on the surface, 2 in the phantom (0 missed, 0 extra)" in text
-    assert "Time per subtask of the procedure (as in thesis Table 6.1" in text and "report reconstruction" in text
-    assert "Procedure (AutoSurgeon(rank=1)): SUCCESS after 1 round(s)" in text
-    assert "procedure success in ground truth (every residue detected and cleared, last check clean, no collision): True" in text
-    assert "tracked camera poses off by" in text
-    assert "Execution of the top-ranked plans with stereo + SFE feedback" in text and "() check [SUCCESS]" in text
-    assert "Outcome in ground truth (the simulator's tissue state):" in text and "wall collisions 0" in text
-    for name in ("phantom_default.png", "plans_default.png", "scan_default.png", "segmentation_default.png",
-                 "reconstruction_default.png", "execution_default.png", "main_job_ticks.jsonl", "procedure_ticks.jsonl"):
-        assert (tmp_path / name).stat().st_size > 0
-    report = (tmp_path / "report.html").read_text()
+@pytest.fixture
+def job(main_job):
+    return main_job
+
+
+def test_main_job_clears_the_default_phantom_in_ground_truth(job):
+    tree, status, _, _ = job
+    assert status is Status.SUCCESS and not any(node.error for node in tree.nodes)
+    bb = tree.blackboard
+    result, phantom = bb["result"], bb["phantom"]
+    assert result.status is Status.SUCCESS and len(result.rounds) == 1
+    assert result.outcome.success  # judged by the simulator's tissue, not the procedure's belief
+    tissue = bb["world"].tissue.outcome()
+    assert set(tissue.initial_tumor_mm2) == {r.id for r in phantom.residues}
+    for rid, area in tissue.initial_tumor_mm2.items():
+        assert tissue.residual_tumor_mm2[rid] <= 0.005 * area, rid
+    assert len(tissue.collisions) == 0
+    assert result.tree.root.status is Status.SUCCESS and result.tree.node("check").status is Status.SUCCESS
+
+
+def test_main_job_reports_what_it_measured(job):
+    from toolkit.viz import residue_comparison
+
+    tree, _, _, printed = job
+    bb = tree.blackboard
+    phantom, frames = bb["phantom"], bb["frames"]
+    assert len(frames) == 49 and len(bb["segmentations"]) == 49  # the 7x7 raster, every frame segmented
+    tracked = [f.pose_error_mm for f in frames]
+    assert 0 < np.mean(tracked) < 0.5  # the stereo tracker's poses, tenths of a millimetre off
+    seg = bb["segmentation_table"]
+    seen, much = seg["regions"] > 0, seg["largest share"] >= 0.05
+    assert not (much & ~seen).any()  # no frame with >= 5 % of a residue in view missed it
+    assert not (seen & (seg["largest share"] == 0)).any()  # nothing seen where no residue is in view
+    found = bb["residues"]
+    matched = residue_comparison(found, phantom.residues)["true residue"]
+    assert len(found) == len(phantom.residues) == matched.nunique() == 2  # none missed, none invented
+    assert set(bb["plans"]) == {r.id for r in found}
+    for plans in bb["plans"].values():
+        assert plans and all(p.metrics.coverage >= 0.995 for p in plans)
+    executions = bb["executions"]
+    assert set(executions) == set(bb["plans"]) and all(ex.completed for ex in executions.values())
+    table = bb["result"].time_table()
+    assert {"scanning", "execute", "check"} <= set(table.index) and (table["robot_s"] >= 0).all()
+    assert set(bb["timings"]) >= {"build phantom", "run procedure", "report execution", "write exports"}
+    assert tree.to_ascii() in printed and bb["result"].tree.to_ascii() in printed  # both trees, as they ended
+
+
+def test_main_job_writes_its_files(job):
+    import open3d as o3d
+
+    from toolkit.planning import load_plans
+
+    tree, _, out, _ = job
+    bb = tree.blackboard
+    name = bb["phantom"].name
+    for figure in ("phantom", "plans", "scan", "segmentation", "reconstruction", "execution"):
+        assert (out / f"{figure}_{name}.png").stat().st_size > 0
+    plans = load_plans(out / f"plans_{name}.json")
+    assert {rid: [p.pattern for p in ps] for rid, ps in plans.items()} == {
+        rid: [p.pattern for p in ps] for rid, ps in bb["result"].rounds[0]["plans"].items()}
+    cloud = o3d.io.read_point_cloud(str(out / f"cloud_{name}.ply"))
+    assert len(cloud.points) == len(bb["reconstruction"].points)
+    job_log = [json.loads(line) for line in (out / "main_job_ticks.jsonl").read_text().splitlines()]
+    assert len(job_log) == len(tree.log) and job_log[-1]["node"] == "procedure" and job_log[-1]["new"] == "SUCCESS"
+    procedure_log = [json.loads(line) for line in (out / "procedure_ticks.jsonl").read_text().splitlines()]
+    assert procedure_log[-1]["new"] == "SUCCESS"
+    report = (out / "report.html").read_text()
     for section in ("Summary", "The procedure's tree (Fig. 2.4), final status", "Time per subtask (Table 6.1)", "Scan",
                     "Point cloud and residues (Fig. 6.6)", "Plans", "Executed paths", "Check images",
                     "Outcome in ground truth"):
         assert f"<h2>{html.escape(section)}</h2>" in report
-    assert report.count("data:image/png;base64,") >= 7 and "<img" in report and 'src="out/' not in report
-    from toolkit.planning import load_plans
-
-    plans = load_plans(tmp_path / "plans_default.json")
-    assert set(plans) == {1, 2} and all(len(ps) >= 1 for ps in plans.values())
-    import open3d as o3d
-
-    assert len(o3d.io.read_point_cloud(str(tmp_path / "cloud_default.ply")).points) > 10_000
-    entries = [json.loads(line) for line in (tmp_path / "main_job_ticks.jsonl").read_text().splitlines()]
-    assert entries[-1]["node"] == "procedure" and entries[-1]["new"] == "SUCCESS"
+    assert report.count("data:image/png;base64,") >= 7 and 'src="out/' not in report  # self-contained
 
 
 def test_bad_command_line_input_gets_one_line_and_exit_code_2(tmp_path, capsys):
@@ -59,22 +105,6 @@ def test_main_job_reports_a_failing_step(tmp_path, capsys):
     assert tree.run() is Status.FAILURE
     assert "name must be one of" in tree.node("build phantom").error
     assert tree.node("clean blackboard").status is Status.SUCCESS  # the recovery side ran
-
-
-def test_job_tree_plans_a_random_phantom(tmp_path):
-    tree = job_tree(seed=3, out=tmp_path)
-    assert tree.run() is Status.SUCCESS
-    phantom = tree.blackboard["phantom"]
-    found = tree.blackboard["residues"]
-    assert len(found) == len(phantom.residues)  # every residue found, none invented
-    assert set(tree.blackboard["plans"]) == {r.id for r in found}
-    assert len(tree.blackboard["segmentations"]) == 49
-    for plans in tree.blackboard["plans"].values():
-        assert all(p.metrics.coverage >= 0.995 for p in plans)
-    executions, outcome = tree.blackboard["executions"], tree.blackboard["outcome"]
-    assert set(executions) == set(tree.blackboard["plans"]) and all(ex.completed for ex in executions.values())
-    assert set(outcome.initial_tumor_mm2) == {r.id for r in phantom.residues}  # judged against every true residue
-    tree.blackboard["world"].close()
 
 
 def test_contact_sheet_lays_jittered_scan_frames_on_the_grid():

@@ -26,10 +26,11 @@ from toolkit.planning import (
     small_area,
     zigzag,
 )
-from toolkit.planning._common import edge_offset, offset
+from toolkit.planning.coverage import edge_offset
+from toolkit.planning.offset import offset
 from toolkit.planning.outline import outline_region
 from toolkit.planning.projection import interpolate_on_surface, reproject
-from toolkit.planning.zigzag import _zz_intersections, _zz_min_width_angle, _zz_monotone_chains
+from toolkit.planning.zigzag import chain_intersections, min_width_angle, monotone_chains
 
 R_TOOL = math.sqrt(7.07 / math.pi)  # 1.5 mm: the Ø3 mm suction disc
 PATTERNS = [zigzag, contour_parallel, mixed, small_area]
@@ -60,7 +61,7 @@ def assert_segments(segments):
 
 def test_monotone_chains_of_a_square():
     square = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [0.0, 1.0]])
-    chains = _zz_monotone_chains(square)
+    chains = monotone_chains(square)
     assert len(chains) == 2
     for ys, _ in chains:
         assert np.all(np.diff(ys) >= 0)
@@ -68,7 +69,7 @@ def test_monotone_chains_of_a_square():
 
 def test_intersections_by_hand():
     square = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [0.0, 1.0]])
-    rows = _zz_intersections(_zz_monotone_chains(square), np.array([0.25, 0.5]))
+    rows = chain_intersections(monotone_chains(square), np.array([0.25, 0.5]))
     np.testing.assert_allclose(rows[0], [0.0, 2.0])
     np.testing.assert_allclose(rows[1], [0.0, 2.0])
 
@@ -95,7 +96,7 @@ def test_zigzag_sweeps_along_the_minimum_width(angle):
     rect = np.array([[-5.0, -1.5], [5.0, -1.5], [5.0, 1.5], [-5.0, 1.5]])
     c, s = np.cos(angle), np.sin(angle)
     poly = rect @ np.array([[c, s], [-s, c]])
-    assert abs(np.sin(_zz_min_width_angle(Polygon(poly)) - angle)) < 1e-9
+    assert abs(np.sin(min_width_angle(Polygon(poly)) - angle)) < 1e-9
     path = zigzag(poly, 1.5, complete=False)[0]
     d = np.diff(path, axis=0)
     long_moves = d[np.linalg.norm(d, axis=1) > 5]

@@ -11,10 +11,11 @@ from toolkit.sim import World
 FAST = ProcedureOptions(tick_hz=200.0)
 
 
-@pytest.fixture(scope="module")
-def run():
-    with World(seed=0) as world:
-        yield world, run_procedure(world, options=FAST, progress=True)
+@pytest.fixture
+def run(main_job):
+    """The procedure on the default phantom (``World(seed=0)``), as the main job ran it (conftest)."""
+    bb = main_job[0].blackboard
+    return bb["world"], bb["result"]
 
 
 def test_the_tree_is_fig_2_4():

@@ -186,7 +186,7 @@ def test_bad_options_get_clear_errors():
         segment_fluorescence(rgb, method="otsu")
     with pytest.raises(ValueError, match="median_px must be odd, got 4"):
         segment_fluorescence(rgb, median_px=4)
-    with pytest.raises(ValueError, match="open_px must be a non-negative integer"):
+    with pytest.raises(ValueError, match="open_px must be an int >= 0"):
         segment_fluorescence(rgb, open_px=-1)
     with pytest.raises(ValueError, match=r"fov must have shape \(64, 64\)"):
         segment_fluorescence(rgb, fov=np.ones((10, 10), bool))

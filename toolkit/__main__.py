@@ -33,7 +33,7 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["main", "job_tree"]
+__all__ = ["main", "job_tree", "summarize"]
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -272,6 +272,7 @@ def _segment_frames(bb) -> bool:
         print(pd.DataFrame(tb_rows).to_string(index=False))
     print()
     bb["segmentations"] = segs
+    bb["segmentation_table"] = table  # per frame: regions seen and the true residues in view
     return True
 
 
@@ -407,8 +408,8 @@ def _save(fig, path) -> None:
 
 
 def _clean_blackboard(bb) -> bool:
-    for key in ("executions", "outcome", "plans", "residues", "segmentations", "surface", "reconstruction", "frames",
-                "result"):
+    for key in ("executions", "outcome", "plans", "residues", "segmentations", "segmentation_table", "surface",
+                "reconstruction", "frames", "result"):
         if key in bb:
             del bb[key]
     if "world" in bb:
@@ -465,7 +466,14 @@ def main(argv=None) -> int:
             tree.blackboard["stand_in"].close()
         if "world" in tree.blackboard:
             tree.blackboard["world"].close()
-    log_path = tree.log.save(Path(args.out) / "main_job_ticks.jsonl")
+    summarize(tree, args.out)
+    return 0 if status is Status.SUCCESS else 1
+
+
+def summarize(tree, out) -> Path:
+    """After the job's tree has run: save its tick log under ``out`` and print the time tables, both
+    trees and any step's traceback (to stderr). Returns the tick log's path."""
+    log_path = tree.log.save(Path(out) / "main_job_ticks.jsonl")
     timings = tree.blackboard["timings"]
     result = tree.blackboard.get("result")
     if result is not None and result.timings is not None and len(result.timings):
@@ -488,7 +496,7 @@ def main(argv=None) -> int:
     for node in tree.nodes:
         if node.error:
             print(f"\nstep {node.name!r} failed:\n{node.error}", file=sys.stderr)
-    return 0 if status is Status.SUCCESS else 1
+    return log_path
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ._validate import as_array, as_finite_float, as_points, as_positive_float, as_transform
+from ._validate import as_array, as_finite_float, as_points, as_positive_float, as_transform, as_vector3
 
 __all__ = [
     # polygons
@@ -250,9 +250,7 @@ def orient_ccw(points) -> np.ndarray:
 
 
 def _unit(vector, name: str) -> np.ndarray:
-    vec = as_array(vector, name).reshape(-1)
-    if vec.shape != (3,) or not np.all(np.isfinite(vec)):
-        raise ValueError(f"{name} must be a finite 3-vector, got {vector!r}")
+    vec = as_vector3(vector, name)
     norm = np.linalg.norm(vec)
     if norm < 1e-12:
         raise ValueError(f"{name} must be non-zero, got {vec.tolist()}")
@@ -291,9 +289,7 @@ class Plane:
     @classmethod
     def from_point_normal(cls, origin, normal) -> "Plane":
         """Plane through ``origin`` [mm] perpendicular to ``normal`` (need not be unit)."""
-        o = as_array(origin, "origin").reshape(-1)
-        if o.shape != (3,) or not np.all(np.isfinite(o)):
-            raise ValueError(f"origin must be a finite 3-vector, got {origin!r}")
+        o = as_vector3(origin, "origin")
         n = _unit(normal, "normal")
         ref = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
         u = ref - np.dot(ref, n) * n
@@ -379,9 +375,7 @@ def rigid_transform(rotation=None, translation=None) -> np.ndarray:
             raise ValueError("rotation must be a proper rotation matrix (orthonormal, det +1)")
         T[:3, :3] = R
     if translation is not None:
-        t = as_array(translation, "translation").reshape(-1)
-        if t.shape != (3,) or not np.all(np.isfinite(t)):
-            raise ValueError(f"translation must be a finite 3-vector, got {translation!r}")
+        t = as_vector3(translation, "translation")
         T[:3, 3] = t
     return T
 
@@ -447,9 +441,7 @@ def look_at(eye, target, *, up=None) -> np.ndarray:
     >>> (T[:3, :3].round(12) + 0.0).tolist()  # x_cam = +x, y_cam = -y, z_cam = -z
     [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
     """
-    e = as_array(eye, "eye").reshape(-1)
-    if e.shape != (3,) or not np.all(np.isfinite(e)):
-        raise ValueError(f"eye must be a finite 3-vector, got {eye!r}")
+    e = as_vector3(eye, "eye")
     z = _unit(as_array(target, "target").reshape(-1) - e, "target - eye")
     if up is None:
         up_vec = np.array([0.0, 1.0, 0.0]) if abs(z[2]) > np.sqrt(0.5) else np.array([0.0, 0.0, 1.0])

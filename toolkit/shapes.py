@@ -15,7 +15,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from ._validate import as_finite_float, as_positive_float, as_points
+from ._validate import as_finite_float, as_int, as_points, as_positive_float
 from .geometry import orient_ccw
 
 __all__ = [
@@ -102,8 +102,7 @@ def ellipse(a_mm: float = 4.0, b_mm: float = 2.0, *, angle: float = 0.0, n: int 
 def star(n_points: int = 5, r_outer_mm: float = 4.0, r_inner_mm: float = 2.0, *, angle: float = 0.0,
          max_edge_mm: float = DEFAULT_MAX_EDGE_MM) -> np.ndarray:
     """A star with ``n_points`` sharp tips (convex corners sharper than 60 degrees for thin stars)."""
-    if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)) or n_points < 3:
-        raise ValueError(f"n_points must be an int >= 3, got {n_points!r}")
+    n_points = as_int(n_points, "n_points", min=3)
     ro = as_positive_float(r_outer_mm, "r_outer_mm")
     ri = as_positive_float(r_inner_mm, "r_inner_mm")
     if ri >= ro:
@@ -135,8 +134,7 @@ def serrated_blob(radius_mm: float = 3.0, *, teeth: int = 14, depth: float = 0.2
     d = as_finite_float(depth, "depth")
     if not 0 < d < 0.6:
         raise ValueError(f"depth must be in (0, 0.6), got {d}")
-    if isinstance(teeth, bool) or not isinstance(teeth, (int, np.integer)) or teeth < 3:
-        raise ValueError(f"teeth must be an int >= 3, got {teeth!r}")
+    teeth = as_int(teeth, "teeth", min=3)
     rng = np.random.default_rng(seed)
     base = blob(1.0, irregularity=irregularity, seed=int(rng.integers(2**31)), n=teeth * 16, max_edge_mm=10.0)
     theta = np.arctan2(base[:, 1], base[:, 0])
@@ -161,8 +159,7 @@ def tendril_blob(radius_mm: float = 2.5, *, n_tendrils: int = 3, tendril_length_
     r0 = as_positive_float(radius_mm, "radius_mm")
     length = as_positive_float(tendril_length_mm, "tendril_length_mm")
     width = as_positive_float(tendril_width_mm, "tendril_width_mm")
-    if isinstance(n_tendrils, bool) or not isinstance(n_tendrils, (int, np.integer)) or n_tendrils < 1:
-        raise ValueError(f"n_tendrils must be an int >= 1, got {n_tendrils!r}")
+    n_tendrils = as_int(n_tendrils, "n_tendrils", min=1)
     rng = np.random.default_rng(seed)
     core = Polygon(blob(r0, irregularity=irregularity, seed=int(rng.integers(2**31)), max_edge_mm=0.2))
     parts = [core]

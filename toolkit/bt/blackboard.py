@@ -42,13 +42,12 @@ class Blackboard(MutableMapping):
     [('plans', 'write'), ('residues', 'write'), ('plans', 'delete')]
     """
 
-    __slots__ = ("_data", "activity", "_tick", "_node")
+    __slots__ = ("_data", "activity", "_writer")
 
     def __init__(self, data=None, /, **kwargs):
         self._data: dict = {}
         self.activity: list[Activity] = []
-        self._tick: int | None = None
-        self._node: str | None = None
+        self._writer = None
         if data is not None:
             self.update(data)
         if kwargs:
@@ -60,16 +59,33 @@ class Blackboard(MutableMapping):
         except KeyError:
             raise KeyError(f"blackboard has no key {key!r} (keys: {sorted(map(str, self._data))})") from None
 
+    def attribute_to(self, writer) -> None:
+        """Attribute every later write and delete to ``writer``, or to no one (None).
+
+        ``writer`` is read at each write: its ``active_tick`` (the tick count while a tick runs,
+        else None) and ``active_node`` (the name of the node being ticked, else None). A tree's
+        :class:`~toolkit.bt.node.Context` is one, and binds its blackboard this way.
+        """
+        if writer is not None and not (hasattr(writer, "active_tick") and hasattr(writer, "active_node")):
+            raise TypeError(f"writer must have active_tick and active_node attributes (a bt Context) or be None, "
+                            f"got {type(writer).__name__}")
+        self._writer = writer
+
+    def _record(self, key, operation: str) -> None:
+        w = self._writer
+        stamp = (None, None) if w is None else (w.active_tick, w.active_node)
+        self.activity.append(_new(Activity, (*stamp, key, operation)))
+
     def __setitem__(self, key, value) -> None:
         self._data[key] = value
-        self.activity.append(_new(Activity, (self._tick, self._node, key, "write")))
+        self._record(key, "write")
 
     def __delitem__(self, key) -> None:
         try:
             del self._data[key]
         except KeyError:
             raise KeyError(f"blackboard has no key {key!r} to delete") from None
-        self.activity.append(_new(Activity, (self._tick, self._node, key, "delete")))
+        self._record(key, "delete")
 
     def __iter__(self):
         return iter(self._data)

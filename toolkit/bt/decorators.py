@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from .._validate import as_int
 from .node import FAILURE, INVALID, RUNNING, SUCCESS, Node
 from .status import Status
 
@@ -28,14 +29,6 @@ class _Decorator(Node):
             self.children[0].stop(INVALID)
 
 
-def _check_count(value, name, *, allow_none=False):
-    if value is None and allow_none:
-        return None
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name} must be an int >= 1, got {value!r}")
-    return value
-
-
 class Repeat(_Decorator):
     """Run the child to SUCCESS ``times`` times (RUNNING in between); FAILURE as soon as it fails."""
 
@@ -43,7 +36,7 @@ class Repeat(_Decorator):
 
     def __init__(self, name: str, child: Node, *, times: int, **kwargs):
         super().__init__(name, child, **kwargs)
-        self.times = _check_count(times, "times")
+        self.times = as_int(times, "times", min=1)
         self.count = 0
 
     def initialise(self) -> None:
@@ -75,8 +68,8 @@ class RepeatUntil(_Decorator):
         if not callable(condition):
             raise TypeError(f"condition must be callable, got {type(condition).__name__}")
         self.condition = condition
-        self.max_iterations = _check_count(max_iterations, "max_iterations", allow_none=True)
-        self.expected_iterations = _check_count(expected_iterations, "expected_iterations")
+        self.max_iterations = None if max_iterations is None else as_int(max_iterations, "max_iterations", min=1)
+        self.expected_iterations = as_int(expected_iterations, "expected_iterations", min=1)
         self.iterations = 0
 
     def initialise(self) -> None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import time
 import traceback
 
+from .._validate import as_nonnegative_float, as_probability
 from .blackboard import Blackboard
 from .log import LogEntry
 from .status import Status, as_status
@@ -23,24 +24,41 @@ __all__ = ["Node", "Action", "Condition", "Context"]
 
 SUCCESS, FAILURE, RUNNING, INVALID = Status.SUCCESS, Status.FAILURE, Status.RUNNING, Status.INVALID
 _entry = tuple.__new__  # builds a LogEntry without the Python-level NamedTuple constructor
+_NO_CHANGES: dict = {}  # never written: its ``get`` is the no-op ``note`` of a tree without a log
 
 
 class Context:
     """What the nodes of one tree share: the blackboard, the tick count, the log and the clock."""
 
-    __slots__ = ("blackboard", "tick", "log", "changes", "messages", "clock", "epoch", "now")
+    __slots__ = ("blackboard", "tick", "log", "changes", "note", "messages", "clock", "epoch", "now", "active_tick",
+                 "active_node")
 
     def __init__(self, blackboard: Blackboard | None = None, clock=time.monotonic):
         self.blackboard = Blackboard() if blackboard is None else blackboard
         self.tick = 0
-        self.log: list | None = None  # the tree's tick log (list of LogEntry), or None
-        # nodes whose status changed during this tick: uid -> (node, status at the tick's start);
-        # None when there is no log. ``flush`` turns the net changes into log entries.
-        self.changes: dict | None = None
+        # who is writing to the blackboard: the tick under way and the node being ticked (None between ticks)
+        self.active_tick: int | None = None
+        self.active_node: str | None = None
+        self.blackboard.attribute_to(self)
+        # nodes whose status changed during this tick: uid -> (node, status at the tick's start).
+        # ``flush`` turns the net changes into log entries.
+        self.changes: dict = {}
+        self.keep_log(None)
         self.messages: dict = {}  # uid -> error message of a node that failed by an exception
         self.clock = clock
         self.epoch = time.time()
         self.now = 0.0  # seconds since epoch at the start of the current tick
+
+    def keep_log(self, log: list | None) -> None:
+        """Log status changes to ``log`` (a list of LogEntry, the tree's TickLog), or not (None).
+
+        It sets ``note(uid, (node, old))``, the one call by which the engine records that a
+        node's status is about to change from ``old``; the first change of a tick counts (the log
+        keeps net changes). With a log it is the changes dict's own ``setdefault``, else an empty
+        dict's ``get``: either way no Python frame on the hot path.
+        """
+        self.log = log
+        self.note = self.changes.setdefault if log is not None else _NO_CHANGES.get
 
     def flush(self) -> None:
         """Log every node whose status at the end of the tick differs from the start (or that failed
@@ -76,8 +94,7 @@ class Node:
     kind = "action"  # "action" for leaves, "logic" for composites and decorators (Fig. 2.4)
     symbol = "()"
 
-    __slots__ = ("name", "status", "children", "failure_probability", "severity", "error", "uid", "_ctx",
-                 "__dict__")
+    __slots__ = ("name", "status", "children", "failure_probability", "severity", "error", "uid", "_ctx")
 
     def __init__(self, name: str, *, failure_probability: float | None = None, severity: float | None = None):
         if not isinstance(name, str) or not name:
@@ -85,10 +102,9 @@ class Node:
         self.name = name
         self.status = INVALID
         self.children: list[Node] = []
-        self.failure_probability = _check_probability(failure_probability, "failure_probability")
-        if severity is not None and (not isinstance(severity, (int, float)) or severity < 0):
-            raise ValueError(f"severity must be a non-negative number, got {severity!r}")
-        self.severity = severity
+        self.failure_probability = (None if failure_probability is None
+                                    else as_probability(failure_probability, "failure_probability"))
+        self.severity = None if severity is None else as_nonnegative_float(severity, "severity")
         self.error: str | None = None
         self.uid: int | None = None
         self._ctx: Context | None = None
@@ -119,9 +135,7 @@ class Node:
         ctx = self._ctx
         if ctx is None:
             ctx = self._ctx = Context()
-        bb = ctx.blackboard
-        bb._node = self.name
-        changes = ctx.changes
+        ctx.active_node = self.name
         if self.status is not RUNNING:
             self.error = None
             for child in self.children:  # a new run: what happened in the last one is gone
@@ -129,9 +143,8 @@ class Node:
                 if old is not INVALID:
                     if old is RUNNING or child.children:
                         child.stop(INVALID)
-                    else:  # a finished leaf: just invalidate it (the hot path, inlined)
-                        if changes is not None and child.uid not in changes:
-                            changes[child.uid] = (child, old)
+                    else:  # a finished leaf: just invalidate it
+                        ctx.note(child.uid, (child, old))
                         child.status = INVALID
             try:
                 self.initialise()
@@ -139,7 +152,7 @@ class Node:
                 return self._fail_with_traceback()
         try:
             new = self.update()
-            bb._node = self.name  # children may have changed it
+            ctx.active_node = self.name  # children may have changed it
             if new.__class__ is not Status:
                 new = as_status(new, f"{type(self).__name__} {self.name!r}.update()")
         except Exception:
@@ -151,8 +164,7 @@ class Node:
                 return self._fail_with_traceback(terminated=True)
         old = self.status
         if new is not old:
-            if changes is not None and self.uid not in changes:
-                changes[self.uid] = (self, old)
+            ctx.note(self.uid, (self, old))
             self.status = new
         return new
 
@@ -168,10 +180,9 @@ class Node:
 
     def _record(self, new: Status, message: str | None = None) -> None:
         ctx = self._ctx
-        if ctx is not None and ctx.changes is not None:
-            if self.uid not in ctx.changes:
-                ctx.changes[self.uid] = (self, self.status)
-            if message is not None:
+        if ctx is not None:
+            ctx.note(self.uid, (self, self.status))
+            if message is not None and ctx.log is not None:
                 ctx.messages[self.uid] = message
         self.status = new
 
@@ -193,9 +204,8 @@ class Node:
             except Exception:
                 self.error = traceback.format_exc()
         if old is not new_status:
-            ctx = self._ctx
-            if ctx is not None and ctx.changes is not None and self.uid not in ctx.changes:
-                ctx.changes[self.uid] = (self, old)
+            if self._ctx is not None:
+                self._ctx.note(self.uid, (self, old))
             self.status = new_status
 
     def reset(self) -> None:
@@ -212,14 +222,6 @@ class Node:
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, status={self.status.value})"
-
-
-def _check_probability(p, name):
-    if p is None:
-        return None
-    if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 <= p <= 1.0:
-        raise ValueError(f"{name} must be a probability in [0, 1], got {p!r}")
-    return float(p)
 
 
 class Action(Node):

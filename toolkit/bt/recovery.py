@@ -12,6 +12,7 @@ recovery leaves the robot safe before the node fails.
 
 from __future__ import annotations
 
+from .._validate import as_int
 from .node import FAILURE, INVALID, RUNNING, SUCCESS, Node
 from .status import Status
 
@@ -45,8 +46,7 @@ class Recovery(Node):
         for label, child in (("main", main), ("recovery", recovery)):
             if not isinstance(child, Node):
                 raise TypeError(f"{label} of {name!r} must be a node, got {type(child).__name__}")
-        if isinstance(max_retries, bool) or not isinstance(max_retries, int) or max_retries < 0:
-            raise ValueError(f"max_retries must be an int >= 0, got {max_retries!r}")
+        max_retries = as_int(max_retries, "max_retries", min=0)
         self.children = [main, recovery]
         self.max_retries = max_retries
         self.counter = 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+from .._validate import as_int
 from .blackboard import Blackboard
 from .log import LogEntry, TickLog
 from .node import INVALID, RUNNING, Context, Node
@@ -56,8 +57,7 @@ class BehaviorTree:
         self.tick_hz = tick_hz
         self._ctx = Context(blackboard, clock)
         self.log = TickLog()
-        self._ctx.log = self.log if log else None
-        self._ctx.changes = {} if log else None
+        self._ctx.keep_log(self.log if log else None)
         self.nodes: list[Node] = []
         seen = set()
         for uid, node in enumerate(root.iterate()):
@@ -85,13 +85,11 @@ class BehaviorTree:
         ctx = self._ctx
         ctx.tick += 1
         ctx.now = time.time() - ctx.epoch
-        bb = ctx.blackboard
-        bb._tick = ctx.tick
+        ctx.active_tick = ctx.tick
         try:
             return self.root.tick()
         finally:
-            bb._tick = None
-            bb._node = None
+            ctx.active_tick = ctx.active_node = None
             ctx.flush()
 
     def run(self, max_ticks: int | None = None, *, on_tick=None) -> Status:
@@ -101,8 +99,8 @@ class BehaviorTree:
         """
         if on_tick is not None and not callable(on_tick):
             raise TypeError(f"on_tick must be callable, got {type(on_tick).__name__}")
-        if max_ticks is not None and (isinstance(max_ticks, bool) or not isinstance(max_ticks, int) or max_ticks < 1):
-            raise ValueError(f"max_ticks must be an int >= 1 or None, got {max_ticks!r}")
+        if max_ticks is not None:
+            max_ticks = as_int(max_ticks, "max_ticks", min=1)
         period = None if self.tick_hz is None else 1.0 / self.tick_hz
         n = 0
         next_time = time.monotonic()
@@ -123,7 +121,7 @@ class BehaviorTree:
 
     def reset(self) -> None:
         """Every node back to INVALID; RUNNING ones are abandoned (their ``terminate`` runs)."""
-        self._ctx.blackboard._node = None
+        self._ctx.active_node = None
         self.root.reset()
         self._ctx.flush()  # logged at the last tick
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validate import as_finite_float, as_points, as_positive_float
+from .._validate import as_finite_float, as_int, as_points, as_positive_float, as_vector3
 
 __all__ = ["MoveResult", "move_check_correct", "settle"]
 
@@ -119,8 +119,7 @@ def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corre
     g = as_finite_float(gain, "gain")
     if not 0 < g <= 1.5:
         raise ValueError(f"gain must be in (0, 1.5], got {g}")
-    if isinstance(max_corrections, bool) or not isinstance(max_corrections, (int, np.integer)) or max_corrections < 0:
-        raise ValueError(f"max_corrections must be an int >= 0, got {max_corrections!r}")
+    max_corrections = as_int(max_corrections, "max_corrections", min=0)
     stop = should_stop or (lambda: False)
     if speed_mm_s is None:
         go = robot.move_to
@@ -133,9 +132,7 @@ def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corre
     iterations = []
     command = p.copy()
     if feedforward is not None:
-        ff = np.asarray(feedforward, float).reshape(-1)
-        if ff.shape != (3,) or not np.all(np.isfinite(ff)):
-            raise ValueError(f"feedforward must be a finite 3-vector, got {feedforward!r}")
+        ff = as_vector3(feedforward, "feedforward")
         command = command + ff
     if stop():
         return MoveResult(False, 0, float("nan"), None, "stopped", ())

@@ -11,6 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from .._validate import as_int
 from .motion import settle
 
 __all__ = ["scan_positions", "raster_scan"]
@@ -18,8 +19,7 @@ __all__ = ["scan_positions", "raster_scan"]
 
 def scan_positions(*, n: int = 7, spacing_mm: float = 4.0, height_mm: float = 5.0, centre=(0.0, 0.0)) -> np.ndarray:
     """The raster's tool-tip positions, (n*n, 3), row by row in boustrophedon order (no long jumps)."""
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ValueError(f"n must be an int >= 1, got {n!r}")
+    n = as_int(n, "n", min=1)
     offsets = (np.arange(n) - (n - 1) / 2.0) * spacing_mm
     pts = []
     for i, y in enumerate(offsets):

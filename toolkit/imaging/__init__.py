@@ -5,13 +5,13 @@ seeded generator of fluorescence images with ground truth.
 
 from .calibration import calibrate_camera
 from .chan_vese import ChanVeseResult, chan_vese, initial_level_set
-from .fluorescence import correct_crosstalk, snr_db
+from .fluorescence import correct_crosstalk, correct_crosstalk_channels, snr_db
 from .preprocess import SfeCalibration, preprocess_frame
 from .segmentation import Region, Segmentation, field_of_view, segment_color, segment_fluorescence, tb_ratio
 from .specular import remove_specular, specular_mask
 from .synthetic import FluorescenceModel, SyntheticFluorescence, dice, fluorescence_rgb, make_fluorescence_image
 
 __all__ = ["ChanVeseResult", "FluorescenceModel", "Region", "Segmentation", "SfeCalibration", "SyntheticFluorescence",
-           "calibrate_camera", "chan_vese", "correct_crosstalk", "dice", "field_of_view", "fluorescence_rgb",
-           "initial_level_set", "make_fluorescence_image", "preprocess_frame", "remove_specular",
+           "calibrate_camera", "chan_vese", "correct_crosstalk", "correct_crosstalk_channels", "dice", "field_of_view",
+           "fluorescence_rgb", "initial_level_set", "make_fluorescence_image", "preprocess_frame", "remove_specular",
            "segment_color", "segment_fluorescence", "snr_db", "specular_mask", "tb_ratio"]

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .._validate import as_finite_float, as_positive_float
+from .._validate import as_finite_float, as_int, as_positive_float
 
 __all__ = ["ChanVeseResult", "chan_vese", "initial_level_set"]
 
@@ -294,8 +294,7 @@ def chan_vese(image, *, mu: float = 1.0, nu: float = 125.0, lambda1: float = 2.0
                          f"lambda1={l1}, lambda2={l2}")
     dt_ = as_positive_float(dt, "dt")
     tol_ = as_finite_float(tol, "tol")
-    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
-        raise ValueError(f"max_iter must be a non-negative integer, got {max_iter!r}")
+    max_iter = as_int(max_iter, "max_iter", min=0)
     scale = as_positive_float(intensity_range, "intensity_range")
 
     if isinstance(init, str):

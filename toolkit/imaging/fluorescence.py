@@ -7,7 +7,7 @@ import numpy as np
 
 from .._validate import as_finite_float
 
-__all__ = ["correct_crosstalk", "snr_db"]
+__all__ = ["correct_crosstalk", "correct_crosstalk_channels", "snr_db"]
 
 
 def correct_crosstalk(rgb, *, b: float = 0.7, g: float = 0.3) -> np.ndarray:
@@ -25,11 +25,15 @@ def correct_crosstalk(rgb, *, b: float = 0.7, g: float = 0.3) -> np.ndarray:
     if not np.isfinite(float(f.sum(dtype=np.float64))):
         raise ValueError("rgb must be finite, got NaN or inf")
     red, green, blue = cv2.split(f)
-    return _fl_crosstalk(red, green, blue, bw, gw)
+    return correct_crosstalk_channels(red, green, blue, b=bw, g=gw)
 
 
-def _fl_crosstalk(red, green, blue, b: float, g: float) -> np.ndarray:
-    """Eqs. 4.13-4.14 on float32 channels, rescaled to the red channel's maximum."""
+def correct_crosstalk_channels(red, green, blue, *, b: float = 0.7, g: float = 0.3) -> np.ndarray:
+    """:func:`correct_crosstalk` on channels already split: float32 (H, W) arrays, taken as they are.
+
+    The step inside :func:`~toolkit.imaging.segment_fluorescence`, which has checked and split
+    the frame already; the result is rescaled to the red channel's maximum.
+    """
     denom = cv2.max(cv2.addWeighted(blue, b, green, g, 0.0), 1.0)
     out = cv2.divide(cv2.multiply(red, red), denom)  # f_R * f_CF with f_CF = f_R / (b f_B + g f_G)
     top = cv2.minMaxLoc(out)[1]

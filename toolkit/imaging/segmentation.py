@@ -25,16 +25,17 @@ count as background.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field as dc_field
 from types import MappingProxyType
 
 import cv2
 import numpy as np
 
-from .._validate import as_finite_float, as_positive_float
+from .._validate import as_finite_float, as_int, as_positive_float
 from ._image import as_image
 from .chan_vese import chan_vese
-from .fluorescence import _fl_crosstalk
+from .fluorescence import correct_crosstalk_channels
 
 __all__ = ["Region", "Segmentation", "field_of_view", "segment_color", "segment_fluorescence", "tb_ratio"]
 
@@ -140,20 +141,13 @@ def _seg_disc(size_px: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
 
 
-def _seg_odd(value, name: str, *, allow_zero: bool = True) -> int:
-    """A morphology or filter size: a non-negative integer (0 or 1 switch the step off)."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < (0 if allow_zero else 1):
-        raise ValueError(f"{name} must be a non-negative integer number of pixels, got {value!r}")
-    return int(value)
-
-
 def _seg_sizes(median_px, open_px, close_px, min_area_px):
     """The filter and morphology sizes, checked: an odd median window, non-negative sizes."""
-    median_px = _seg_odd(median_px, "median_px")
+    median_px = as_int(median_px, "median_px", min=0)  # sizes in pixels; 0 or 1 switch a step off
     if median_px > 1 and median_px % 2 == 0:
         raise ValueError(f"median_px must be odd, got {median_px}")
-    return (median_px, _seg_odd(open_px, "open_px"), _seg_odd(close_px, "close_px"),
-            _seg_odd(min_area_px, "min_area_px"))
+    return (median_px, as_int(open_px, "open_px", min=0), as_int(close_px, "close_px", min=0),
+            as_int(min_area_px, "min_area_px", min=0))
 
 
 def _seg_open_close(mask: np.ndarray, open_px: int, close_px: int, steps: dict) -> np.ndarray:
@@ -186,9 +180,6 @@ def field_of_view(image, *, threshold: float = 4.0) -> np.ndarray:
     return _seg_fov(as_image(image), as_finite_float(threshold, "threshold")).copy()
 
 
-_FOV_CACHE: dict = {}
-
-
 def _seg_fov(img: np.ndarray, threshold: float = 4.0) -> np.ndarray:
     """:func:`field_of_view` on a checked float image; found on a 4x smaller copy, discs cached."""
     v = np.maximum(np.maximum(img[..., 0], img[..., 1]), img[..., 2]) if img.ndim == 3 else img
@@ -215,18 +206,18 @@ def _seg_fov(img: np.ndarray, threshold: float = 4.0) -> np.ndarray:
         cy = (m["m01"] / m["m00"] + 0.5) * sy - 0.5
         radius = np.sqrt(m["m00"] * sx * sy / np.pi) - 2.0
         key = (h, w, round(cx * 2) / 2, round(cy * 2) / 2, round(radius * 2) / 2)
-    disc = _FOV_CACHE.get(key)
-    if disc is None:
-        if len(key) == 2:
-            disc = np.ones((h, w), bool)
-        else:
-            _, _, cx, cy, r = key
-            yy, xx = np.ogrid[0:h, 0:w]
-            disc = (xx - cx) ** 2 + (yy - cy) ** 2 <= r * r
-        disc.setflags(write=False)
-        if len(_FOV_CACHE) > 16:
-            _FOV_CACHE.clear()
-        _FOV_CACHE[key] = disc
+    return _seg_disc_mask(*key)
+
+
+@functools.lru_cache(maxsize=16)
+def _seg_disc_mask(h: int, w: int, cx: float | None = None, cy: float | None = None, r: float | None = None):
+    """The field's disc (every pixel without a centre), read-only: frames of one SFE share it."""
+    if cx is None:
+        disc = np.ones((h, w), bool)
+    else:
+        yy, xx = np.ogrid[0:h, 0:w]
+        disc = (xx - cx) ** 2 + (yy - cy) ** 2 <= r * r
+    disc.setflags(write=False)
     return disc
 
 
@@ -264,7 +255,7 @@ def tb_ratio(image, mask, *, band_px: int = 20, exclude=None) -> float:
         raise ValueError(f"image must be 2D and mask the same shape, got {img.shape} and {m.shape}")
     if not m.any():
         raise ValueError("mask must mark at least one pixel, got none")
-    band_px = _seg_odd(band_px, "band_px", allow_zero=False)
+    band_px = as_int(band_px, "band_px", min=1)
     band = _seg_ring(m, band_px)
     if exclude is not None:
         band &= ~np.asarray(exclude, bool)
@@ -488,11 +479,11 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
         raise ValueError(f"method must be 'local' or 'thesis', got {method!r}")
     img = as_image(rgb, "rgb", min_size=16)
     median_px, open_px, close_px, min_area_px = _seg_sizes(median_px, open_px, close_px, min_area_px)
-    band_px = _seg_odd(band_px, "band_px", allow_zero=False)
+    band_px = as_int(band_px, "band_px", min=1)
     if min_tb is not None:
         min_tb = as_finite_float(min_tb, "min_tb")
     glare_level = as_finite_float(glare_level, "glare_level")
-    glare_grow_px = _seg_odd(glare_grow_px, "glare_grow_px")
+    glare_grow_px = as_int(glare_grow_px, "glare_grow_px", min=0)
     as_positive_float(init_size_px, "init_size_px")
 
     shape = img.shape[:2]
@@ -504,7 +495,7 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
     steps: dict = {}
     if img.ndim == 3:
         red, green, blue = cv2.split(img)
-        corrected = _fl_crosstalk(red, green, blue, as_finite_float(b, "b"), as_finite_float(g, "g"))
+        corrected = correct_crosstalk_channels(red, green, blue, b=as_finite_float(b, "b"), g=as_finite_float(g, "g"))
     else:
         red = img
         corrected = img

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .._validate import as_finite_float, as_positive_float
+from .._validate import as_finite_float, as_int, as_positive_float
 
 __all__ = ["FluorescenceModel", "SyntheticFluorescence", "dice", "fluorescence_rgb", "make_fluorescence_image"]
 
@@ -170,8 +170,7 @@ def make_fluorescence_image(seed: int = 0, *, tb_ratio: float = 3.0, size: int =
     tb = as_finite_float(tb_ratio, "tb_ratio")
     if tb <= 1.0:
         raise ValueError(f"tb_ratio must be > 1, got {tb}")
-    if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 64:
-        raise ValueError(f"size must be an integer >= 64, got {size!r}")
+    size = as_int(size, "size", min=64)
     margin = as_positive_float(margin_px, "margin_px")
     unknown = set(model) - {"background", "background_variation", "reflectance", "leak", "salt_pepper"}
     if unknown:

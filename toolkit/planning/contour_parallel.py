@@ -13,27 +13,20 @@ from __future__ import annotations
 import numpy as np
 from shapely.geometry import Point
 
-from ._common import (
-    as_segment,
-    as_target,
-    check_stepover,
-    check_tool_radius,
-    complete_coverage,
-    edge_offset,
-    link_checker,
-    offset,
-    parts,
-)
+from .coverage import complete_coverage, edge_offset
+from .offset import offset
+from .segments import as_segment, link_checker, ring_path
+from .targets import as_target, check_stepover, check_tool_radius, parts
 
 __all__ = ["contour_parallel"]
 
 
-def contour_parallel(polygon, tool_radius, *, stepover=None, complete=True):
+def contour_parallel(polygon, tool_radius, *, stepover=None, complete=True, context=None):
     """Contour-parallel tool-down segments covering a polygon.
 
     Parameters
     ----------
-    polygon : (N, 2) array_like
+    polygon : (N, 2) array_like or shapely (Multi)Polygon
         Outline [mm] in either orientation.
     tool_radius : float
         Radius of the treatment disc [mm]; the first ring lies this far inside the outline.
@@ -42,6 +35,10 @@ def contour_parallel(polygon, tool_radius, *, stepover=None, complete=True):
         tool radius (the thesis' d_offset).
     complete : bool
         Add rest passes until the whole polygon is swept (default).
+
+    context : CoverageContext, optional
+        The rest passes' raster and depth map for this target, shared by the patterns of one
+        residue (``plan_residue`` passes one); built here when not given.
 
     Returns
     -------
@@ -68,7 +65,7 @@ def contour_parallel(polygon, tool_radius, *, stepover=None, complete=True):
     r = check_tool_radius(tool_radius)
     s = check_stepover(stepover, r)
     target = as_target(polygon)
-    return _contour_parallel_target(target, r, s, complete)
+    return _contour_parallel_target(target, r, s, complete, context)
 
 
 def _contour_parallel_target(target, r, s, complete, context=None):
@@ -114,14 +111,6 @@ def _cp_ring_tree(part, r, s):
     return nodes[0] if nodes else []
 
 
-def _cp_ring_from(poly, pos) -> np.ndarray:
-    """The ring's exterior as a closed path starting at the vertex nearest ``pos``."""
-    ring = np.asarray(poly.exterior.coords)[:-1]
-    start = 0 if pos is None else int(np.argmin(np.sum((ring - pos) ** 2, axis=1)))
-    ring = np.roll(ring, -start, axis=0)
-    return np.vstack([ring, ring[:1]])
-
-
 def _cp_link(roots, inside) -> list[np.ndarray]:
     """Depth-first over the ring tree, outside in; a retraction only where a link would leave the residue."""
     segments: list[list[np.ndarray]] = []
@@ -129,7 +118,7 @@ def _cp_link(roots, inside) -> list[np.ndarray]:
     stack = list(reversed(roots))
     while stack:
         node = stack.pop()
-        ring = _cp_ring_from(node["poly"], pos)
+        ring = ring_path(node["poly"], pos)
         if segments and pos is not None and inside(pos, ring[0]):
             segments[-1].append(ring)
         else:

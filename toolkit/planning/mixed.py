@@ -17,30 +17,22 @@ import numpy as np
 
 from .._validate import as_finite_float
 from ..geometry import circularity
-from ._common import (
-    as_segment,
-    as_target,
-    check_stepover,
-    check_tool_radius,
-    complete_coverage,
-    edge_offset,
-    link_checker,
-    offset,
-    parts,
-)
-from .contour_parallel import _cp_ring_from
-from .small_area import _small_area_target
-from .zigzag import _zigzag_target
+from .coverage import complete_coverage, edge_offset
+from .offset import offset
+from .segments import as_segment, link_checker, ring_path
+from .targets import as_target, check_stepover, check_tool_radius, parts
+from .small_area import small_area
+from .zigzag import zigzag
 
 __all__ = ["mixed"]
 
 
-def mixed(polygon, tool_radius, *, min_circularity=0.8, stepover=None, complete=True):
+def mixed(polygon, tool_radius, *, min_circularity=0.8, stepover=None, complete=True, context=None):
     """Mixed contour-parallel and zigzag tool-down segments covering a polygon.
 
     Parameters
     ----------
-    polygon : (N, 2) array_like
+    polygon : (N, 2) array_like or shapely (Multi)Polygon
         Outline [mm] in either orientation.
     tool_radius : float
         Radius of the treatment disc [mm].
@@ -51,6 +43,10 @@ def mixed(polygon, tool_radius, *, min_circularity=0.8, stepover=None, complete=
         Distance between rings and between zigzag lines [mm]; default the tool radius.
     complete : bool
         Add rest passes until the whole polygon is swept (default).
+
+    context : CoverageContext, optional
+        The rest passes' raster and depth map for this target, shared by the patterns of one
+        residue (``plan_residue`` passes one); built here when not given.
 
     Returns
     -------
@@ -74,7 +70,7 @@ def mixed(polygon, tool_radius, *, min_circularity=0.8, stepover=None, complete=
     if not 0 < fmin <= 1:
         raise ValueError(f"min_circularity must be in (0, 1], got {fmin}")
     target = as_target(polygon)
-    return _mixed_target(target, r, s, fmin, complete)
+    return _mixed_target(target, r, s, fmin, complete, context)
 
 
 def _mixed_target(target, r, s, fmin, complete, context=None):
@@ -91,7 +87,7 @@ def _mixed_target(target, r, s, fmin, complete, context=None):
 
 def _mx_region(region, r, s, fmin, tool_area, inside) -> list[np.ndarray]:
     """Algorithm 5, lines 3-14, for one connected offset region whose boundary is the current ring."""
-    chain = [_cp_ring_from(region, None)]
+    chain = [ring_path(region, None)]
     circ = circularity(np.asarray(region.exterior.coords)[:-1])
     current = region
     while circ < fmin:
@@ -105,7 +101,7 @@ def _mx_region(region, r, s, fmin, tool_area, inside) -> list[np.ndarray]:
             return out
         piece = nxt[0]
         new_circ = circularity(np.asarray(piece.exterior.coords)[:-1])
-        ring = _cp_ring_from(piece, chain[-1][-1])
+        ring = ring_path(piece, chain[-1][-1])
         if inside(chain[-1][-1], ring[0]):
             chain.append(ring)
         else:
@@ -118,9 +114,9 @@ def _mx_region(region, r, s, fmin, tool_area, inside) -> list[np.ndarray]:
     out = [as_segment(np.vstack(chain))]
     # lines 7-13: finish the inside of the last ring
     if current.area > tool_area:
-        fill = _zigzag_target(current, r, s, r, None, complete=False)  # lines end one radius inside the ring
+        fill = zigzag(current, r, stepover=s, boundary_offset=r, complete=False)  # lines end one radius inside the ring
     else:
-        fill = _small_area_target(current, r, 0.95, complete=False)
+        fill = small_area(current, r, complete=False)
     if fill:
         if inside(out[-1][-1], fill[0][0]):
             out[-1] = as_segment(np.vstack([out[-1], fill[0]]))

@@ -28,7 +28,8 @@ from scipy.spatial import Delaunay, QhullError
 from shapely.geometry import Polygon
 
 from .._validate import as_points
-from ._common import offset, parts
+from .offset import offset
+from .targets import parts
 
 __all__ = ["is_ordered_contour", "outline_region", "read_outline", "smooth_outline", "spanning_gap"]
 

@@ -16,16 +16,17 @@ from scipy.spatial import cKDTree
 from shapely.geometry import LineString, Point
 from shapely.ops import nearest_points, unary_union
 
-from .._validate import as_finite_float, as_points, as_positive_float
+from .._validate import as_finite_float, as_int, as_points, as_positive_float
 from ..geometry import Plane, split_edges
-from ._common import CoverageContext, as_target, check_stepover, greedy_discs, parts, plane_figures
-from .contour_parallel import _contour_parallel_target
-from .mixed import _mixed_target
+from .coverage import CoverageContext, greedy_discs, plane_figures
+from .targets import as_target, check_stepover, parts
+from .contour_parallel import contour_parallel
+from .mixed import mixed
 from .outline import is_ordered_contour, read_outline, smooth_outline
 from .projection import DepthMap, guidance_plane, interpolate_on_surface
 from .surface_coverage import SurfaceSamples, planning_radius
-from .small_area import _small_area_target
-from .zigzag import _zigzag_target
+from .small_area import small_area
+from .zigzag import zigzag
 from ..zones import as_zones, keep_out_on_plane
 
 __all__ = ["Plan", "PlanMetrics", "TimeModel", "plan_residue", "plan_score", "PATTERNS"]
@@ -130,12 +131,6 @@ class Plan:
     forbidden_zones: tuple = ()
 
 
-def _check_int(value, name, lo):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
-        raise ValueError(f"{name} must be an int >= {lo}, got {value!r}")
-    return int(value)
-
-
 def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=0.5, min_circularity=0.8,
                  stepover=None, patterns=None, search_radius_mm=0.5, max_spacing_mm=1.0, time_model=None,
                  healthy_weight_s_per_mm2=2.0, ordered=None, forbidden_zones=(), zone_margin_mm=0.5,
@@ -222,7 +217,7 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         raise ValueError("contour must enclose an area: its points lie on one line")
     s3 = as_points(surface, "surface", dim=3, min_points=1)
     At = as_positive_float(tool_area, "tool_area")
-    n_max = _check_int(max_plans, "max_plans", 1)
+    n_max = as_int(max_plans, "max_plans", min=1)
     rho = as_finite_float(smoothing_mm, "smoothing_mm")
     if rho < 0:
         raise ValueError(f"smoothing_mm must be >= 0, got {rho}")
@@ -478,11 +473,15 @@ def _simplify(seg: np.ndarray, tolerance: float) -> np.ndarray:
     return out
 
 
+# every pattern by name, with what plan_residue tunes (the rest at the public defaults)
+_PATTERN_FUNCTIONS = {
+    "small_area": (small_area, lambda s, fmin: {}),
+    "zigzag": (zigzag, lambda s, fmin: {"stepover": s}),
+    "contour_parallel": (contour_parallel, lambda s, fmin: {"stepover": s}),
+    "mixed": (mixed, lambda s, fmin: {"stepover": s, "min_circularity": fmin}),
+}
+
+
 def _pattern(name, target, r, s, fmin, ctx):
-    if name == "small_area":
-        return _small_area_target(target, r, 0.95, True, ctx)
-    if name == "zigzag":
-        return _zigzag_target(target, r, s, 0.5 * r, None, True, ctx)
-    if name == "contour_parallel":
-        return _contour_parallel_target(target, r, s, True, ctx)
-    return _mixed_target(target, r, s, fmin, True, ctx)
+    function, options = _PATTERN_FUNCTIONS[name]
+    return function(target, r, complete=True, context=ctx, **options(s, fmin))

@@ -14,7 +14,9 @@ import shapely
 from shapely.geometry import Point
 
 from .._validate import as_finite_float
-from ._common import as_segment, as_target, check_tool_radius, complete_coverage, parts
+from .coverage import complete_coverage
+from .segments import as_segment
+from .targets import as_target, check_tool_radius, parts
 
 __all__ = ["small_area", "centroid_coverage"]
 
@@ -33,12 +35,12 @@ def centroid_coverage(polygon, tool_radius) -> float:
     return target.intersection(Point(target.centroid.coords[0]).buffer(r, quad_segs=32)).area / target.area
 
 
-def small_area(polygon, tool_radius, *, min_coverage_rate=0.95, complete=True):
+def small_area(polygon, tool_radius, *, min_coverage_rate=0.95, complete=True, context=None):
     """Spot ablation of a small residue (area <= tool area).
 
     Parameters
     ----------
-    polygon : (N, 2) array_like
+    polygon : (N, 2) array_like or shapely (Multi)Polygon
         Outline [mm] in either orientation.
     tool_radius : float
         Radius of the treatment disc [mm].
@@ -46,6 +48,10 @@ def small_area(polygon, tool_radius, *, min_coverage_rate=0.95, complete=True):
         A centroid spot is used when its disc covers at least this share of the area (0.95).
     complete : bool
         Add spots until the whole polygon is swept (default).
+
+    context : CoverageContext, optional
+        The rest passes' raster and depth map for this target, shared by the patterns of one
+        residue (``plan_residue`` passes one); built here when not given.
 
     Returns
     -------
@@ -67,7 +73,7 @@ def small_area(polygon, tool_radius, *, min_coverage_rate=0.95, complete=True):
     if not 0 < rate <= 1:
         raise ValueError(f"min_coverage_rate must be in (0, 1], got {rate}")
     target = as_target(polygon)
-    return _small_area_target(target, r, rate, complete)
+    return _small_area_target(target, r, rate, complete, context)
 
 
 def _sa_outline_spots(part, r) -> list[np.ndarray]:

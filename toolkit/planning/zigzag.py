@@ -15,26 +15,20 @@ import numpy as np
 import shapely
 
 from .._validate import as_finite_float
-from ._common import (
-    as_segment,
-    as_target,
-    check_stepover,
-    check_tool_radius,
-    complete_coverage,
-    link_checker,
-    offset,
-    parts,
-)
+from .coverage import complete_coverage
+from .offset import offset
+from .segments import as_segment, link_checker
+from .targets import as_target, check_stepover, check_tool_radius, parts
 
-__all__ = ["zigzag"]
+__all__ = ["zigzag", "min_width_angle", "monotone_chains", "chain_intersections"]
 
 
-def zigzag(polygon, tool_radius, *, stepover=None, boundary_offset=None, angle=None, complete=True):
+def zigzag(polygon, tool_radius, *, stepover=None, boundary_offset=None, angle=None, complete=True, context=None):
     """Zigzag tool-down segments covering a polygon.
 
     Parameters
     ----------
-    polygon : (N, 2) array_like
+    polygon : (N, 2) array_like or shapely (Multi)Polygon
         Outline [mm] in either orientation; a self-intersecting outline is repaired.
     tool_radius : float
         Radius of the treatment disc [mm].
@@ -49,6 +43,10 @@ def zigzag(polygon, tool_radius, *, stepover=None, boundary_offset=None, angle=N
     complete : bool
         Add rest passes until the whole polygon is swept (default). ``False`` gives the bare
         pattern, which under-covers as the thesis' Fig. 3.4 shows.
+
+    context : CoverageContext, optional
+        The rest passes' raster and depth map for this target, shared by the patterns of one
+        residue (``plan_residue`` passes one); built here when not given.
 
     Returns
     -------
@@ -73,7 +71,7 @@ def zigzag(polygon, tool_radius, *, stepover=None, boundary_offset=None, angle=N
         raise ValueError(f"boundary_offset must be >= 0, got {inset}")
     theta = None if angle is None else as_finite_float(angle, "angle")
     target = as_target(polygon)
-    return _zigzag_target(target, r, s, inset, theta, complete)
+    return _zigzag_target(target, r, s, inset, theta, complete, context)
 
 
 def _zigzag_target(target, r, s, inset, theta, complete, context=None):
@@ -92,8 +90,19 @@ def _zigzag_target(target, r, s, inset, theta, complete, context=None):
 _ZZ_TURN_COST_MM = 0.5
 
 
-def _zz_min_width_angle(region) -> float:
-    """Direction [rad] of the hull edge that attains the minimum width (rotating calipers)."""
+def min_width_angle(region) -> float:
+    """Direction [rad] of the hull edge that attains the minimum width (rotating calipers).
+
+    The zigzag's lines run this way: it needs the fewest lines and turns. ``region`` is a
+    shapely geometry or an (N, 2) polygon.
+
+    Examples
+    --------
+    >>> round(min_width_angle([[0, 0], [10, 0], [10, 2], [0, 2]]), 6)  # a long box: along its length
+    0.0
+    """
+    if not hasattr(region, "convex_hull"):
+        region = shapely.Polygon(np.asarray(region, float))
     hull = np.asarray(region.convex_hull.exterior.coords)[:-1]
     if len(hull) < 3:
         return 0.0
@@ -108,7 +117,7 @@ def _zz_region(region, r, s, theta) -> list[np.ndarray]:
     """Algorithm 3 on one connected region: the min-width direction, or its normal if that is cheaper."""
     if theta is not None:
         return _zz_pattern(region, r, s, theta)
-    base = _zz_min_width_angle(region)
+    base = min_width_angle(region)
     best = None
     for cand in (base, base + np.pi / 2):
         segs = _zz_pattern(region, r, s, cand)
@@ -120,8 +129,10 @@ def _zz_region(region, r, s, theta) -> list[np.ndarray]:
     return best[1]
 
 
-def _zz_monotone_chains(ring: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Algorithm 3, step 2: split a closed ring into chains monotone in y, each as (ys, xs) increasing in y."""
+def monotone_chains(ring: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Algorithm 3, step 2: split a closed ring ((N, 2), no repeated last vertex) into chains
+    monotone in y, each as (ys, xs) increasing in y."""
+    ring = np.asarray(ring, float)
     y = ring[:, 1]
     n = len(ring)
     dy = np.sign(np.roll(y, -1) - y)  # direction of edge i -> i+1
@@ -143,7 +154,7 @@ def _zz_monotone_chains(ring: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]
     return chains
 
 
-def _zz_intersections(chains, ys: np.ndarray) -> list[np.ndarray]:
+def chain_intersections(chains, ys: np.ndarray) -> list[np.ndarray]:
     """Algorithm 3, step 3: x of every chain crossing at each line y (half-open edge rule).
 
     Each chain's edge j covers ``[y_j, y_j+1)``, so a chain covers ``[y_first, y_last)`` and a
@@ -213,16 +224,16 @@ def _zz_pattern(region, r, s, theta) -> list[np.ndarray]:
     edge = min(s / 2, height / 2)
     n_lines = 1 if height <= 2 * edge + 1e-12 else int(np.ceil((height - 2 * edge) / s - 1e-9)) + 1
     ys = np.array([ymin + height / 2]) if n_lines == 1 else np.linspace(ymin + edge, ymax - edge, n_lines)
-    chains = [ch for rg in rings for ch in _zz_monotone_chains(rg)]
+    chains = [ch for rg in rings for ch in monotone_chains(rg)]
     ys = _zz_avoid_saddles(ys, chains, s)
-    rows = _zz_intersections(chains, ys)
+    rows = chain_intersections(chains, ys)
     eps = 1e-7 * max(1.0, height)
     for k, xs in enumerate(rows):
         tries = 0
         while not _zz_valid(xs, local, ys[k]) and tries < 4:  # numerical trouble: use a neighbouring line
             tries += 1
             ys[k] += eps * (-1) ** tries * tries
-            xs = _zz_intersections(chains, ys[k:k + 1])[0]
+            xs = chain_intersections(chains, ys[k:k + 1])[0]
         if len(xs) % 2:
             xs = xs[:-1]
         keep = np.repeat(np.diff(xs)[::2] > 1e-9, 2) if len(xs) else np.zeros(0, bool)

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..bt import Status
-from .tree import Bench, ProcedureOptions, procedure_tree
+from .tree import Bench, procedure_tree
 
 __all__ = ["ProcedureResult", "run_procedure"]
 

@@ -13,6 +13,7 @@ import builtins
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
+from .._validate import as_int
 from ..robot.approval import Approval
 from ..zones import as_zones
 
@@ -100,8 +101,7 @@ class AutoSurgeon:
     skips a residue without plans."""
 
     def __init__(self, rank: int = 1):
-        if isinstance(rank, bool) or not isinstance(rank, int) or rank < 1:
-            raise ValueError(f"rank must be an int >= 1, got {rank!r}")
+        rank = as_int(rank, "rank", min=1)
         self.rank = rank
 
     def choose(self, residue, plans, context) -> Decision:

@@ -71,10 +71,11 @@ from __future__ import annotations
 
 import functools
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._validate import as_int
 from ..bt import Action, BehaviorTree, Blackboard, Condition, Parallel, Recovery, RepeatUntil, Selector, Sequence
 from .check import check_residue
 from .surgeon import AutoSurgeon, Decision, Surgeon
@@ -150,12 +151,10 @@ class ProcedureOptions:
     def __post_init__(self):
         for name in ("max_rounds", "scan_n"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"options.{name} must be an int >= 1, got {v!r}")
+            as_int(v, f"options.{name}", min=1)
         for name in ("max_retries", "max_replans"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise ValueError(f"options.{name} must be an int >= 0, got {v!r}")
+            as_int(v, f"options.{name}", min=0)
         for name in ("scan_spacing_mm", "tool_area", "tol_mm", "speed_mm_s", "clean_area_mm2"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v) or v <= 0:

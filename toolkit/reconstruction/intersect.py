@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validate import as_finite_float, as_points
+from .._validate import as_finite_float, as_int, as_points
 
 __all__ = ["intersect_rays"]
 
@@ -62,8 +62,7 @@ def intersect_rays(surface, origins, directions, *, max_iter: int = 60, tol_mm: 
     if method not in ("false_position", "bisection"):
         raise ValueError(f"method must be 'false_position' or 'bisection', got {method!r}")
     tol = as_finite_float(tol_mm, "tol_mm")
-    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
-        raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
+    max_iter = as_int(max_iter, "max_iter", min=1)
     n = len(o)
     out = np.full((n, 3), np.nan)
     if n == 0:

@@ -17,7 +17,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from .._validate import as_finite_float, as_positive_float
+from .._validate import as_finite_float, as_int, as_positive_float
 from ..frames import Frame
 from ..geometry import pixel_rays, project_points
 from ..residue import Residue
@@ -46,8 +46,7 @@ def tumor_grid_map(frames, segmentations, surface, *, grid_mm: float = 0.1, pixe
         raise TypeError(f"surface must be a Surface (fit_surface), got {type(surface).__name__}")
     g = as_positive_float(grid_mm, "grid_mm")
     share = as_finite_float(min_share, "min_share")
-    if isinstance(pixel_step, bool) or not isinstance(pixel_step, (int, np.integer)) or pixel_step < 1:
-        raise ValueError(f"pixel_step must be a positive integer, got {pixel_step!r}")
+    pixel_step = as_int(pixel_step, "pixel_step", min=1)
 
     x0, x1, y0, y1 = surface.extent
     nx, ny = int(np.floor((x1 - x0) / g)) + 1, int(np.floor((y1 - y0) / g)) + 1

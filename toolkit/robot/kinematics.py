@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validate import as_array
+from .._validate import as_array, as_vector3
 from ..geometry import rotation_about
 
 __all__ = ["RavenKinematics", "JointLimits", "RAVEN_ALPHA_1", "RAVEN_ALPHA_2", "RAVEN_WRIST_MM"]
@@ -87,9 +87,7 @@ class RavenKinematics:
     wrist_mm: float = RAVEN_WRIST_MM
 
     def __post_init__(self):
-        r = as_array(self.rcm, "rcm").reshape(-1)
-        if r.shape != (3,) or not np.all(np.isfinite(r)):
-            raise ValueError(f"rcm must be a finite 3-vector [mm], got {self.rcm!r}")
+        r = as_vector3(self.rcm, "rcm")  # [mm]
         object.__setattr__(self, "rcm", tuple(float(v) for v in r))
         # mount: the mid-range tool direction points straight down (world -z)
         mid = self._axis_local(0.5 * (self.limits.lower[0] + self.limits.upper[0]),
@@ -149,9 +147,7 @@ class RavenKinematics:
 
         Raises ``ValueError`` naming the violated limits when the point is out of reach.
         """
-        p = as_array(point, "point").reshape(-1)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise ValueError(f"point must be a finite 3-vector [mm], got {point!r}")
+        p = as_vector3(point, "point")  # [mm]
         try:
             q = self._ik_unchecked(p, float(roll), float(wrist))
         except ValueError as exc:

@@ -123,6 +123,11 @@ class SimRaven(Robot):
         """Believed ``world_from_tool`` pose (from the encoders and the kinematic model)."""
         return self.kin.fk(self.measured_joints())
 
+    @property
+    def true_joints(self) -> np.ndarray:
+        """The joints where the cables really put the arm (simulation only; a copy)."""
+        return self._true_q.copy()
+
     def true_tip_pose(self) -> np.ndarray:
         """Where the tool tip really is (simulation only)."""
         return self.kin.fk(self._true_q)

@@ -194,7 +194,7 @@ class World:
 
     def _sync(self) -> None:
         """Put pybullet's arm at the true joints."""
-        for name, value in zip(JOINT_NAMES, joint_positions(self.robot._true_q)):
+        for name, value in zip(JOINT_NAMES, joint_positions(self.robot.true_joints)):
             pb.resetJointState(self.robot_body, self._joint_ids[name], value, physicsClientId=self.client)
 
     def _on_step(self, robot) -> None:

@@ -1,4 +1,5 @@
-"""Shared pieces of the coverage planner: input checks, targets, offsets, plane figures and rest passes."""
+"""Complete coverage: the conservative raster of what the tool swept, rest passes for what it missed,
+and the plane figures the surgeon compares."""
 
 from __future__ import annotations
 
@@ -7,20 +8,17 @@ import math
 
 import cv2
 import numpy as np
-import pyclipper
-import shapely
-from shapely.geometry import LineString, MultiPolygon, Point, Polygon
 
-from .._validate import as_points, as_positive_float
+from .segments import as_segment, link_checker
+from .targets import polygons
 
-# Clipper works on integers: coordinates are scaled to 10 nm and arcs are flattened to 5 um.
-CLIPPER_SCALE = 1e5  # integer units per mm
-ARC_TOLERANCE_MM = 0.005
+__all__ = ["CoverageContext", "INSCRIBED", "complete_coverage", "edge_offset", "greedy_discs", "grid_pixel",
+           "plane_figures"]
+
 # Shapely buffers approximate circles by inscribed polygons; a checker using quad_segs = 8 (32-gon)
 # sees a disc of this relative inscribed radius. Planning against it keeps coverage >= 99.5 % for
 # any checker at quad_segs >= 8.
 INSCRIBED = math.cos(math.pi / 32)
-METRIC_QUAD_SEGS = 16
 
 
 def grid_pixel(tool_radius: float) -> float:
@@ -36,140 +34,12 @@ def edge_offset(tool_radius: float) -> float:
     return tool_radius * INSCRIBED - 4.0 * grid_pixel(tool_radius)
 
 
-# ------------------------------------------------------------------ inputs
-
-
-def check_tool_radius(tool_radius) -> float:
-    return as_positive_float(tool_radius, "tool_radius")
-
-
-def check_stepover(stepover, tool_radius: float) -> float:
-    """Distance between neighbouring passes; the thesis' d_offset = sqrt(A_t / pi) = r by default."""
-    if stepover is None:
-        return tool_radius
-    s = as_positive_float(stepover, "stepover")
-    if s > 2 * tool_radius:
-        raise ValueError(f"stepover must be <= 2 * tool_radius ({2 * tool_radius:g} mm) to leave no strips, got {s:g}")
-    return s
-
-
-def as_target(polygon, name: str = "polygon"):
-    """A valid shapely (Multi)Polygon from an ``(N, 2)`` outline in either orientation.
-
-    Self-intersecting outlines are repaired (``make_valid``); every part of non-zero area is kept,
-    since all of it is tumor. Raises ``ValueError`` for fewer than 3 distinct points or zero area.
-    """
-    if isinstance(polygon, (Polygon, MultiPolygon)):
-        geom = polygon
-    else:
-        pts = as_points(polygon, name, dim=2, min_points=3)
-        if len(np.unique(pts, axis=0)) < 3:
-            raise ValueError(f"{name} must have at least 3 distinct points, got {len(np.unique(pts, axis=0))}")
-        geom = Polygon(pts)
-    if not geom.is_valid:
-        geom = shapely.make_valid(geom)
-    parts = [g for g in _polygons(geom) if g.area > 0]
-    if not parts:
-        raise ValueError(f"{name} must enclose a non-zero area, got a degenerate outline")
-    return parts[0] if len(parts) == 1 else MultiPolygon(parts)
-
-
-def _polygons(geom):
-    if geom.is_empty:
-        return []
-    if isinstance(geom, Polygon):
-        return [geom]
-    return [g for sub in getattr(geom, "geoms", []) for g in _polygons(sub)]
-
-
-def parts(geom) -> list[Polygon]:
-    """The polygons of a (Multi)Polygon or collection, largest first."""
-    return sorted(_polygons(geom), key=lambda g: -g.area)
-
-
-# ------------------------------------------------------------------ offsets (Clipper)
-
-
-def _to_clipper(poly: Polygon) -> list:
-    ext = np.asarray(poly.exterior.coords)[:-1]
-    if shapely.LinearRing(ext).is_ccw is False:
-        ext = ext[::-1]
-    paths = [pyclipper.scale_to_clipper(ext.tolist(), CLIPPER_SCALE)]
-    for ring in poly.interiors:
-        hole = np.asarray(ring.coords)[:-1]
-        if shapely.LinearRing(hole).is_ccw:
-            hole = hole[::-1]
-        paths.append(pyclipper.scale_to_clipper(hole.tolist(), CLIPPER_SCALE))
-    return paths
-
-
-def offset(geom, distance: float) -> list[Polygon]:
-    """Inward (negative) or outward offset of a (Multi)Polygon with round joins, via Clipper.
-
-    Coordinates are scaled to integers (``CLIPPER_SCALE``) and arcs flattened to
-    ``ARC_TOLERANCE_MM``, set explicitly: at Clipper's defaults round joins explode in vertex count.
-    """
-    key = (id(geom), float(distance))
-    hit = _OFFSET_CACHE.get(key)
-    if hit is not None and hit[0] is geom:  # the patterns of one residue deflate the same outline
-        return list(hit[1])
-    out: list[Polygon] = []
-    for part in _polygons(geom):
-        # Clipper's cost grows fast with vertex count; dropping vertices within the arc tolerance
-        # (5 um) changes nothing that matters and speeds dense outlines up about tenfold.
-        simple = shapely.simplify(part, ARC_TOLERANCE_MM, preserve_topology=False)  # Clipper unions any crossing
-        if simple.geom_type != "Polygon" or simple.area <= 0:  # simplification split or collapsed it
-            simple = part
-        pco = pyclipper.PyclipperOffset(2.0, ARC_TOLERANCE_MM * CLIPPER_SCALE)
-        pco.AddPaths(_to_clipper(simple), pyclipper.JT_ROUND, pyclipper.ET_CLOSEDPOLYGON)
-        tree = pco.Execute2(distance * CLIPPER_SCALE)
-        out.extend(_polytree_polygons(tree))
-    out = sorted(out, key=lambda g: -g.area)
-    if len(_OFFSET_CACHE) >= 32:
-        _OFFSET_CACHE.clear()
-    _OFFSET_CACHE[key] = (geom, tuple(out))  # the input is held, so its id is not reused meanwhile
-    return out
-
-
-_OFFSET_CACHE: dict = {}
-
-
-def _polytree_polygons(node) -> list[Polygon]:
-    polys = []
-    for child in node.Childs:  # outer rings; their children are holes, whose children are outers again
-        ext = np.asarray(pyclipper.scale_from_clipper(child.Contour, CLIPPER_SCALE))
-        holes = [np.asarray(pyclipper.scale_from_clipper(h.Contour, CLIPPER_SCALE)) for h in child.Childs]
-        if len(ext) >= 3:
-            poly = Polygon(ext, [h for h in holes if len(h) >= 3])
-            if poly.area > 0:
-                polys.append(poly if poly.is_valid else shapely.make_valid(poly))
-        for h in child.Childs:
-            polys.extend(_polytree_polygons(h))
-    return [p for g in polys for p in _polygons(g)]
-
-
-# ------------------------------------------------------------------ segments
-
-
-def as_segment(points) -> np.ndarray:
-    """A tool-down segment as a float (K, 2) array, consecutive duplicates removed."""
-    seg = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if len(seg) > 1:
-        keep = np.r_[True, np.any(np.abs(np.diff(seg, axis=0)) > 1e-12, axis=1)]
-        seg = seg[keep]
-    return seg
-
-
-def segment_geometry(seg: np.ndarray):
-    return Point(seg[0]) if len(seg) == 1 else LineString(seg)
-
-
 def plane_figures(segments, region, tool_radius: float, *, pixel_mm: float = 0.05) -> tuple[float, float]:
     """(share of ``region`` swept by the disc on the plane, healthy area swept outside it [mm^2]).
 
     Measured on a ``pixel_mm`` raster (the path drawn, grown by the radius with a Euclidean
-    distance transform, the region filled), which is good to about a pixel along the edges: these are the figures the surgeon compares,
-    not the coverage guarantee.
+    distance transform, the region filled), which is good to about a pixel along the edges:
+    these are the figures the surgeon compares, not the coverage guarantee.
     """
     px = float(pixel_mm)
     xmin, ymin, xmax, ymax = region.bounds
@@ -184,7 +54,7 @@ def plane_figures(segments, region, tool_radius: float, *, pixel_mm: float = 0.0
         return np.rint(np.column_stack([(xy[:, 0] - x0) / px - 0.5, (xy[:, 1] - y0) / px - 0.5]) * 16).astype(np.int32)
 
     inside = np.zeros((h, w), np.uint8)
-    for part in _polygons(region):
+    for part in polygons(region):
         cv2.fillPoly(inside, [fixed(np.asarray(part.exterior.coords))], 1, cv2.LINE_8, 4)
         for hole in part.interiors:
             cv2.fillPoly(inside, [fixed(np.asarray(hole.coords))], 0, cv2.LINE_8, 4)
@@ -200,58 +70,6 @@ def plane_figures(segments, region, tool_radius: float, *, pixel_mm: float = 0.0
     covered = int(np.count_nonzero(swept & inside))
     outside = int(np.count_nonzero(swept)) - covered
     return (covered / n_in if n_in else 0.0), outside * px * px
-
-
-_LINK_CACHE: dict = {}
-
-
-def link_checker(region, tolerance: float):
-    """A predicate ``inside(a, b)``: does the straight tool-down move a -> b stay inside ``region``?
-
-    ``tolerance`` [mm] forgives moves that graze the boundary (e.g. between two boundary points).
-    The grown region is kept for the last few regions asked about: the patterns of one residue
-    ask about the same one.
-    """
-    key = (id(region), float(tolerance))
-    hit = _LINK_CACHE.get(key)
-    if hit is not None and hit[0] is region:
-        grown = hit[1]
-    else:
-        grown = region.buffer(tolerance, quad_segs=4)
-        shapely.prepare(grown)
-        if len(_LINK_CACHE) >= 16:
-            _LINK_CACHE.clear()
-        _LINK_CACHE[key] = (region, grown)  # the region is held, so its id is not reused meanwhile
-
-    def inside(a, b) -> bool:
-        if abs(a[0] - b[0]) <= 1e-8 and abs(a[1] - b[1]) <= 1e-8:
-            return bool(grown.covers(Point(a)))
-        return bool(grown.covers(LineString([a, b])))
-
-    return inside
-
-
-def order_segments(segments, start=None) -> list[np.ndarray]:
-    """Greedy nearest-neighbour order of segments, reversing a segment when its end is closer."""
-    remaining = [s for s in segments if len(s)]
-    if not remaining:
-        return []
-    out = []
-    pos = remaining[0][0] if start is None else np.asarray(start, float)
-    while remaining:
-        d_start = [np.linalg.norm(s[0] - pos) for s in remaining]
-        d_end = [np.linalg.norm(s[-1] - pos) for s in remaining]
-        i_s, i_e = int(np.argmin(d_start)), int(np.argmin(d_end))
-        if d_end[i_e] < d_start[i_s]:
-            seg = remaining.pop(i_e)[::-1]
-        else:
-            seg = remaining.pop(i_s)
-        out.append(seg)
-        pos = seg[-1]
-    return out
-
-
-# ------------------------------------------------------------------ complete coverage (rest passes)
 
 
 class CoverageContext:
@@ -309,7 +127,7 @@ class _CoverageGrid:
         self.w = int(math.ceil((xmax - xmin + 2 * pad) / self.px))
         self.h = int(math.ceil((ymax - ymin + 2 * pad) / self.px))
         inside = np.zeros((self.h, self.w), np.uint8)
-        for part in _polygons(target):
+        for part in polygons(target):
             cv2.fillPoly(inside, [self._fixed(np.asarray(part.exterior.coords))], 1, cv2.LINE_8, 4)
             for hole in part.interiors:
                 cv2.fillPoly(inside, [self._fixed(np.asarray(hole.coords))], 0, cv2.LINE_8, 4)
@@ -436,6 +254,8 @@ def complete_coverage(segments, target, tool_radius: float, *, max_rounds: int =
     raster adding up to less than ``tolerance`` of the target's area are left alone (the exact
     geometry almost always covers them); coverage stays above 1 - ``tolerance``.
     """
+    if context is not None and not isinstance(context, CoverageContext):
+        raise TypeError(f"context must be a CoverageContext or None, got {type(context).__name__}")
     segments = [as_segment(s) for s in segments if len(s)]
     ctx = context if context is not None else CoverageContext(target, tool_radius)
     grid = ctx.grid()
