@@ -1,13 +1,15 @@
 """Monte-Carlo trials of the whole procedure (issue 15, thesis §6.2.3-6.2.4).
 
-Run: ``python benchmarks/trials.py [--n 100 | --stored [PARQUET]] [--scale 4] [--ablation 20]``.
+Run: ``python benchmarks/trials.py [--n 100 | --stored [PARQUET]] [--scale 8] [--ablation 20]``.
 
 1. **Success.** ``n`` randomized trials (``TrialSpec.from_seed(0 .. n-1)``) on a local Dask
    cluster (two workers on this machine): successes with the Wilson 95 % interval, failures by
    reason, the per-trial memory peak, trials per minute. (The stored run, ``make trials``, is
    the same with n = 100; ``--stored`` reads it instead of running it again.)
-2. **Scale.** The same ``scale`` specs with one worker and with two: trials per minute, the
-   ratio, and whether the two runs' outcomes are identical.
+2. **Scale.** The same ``scale`` specs with one worker and with two, each held to one core
+   (:func:`toolkit.trials.local_cluster`): trials per minute, the ratio, and whether the runs'
+   outcomes are identical; and one worker whose numba and OpenCV pools span the machine, as a
+   plain process's do (it uses about 1.25 cores, so it is the harder baseline).
 3. **Faithfulness.** The failure modes of the thesis must be reachable: the same ``ablation``
    specs with the SFE correction off, with no feedback at all (open loop, as the robot
    believes) and with the thesis' own segmentation routine (``segment_fluorescence(method=
@@ -17,27 +19,29 @@ Run: ``python benchmarks/trials.py [--n 100 | --stored [PARQUET]] [--scale 4] [-
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
 
 import pandas as pd
-from distributed import Client, LocalCluster
+from distributed import Client
 
 from toolkit.trials import run_trials, summary
-from toolkit.trials.batch import STORED_RESULT
+from toolkit.trials.batch import STORED_RESULT, local_cluster
 
 OUTCOME = ["seed", "success", "reason", "rounds", "healthy_removed_mm2", "collisions", "residues", "patterns"]
 
 
-def cluster(workers: int):
-    c = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                     memory_limit="4GB")
+def cluster(workers: int, *, pinned: bool = True):
+    # pinned=False: numba's and OpenCV's pools sized to the whole machine, as in a plain process
+    env = None if pinned else {"NUMBA_NUM_THREADS": str(os.cpu_count()), "OPENCV_FOR_THREADS_NUM": str(os.cpu_count())}
+    c = local_cluster(workers, dashboard_address=None, memory_limit="4GB", env=env)
     return c, Client(c)
 
 
-def run(n: int, workers: int, *, seed: int = 0, out=None, overrides=None):
-    c, client = cluster(workers)
+def run(n: int, workers: int, *, seed: int = 0, out=None, overrides=None, pinned: bool = True):
+    c, client = cluster(workers, pinned=pinned)
     try:
         t0 = time.perf_counter()
         df = run_trials(n, seed=seed, client=client, out=out, progress=False, overrides=overrides)
@@ -62,7 +66,7 @@ def main(argv=None):
     p.add_argument("--n", type=int, default=100, help="trials for the success rate (default 100)")
     p.add_argument("--stored", nargs="?", const=str(STORED_RESULT), default=None, metavar="PARQUET",
                    help="read the success run from a stored result (default: make trials') instead")
-    p.add_argument("--scale", type=int, default=4, help="trials for the scaling run (default 4)")
+    p.add_argument("--scale", type=int, default=8, help="trials for the scaling run (default 8)")
     p.add_argument("--ablation", type=int, default=20, help="trials per ablation arm (default 20)")
     args = p.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="bench_trials_"))
@@ -81,12 +85,17 @@ def main(argv=None):
     table = df.assign(case=df["hard_case"].replace("", "ordinary")).groupby("case")["success"].agg(["size", "mean"])
     print(table.rename(columns={"size": "trials", "mean": "success"}).to_string(float_format=lambda v: f"{v:.2f}"))
 
-    print(f"\n2. scale: the same {args.scale} specs on 1 worker and on 2")
+    print(f"\n2. scale: the same {args.scale} specs on 1 worker and on 2 (each worker held to one core)")
     one, t1 = run(args.scale, 1, seed=500)
     two, t2 = run(args.scale, 2, seed=500)
-    same = one[OUTCOME].equals(two[OUTCOME])
+    free, t0 = run(args.scale, 1, seed=500, pinned=False)
+    same = one[OUTCOME].equals(two[OUTCOME]) and one[OUTCOME].equals(free[OUTCOME])
     print(f"   1 worker {60 * args.scale / t1:.2f} trials/min, 2 workers {60 * args.scale / t2:.2f} trials/min: "
           f"{t1 / t2:.2f}x (goal >= 1.8x); outcomes identical: {same}")
+    print(f"   1 worker with numba's and OpenCV's pools over all {os.cpu_count()} cores: {60 * args.scale / t0:.2f} "
+          f"trials/min; 2 held workers give {t0 / t2:.2f}x that")
+    print(f"   successes {int(two['success'].sum())} of {len(two)}; failures: "
+          + (", ".join(f"seed {r.seed} {r.reason}" for r in two[~two["success"]].itertuples()) or "none"))
 
     print(f"\n3. faithfulness: the same {args.ablation} specs, full and ablated")
     full = df[df["seed"] < args.ablation] if args.ablation <= len(df) else run(args.ablation, 2)[0]

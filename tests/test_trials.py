@@ -177,3 +177,23 @@ def test_a_real_trial_is_judged_by_the_tissue():
     assert r.success == (res["cleared"] and r.collisions == 0 and r.reason == "")
     row = r.to_row()
     assert json.loads(row["residues"])[0]["shape"] == "spot" and row["robot_s_scanning"] > 0
+
+
+def test_local_cluster_holds_each_worker_to_its_threads():
+    from distributed import Client
+
+    from toolkit.trials import local_cluster
+
+    def probe():
+        import os
+
+        import cv2
+        import dask
+
+        return (os.environ.get("NUMBA_NUM_THREADS"), cv2.getNumThreads(),
+                dask.config.get("distributed.worker.profile.enabled"))
+
+    with local_cluster(1, dashboard_address=None) as cluster, Client(cluster) as client:
+        assert list(client.run(probe).values()) == [("1", 1, False)]
+    with pytest.raises(ValueError, match="n_workers must be an int >= 1, got 0"):
+        local_cluster(0)

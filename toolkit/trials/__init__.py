@@ -3,15 +3,16 @@
 - :class:`TrialSpec` ``.from_seed(seed)``: one randomized trial (phantom, hard case, wet or dry,
   robot error, webcam noise, tissue drift), the same on any machine;
 - :func:`run_trial`: the whole procedure with ``AutoSurgeon``, judged by the simulator's tissue;
-- :func:`run_trials`: many of them on a Dask cluster (a ``LocalCluster`` by default), one
+- :func:`run_trials`: many of them on a Dask cluster (:func:`local_cluster` by default), one
   Parquet part per trial, resumable;
+- :func:`local_cluster`: worker processes each held to its own cores;
 - :func:`write_report`: ``trials.html``.
 """
 
-from .batch import STORED_RESULT, load_results, load_stored, run_trials
+from .batch import STORED_RESULT, load_results, load_stored, local_cluster, run_trials
 from .report import summary, wilson_interval, write_report
 from .run import REASONS, TrialResult, run_trial
 from .spec import HARD_CASES, TrialSpec
 
-__all__ = ["HARD_CASES", "REASONS", "STORED_RESULT", "load_stored", "TrialResult", "TrialSpec", "load_results", "run_trial", "run_trials", "summary",
-           "wilson_interval", "write_report"]
+__all__ = ["HARD_CASES", "REASONS", "STORED_RESULT", "load_stored", "TrialResult", "TrialSpec", "load_results",
+           "local_cluster", "run_trial", "run_trials", "summary", "wilson_interval", "write_report"]

@@ -16,10 +16,11 @@ from pathlib import Path
 
 import pandas as pd
 
+from .._validate import as_int
 from .run import run_trial
 from .spec import TrialSpec
 
-__all__ = ["run_trials", "load_results", "load_stored", "trial_seeds", "STORED_RESULT"]
+__all__ = ["run_trials", "local_cluster", "load_results", "load_stored", "trial_seeds", "STORED_RESULT"]
 
 STORED_RESULT = Path(__file__).resolve().parents[2] / "data" / "trials" / "trials.parquet"
 
@@ -33,10 +34,8 @@ def load_stored() -> pd.DataFrame:
 
 def trial_seeds(n: int, seed: int = 0) -> list[int]:
     """The seeds of a run of ``n`` trials from ``seed``: ``seed, seed + 1, ...``."""
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ValueError(f"n must be an int >= 1, got {n!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"seed must be an int >= 0, got {seed!r}")
+    n = as_int(n, "n", min=1)
+    seed = as_int(seed, "seed", min=0)
     return list(range(seed, seed + n))
 
 
@@ -78,13 +77,59 @@ def _run_safely(trial, spec):
         return TrialResult.procedure_error(spec, traceback.format_exc(), time.perf_counter() - t0)
 
 
+# The thread pools a trial's libraries start on their own, each sized to the whole machine by
+# default: numba's (the SFE and webcam ray casters) and OpenCV's. Dask already sets OpenMP's and
+# the BLAS libraries' to one (``distributed.nanny.pre-spawn-environ``).
+_POOL_ENV = ("NUMBA_NUM_THREADS", "OPENCV_FOR_THREADS_NUM")
+
+
+def local_cluster(n_workers: int | None = None, *, threads_per_worker: int = 1, **kwargs):
+    """A ``distributed.LocalCluster`` of worker processes, each held to ``threads_per_worker`` cores.
+
+    A trial alone uses about 1.25 cores: numba's ray casters and OpenCV start a thread per core
+    of the machine. Two such workers on two cores then compete for them, and the second worker
+    adds only about 1.6x the throughput of the first. Here each worker's pools are sized to its
+    own threads (``NUMBA_NUM_THREADS`` and ``OPENCV_FOR_THREADS_NUM`` in the worker's
+    environment), so that a worker is the unit of work a scheduler thinks it is. The workers'
+    statistical profiler is off too: it samples every thread's stack every 10 ms, and with the
+    procedure's threads two workers' trials ran 10-30 % slower than one's. For a cluster of
+    your own, set the same variables in the workers' environment, and
+    ``distributed.worker.profile.enabled: false`` in their configuration.
+
+    Parameters
+    ----------
+    n_workers : int, optional
+        Worker processes; by default one per core of this machine.
+    threads_per_worker : int
+        Threads of each worker, and the size of its numba and OpenCV pools.
+    **kwargs
+        Passed to ``LocalCluster`` (``dashboard_address``, ``memory_limit``, ...).
+    """
+    from distributed import LocalCluster
+
+    n_workers = (os.cpu_count() or 1) if n_workers is None else n_workers
+    for name, value in (("n_workers", n_workers), ("threads_per_worker", threads_per_worker)):
+        as_int(value, name, min=1)
+    env = {name: str(threads_per_worker) for name in _POOL_ENV}
+    env.update(kwargs.pop("env", None) or {})
+    kwargs.setdefault("dashboard_address", ":0")
+    if "config" not in kwargs:  # the workers' configuration: this process's, with the profiler off
+        import copy
+
+        import dask
+
+        kwargs["config"] = dask.config.update(copy.deepcopy(dask.config.config),
+                                              {"distributed": {"worker": {"profile": {"enabled": False}}}})
+    return LocalCluster(n_workers=n_workers, threads_per_worker=threads_per_worker, processes=True,
+                        env=env, **kwargs)
+
+
 def _client(client):
     """(client, close) for ``client``: None starts a LocalCluster; a string is a scheduler address."""
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if client is None:
-        cluster = LocalCluster(n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                               dashboard_address=":0")
+        cluster = local_cluster()
         c = Client(cluster)
 
         def close():
