@@ -60,6 +60,9 @@ def test_main_job_reports_what_it_measured(job):
     assert {"scanning", "execute", "check"} <= set(table.index) and (table["robot_s"] >= 0).all()
     assert set(bb["timings"]) >= {"build phantom", "run procedure", "report execution", "write exports"}
     assert tree.to_ascii() in printed and bb["result"].tree.to_ascii() in printed  # both trees, as they ended
+    from toolkit.trials import load_stored, summary
+
+    assert bb["trials_summary"] == summary(load_stored())  # the stored run of 100 trials, in context
 
 
 def test_main_job_writes_its_files(job):

@@ -12,7 +12,8 @@ residue), and then reports what it did, judged against the phantom's ground trut
 3. report the scan, the reconstruction against the true surface, the segmentation of every
    frame, the localization against the true residues, the plans with their coverage of the true
    residues, and the execution with the outcome in ground truth: tumor left per residue,
-   healthy tissue removed, wall collisions;
+   healthy tissue removed, wall collisions; and, from the stored Monte-Carlo run
+   (``make trials``), how often the procedure succeeds over 100 randomized trials;
 4. write the figures (scan sheet, point cloud as in Fig. 6.6, plans, executed paths), the plans
    as JSON, the point cloud as PLY, and ``report.html``, one self-contained page with them all.
 
@@ -372,6 +373,24 @@ def _execute_plans(bb) -> bool:
     return bool(executions) and all(ex.completed for ex in executions.values())
 
 
+def _report_trials(bb) -> bool:
+    """Thesis Table 6.2 at scale: how often the procedure that just ran succeeds, from the stored
+    run of 100 randomized trials (``make trials``, ``toolkit.trials``), and why it fails."""
+    from .trials import STORED_RESULT, load_stored, summary
+
+    if not STORED_RESULT.exists():
+        print(f"Monte-Carlo trials: none stored at {STORED_RESULT} (make trials runs them)\n")
+        return True
+    s = summary(load_stored())
+    bb["trials_summary"] = s
+    lo, hi = s["wilson_95"]
+    why = ", ".join(f"{k} {v}" for k, v in s["by_reason"].items() if v) or "none"
+    print(f"Monte-Carlo trials (the stored run, make trials: {s['n']} randomized phantoms, error models and "
+          f"hard cases): {s['successes']} of {s['n']} succeeded (Wilson 95 % {lo:.1%} to {hi:.1%}); failures: {why}; "
+          f"the thesis had 7 of 10 (Table 6.2)\n")
+    return True
+
+
 def _write_exports(bb) -> bool:
     """The plans as JSON (``toolkit.planning.load_plans`` reads them back), the point cloud as PLY,
     and ``report.html`` (:func:`toolkit.viz.report.write_report`): one self-contained page with
@@ -434,6 +453,7 @@ def job_tree(*, phantom: str = "default", seed: int | None = None, out="out", in
         Action("report plans", _timed("report plans", _plan_residues)),
         Action("plot plans", _timed("plot plans", _plot_plans)),
         Action("report execution", _timed("report execution", _execute_plans)),
+        Action("report trials", _timed("report trials", _report_trials)),
         Action("write exports", _timed("write exports", _write_exports)),
     ])
     root = Recovery("procedure", steps, Action("clean blackboard", _clean_blackboard), max_retries=0)
