@@ -37,6 +37,10 @@ def run(n: int, seed: int, progress: bool = True):
     phantom = load_phantom()
     rng = np.random.default_rng(seed)
     rows = []
+    # warm up on a residue of another generator: the first plan loads the compiled spot kernel
+    # (numba's cache), which is not planning time
+    warm = planner_case(RANDOM_KINDS[0], np.random.default_rng(0), phantom)
+    plan_residue(warm.contour, warm.surface)
     try:
         from tqdm import tqdm
         it = tqdm(range(n), desc="residues", disable=not progress)

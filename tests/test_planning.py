@@ -26,7 +26,7 @@ from toolkit.planning import (
     small_area,
     zigzag,
 )
-from toolkit.planning.coverage import edge_offset
+from toolkit.planning.coverage import cells_enclosing_circle, edge_offset
 from toolkit.planning.offset import offset
 from toolkit.planning.outline import outline_region
 from toolkit.planning.projection import interpolate_on_surface, reproject
@@ -162,6 +162,39 @@ def test_offset_uses_integer_clipper_and_round_joins():
     assert grown.area == pytest.approx(16 + 4 * 4 + math.pi, rel=1e-3)  # rounded corners
     assert len(grown.exterior.coords) < 200  # explicit arc tolerance: no vertex explosion
     assert offset(square, -2.0) == []  # deflated away
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2**32 - 1), st.integers(1, 40), st.floats(0.02, 0.9))
+def test_rest_spot_circle_is_the_smallest_enclosing_circle(seed, size, fill):
+    """The compiled hull-and-Welzl circle of the rest spots holds every cell and is no larger
+    than OpenCV's minimum enclosing circle of the same points."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    mask = rng.random((size, rng.integers(1, 40))) < fill
+    rows, cols = np.nonzero(mask)
+    if len(rows) == 0:
+        rows, cols = np.array([0]), np.array([0])
+    order = rng.permutation(len(rows))  # any order in
+    centre, radius = cells_enclosing_circle(rows[order], cols[order], px=0.03, origin=(1.0, -2.0))
+    xy = np.column_stack([1.0 + (cols + 0.5) * 0.03, -2.0 + (rows + 0.5) * 0.03])
+    assert np.hypot(*(xy - centre).T).max() <= radius + 1e-9
+    (cx, cy), _ = cv2.minEnclosingCircle(xy.astype(np.float32))
+    assert radius <= np.hypot(xy[:, 0] - cx, xy[:, 1] - cy).max() + 1e-6
+
+
+def test_batched_link_checks_agree_with_single_ones():
+    from toolkit.planning.segments import link_checker, links_inside
+
+    u = Polygon(shapes.u_shape(8.0, 6.0, 2.0))
+    rng = np.random.default_rng(3)
+    a, b = rng.uniform(-1, 9, (300, 2)), rng.uniform(-1, 9, (300, 2))
+    b[:20] = a[:20]  # zero-length moves: the point itself
+    single = link_checker(u, 0.05)
+    expected = np.array([single(p, q) for p, q in zip(a, b)])
+    assert 0 < expected.sum() < len(expected)
+    np.testing.assert_array_equal(links_inside(u, 0.05, a, b), expected)
 
 
 def test_contour_parallel_links_split_offsets():

@@ -7,12 +7,13 @@ import copy
 import math
 
 import cv2
+import numba
 import numpy as np
 
-from .segments import as_segment, link_checker
+from .segments import as_segment, links_inside
 from .targets import polygons
 
-__all__ = ["CoverageContext", "INSCRIBED", "complete_coverage", "edge_offset", "greedy_discs", "grid_pixel",
+__all__ = ["CoverageContext", "INSCRIBED", "cells_enclosing_circle", "complete_coverage", "edge_offset", "greedy_discs", "grid_pixel",
            "plane_figures"]
 
 # Shapely buffers approximate circles by inscribed polygons; a checker using quad_segs = 8 (32-gon)
@@ -83,7 +84,6 @@ class CoverageContext:
         self.tool_radius = tool_radius
         self.template = _CoverageGrid(target, tool_radius)
         self._depth = None
-        self._inside = None
 
     def grid(self) -> "_CoverageGrid":
         g = copy.copy(self.template)
@@ -102,12 +102,9 @@ class CoverageContext:
             self._depth = cv2.resize(coarse, (g.w, g.h), interpolation=cv2.INTER_LINEAR)
         return self._depth
 
-    @property
-    def inside(self):
-        """Predicate: does a tool-down move stay inside the tumor?"""
-        if self._inside is None:
-            self._inside = link_checker(self.target, 0.05 * self.tool_radius)
-        return self._inside
+    def links_inside(self, starts, ends) -> np.ndarray:
+        """Do the tool-down moves starts[k] -> ends[k] stay inside the tumor?"""
+        return links_inside(self.target, 0.05 * self.tool_radius, starts, ends)
 
 
 class _CoverageGrid:
@@ -167,18 +164,110 @@ _SPOT_RING = np.vstack([[0.0, 0.0]] + [f * np.column_stack([np.cos(_SPOT_ANGLES)
                                         for f in (0.5, 0.95)])
 
 
-def _spot_for(pts: np.ndarray, reach: float, depth_of) -> np.ndarray | None:
-    """One disc covering all ``pts``, placed as deep inside the target as the slack allows."""
-    if len(pts) > 8:  # the farthest point of a set from any centre is a vertex of its convex hull
-        pts = pts[cv2.convexHull(pts.astype(np.float32), returnPoints=False).ravel()]
-    (cx, cy), rho = cv2.minEnclosingCircle(pts.astype(np.float32))
-    rho = float(np.max(np.hypot(pts[:, 0] - cx, pts[:, 1] - cy))) if len(pts) else 0.0
-    if rho > reach:
-        return None
-    cand = np.array([cx, cy]) + (reach - rho) * _SPOT_RING  # the centre, and two rings of 12 around it
-    far = ((cand[:, None, 0] - pts[None, :, 0]) ** 2 + (cand[:, None, 1] - pts[None, :, 1]) ** 2).max(axis=1)
-    cand = cand[far <= reach * reach]
-    return cand[int(np.argmax(depth_of(cand)))]
+@numba.njit(cache=True)
+def _hull_of_cells(rows, cols):
+    """Indices of the convex hull of raster cells sorted by (row, col) (Andrew's monotone chain,
+    exact on the integer coordinates; collinear cells dropped)."""
+    n = len(rows)
+    if n < 3:
+        return np.arange(n)
+    hull = np.empty(2 * n, np.int64)
+    k = 0
+    for sweep in range(2):
+        start = k
+        for t in range(n):
+            i = t if sweep == 0 else n - 1 - t
+            while k >= start + 2:
+                a, b = hull[k - 2], hull[k - 1]
+                cross = ((rows[b] - rows[a]) * (cols[i] - cols[a]) - (cols[b] - cols[a]) * (rows[i] - rows[a]))
+                if cross > 0:
+                    break
+                k -= 1
+            hull[k] = i
+            k += 1
+        k -= 1  # the last point of each sweep starts the other
+    return hull[:max(k, 1)]
+
+
+@numba.njit(cache=True)
+def _enclosing_circle(xs, ys):
+    """The smallest circle holding all points (Welzl's incremental algorithm; for a hull's few points)."""
+    cx, cy, r2 = xs[0], ys[0], 0.0
+    eps = 1e-12
+    for i in range(1, len(xs)):
+        if (xs[i] - cx) ** 2 + (ys[i] - cy) ** 2 <= r2 + eps:
+            continue
+        cx, cy, r2 = xs[i], ys[i], 0.0
+        for j in range(i):
+            if (xs[j] - cx) ** 2 + (ys[j] - cy) ** 2 <= r2 + eps:
+                continue
+            cx, cy = 0.5 * (xs[i] + xs[j]), 0.5 * (ys[i] + ys[j])
+            r2 = (xs[i] - cx) ** 2 + (ys[i] - cy) ** 2
+            for m in range(j):
+                if (xs[m] - cx) ** 2 + (ys[m] - cy) ** 2 <= r2 + eps:
+                    continue
+                ax, ay = xs[j] - xs[i], ys[j] - ys[i]  # circumcircle of i, j, m
+                bx, by = xs[m] - xs[i], ys[m] - ys[i]
+                d = 2.0 * (ax * by - ay * bx)
+                if d == 0.0:
+                    continue
+                a2, b2 = ax * ax + ay * ay, bx * bx + by * by
+                ux, uy = (by * a2 - ay * b2) / d, (ax * b2 - bx * a2) / d
+                cx, cy, r2 = xs[i] + ux, ys[i] + uy, ux * ux + uy * uy
+    return cx, cy
+
+
+def cells_enclosing_circle(rows, cols, px: float = 1.0, origin=(0.0, 0.0)) -> tuple[np.ndarray, float]:
+    """(centre, radius) of the smallest circle through the centres of raster cells, as the rest
+    passes' spot placement computes it (the hull of the cells, then Welzl's algorithm).
+
+    Cell (row, col) has its centre at ``origin + ((col + 0.5) px, (row + 0.5) px)``.
+
+    Examples
+    --------
+    >>> centre, radius = cells_enclosing_circle([0, 0, 2], [0, 2, 0])
+    >>> centre.tolist(), round(radius, 6)
+    ([1.5, 1.5], 1.414214)
+    """
+    r, c = np.asarray(rows, np.int64).ravel(), np.asarray(cols, np.int64).ravel()
+    if len(r) == 0 or len(r) != len(c):
+        raise ValueError(f"rows and cols must be non-empty and of one length, got {len(r)} and {len(c)}")
+    order = np.lexsort((c, r))
+    r, c = r[order], c[order]
+    idx = _hull_of_cells(r, c)
+    xs = origin[0] + (c[idx] + 0.5) * px
+    ys = origin[1] + (r[idx] + 0.5) * px
+    cx, cy = _enclosing_circle(xs, ys)
+    return np.array([cx, cy]), float(np.sqrt(np.max((xs - cx) ** 2 + (ys - cy) ** 2)))
+
+
+@numba.njit(cache=True)
+def _spot_centres(rows, cols, starts, ends, x0, y0, px, reach, ring, depth):
+    """One disc centre per missed region (the cells ``rows[s:e], cols[s:e]`` for each start s and
+    end e), placed as deep inside the target (``depth`` raster) as the slack allows; NaN where
+    the region fits in no disc of radius ``reach``."""
+    out = np.full((len(starts), 2), np.nan)
+    h, w = depth.shape
+    for k in range(len(starts)):
+        s, e = starts[k], ends[k]
+        idx = _hull_of_cells(rows[s:e], cols[s:e]) + s  # the farthest cell from any centre is a hull vertex
+        xs = x0 + (cols[idx] + 0.5) * px
+        ys = y0 + (rows[idx] + 0.5) * px
+        cx, cy = _enclosing_circle(xs, ys)
+        rho = np.sqrt(np.max((xs - cx) ** 2 + (ys - cy) ** 2))
+        if rho > reach:
+            continue
+        best = -np.inf
+        for c in range(len(ring)):  # the centre, and two rings of 12 around it
+            qx, qy = cx + (reach - rho) * ring[c, 0], cy + (reach - rho) * ring[c, 1]
+            if np.max((xs - qx) ** 2 + (ys - qy) ** 2) > reach * reach:
+                continue
+            col = min(max(int(np.floor((qx - x0) / px)), 0), w - 1)
+            row = min(max(int(np.floor((qy - y0) / px)), 0), h - 1)
+            if depth[row, col] > best:
+                best = depth[row, col]
+                out[k, 0], out[k, 1] = qx, qy
+    return out
 
 
 def greedy_discs(pts: np.ndarray, reach: float, depth_of, px: float, max_points: int = 600,
@@ -218,8 +307,9 @@ def greedy_discs(pts: np.ndarray, reach: float, depth_of, px: float, max_points:
     return centres
 
 
-def _chain(centres, inside, start, max_link: float) -> list[np.ndarray]:
-    """Order disc centres nearest-first; join neighbours whose link is short and stays inside the tumor.
+def _chain(centres, links_ok, start, max_link: float) -> list[np.ndarray]:
+    """Order disc centres nearest-first; join neighbours whose link is short and stays inside the
+    tumor (``links_ok(starts, ends)``, vectorised).
 
     Longer hops retract instead: dragging the tool over treated tissue costs more time than a
     retraction beyond a few millimetres.
@@ -229,18 +319,18 @@ def _chain(centres, inside, start, max_link: float) -> list[np.ndarray]:
         return []
     left = np.ones(len(pts), bool)
     pos = np.asarray(start, float) if start is not None else pts[0]
-    segments: list[list] = []
-    for _ in range(len(pts)):
+    order = np.empty(len(pts), np.int64)
+    for n in range(len(pts)):
         d2 = np.where(left, (pts[:, 0] - pos[0]) ** 2 + (pts[:, 1] - pos[1]) ** 2, np.inf)
         i = int(np.argmin(d2))
         left[i] = False
-        c = pts[i]
-        if segments and np.hypot(*(segments[-1][-1] - c)) <= max_link and inside(segments[-1][-1], c):
-            segments[-1].append(c)
-        else:
-            segments.append([c])
-        pos = c
-    return [as_segment(s) for s in segments]
+        order[n] = i
+        pos = pts[i]
+    walk = pts[order]
+    join = np.hypot(*(walk[1:] - walk[:-1]).T) <= max_link
+    join[join] = links_ok(walk[:-1][join], walk[1:][join])
+    cuts = np.flatnonzero(~join) + 1
+    return [as_segment(s) for s in np.split(walk, cuts)]
 
 
 def complete_coverage(segments, target, tool_radius: float, *, max_rounds: int = 8,
@@ -273,7 +363,6 @@ def complete_coverage(segments, target, tool_radius: float, *, max_rounds: int =
         miss = grid.missing()
         if np.count_nonzero(miss) <= allowed:  # nothing, or specks that may stay: no need to label them
             break
-        inside = ctx.inside
         n, labels, stats, _ = cv2.connectedComponentsWithStats(miss.astype(np.uint8), connectivity=8)
         areas = stats[1:, cv2.CC_STAT_AREA]
         order = np.argsort(-areas)
@@ -281,20 +370,26 @@ def complete_coverage(segments, target, tool_radius: float, *, max_rounds: int =
         todo = order[tail > allowed] + 1
         if todo.size == 0:
             break
+        rows, cols = np.nonzero(miss)
+        lab = labels[rows, cols]
+        by_label = np.argsort(lab, kind="stable")  # cells of each region together, in raster order
+        rows, cols, lab = rows[by_label], cols[by_label], lab[by_label]
+        starts, ends = np.searchsorted(lab, todo), np.searchsorted(lab, todo, side="right")
+        # a region wider than a disc's diameter fits in no disc: straight to the set cover
+        fits = (np.maximum(stats[todo, 2], stats[todo, 3]) - 1) * grid.px <= 2 * reach
+        spots = _spot_centres(rows, cols, starts[fits], ends[fits], grid.x0, grid.y0, grid.px, reach,
+                              _SPOT_RING, ctx.depth_map)
+        spot_of = dict(zip(np.flatnonzero(fits).tolist(), spots))
         centres_all: list[np.ndarray] = []
-        for k in todo:
-            x, y, w, h = stats[k, :4]
-            rows, cols = np.nonzero(labels[y:y + h, x:x + w] == k)
-            pts = grid.centres(rows + y, cols + x)
-            # a region wider than a disc's diameter fits in no disc: straight to the set cover
-            fits = (max(w, h) - 1) * grid.px <= 2 * reach
-            spot = _spot_for(pts, reach, depth_of) if fits else None
-            if spot is not None:
+        for i in range(len(todo)):
+            spot = spot_of.get(i)
+            if spot is not None and not np.isnan(spot[0]):
                 centres_all.append(spot)
             else:
-                centres_all.extend(greedy_discs(pts, reach, depth_of, grid.px))
+                sl = slice(starts[i], ends[i])
+                centres_all.extend(greedy_discs(grid.centres(rows[sl], cols[sl]), reach, depth_of, grid.px))
         end = segments[-1][-1] if segments else None
-        rest = _chain(centres_all, inside, end, 2.0 * tool_radius)
+        rest = _chain(centres_all, ctx.links_inside, end, 2.0 * tool_radius)
         grid.add(rest)
         segments.extend(rest)
     return segments

@@ -434,11 +434,25 @@ def _clip_segments(segs2d, no_go) -> list[np.ndarray]:
     return out
 
 
+def _lift(segs2d, project, spacing) -> list[np.ndarray]:
+    """Each segment on the surface, interpolated to ``spacing``; the single spots in one lookup."""
+    out: list = [None] * len(segs2d)
+    spots = [i for i, g in enumerate(segs2d) if len(g) == 1]
+    if spots:
+        lifted = project(np.vstack([segs2d[i] for i in spots]))
+        for j, i in enumerate(spots):
+            out[i] = lifted[j:j + 1]
+    for i, g in enumerate(segs2d):
+        if out[i] is None:
+            out[i] = interpolate_on_surface(g, project, spacing)[1]
+    return out
+
+
 def _pl_cover_surface(segs2d, samples, project, spacing, r, r_plan, no_go=None):
     """Interpolate the segments on the surface; add rest spots where surface points are still missed
     (never inside ``no_go``, where the disc may not go)."""
     segs2d = list(segs2d)
-    segs3d = [interpolate_on_surface(g, project, spacing)[1] for g in segs2d]
+    segs3d = _lift(segs2d, project, spacing)
     coverage, missed = samples.coverage(segs3d, r)
     for _ in range(3):
         if coverage >= _TARGET_COVERAGE or not missed.any():
@@ -457,7 +471,7 @@ def _pl_cover_surface(segs2d, samples, project, spacing, r, r_plan, no_go=None):
             if not spots:
                 break
         segs2d.extend(spots)
-        segs3d.extend(project(c) for c in spots)
+        segs3d.extend(_lift(spots, project, spacing))
         coverage, missed = samples.coverage(segs3d, r)
     return segs2d, segs3d, coverage
 

@@ -112,7 +112,8 @@ class DepthMap:
     def __init__(self, s2, depth, plane, bounds, *, radius: float = 0.5, cell_mm: float = 0.1, tree=None):
         self.plane = plane
         self.radius = float(radius)
-        self.tree = tree if tree is not None else cKDTree(s2)
+        self._s2 = s2
+        self._tree = tree
         self.depth = np.asarray(depth, float)
         h = float(cell_mm)
         xmin, ymin, xmax, ymax = bounds
@@ -140,6 +141,14 @@ class DepthMap:
             _, j = self.tree.query(np.column_stack([xmin + c * h, ymin + r * h]), k=1)
             grid[r, c] = self.depth[j]
         self.grid = grid
+
+    @property
+    def tree(self) -> cKDTree:
+        """A k-d tree of the surface points on the plane (built when first needed: lookups off
+        the grid, and cells with no point within the radius)."""
+        if self._tree is None:
+            self._tree = cKDTree(self._s2)
+        return self._tree
 
     def depth_at(self, uv: np.ndarray) -> np.ndarray:
         """Depth along the plane normal at plane points ``uv`` [mm]."""
