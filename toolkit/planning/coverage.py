@@ -363,14 +363,16 @@ def complete_coverage(segments, target, tool_radius: float, *, max_rounds: int =
         miss = grid.missing()
         if np.count_nonzero(miss) <= allowed:  # nothing, or specks that may stay: no need to label them
             break
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(miss.astype(np.uint8), connectivity=8)
+        miss = miss.view(np.uint8)
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(miss, connectivity=8)
         areas = stats[1:, cv2.CC_STAT_AREA]
         order = np.argsort(-areas)
         tail = np.cumsum(areas[order][::-1])[::-1]  # pixels in this component and all smaller ones
         todo = order[tail > allowed] + 1
         if todo.size == 0:
             break
-        rows, cols = np.nonzero(miss)
+        cells = cv2.findNonZero(miss).reshape(-1, 2)  # (x, y) in raster order, like np.nonzero but faster
+        rows, cols = cells[:, 1].astype(np.int64), cells[:, 0].astype(np.int64)
         lab = labels[rows, cols]
         by_label = np.argsort(lab, kind="stable")  # cells of each region together, in raster order
         rows, cols, lab = rows[by_label], cols[by_label], lab[by_label]

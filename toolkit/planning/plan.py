@@ -210,7 +210,8 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     Thesis sections 3.2.1-3.2.6 (eq. 3.1, Fig. 3.2, Algorithms 2-5).
     """
     c3 = as_points(contour, "contour", dim=3, min_points=3)
-    if len(np.unique(c3, axis=0)) < 3:
+    other = np.flatnonzero(np.any(c3 != c3[0], axis=1))  # three distinct points, without sorting them
+    if len(other) == 0 or not np.any(np.any(c3[other] != c3[other[0]], axis=1)):
         raise ValueError("contour must have at least 3 distinct points")
     spread = np.linalg.svd(c3 - c3.mean(axis=0), compute_uv=False)
     if spread[1] <= 1e-9 * max(1.0, spread[0]):
