@@ -221,6 +221,63 @@ def test_reconstruct_checks_its_input(scan3):
         reconstruct(blank)
 
 
+def test_reconstruct_options_are_checked_not_truncated(scan3):
+    from toolkit.reconstruction import DenseOptions, FeatureOptions
+
+    frames, _ = scan3
+    with pytest.raises(TypeError, match="n_features must be an int, got float"):
+        reconstruct(frames, n_features=999.7)  # int() used to truncate it silently
+    with pytest.raises(ValueError, match="dense_block must be odd, got 4"):
+        reconstruct(frames, dense_block=4)
+    with pytest.raises(ValueError, match=r"ratio must be in \(0, 1\], got 1.5"):
+        FeatureOptions(ratio=1.5)
+    with pytest.raises(TypeError, match="dense must be True or False, got str"):
+        DenseOptions(dense="yes")
+    with pytest.raises(ValueError, match="outlier_mm must be > 0"):
+        reconstruct(frames, outlier_mm=0.0)
+
+
+def test_reconstruction_stages_with_typed_results():
+    """The stages reconstruct chains, called one by one on a scan with the bench's robot error:
+    the sparse model's tracks are its keypoints, bundle adjustment brings the believed camera
+    centres towards the true ones, and the dense stage adds fused points on the wall."""
+    from toolkit.reconstruction import (BundleAdjustment, DenseOptions, DensePoints, SparseModel, SparsePoints,
+                                        dense_points, refine_sparse, sparse_model)
+    from toolkit.sim import World
+
+    with World(seed=0, error_model="default") as w:
+        frames = w.scan(n=3)
+        phantom = w.phantom
+    model = sparse_model(frames)
+    assert isinstance(model, SparseModel) and sorted(model.order) == list(range(len(frames)))
+    for f in np.unique(model.frame):  # every observation is a keypoint of its frame
+        sel = model.frame == f
+        assert np.isin(model.uv[sel].view([("u", float), ("v", float)]),
+                       model.keypoints[f].view([("u", float), ("v", float)])).all()
+    assert all(i < j for i, j in model.matches) and set(model.timings) == {"features", "matching", "triangulation"}
+
+    sparse = refine_sparse(model, frames)
+    assert isinstance(sparse, SparsePoints) and isinstance(sparse.bundle, BundleAdjustment)
+    assert sparse.bundle.final_cost < sparse.bundle.initial_cost
+    # the robot's error is mostly a common offset, which no image can see (the priors fix the
+    # frame); what the images fix is the cameras' placement relative to each other
+    true_c = np.array([f.true_world_from_camera[:3, 3] for f in frames])
+    believed = np.array([f.world_from_camera[:3, 3] for f in frames]) - true_c
+    refined = np.array([np.linalg.inv(T)[:3, 3] for T in sparse.poses_cw]) - true_c
+    spread = [np.linalg.norm(e - e.mean(axis=0), axis=1).max() for e in (believed, refined)]
+    assert spread[1] < 0.5 * spread[0]
+    assert len(sparse.points) == int(sparse.good.sum()) and (sparse.errors <= 2.0).all()
+
+    dense = dense_points(model, sparse, frames)
+    assert isinstance(dense, DensePoints) and len(dense.points) > 1000 and dense.raw_count > len(dense.points)
+    assert (dense.errors <= 2.0).all() and dense.colors.dtype == np.uint8
+    # on the wall, in the frame the priors set: shifted by the cameras' common offset
+    assert np.median(np.abs(phantom.surface_distance(dense.points))) > 0.5
+    assert np.median(np.abs(phantom.surface_distance(dense.points - refined.mean(axis=0)))) < 0.1
+    off = dense_points(model, sparse, frames, options=DenseOptions(dense=False))
+    assert len(off.points) == 0
+
+
 def test_ply_round_trip(tmp_path):
     rng = np.random.default_rng(0)
     pts = rng.uniform(-10, 10, (500, 3))
@@ -251,7 +308,8 @@ def test_bundle_adjustment_matches_scipy_least_squares():
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation
 
-    from toolkit.reconstruction.sfm import _sfm_bundle_adjust, _sfm_project
+    from toolkit.geometry import Intrinsics, project_points
+    from toolkit.reconstruction import BundleAdjustment, bundle_adjust
 
     rng = np.random.default_rng(4)
     K = np.array([[520.0, 0, 299.5], [0, 520.0, 299.5], [0, 0, 1]])
@@ -259,7 +317,8 @@ def test_bundle_adjustment_matches_scipy_least_squares():
     true_cw = [np.linalg.inv(look_at([x, y, 6.0], [x, y, -6.0])) for x, y in ((-2, -2), (2, -2), (-2, 2), (2, 2))]
     track, frame, uv = [], [], []
     for c, T in enumerate(true_cw):
-        p = _sfm_project(X, T, K) + rng.normal(0, 0.2, (80, 2))
+        p = project_points(X, np.linalg.inv(T), Intrinsics(520.0, 520.0, 299.5, 299.5), distort=False)
+        p = p + rng.normal(0, 0.2, (80, 2))
         track += list(range(80))
         frame += [c] * 80
         uv.append(p)
@@ -274,8 +333,10 @@ def test_bundle_adjustment_matches_scipy_least_squares():
     priors = [perturbed(T, 0.3) for T in true_cw]
     X0 = X + rng.normal(0, 0.05, X.shape)
     sig_mm, sig_rad = 1.0, np.radians(1.0)
-    poses, Xo, info = _sfm_bundle_adjust(X0, track, frame, uv, priors, priors, K, sigma_mm=sig_mm, sigma_rad=sig_rad,
-                                         f_scale_px=100.0, max_iter=50)
+    result = bundle_adjust(X0, track, frame, uv, priors, priors, K, sigma_mm=sig_mm, sigma_rad=sig_rad,
+                           f_scale_px=100.0, max_iter=50)
+    assert isinstance(result, BundleAdjustment) and result.final_cost < result.initial_cost
+    poses = result.poses_cw
     R0 = Rotation.from_matrix(np.array([T[:3, :3] for T in priors]))
     C0 = np.array([-T[:3, :3].T @ T[:3, 3] for T in priors])
 
@@ -293,7 +354,7 @@ def test_bundle_adjustment_matches_scipy_least_squares():
     C_ref = -Rotation.from_rotvec(cams[:, :3]).inv().apply(cams[:, 3:])
     C_ours = np.array([-T[:3, :3].T @ T[:3, 3] for T in poses])
     assert np.abs(C_ours - C_ref).max() < 1e-3
-    assert info["final_cost"] == pytest.approx(ref.cost, rel=1e-3)
+    assert result.final_cost == pytest.approx(ref.cost, rel=1e-3)
 
 
 # ---------------------------------------------------------------- what segmentation saw is never lost (issue 11)

@@ -8,17 +8,27 @@ search window taken from the sparse points the pair shares. Every valid disparit
 world point. Points from all pairs are then fused on a 0.1 mm grid of the world XY plane: the
 median height per cell, after dropping those that disagree with it. That vote across pairs
 removes the mismatches any single pair makes.
+
+:func:`dense_points` is the stage ``reconstruct`` calls: every matched pair through
+:func:`stereo_pair_points`, the fusion by :func:`fuse_heights`, and each fused point's
+reprojection error and colour in the views it came from.
 """
 
 from __future__ import annotations
 
+import time
+from dataclasses import dataclass, field
+
 import cv2
 import numpy as np
 
-__all__ = []  # internal: see toolkit.reconstruction.reconstruct
+from ..geometry import invert_transform, project_points
+from .options import DenseOptions
+
+__all__ = ["DensePoints", "dense_points", "fuse_heights", "stereo_pair_points"]
 
 
-def _dn_scaled_K(K: np.ndarray, scale: float) -> np.ndarray:
+def _scaled_K(K: np.ndarray, scale: float) -> np.ndarray:
     Ks = K.copy()
     Ks[0, 0] *= scale
     Ks[1, 1] *= scale
@@ -27,7 +37,7 @@ def _dn_scaled_K(K: np.ndarray, scale: float) -> np.ndarray:
     return Ks
 
 
-def _dn_rectify(T_left_cw, T_right_cw, Ks, size):
+def _rectify(T_left_cw, T_right_cw, Ks, size):
     """Rectification of a pair (camera_from_world poses): R1, R2, P1, P2, Q."""
     T = T_right_cw @ np.linalg.inv(T_left_cw)  # right_from_left
     zero = np.zeros(5)
@@ -35,7 +45,7 @@ def _dn_rectify(T_left_cw, T_right_cw, Ks, size):
                              flags=cv2.CALIB_ZERO_DISPARITY, alpha=-1)[:5]
 
 
-def _dn_pair(grey_l, grey_r, mask_l, mask_r, T_l, T_r, K, sparse_world, *, scale: float, block: int,
+def stereo_pair_points(grey_l, grey_r, mask_l, mask_r, T_l, T_r, K, sparse_world, *, scale: float, block: int,
              stride: int, margin_px: int):
     """World points, their left-camera pixels (full resolution) and colours from one pair.
 
@@ -45,8 +55,8 @@ def _dn_pair(grey_l, grey_r, mask_l, mask_r, T_l, T_r, K, sparse_world, *, scale
     """
     h, w = grey_l.shape
     size = (int(round(w * scale)), int(round(h * scale)))
-    Ks = _dn_scaled_K(K, scale)
-    R1, R2, P1, P2, Q = _dn_rectify(T_l, T_r, Ks, size)
+    Ks = _scaled_K(K, scale)
+    R1, R2, P1, P2, Q = _rectify(T_l, T_r, Ks, size)
     vertical = abs(P2[1, 3]) > abs(P2[0, 3])  # one above the other: match along columns
     axis = 1 if vertical else 0
     if P2[axis, 3] > 0:
@@ -109,7 +119,7 @@ def _dn_pair(grey_l, grey_r, mask_l, mask_r, T_l, T_r, K, sparse_world, *, scale
     return Xw, uv
 
 
-def _dn_fuse(X: np.ndarray, source: np.ndarray, *, cell_mm: float, tol_mm: float, min_sources: int):
+def fuse_heights(X: np.ndarray, source: np.ndarray, *, cell_mm: float, tol_mm: float, min_sources: int):
     """Median-height fusion on an XY grid.
 
     A cell is kept when points from at least ``min_sources`` different stereo pairs (``source``)
@@ -143,3 +153,89 @@ def _dn_fuse(X: np.ndarray, source: np.ndarray, *, cell_mm: float, tol_mm: float
     cell = -np.ones(len(X), int)
     cell[order[use]] = new_id[cell_of[use]]
     return fused, cell
+
+
+@dataclass(frozen=True, eq=False)
+class DensePoints:
+    """The dense stage's fused points.
+
+    Attributes
+    ----------
+    points : (D, 3) ndarray
+        World points [mm], one per fused grid cell.
+    errors : (D,) ndarray
+        Reprojection error [px]: each contributing pixel's ray point moved to the fused height,
+        reprojected, RMS over them.
+    colors : (D, 3) uint8 ndarray
+        Mean RGB of the contributing pixels.
+    raw_count : int
+        Points the stereo pairs gave before fusion.
+    timings : dict
+        Seconds (``dense``).
+    """
+
+    points: np.ndarray = field(repr=False)
+    errors: np.ndarray = field(repr=False)
+    colors: np.ndarray = field(repr=False)
+    raw_count: int = 0
+    timings: dict = field(default_factory=dict, repr=False)
+
+    def __repr__(self) -> str:
+        return f"DensePoints({len(self.points)} points fused from {self.raw_count})"
+
+
+def dense_points(model, sparse, frames, options: DenseOptions = DenseOptions(), *,
+                 max_error_px: float = 2.0) -> DensePoints:
+    """Dense stereo of every matched pair of ``model`` (a SparseModel) with the refined poses of
+    ``sparse`` (SparsePoints), fused; points with an error above ``max_error_px`` are dropped.
+
+    Empty when ``options.dense`` is False or no pair gives points.
+    """
+    t0 = time.perf_counter()
+    empty = DensePoints(np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3), np.uint8))
+    if not options.dense:
+        return DensePoints(empty.points, empty.errors, empty.colors, 0, {"dense": time.perf_counter() - t0})
+    track, frame, poses_cw = model.track, model.frame, sparse.poses_cw
+    K = model.intrinsics.matrix
+    raw, raw_uv, raw_cam, raw_pair = [], [], [], []
+    seen = {f: set(track[frame == f].tolist()) for f in range(len(model.greys))}
+    for i, j in model.matches:
+        shared = np.fromiter(seen[i] & seen[j], int)
+        shared = shared[sparse.good[shared]] if len(shared) else shared
+        for a, b in ((i, j), (j, i)):
+            out = stereo_pair_points(model.greys[a], model.greys[b], model.masks[a], model.masks[b], poses_cw[a],
+                                     poses_cw[b], K, sparse.all_points[shared], scale=options.dense_scale,
+                                     block=options.dense_block, stride=options.dense_stride,
+                                     margin_px=options.margin_px)
+            if out is not None:
+                raw.append(out[0])
+                raw_uv.append(out[1])
+                raw_cam.append(np.full(len(out[0]), a))
+                raw_pair.append(np.full(len(out[0]), len(raw_pair)))
+                break
+    if not raw:
+        return DensePoints(empty.points, empty.errors, empty.colors, 0, {"dense": time.perf_counter() - t0})
+    Xr, uvr, camr = np.vstack(raw), np.vstack(raw_uv), np.concatenate(raw_cam)
+    fused, cell = fuse_heights(Xr, np.concatenate(raw_pair), cell_mm=options.cell_mm, tol_mm=options.fuse_tol_mm,
+                               min_sources=options.min_pairs)
+    used = cell >= 0
+    # reprojection error of each fused cell in the views of the raw points it fused: the raw point
+    # moved to the cell's fused height, projected, against the pixel it came from
+    e2 = np.zeros(len(fused))
+    cnt = np.zeros(len(fused))
+    cols = np.zeros((len(fused), 3))
+    for a in np.unique(camr[used]):
+        s_ = used & (camr == a)
+        moved = Xr[s_].copy()
+        moved[:, 2] = fused[cell[s_], 2]
+        p = project_points(moved, invert_transform(poses_cw[a]), model.intrinsics, distort=False)
+        np.add.at(e2, cell[s_], np.sum((p - uvr[s_]) ** 2, axis=1))
+        np.add.at(cnt, cell[s_], 1)
+        image = frames[a].image
+        u = np.clip(np.round(uvr[s_]).astype(int), 0, [image.shape[1] - 1, image.shape[0] - 1])
+        img = image if image.ndim == 3 else np.dstack([image] * 3)
+        np.add.at(cols, cell[s_], img[u[:, 1], u[:, 0]].astype(float))
+    errors = np.sqrt(e2 / np.maximum(cnt, 1))
+    colors = np.clip(cols / np.maximum(cnt, 1)[:, None] + 0.5, 0, 255).astype(np.uint8)
+    keep = errors <= max_error_px
+    return DensePoints(fused[keep], errors[keep], colors[keep], len(Xr), {"dense": time.perf_counter() - t0})

@@ -1,9 +1,15 @@
 """The cavity's 3D model from an SFE scan (thesis section 4.1.2, Fig. 4.2, Table 4.1).
 
-``reconstruct`` chains the sparse structure from motion of :mod:`.sfm` (ORB, validated
-matches, frames in order of best triangulation, triangulation, global bundle adjustment with
-the robot's poses as priors) and the dense stereo of :mod:`.dense` (neighbouring frames,
-rectified with the refined poses, fused on a 0.1 mm grid).
+``reconstruct`` chains four stages, each with a typed result and its own options object
+(:mod:`.options`):
+
+1. :func:`~.sfm.sparse_model` (:class:`~.options.FeatureOptions`, :class:`~.options.SparseOptions`):
+   ORB, validated matches, tracks, frames in order of best triangulation, triangulation;
+2. :func:`~.sfm.refine_sparse` (:class:`~.options.BundleAdjustOptions`): the global bundle
+   adjustment of :mod:`.bundle_adjust` with the robot's poses as priors, every track again;
+3. :func:`~.dense.dense_points` (:class:`~.options.DenseOptions`): neighbouring frames rectified
+   with the refined poses, matched, fused on a 0.1 mm grid;
+4. :func:`reject_outliers`: the final robust check.
 """
 
 from __future__ import annotations
@@ -13,9 +19,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .._validate import as_positive_float
 from ..frames import Frame
-from . import dense as _dn
-from . import sfm as _sfm
+from .dense import dense_points
+from .options import BundleAdjustOptions, DenseOptions, FeatureOptions, SparseOptions
+from .sfm import refine_sparse, sparse_model
 
 __all__ = ["Reconstruction", "reconstruct", "reject_outliers", "scan_footprint", "save_ply", "load_ply"]
 
@@ -261,134 +269,55 @@ def reconstruct(frames, *, n_features: int = 1000, ratio: float = 0.8, ransac_px
     Returns
     -------
     Reconstruction
+
+    Raises
+    ------
+    TypeError, ValueError
+        For bad frames, and for a keyword of the wrong type or out of range: each group is
+        checked by its options object (``n_features=999.7`` is a ``TypeError``, not 999).
+
+    Notes
+    -----
+    The keywords are grouped into :class:`~.options.FeatureOptions` (``n_features`` to
+    ``border_px``), :class:`~.options.SparseOptions` (``min_angle_deg``, ``max_error_px``),
+    :class:`~.options.BundleAdjustOptions` (``prior_sigma_*``, ``ba_points``) and
+    :class:`~.options.DenseOptions` (``dense`` to ``min_pairs``), and the stages are called in
+    turn: :func:`~.sfm.sparse_model`, :func:`~.sfm.refine_sparse`, :func:`~.dense.dense_points`,
+    :func:`reject_outliers`. Call them yourself to look between the stages.
     """
     frames = _rc_check_frames(frames)
-    t = {}
-    t0 = time.perf_counter()
-    K = frames[0].intrinsics.matrix
-    n = len(frames)
-    greys, masks, feats = [], [], []
-    for f in frames:
-        g, m = _sfm._sfm_masks(f.image, border_px=int(border_px), specular=bool(specular))
-        greys.append(g)
-        masks.append(m)
-        feats.append(_sfm._sfm_detect(g, m, int(n_features)))
-    t["features"] = time.perf_counter() - t0
+    features = FeatureOptions(n_features=n_features, ratio=ratio, ransac_px=ransac_px, specular=specular,
+                              border_px=border_px)
+    sparse_options = SparseOptions(min_angle_deg=min_angle_deg, max_error_px=max_error_px)
+    bundle = BundleAdjustOptions(prior_sigma_mm=prior_sigma_mm, prior_sigma_deg=prior_sigma_deg, ba_points=ba_points)
+    dense_options = DenseOptions(dense=dense, dense_scale=dense_scale, dense_block=dense_block,
+                                 dense_stride=dense_stride, cell_mm=cell_mm, fuse_tol_mm=fuse_tol_mm,
+                                 min_pairs=min_pairs)
+    outlier_mm = as_positive_float(outlier_mm, "outlier_mm")
+
+    model = sparse_model(frames, features, sparse_options)
+    sparse = refine_sparse(model, frames, bundle, sparse_options)
+    dense_result = dense_points(model, sparse, frames, dense_options, max_error_px=sparse_options.max_error_px)
+    t = {**model.timings, **sparse.timings, **dense_result.timings}
 
     t0 = time.perf_counter()
-    priors_cw = [np.linalg.inv(f.world_from_camera) for f in frames]
-    centres = np.array([f.world_from_camera[:3, 3] for f in frames])
-    pairs = _sfm._sfm_neighbour_pairs(centres)
-    matches = {}
-    for i, j in pairs:
-        ab = _sfm._sfm_match(feats[i][1], feats[j][1], feats[i][0], feats[j][0], K, ratio=ratio,
-                             threshold_px=ransac_px)
-        if len(ab) >= 15:
-            matches[(i, j)] = ab
-    t["matching"] = time.perf_counter() - t0
-    if not matches:
-        raise ValueError("frames share no validated feature matches: is the scan overlapping and textured?")
-
-    t0 = time.perf_counter()
-    track, frame, kp = _sfm._sfm_tracks([len(p) for p, _ in feats], matches)
-    uv = np.array([feats[f][0][k] for f, k in zip(frame, kp)]).reshape(-1, 2)
-    order, poses0 = _sfm._sfm_register(track, frame, uv, priors_cw, K, matches, n,
-                                       min_angle_rad=np.radians(min_angle_deg))
-    n_tracks = int(track.max()) + 1
-    X, angle = _sfm._sfm_triangulate(track, frame, uv, poses0, K, n_tracks)
-    err = _sfm._sfm_errors(X, track, frame, uv, poses0, K)
-    obs_ok = err < 4 * max_error_px
-    length = np.bincount(track[obs_ok], minlength=n_tracks)
-    usable = (length >= 2) & (angle >= np.radians(min_angle_deg)) & np.isfinite(X[:, 0])
-    ranked = np.argsort(-(length + angle))  # long, wide tracks first
-    chosen = ranked[usable[ranked]][: int(ba_points)]
-    sel = np.isin(track, chosen) & obs_ok
-    t["triangulation"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    if sel.sum() >= 20:
-        poses_cw, _, _ = _sfm._sfm_bundle_adjust(X, track[sel], frame[sel], uv[sel], poses0, priors_cw, K,
-                                                 sigma_mm=prior_sigma_mm, sigma_rad=np.radians(prior_sigma_deg),
-                                                 f_scale_px=1.0)
-    else:
-        poses_cw = poses0
-    # every track again, with the refined poses
-    X, angle = _sfm._sfm_triangulate(track, frame, uv, poses_cw, K, n_tracks)
-    err = _sfm._sfm_errors(X, track, frame, uv, poses_cw, K)
-    rms = np.sqrt(np.bincount(track, weights=np.where(np.isfinite(err), err, 1e6) ** 2, minlength=n_tracks)
-                  / np.maximum(np.bincount(track, minlength=n_tracks), 1))
-    good = np.isfinite(X[:, 0]) & (angle >= np.radians(min_angle_deg)) & (rms <= max_error_px)
-    first = np.unique(track, return_index=True)[1]
-    colour_of = np.zeros((n_tracks, 3), np.uint8)
-    colour_of[track[first]] = [frames[frame[k]].image[int(uv[k, 1]), int(uv[k, 0])] for k in first]
-    sparse_pts, sparse_err, sparse_col = X[good], rms[good], colour_of[good]
-    t["bundle_adjustment"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    dense_pts = np.zeros((0, 3))
-    dense_err = np.zeros(0)
-    dense_col = np.zeros((0, 3), np.uint8)
-    if dense:
-        raw, raw_uv, raw_cam, raw_pair = [], [], [], []
-        seen = {f: set(track[frame == f].tolist()) for f in range(n)}
-        for i, j in matches:
-            shared = np.fromiter(seen[i] & seen[j], int)
-            shared = shared[good[shared]] if len(shared) else shared
-            for a, b in ((i, j), (j, i)):
-                out = _dn._dn_pair(greys[a], greys[b], masks[a], masks[b], poses_cw[a], poses_cw[b], K,
-                                   X[shared], scale=dense_scale, block=int(dense_block), stride=int(dense_stride),
-                                   margin_px=2)
-                if out is not None:
-                    raw.append(out[0])
-                    raw_uv.append(out[1])
-                    raw_cam.append(np.full(len(out[0]), a))
-                    raw_pair.append(np.full(len(out[0]), len(raw_pair)))
-                    break
-        if raw:
-            Xr, uvr, camr = np.vstack(raw), np.vstack(raw_uv), np.concatenate(raw_cam)
-            dense_pts, cell = _dn._dn_fuse(Xr, np.concatenate(raw_pair), cell_mm=cell_mm, tol_mm=fuse_tol_mm,
-                                           min_sources=int(min_pairs))
-            used = cell >= 0
-            # reprojection error of each fused cell in the views of the raw points it fused: the
-            # raw point moved to the cell's fused height, projected, against the pixel it came from
-            e2 = np.zeros(len(dense_pts))
-            cnt = np.zeros(len(dense_pts))
-            cols = np.zeros((len(dense_pts), 3))
-            for a in np.unique(camr[used]):
-                s_ = used & (camr == a)
-                moved = Xr[s_].copy()
-                moved[:, 2] = dense_pts[cell[s_], 2]
-                p = _sfm._sfm_project(moved, poses_cw[a], K)
-                np.add.at(e2, cell[s_], np.sum((p - uvr[s_]) ** 2, axis=1))
-                np.add.at(cnt, cell[s_], 1)
-                u = np.clip(np.round(uvr[s_]).astype(int), 0, [frames[a].image.shape[1] - 1, frames[a].image.shape[0] - 1])
-                img = frames[a].image if frames[a].image.ndim == 3 else np.dstack([frames[a].image] * 3)
-                np.add.at(cols, cell[s_], img[u[:, 1], u[:, 0]].astype(float))
-            dense_err = np.sqrt(e2 / np.maximum(cnt, 1))
-            dense_col = np.clip(cols / np.maximum(cnt, 1)[:, None] + 0.5, 0, 255).astype(np.uint8)
-            keep = dense_err <= max_error_px
-            dense_pts, dense_err, dense_col = dense_pts[keep], dense_err[keep], dense_col[keep]
-    t["dense"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    points = np.vstack([sparse_pts, dense_pts])
-    refined = [replace(f, world_from_camera=np.linalg.inv(T)) for f, T in zip(frames, poses_cw)]
+    points = np.vstack([sparse.points, dense_result.points])
+    refined = [replace(f, world_from_camera=np.linalg.inv(T)) for f, T in zip(frames, sparse.poses_cw)]
     footprint = scan_footprint(refined, float(np.median(points[:, 2])) if len(points) else 0.0)
     keep = reject_outliers(points, footprint=footprint, tol_mm=outlier_mm)
-    n_sparse = len(sparse_pts)
+    n_sparse = len(sparse.points)
     t["outliers"] = time.perf_counter() - t0
 
-    pair_px = {}
-    for (i, j), ab in matches.items():
-        pair_px[(i, j)] = np.stack([feats[i][0][ab[:, 0]], feats[j][0][ab[:, 1]]], axis=1)
+    pair_px = {(i, j): np.stack([model.keypoints[i][ab[:, 0]], model.keypoints[j][ab[:, 1]]], axis=1)
+               for (i, j), ab in model.matches.items()}
     return Reconstruction(
         points=points[keep],
-        colors=np.vstack([sparse_col, dense_col])[keep],
-        errors=np.concatenate([sparse_err, dense_err])[keep],
-        poses=[np.linalg.inv(T) for T in poses_cw],
+        colors=np.vstack([sparse.colors, dense_result.colors])[keep],
+        errors=np.concatenate([sparse.errors, dense_result.errors])[keep],
+        poses=[np.linalg.inv(T) for T in sparse.poses_cw],
         prior_poses=[f.world_from_camera.copy() for f in frames],
         is_dense=(np.arange(len(points)) >= n_sparse)[keep],
-        order=[int(o) for o in order],
+        order=list(model.order),
         matches=pair_px,
         timings=t,
     )

@@ -9,27 +9,37 @@ The steps:
 4. frames added in order of best triangulation: the best-matched pair first, then always the
    frame that sees the most points already triangulated, registered by PnP;
 5. triangulation of every track from all its views;
-6. a global bundle adjustment (Levenberg-Marquardt with analytic Jacobians on the Schur
-   complement, Huber-robust). The robot's believed poses enter as priors, so the model is
-   metric and in the world frame.
+6. a global bundle adjustment (:mod:`.bundle_adjust`) with the robot's believed poses as
+   priors, so the model is metric and in the world frame; then every track again, with the
+   refined poses.
+
+:func:`sparse_model` does steps 1-5 and returns a :class:`SparseModel`; :func:`refine_sparse`
+does step 6 and returns :class:`SparsePoints`. ``reconstruct`` chains them with the dense stage.
 """
 
 from __future__ import annotations
 
+import time
+from dataclasses import dataclass, field
+
 import cv2
-import numba
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial.transform import Rotation
 
-__all__ = []  # internal: the public entry point is toolkit.reconstruction.reconstruct
+from ..geometry import Intrinsics, invert_transform, pixel_rays, project_points
+from .bundle_adjust import BundleAdjustment, bundle_adjust
+from .options import BundleAdjustOptions, FeatureOptions, SparseOptions
+
+__all__ = ["SparseModel", "SparsePoints", "build_tracks", "detect_features", "feature_mask", "match_pair",
+           "neighbour_pairs", "refine_sparse", "register_frames", "reprojection_errors", "sparse_model",
+           "triangulate_tracks"]
 
 
 # --------------------------------------------------------------------------- features
 
 
-def _sfm_masks(image: np.ndarray, *, border_px: int, specular: bool):
+def feature_mask(image: np.ndarray, *, border_px: int, specular: bool):
     """Grey image and the mask where features may be taken: inside the field, off highlights."""
     from ..imaging import specular_mask
 
@@ -43,7 +53,7 @@ def _sfm_masks(image: np.ndarray, *, border_px: int, specular: bool):
     return grey, field
 
 
-def _sfm_detect(grey: np.ndarray, mask: np.ndarray, n_features: int):
+def detect_features(grey: np.ndarray, mask: np.ndarray, n_features: int):
     """ORB keypoints (N, 2) and descriptors (N, 32) on one pyramid level (scan frames share scale)."""
     orb = cv2.ORB_create(nfeatures=n_features, nlevels=1, fastThreshold=5, edgeThreshold=15, patchSize=15)
     kps, des = orb.detectAndCompute(grey, mask)
@@ -52,7 +62,7 @@ def _sfm_detect(grey: np.ndarray, mask: np.ndarray, n_features: int):
     return np.array([k.pt for k in kps], float), des
 
 
-def _sfm_match(des_i, des_j, pts_i, pts_j, K: np.ndarray, *, ratio: float, threshold_px: float):
+def match_pair(des_i, des_j, pts_i, pts_j, *, ratio: float, threshold_px: float):
     """Inlier match index pairs (a, b): ratio test, then a robust epipolar fit (validation)."""
     if len(des_i) < 8 or len(des_j) < 8:
         return np.zeros((0, 2), int)
@@ -74,7 +84,7 @@ def _sfm_match(des_i, des_j, pts_i, pts_j, K: np.ndarray, *, ratio: float, thres
     return ab[np.sort(first)]
 
 
-def _sfm_neighbour_pairs(centres: np.ndarray, *, factor: float = 1.3):
+def neighbour_pairs(centres: np.ndarray, *, factor: float = 1.3):
     """Frame pairs whose camera centres are within ``factor`` x the typical neighbour spacing."""
     n = len(centres)
     if n < 2:
@@ -89,7 +99,7 @@ def _sfm_neighbour_pairs(centres: np.ndarray, *, factor: float = 1.3):
 # --------------------------------------------------------------------------- tracks
 
 
-def _sfm_tracks(n_kps: list, matches: dict):
+def build_tracks(n_kps: list, matches: dict):
     """Chain pairwise matches into tracks: (track id per observation, frame, keypoint index).
 
     Tracks that see one frame twice are dropped (inconsistent chains).
@@ -124,23 +134,21 @@ def _sfm_tracks(n_kps: list, matches: dict):
 # --------------------------------------------------------------------------- geometry
 
 
-def _sfm_rays(pts: np.ndarray, cam_from_world: np.ndarray, K: np.ndarray):
-    """Unit ray directions in the world and camera centres for pixels ``pts`` of one camera."""
-    R, t = cam_from_world[:3, :3], cam_from_world[:3, 3]
-    xy = np.column_stack([(pts[:, 0] - K[0, 2]) / K[0, 0], (pts[:, 1] - K[1, 2]) / K[1, 1], np.ones(len(pts))])
-    d = xy @ R  # R^T x
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    return d, -R.T @ t
+def _rays(pts: np.ndarray, cam_from_world: np.ndarray, intrinsics: Intrinsics):
+    """Unit ray directions in the world and the camera centre for pixels ``pts`` of one camera."""
+    rays = pixel_rays(pts, invert_transform(cam_from_world), intrinsics, undistort=False)
+    return rays.unit_directions, rays.origins[0]
 
 
-def _sfm_triangulate(track, frame, uv, poses_cw, K, n_tracks):
-    """Least-squares ray intersection (the 'midpoint' of all rays) of every track; (P, 3) and angle."""
+def triangulate_tracks(track, frame, uv, poses_cw, intrinsics: Intrinsics, n_tracks: int):
+    """Least-squares ray intersection (the 'midpoint' of all rays) of every track: (T, 3) points
+    (NaN where the rays do not fix one) and each track's widest triangulation angle [rad]."""
     A = np.zeros((n_tracks, 3, 3))
     b = np.zeros((n_tracks, 3))
     dirs = np.zeros((len(track), 3))
     for f in np.unique(frame):
         sel = frame == f
-        d, c = _sfm_rays(uv[sel], poses_cw[f], K)
+        d, c = _rays(uv[sel], poses_cw[f], intrinsics)
         dirs[sel] = d
         M = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
         np.add.at(A, track[sel], M)
@@ -157,17 +165,17 @@ def _sfm_triangulate(track, frame, uv, poses_cw, K, n_tracks):
     return X, np.arccos(np.clip(cos_min, -1, 1))
 
 
-def _sfm_project(X: np.ndarray, cam_from_world: np.ndarray, K: np.ndarray) -> np.ndarray:
-    Xc = X @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
-    return np.column_stack([K[0, 0] * Xc[:, 0] / Xc[:, 2] + K[0, 2], K[1, 1] * Xc[:, 1] / Xc[:, 2] + K[1, 2]])
-
-
-def _sfm_errors(X, track, frame, uv, poses_cw, K):
-    """Reprojection error [px] of every observation."""
+def reprojection_errors(X, track, frame, uv, poses_cw, intrinsics: Intrinsics):
+    """Reprojection error [px] of every observation (NaN for a point behind its camera or not
+    triangulated)."""
     err = np.full(len(track), np.inf)
     for f in np.unique(frame):
         sel = frame == f
-        p = _sfm_project(X[track[sel]], poses_cw[f], K)
+        Xf = X[track[sel]]
+        p = np.full((len(Xf), 2), np.nan)
+        known = np.isfinite(Xf).all(axis=1)
+        if known.any():
+            p[known] = project_points(Xf[known], invert_transform(poses_cw[f]), intrinsics, distort=False)
         err[sel] = np.linalg.norm(p - uv[sel], axis=1)
     return err
 
@@ -175,11 +183,12 @@ def _sfm_errors(X, track, frame, uv, poses_cw, K):
 # --------------------------------------------------------------------------- incremental order
 
 
-def _sfm_register(track, frame, uv, poses_cw, K, matches, n_frames, *, min_angle_rad: float):
+def register_frames(track, frame, uv, poses_cw, intrinsics: Intrinsics, matches, n_frames, *, min_angle_rad: float):
     """Frames added in order of best triangulation (Table 4.1), each registered by PnP.
 
     Returns the order and the updated camera_from_world poses (priors where PnP fails).
     """
+    K = intrinsics.matrix
     poses = [p.copy() for p in poses_cw]
     if not matches:
         return list(range(n_frames)), poses
@@ -196,7 +205,7 @@ def _sfm_register(track, frame, uv, poses_cw, K, matches, n_frames, *, min_angle
         todo = (counts >= 2) & np.isnan(X[:, 0])
         sel = seen & todo[track]
         if sel.any():
-            Xn, angle = _sfm_triangulate(track[sel], frame[sel], uv[sel], poses, K, n_tracks)
+            Xn, angle = triangulate_tracks(track[sel], frame[sel], uv[sel], poses, intrinsics, n_tracks)
             good = todo & (angle >= min_angle_rad) & np.isfinite(Xn[:, 0])
             X[good] = Xn[good]
 
@@ -223,197 +232,183 @@ def _sfm_register(track, frame, uv, poses_cw, K, matches, n_frames, *, min_angle
     return order, poses
 
 
-# --------------------------------------------------------------------------- bundle adjustment
+# --------------------------------------------------------------------------- the stages
 
 
-@numba.njit(cache=True)
-def _ba_linearize(R, t, P, frame, ti, uv, fx, fy, cx, cy, f_scale, n_cam, n_pts):
-    """Gauss-Newton blocks of the reprojection terms (Huber-IRLS weighted): Hcc, bc, Hpp, bp, Hcp."""
-    n = len(frame)
-    Hcc = np.zeros((n_cam, 6, 6))
-    bc = np.zeros((n_cam, 6))
-    Hpp = np.zeros((n_pts, 3, 3))
-    bp = np.zeros((n_pts, 3))
-    Hcp = np.zeros((n, 6, 3))
-    Jc = np.zeros((2, 6))
-    Jp = np.zeros((2, 3))
-    for k in range(n):
-        c, q = frame[k], ti[k]
-        X = np.empty(3)
-        for i in range(3):
-            X[i] = R[c, i, 0] * P[q, 0] + R[c, i, 1] * P[q, 1] + R[c, i, 2] * P[q, 2]
-        x, y, z = X[0] + t[c, 0], X[1] + t[c, 1], X[2] + t[c, 2]
-        if z <= 1e-3:
-            continue  # behind the camera: no gradient (a fixed penalty in the cost)
-        ru = fx * x / z + cx - uv[k, 0]
-        rv = fy * y / z + cy - uv[k, 1]
-        a = np.sqrt(ru * ru + rv * rv)
-        w = 1.0 if a <= f_scale else f_scale / a
-        # d(pi)/d(Xc)
-        j00, j02 = fx / z, -fx * x / (z * z)
-        j11, j12 = fy / z, -fy * y / (z * z)
-        # d(Xc)/d(dw) = -[R X]x ;  columns: dw0, dw1, dw2
-        # -[v]x = [[0, v2, -v1], [-v2, 0, v0], [v1, -v0, 0]]
-        v0, v1, v2 = X[0], X[1], X[2]
-        Jc[0, 0] = j02 * v1
-        Jc[0, 1] = j00 * v2 - j02 * v0
-        Jc[0, 2] = -j00 * v1
-        Jc[1, 0] = -j11 * v2 + j12 * v1
-        Jc[1, 1] = -j12 * v0
-        Jc[1, 2] = j11 * v0
-        Jc[0, 3], Jc[0, 4], Jc[0, 5] = j00, 0.0, j02
-        Jc[1, 3], Jc[1, 4], Jc[1, 5] = 0.0, j11, j12
-        for i in range(3):
-            Jp[0, i] = j00 * R[c, 0, i] + j02 * R[c, 2, i]
-            Jp[1, i] = j11 * R[c, 1, i] + j12 * R[c, 2, i]
-        for i in range(6):
-            bc[c, i] -= w * (Jc[0, i] * ru + Jc[1, i] * rv)
-            for j in range(6):
-                Hcc[c, i, j] += w * (Jc[0, i] * Jc[0, j] + Jc[1, i] * Jc[1, j])
-            for j in range(3):
-                Hcp[k, i, j] = w * (Jc[0, i] * Jp[0, j] + Jc[1, i] * Jp[1, j])
-        for i in range(3):
-            bp[q, i] -= w * (Jp[0, i] * ru + Jp[1, i] * rv)
-            for j in range(3):
-                Hpp[q, i, j] += w * (Jp[0, i] * Jp[0, j] + Jp[1, i] * Jp[1, j])
-    return Hcc, bc, Hpp, bp, Hcp
+@dataclass(frozen=True, eq=False)
+class SparseModel:
+    """Steps 1-5 of the structure from motion: features, matches, tracks, registration.
 
-
-@numba.njit(cache=True)
-def _ba_schur(Hcc_d, bc, Hpp_inv, bp, Hcp, frame, by_pt, pt_starts, n_cam):
-    """The reduced camera system S dc = rhs: S = Hcc - sum Hcp Hpp^-1 Hpc over shared points."""
-    S = np.zeros((6 * n_cam, 6 * n_cam))
-    rhs = np.zeros(6 * n_cam)
-    for c in range(n_cam):
-        for i in range(6):
-            rhs[6 * c + i] = bc[c, i]
-            for j in range(6):
-                S[6 * c + i, 6 * c + j] = Hcc_d[c, i, j]
-    n_pts = len(pt_starts) - 1
-    Y = np.zeros((6, 3))
-    for q in range(n_pts):
-        Hi = Hpp_inv[q]
-        for ia in range(pt_starts[q], pt_starts[q + 1]):
-            a = by_pt[ia]
-            ca = frame[a]
-            for i in range(6):
-                for j in range(3):
-                    Y[i, j] = Hcp[a, i, 0] * Hi[0, j] + Hcp[a, i, 1] * Hi[1, j] + Hcp[a, i, 2] * Hi[2, j]
-            for i in range(6):
-                rhs[6 * ca + i] -= Y[i, 0] * bp[q, 0] + Y[i, 1] * bp[q, 1] + Y[i, 2] * bp[q, 2]
-            for ib in range(pt_starts[q], pt_starts[q + 1]):
-                b = by_pt[ib]
-                cb = frame[b]
-                for i in range(6):
-                    for j in range(6):
-                        S[6 * ca + i, 6 * cb + j] -= Y[i, 0] * Hcp[b, j, 0] + Y[i, 1] * Hcp[b, j, 1] + Y[i, 2] * Hcp[b, j, 2]
-    return S, rhs
-
-
-def _sfm_skew(v: np.ndarray) -> np.ndarray:
-    """[v]x for every row of v: (N, 3) -> (N, 3, 3)."""
-    z = np.zeros(len(v))
-    return np.stack([np.stack([z, -v[:, 2], v[:, 1]], 1), np.stack([v[:, 2], z, -v[:, 0]], 1),
-                     np.stack([-v[:, 1], v[:, 0], z], 1)], 1)
-
-
-def _sfm_bundle_adjust(X, track, frame, uv, poses_cw, priors_cw, K, *, sigma_mm: float, sigma_rad: float,
-                       f_scale_px: float, max_iter: int = 15):
-    """Global bundle adjustment with soft pose priors: Levenberg-Marquardt on the Schur complement.
-
-    Residuals: every observation's reprojection error [px] (Huber-weighted beyond
-    ``f_scale_px``), and per camera its centre's offset from the believed one over
-    ``sigma_mm`` and its rotation's over ``sigma_rad``. Cameras update on the left,
-    R <- exp([dw]x) R; with analytic Jacobians, the reduced camera system is small (6 per
-    frame) and each iteration costs a few milliseconds.
-
-    Returns refined camera_from_world poses, points, and a summary dict.
+    Attributes
+    ----------
+    intrinsics : Intrinsics
+        The one (undistorted) camera of all frames.
+    greys, masks : list of ndarray
+        Each frame's contrast-equalised grey image and where features may be taken.
+    keypoints : list of (N_i, 2) ndarray
+        Each frame's ORB keypoints [px]; ``descriptors`` their (N_i, 32) descriptors.
+    matches : dict
+        (i, j) -> (M, 2) validated keypoint index pairs of neighbouring frames i < j.
+    track, frame : (O,) int ndarray
+        The track and frame of every observation; ``uv`` (O, 2) its pixel.
+    order : list of int
+        Frames in the order they were added (best triangulation first).
+    priors_cw : list of (4, 4) ndarray
+        The robot's believed ``camera_from_world`` per frame.
+    poses_cw : list of (4, 4) ndarray
+        ``camera_from_world`` after registration by PnP (the prior where PnP failed).
+    points : (T, 3) ndarray
+        Every track triangulated with ``poses_cw`` (NaN where not); ``angle`` (T,) its widest
+        triangulation angle [rad].
+    observed : (O,) bool ndarray
+        Observations whose reprojection error is under 4 x ``max_error_px``.
+    timings : dict
+        Seconds per step (``features``, ``matching``, ``triangulation``).
     """
-    n_cam = len(poses_cw)
-    pts_idx = np.unique(track)
-    remap = -np.ones(int(track.max()) + 1, int)
-    remap[pts_idx] = np.arange(len(pts_idx))
-    ti = remap[track]
-    n_pts, n_obs = len(pts_idx), len(track)
-    R = np.array([T[:3, :3] for T in poses_cw])
-    t = np.array([T[:3, 3] for T in poses_cw])
-    P = X[pts_idx].copy()
-    R0 = np.array([T[:3, :3] for T in priors_cw])
-    C0 = np.array([-T[:3, :3].T @ T[:3, 3] for T in priors_cw])
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
 
-    def evaluate(R, t, P):
-        Xc = np.einsum("nij,nj->ni", R[frame], P[ti]) + t[frame]
-        z = Xc[:, 2]
-        front = z > 1e-3
-        zs = np.where(front, z, 1.0)
-        proj = np.column_stack([fx * Xc[:, 0] / zs + cx, fy * Xc[:, 1] / zs + cy])
-        r = np.where(front[:, None], proj - uv, 50.0)  # behind the camera: a fixed, large error
-        C = -np.einsum("nji,nj->ni", R, t)
-        rc = (C - C0) / sigma_mm
-        rr = Rotation.from_matrix(np.einsum("nij,nkj->nik", R, R0)).as_rotvec() / sigma_rad
-        return r, rc, rr
+    intrinsics: Intrinsics
+    greys: list = field(repr=False)
+    masks: list = field(repr=False)
+    keypoints: list = field(repr=False)
+    descriptors: list = field(repr=False)
+    matches: dict = field(repr=False)
+    track: np.ndarray = field(repr=False)
+    frame: np.ndarray = field(repr=False)
+    uv: np.ndarray = field(repr=False)
+    order: list = field(repr=False)
+    priors_cw: list = field(repr=False)
+    poses_cw: list = field(repr=False)
+    points: np.ndarray = field(repr=False)
+    angle: np.ndarray = field(repr=False)
+    observed: np.ndarray = field(repr=False)
+    timings: dict = field(default_factory=dict, repr=False)
 
-    def cost(r, rc, rr):
-        a = np.linalg.norm(r, axis=1)
-        huber = np.where(a <= f_scale_px, 0.5 * a * a, f_scale_px * (a - 0.5 * f_scale_px))
-        return float(huber.sum() + 0.5 * (rc**2).sum() + 0.5 * (rr**2).sum())
+    @property
+    def n_tracks(self) -> int:
+        return len(self.points)
 
-    # fixed sparsity: the observations of each point, built once
-    by_pt = np.argsort(ti, kind="stable")
-    pt_starts = np.searchsorted(ti[by_pt], np.arange(n_pts))
-    pt_bounds = np.concatenate([pt_starts, [n_obs]])
+    def __repr__(self) -> str:
+        return (f"SparseModel({len(self.greys)} frames, {len(self.matches)} matched pairs, "
+                f"{self.n_tracks} tracks, {len(self.track)} observations)")
 
-    r, rc, rr = evaluate(R, t, P)
-    current = cost(r, rc, rr)
-    start = current
-    lam = 1e-3
-    it = 0
-    eye3, eye6 = np.eye(3), np.eye(6)
-    for it in range(1, max_iter + 1):
-        Hcc, bc, Hpp, bp, Hcp = _ba_linearize(R, t, P, frame, ti, uv, fx, fy, cx, cy, f_scale_px, n_cam, n_pts)
-        # priors: dC/d(dw) = -R^T [t]x, dC/dt = -R^T; d(log R R0^T)/d(dw) ~ I
-        Rt = np.transpose(R, (0, 2, 1))
-        JC = np.concatenate([-(Rt @ _sfm_skew(t)), -Rt], axis=2) / sigma_mm
-        JR = np.concatenate([np.broadcast_to(eye3, (n_cam, 3, 3)), np.zeros((n_cam, 3, 3))], axis=2) / sigma_rad
-        JCT, JRT = np.transpose(JC, (0, 2, 1)), np.transpose(JR, (0, 2, 1))
-        Hcc = Hcc + JCT @ JC + JRT @ JR
-        bc = bc - (JCT @ rc[:, :, None])[:, :, 0] - (JRT @ rr[:, :, None])[:, :, 0]
+    def ba_observations(self, ba_points: int, min_angle_deg: float) -> np.ndarray:
+        """The observations bundle adjustment uses: of the ``ba_points`` longest, widest tracks
+        that are triangulated, seen twice or more within the error bound, and wide enough."""
+        length = np.bincount(self.track[self.observed], minlength=self.n_tracks)
+        usable = (length >= 2) & (self.angle >= np.radians(min_angle_deg)) & np.isfinite(self.points[:, 0])
+        ranked = np.argsort(-(length + self.angle))  # long, wide tracks first
+        chosen = ranked[usable[ranked]][:ba_points]
+        return np.isin(self.track, chosen) & self.observed
 
-        improved = False
-        for _ in range(8):  # Levenberg-Marquardt: raise the damping until the cost falls
-            Hpp_d = Hpp + (lam * np.einsum("nii->ni", Hpp) + 1e-9)[:, :, None] * eye3
-            Hpp_inv = np.linalg.inv(Hpp_d)
-            Hcc_d = Hcc + (lam * np.einsum("nii->ni", Hcc))[:, :, None] * eye6
-            S, rhs = _ba_schur(Hcc_d, bc, Hpp_inv, bp, Hcp, frame, by_pt, pt_bounds, n_cam)
-            try:
-                dc = np.linalg.solve(S, rhs).reshape(n_cam, 6)
-            except np.linalg.LinAlgError:
-                lam *= 10
-                continue
-            Hpc_dc = (np.transpose(Hcp, (0, 2, 1)) @ dc[frame][:, :, None])[:, :, 0]
-            rhs_p = bp - np.add.reduceat(Hpc_dc[by_pt], pt_starts, axis=0)
-            dp = (Hpp_inv @ rhs_p[:, :, None])[:, :, 0]
-            R_new = Rotation.from_rotvec(dc[:, :3]).as_matrix() @ R
-            t_new, P_new = t + dc[:, 3:], P + dp
-            r_n, rc_n, rr_n = evaluate(R_new, t_new, P_new)
-            new = cost(r_n, rc_n, rr_n)
-            if new < current:
-                step = float(np.abs(dc).max())
-                R, t, P, r, rc, rr = R_new, t_new, P_new, r_n, rc_n, rr_n
-                improved = current - new > 1e-6 * current and step > 1e-8
-                current = new
-                lam = max(lam / 3.0, 1e-7)
-                break
-            lam *= 5.0
-        if not improved:
-            break
-    poses = []
-    for c in range(n_cam):
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = R[c], t[c]
-        poses.append(T)
-    Xo = X.copy()
-    Xo[pts_idx] = P
-    return poses, Xo, {"iterations": it, "initial_cost": start, "final_cost": current,
-                       "rms_px": float(np.sqrt(np.mean(np.sum(r**2, axis=1))))}
+
+@dataclass(frozen=True, eq=False)
+class SparsePoints:
+    """Step 6: the refined poses, and every track triangulated with them.
+
+    Attributes
+    ----------
+    poses_cw : list of (4, 4) ndarray
+        Refined ``camera_from_world`` per frame.
+    bundle : BundleAdjustment or None
+        The bundle adjustment's result (None with too few observations: the registered poses
+        are kept).
+    all_points : (T, 3) ndarray
+        Every track re-triangulated; ``good`` (T,) the ones kept (triangulated, wide enough,
+        RMS reprojection error within ``max_error_px``).
+    points, errors, colors : ndarray
+        The kept points (K, 3), their RMS reprojection errors [px] and the RGB of their first
+        view.
+    timings : dict
+        Seconds (``bundle_adjustment``).
+    """
+
+    poses_cw: list = field(repr=False)
+    bundle: BundleAdjustment | None = field(repr=False)
+    all_points: np.ndarray = field(repr=False)
+    good: np.ndarray = field(repr=False)
+    points: np.ndarray = field(repr=False)
+    errors: np.ndarray = field(repr=False)
+    colors: np.ndarray = field(repr=False)
+    timings: dict = field(default_factory=dict, repr=False)
+
+    def __repr__(self) -> str:
+        med = float(np.median(self.errors)) if len(self.errors) else float("nan")
+        return f"SparsePoints({len(self.points)} points, median error {med:.2f} px)"
+
+
+def sparse_model(frames, features: FeatureOptions = FeatureOptions(),
+                 sparse: SparseOptions = SparseOptions()) -> SparseModel:
+    """Steps 1-5 on preprocessed frames that share one camera (checked by ``reconstruct``).
+
+    Raises
+    ------
+    ValueError
+        When no frame pair has ``features.min_matches`` validated matches.
+    """
+    t = {}
+    t0 = time.perf_counter()
+    intrinsics = frames[0].intrinsics
+    n = len(frames)
+    greys, masks, keypoints, descriptors = [], [], [], []
+    for f in frames:
+        g, m = feature_mask(f.image, border_px=features.border_px, specular=features.specular)
+        pts, des = detect_features(g, m, features.n_features)
+        greys.append(g)
+        masks.append(m)
+        keypoints.append(pts)
+        descriptors.append(des)
+    t["features"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    priors_cw = [np.linalg.inv(f.world_from_camera) for f in frames]
+    centres = np.array([f.world_from_camera[:3, 3] for f in frames])
+    matches = {}
+    for i, j in neighbour_pairs(centres):
+        ab = match_pair(descriptors[i], descriptors[j], keypoints[i], keypoints[j], ratio=features.ratio,
+                        threshold_px=features.ransac_px)
+        if len(ab) >= features.min_matches:
+            matches[(i, j)] = ab
+    t["matching"] = time.perf_counter() - t0
+    if not matches:
+        raise ValueError("frames share no validated feature matches: is the scan overlapping and textured?")
+
+    t0 = time.perf_counter()
+    track, frame, kp = build_tracks([len(p) for p in keypoints], matches)
+    uv = np.array([keypoints[f][k] for f, k in zip(frame, kp)]).reshape(-1, 2)
+    order, poses_cw = register_frames(track, frame, uv, priors_cw, intrinsics, matches, n,
+                                      min_angle_rad=np.radians(sparse.min_angle_deg))
+    n_tracks = int(track.max()) + 1
+    X, angle = triangulate_tracks(track, frame, uv, poses_cw, intrinsics, n_tracks)
+    err = reprojection_errors(X, track, frame, uv, poses_cw, intrinsics)
+    t["triangulation"] = time.perf_counter() - t0
+    return SparseModel(intrinsics, greys, masks, keypoints, descriptors, matches, track, frame, uv,
+                       [int(o) for o in order], priors_cw, poses_cw, X, angle, err < 4 * sparse.max_error_px, t)
+
+
+def refine_sparse(model: SparseModel, frames, bundle: BundleAdjustOptions = BundleAdjustOptions(),
+                  sparse: SparseOptions = SparseOptions()) -> SparsePoints:
+    """Step 6: bundle adjustment of ``model`` with its pose priors, then every track again."""
+    if not isinstance(model, SparseModel):
+        raise TypeError(f"model must be a SparseModel, got {type(model).__name__}")
+    t0 = time.perf_counter()
+    track, frame, uv, intrinsics = model.track, model.frame, model.uv, model.intrinsics
+    sel = model.ba_observations(bundle.ba_points, sparse.min_angle_deg)
+    result = None
+    poses_cw = model.poses_cw
+    if sel.sum() >= 20:
+        result = bundle_adjust(model.points, track[sel], frame[sel], uv[sel], model.poses_cw, model.priors_cw,
+                               intrinsics.matrix, sigma_mm=bundle.prior_sigma_mm,
+                               sigma_rad=np.radians(bundle.prior_sigma_deg), f_scale_px=bundle.huber_px,
+                               max_iter=bundle.max_iter)
+        poses_cw = result.poses_cw
+    n_tracks = model.n_tracks
+    X, angle = triangulate_tracks(track, frame, uv, poses_cw, intrinsics, n_tracks)
+    err = reprojection_errors(X, track, frame, uv, poses_cw, intrinsics)
+    rms = np.sqrt(np.bincount(track, weights=np.where(np.isfinite(err), err, 1e6) ** 2, minlength=n_tracks)
+                  / np.maximum(np.bincount(track, minlength=n_tracks), 1))
+    good = np.isfinite(X[:, 0]) & (angle >= np.radians(sparse.min_angle_deg)) & (rms <= sparse.max_error_px)
+    first = np.unique(track, return_index=True)[1]
+    colour_of = np.zeros((n_tracks, 3), np.uint8)
+    colour_of[track[first]] = [frames[frame[k]].image[int(uv[k, 1]), int(uv[k, 0])] for k in first]
+    return SparsePoints(poses_cw, result, X, good, X[good], rms[good], colour_of[good],
+                        {"bundle_adjustment": time.perf_counter() - t0})
