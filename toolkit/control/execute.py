@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from .._validate import as_finite_float, as_positive_float
+from .._validate import as_finite_float, as_int, as_positive_float
 from ..geometry import project_points
 from ..robot.interface import MotionRefused
 from ..zones import as_zones, zone_clearance
@@ -120,8 +120,8 @@ class PlanExecution:
         self.speed_mm_s = as_positive_float(speed_mm_s, "speed_mm_s")
         self.lift_mm = as_finite_float(lift_mm, "lift_mm")
         self.retract_mm = as_positive_float(retract_mm, "retract_mm")
-        self.frames_per_check = int(frames_per_check)
-        self.max_corrections = int(max_corrections)
+        self.frames_per_check = as_int(frames_per_check, "frames_per_check", min=1)
+        self.max_corrections = as_int(max_corrections, "max_corrections", min=0)
         self.truth = truth
         self.on_via_point = on_via_point
         if segment_fluorescence is None:

@@ -7,7 +7,10 @@ from .calibration import calibrate_camera
 from .chan_vese import ChanVeseResult, chan_vese, initial_level_set
 from .fluorescence import correct_crosstalk, correct_crosstalk_channels, snr_db
 from .preprocess import SfeCalibration, preprocess_frame
-from .segmentation import Region, Segmentation, field_of_view, segment_color, segment_fluorescence, tb_ratio
+from .color import segment_color
+from .field import field_of_view
+from .regions import Region, Segmentation, tb_ratio
+from .segmentation import segment_fluorescence
 from .specular import remove_specular, specular_mask
 from .synthetic import FluorescenceModel, SyntheticFluorescence, dice, fluorescence_rgb, make_fluorescence_image
 

@@ -1,0 +1,101 @@
+"""What the local fluorescence routine adds to the thesis' (§4.2's discussion, Fig. 4.6-4.7):
+laser reflections found and masked, tumor under them filled back in, and the background
+autofluorescence fitted smoothly across the field so tumor stands out by its T/B."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .regions import structuring_disc
+
+__all__ = ["fill_glare", "fit_background", "glare_mask"]
+
+
+def glare_mask(green: np.ndarray, blue: np.ndarray, field: np.ndarray, *, level: float, grow_px: int) -> np.ndarray:
+    """Laser reflections: blue and green saturated, or the reflectance far above its surroundings.
+
+    A reflection adds glare to blue and green (and leaks into red, Fig. 4.7); its halo is not
+    saturated, so pixels whose blue-green reflectance exceeds the local median (over about a
+    sixth of the field) by 35 % and 25 grey levels count too. Each spot is grown by ``grow_px``
+    or half its radius, whichever is more: the faint rim of a large reflection still leaks into
+    red. Found on a half-size copy (2x2 averaging also drops single salt pixels).
+    """
+    h, w = green.shape
+    sw, sh = max(w // 2, 1), max(h // 2, 1)
+    gs = cv2.resize(green, (sw, sh), interpolation=cv2.INTER_AREA)
+    bs = cv2.resize(blue, (sw, sh), interpolation=cv2.INTER_AREA)
+    refl = 0.7 * bs + 0.3 * gs
+    quarter = cv2.resize(np.clip(refl, 0, 255).astype(np.uint8), (max(sw // 2, 1), max(sh // 2, 1)),
+                         interpolation=cv2.INTER_AREA)
+    k = max(3, (min(quarter.shape) // 6) | 1)
+    local = cv2.resize(cv2.medianBlur(quarter, k), (sw, sh), interpolation=cv2.INTER_LINEAR).astype(np.float32)
+    fld = cv2.resize(field.astype(np.uint8), (sw, sh), interpolation=cv2.INTER_NEAREST).astype(bool)
+    glare = (np.minimum(gs, bs) >= level) | (refl > np.maximum(local * 1.35, local + 25.0))
+    glare = cv2.morphologyEx((glare & fld).astype(np.uint8), cv2.MORPH_OPEN, structuring_disc(3))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(glare, connectivity=8)
+    out = np.zeros((sh, sw), np.uint8)
+    for c in range(1, n):
+        x, y, bw, bh = (int(stats[c, i]) for i in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH,
+                                                    cv2.CC_STAT_HEIGHT))
+        g = max((grow_px + 1) // 2, int(round(0.5 * np.sqrt(stats[c, cv2.CC_STAT_AREA] / np.pi))))
+        y0, y1, x0, x1 = max(y - g, 0), min(y + bh + g, sh), max(x - g, 0), min(x + bw + g, sw)
+        spot = (labels[y0:y1, x0:x1] == c).astype(np.uint8)
+        out[y0:y1, x0:x1] |= cv2.dilate(spot, structuring_disc(2 * g + 1)) if g > 0 else spot
+    return cv2.resize(out, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool) & field
+
+
+def fill_glare(mask: np.ndarray, glare: np.ndarray) -> np.ndarray:
+    """Tumor under reflections: the glare pixels inside the convex hull of each tumor region
+    they touch. A reflection on a tumor's edge leaves a notch that the hull closes; one on
+    healthy tissue next to a tumor stays healthy, because the hull does not reach into it."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    out = mask.copy()
+    H, W = mask.shape
+    for k in range(1, n):
+        x, y, w, h = (int(stats[k, i]) for i in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH,
+                                                  cv2.CC_STAT_HEIGHT))
+        y0, y1, x0, x1 = max(y - 2, 0), min(y + h + 2, H), max(x - 2, 0), min(x + w + 2, W)
+        reg = labels[y0:y1, x0:x1] == k
+        g = glare[y0:y1, x0:x1]
+        touch = cv2.dilate(reg.astype(np.uint8), structuring_disc(5)).astype(bool) & g
+        if not touch.any():
+            continue
+        cs, _ = cv2.findContours(reg.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        hull = np.zeros(reg.shape, np.uint8)
+        cv2.fillPoly(hull, [cv2.convexHull(np.vstack(cs))], 1)
+        out[y0:y1, x0:x1] |= hull.astype(bool) & g
+    return out
+
+
+def fit_background(image: np.ndarray, valid: np.ndarray, *, factor: int = 8, iterations: int = 6,
+                    cut: float = 0.12) -> np.ndarray:
+    """Smooth background of a fluorescence image: a quadratic in log intensity, fitted robustly.
+
+    The fit runs on a ``factor``-times smaller image. Each round drops the pixels more than
+    ``cut`` (log units, about 13 %) above the current fit, which are tumor, so even a tumor
+    covering a third of the field does not lift the background.
+    """
+    h, w = image.shape
+    sh, sw = max(h // factor, 4), max(w // factor, 4)
+    vw = cv2.resize(valid.astype(np.float32), (sw, sh), interpolation=cv2.INTER_AREA)
+    iw = cv2.resize(image * valid, (sw, sh), interpolation=cv2.INTER_AREA)
+    ok = vw > 0.99
+    vals = iw[ok] / vw[ok]
+    gy, gx = np.mgrid[0:sh, 0:sw]
+    U = (gx + 0.5) / sw * 2 - 1
+    V = (gy + 0.5) / sh * 2 - 1
+    basis = np.stack([np.ones_like(U), U, V, U * U, U * V, V * V], axis=-1)
+    A = basis[ok]
+    logv = np.log(np.maximum(vals, 1.0))
+    use = np.ones(len(vals), bool)
+    coef = np.zeros(6)
+    if len(vals):
+        coef[0] = np.median(logv)
+    for _ in range(iterations):
+        if use.sum() < 12:
+            break
+        coef, *_ = np.linalg.lstsq(A[use], logv[use], rcond=None)
+        use = logv - A @ coef < cut  # the lower tail stays in: background is what is not bright
+    fit = np.exp(basis @ coef).astype(np.float32)
+    return cv2.resize(fit, (w, h), interpolation=cv2.INTER_LINEAR)
