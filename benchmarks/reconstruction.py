@@ -26,6 +26,7 @@ import numpy as np
 from scipy.interpolate import RBFInterpolator
 
 from _timing import best
+from toolkit.evaluation import align_to_surface
 from toolkit.geometry import fit_similarity
 from toolkit.phantom import load_phantom
 from toolkit.reconstruction import fit_surface, reconstruct
@@ -135,9 +136,9 @@ def pycolmap_benchmark(frames, phantom, ours_points, ours_time):
     d = phantom.surface_distance(pts)
     inside = np.isfinite(d)
     d, pts = d[inside], pts[inside]
-    shape = phantom.align_to_surface(pts)[2]
+    shape = align_to_surface(pts, phantom)[2]
     do = phantom.surface_distance(ours_points)
-    so = phantom.align_to_surface(ours_points)[2]
+    so = align_to_surface(ours_points, phantom)[2]
     total = t_ext + t_match + t_map
     print(f"\nSide by side on the 49 frames of the default error model (pycolmap {pycolmap.__version__}, one thread)")
     print(f"{'':<22} {'points':>8} {'RMS world mm':>13} {'median mm':>10} {'shape RMS mm':>13} {'time s':>8}")
@@ -161,7 +162,7 @@ def reconstruction_benchmark():
         r = reconstruct(frames)
         total, median = best(lambda: reconstruct(frames), repeat=3)  # best of 3: the machines are shared
         d = phantom.surface_distance(r.points)
-        shape = phantom.align_to_surface(r.points)[2]
+        shape = align_to_surface(r.points, phantom)[2]
         prior = np.mean([np.linalg.norm(f.world_from_camera[:3, 3] - f.true_world_from_camera[:3, 3]) for f in frames])
         refined = np.mean([np.linalg.norm(T[:3, 3] - f.true_world_from_camera[:3, 3]) for T, f in zip(r.poses, frames)])
 

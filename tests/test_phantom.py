@@ -295,7 +295,11 @@ def test_surface_distance_and_rigid_alignment_against_the_wall():
     R = Rotation.from_rotvec([0.01, -0.02, 0.015]).as_matrix()
     moved = pts @ R.T + [0.4, -0.3, 0.6]
     assert np.sqrt(np.mean(p.surface_distance(moved) ** 2)) > 0.3
-    R_fit, t_fit, d = p.align_to_surface(moved)
+    from toolkit.evaluation import align_to_surface
+
+    R_fit, t_fit, d = align_to_surface(moved, p)
     assert np.sqrt(np.mean(d**2)) < 1e-3  # the shape is exact once the motion is undone
+    # the motion found is the one applied, undone
+    assert np.allclose(R_fit @ R, np.eye(3), atol=1e-3) and np.allclose(R_fit @ [0.4, -0.3, 0.6] + t_fit, 0, atol=0.02)
     with pytest.raises(ValueError, match=r"points must have shape \(N, 3\)"):
         p.surface_distance(np.zeros((4, 2)))

@@ -13,11 +13,37 @@ from shapely.geometry import Polygon
 
 from dataclasses import dataclass
 
-from ._validate import as_points, as_positive_float
+from ._validate import as_int, as_points, as_positive_float, as_probability
 from .geometry import split_edges
 
-__all__ = ["PlannerCase", "ProcedureOutcome", "planner_case", "procedure_outcome", "residue_surface_points",
-           "surface_coverage"]
+__all__ = ["PlannerCase", "ProcedureOutcome", "align_to_surface", "planner_case", "procedure_outcome",
+           "residue_surface_points", "surface_coverage"]
+
+
+def align_to_surface(points, phantom, *, iterations: int = 15, trim: float = 0.98):
+    """The best rigid motion of ``points`` onto the phantom's wall (point-to-plane ICP, trimmed).
+
+    Returns ``(R, t, distances)``: rotation, translation [mm], and the signed distances of the
+    moved points to the wall (:meth:`~toolkit.phantom.Phantom.surface_distance`). What is left
+    is the cloud's *shape* error, free of where it sits: a reconstruction from the robot's
+    believed poses is offset by the robot's error, and this separates the two. Each iteration
+    keeps the ``trim`` share of points nearest the wall.
+    """
+    from scipy.spatial.transform import Rotation
+
+    p = as_points(points, "points", dim=3, min_points=6)
+    iterations = as_int(iterations, "iterations", min=1)
+    trim = as_probability(trim, "trim")
+    R, t = np.eye(3), np.zeros(3)
+    for _ in range(iterations):
+        q = p @ R.T + t
+        n = phantom.normal(q[:, 0], q[:, 1])
+        d = (q[:, 2] - phantom.height(q[:, 0], q[:, 1])) * n[:, 2]
+        keep = np.abs(d) <= np.quantile(np.abs(d), trim)
+        x, *_ = np.linalg.lstsq(np.hstack([np.cross(q[keep], n[keep]), n[keep]]), -d[keep], rcond=None)
+        dR = Rotation.from_rotvec(x[:3]).as_matrix()
+        R, t = dR @ R, dR @ t + x[3:]
+    return R, t, phantom.surface_distance(p @ R.T + t)
 
 
 def residue_surface_points(region_xy, height, *, grid_mm: float = 0.05) -> np.ndarray:

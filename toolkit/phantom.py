@@ -151,28 +151,6 @@ class Phantom:
         n = self.normal(p[:, 0], p[:, 1])
         return (p[:, 2] - self.height(p[:, 0], p[:, 1])) * n[:, 2]
 
-    def align_to_surface(self, points, *, iterations: int = 15, trim: float = 0.98):
-        """The best rigid motion of ``points`` onto the wall (point-to-plane ICP, trimmed).
-
-        Returns ``(R, t, distances)``: rotation, translation [mm], and the signed distances of
-        the moved points. What is left is the cloud's *shape* error, free of where it sits.
-        """
-        from scipy.spatial.transform import Rotation
-
-        p = as_array(points, "points")
-        if p.ndim != 2 or p.shape[1] != 3 or len(p) < 6:
-            raise ValueError(f"points must have shape (N, 3) with N >= 6, got {p.shape}")
-        R, t = np.eye(3), np.zeros(3)
-        for _ in range(int(iterations)):
-            q = p @ R.T + t
-            n = self.normal(q[:, 0], q[:, 1])
-            d = (q[:, 2] - self.height(q[:, 0], q[:, 1])) * n[:, 2]
-            keep = np.abs(d) <= np.quantile(np.abs(d), trim)
-            x, *_ = np.linalg.lstsq(np.hstack([np.cross(q[keep], n[keep]), n[keep]]), -d[keep], rcond=None)
-            dR = Rotation.from_rotvec(x[:3]).as_matrix()
-            R, t = dR @ R, dR @ t + x[3:]
-        return R, t, self.surface_distance(p @ R.T + t)
-
     def is_inside_rim(self, x, y) -> np.ndarray:
         """True where world ``(x, y)`` lies inside the cavity's rim."""
         x, y = _xy(x, y)
