@@ -24,10 +24,12 @@ def test_mid_range_points_straight_down():
 
 def test_link_angles_by_hand():
     # the tool axis's angle from the shoulder axis follows the spherical law of cosines
+    q = np.array(KIN.ik([0.0, 0.0, -5.0]), float)
     for elbow in np.radians([45.0, 90.0, 135.0]):
-        u = KIN._axis_local(0.3, elbow)
+        q[0], q[1] = 0.3 + LIM.lower[0], elbow
+        shoulder, _, shaft = KIN.joint_axes(q)
         expect = np.cos(RAVEN_ALPHA_1) * np.cos(RAVEN_ALPHA_2) - np.sin(RAVEN_ALPHA_1) * np.sin(RAVEN_ALPHA_2) * np.cos(elbow)
-        assert u[2] == pytest.approx(expect)
+        assert shoulder @ shaft == pytest.approx(expect)
 
 
 @settings(max_examples=300, deadline=None)

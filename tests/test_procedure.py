@@ -149,7 +149,7 @@ def test_halting_mid_execution_stops_the_robot_within_a_tick():
         assert node.status is Status.RUNNING
         t0 = world.robot.time
         tree.reset()  # a halt: every running node is abandoned
-        assert node.cancelled and not node._thread.is_alive()
+        assert node.cancelled and not node.working
         assert world.robot.time - t0 < 2.0  # at most the control cycle under way (a check: 6 frames at 7.5 fps)
 
 

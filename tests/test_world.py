@@ -16,16 +16,39 @@ def world():
     w.close()
 
 
-def test_world_exposes_its_parts(world):
-    assert isinstance(world.robot, Robot)
-    assert world.phantom.name == "default"
-    for part in ("sfe", "stereo", "tissue"):
-        assert getattr(world, part) is not None
+def test_captures_carry_the_poses_they_were_taken_from(world):
+    """A frame is taken from the robot's true SFE pose and labelled with its believed one: their
+    gap is the error model's, and it is what the frame reports."""
+    world.robot.move_to([1.0, -2.0, -3.0])
     frame = world.capture()
-    assert frame.image.shape == (600, 600, 3)
-    assert 0.3 < frame.pose_error_mm < 3.0  # the default error model
+    np.testing.assert_allclose(frame.true_world_from_camera, world.robot.true_sfe_pose(), atol=1e-9)
+    # the belief comes from the encoders, which read with a little noise each time
+    np.testing.assert_allclose(frame.world_from_camera, world.robot.sfe_pose(), atol=0.02)
+    gap = np.linalg.norm(frame.world_from_camera[:3, 3] - frame.true_world_from_camera[:3, 3])
+    assert frame.pose_error_mm == pytest.approx(gap) and 0.3 < gap < 3.0  # the default error model
+    assert frame.image[300, 300].max() > 20 and frame.image[0, 0].max() == 0  # the lit circular field
+
+
+def test_webcams_see_the_markers_where_the_true_pose_puts_them(world):
+    """Both webcams show the adapter's three markers, at the pixels the rig's true poses project
+    the true marker positions to (within a pixel), and with the parallax of the baseline."""
+    from toolkit.control import detect_markers
+    from toolkit.geometry import project_points
+
+    world.robot.move_to([2.0, 1.0, -2.0])
+    T = world.robot.true_tip_pose()
+    markers = world.robot.adapter.markers @ T[:3, :3].T + T[:3, 3]
     left, right = world.stereo.capture()
-    assert left.image.shape == right.image.shape == (480, 640, 3)
+    seen = []
+    K = world.stereo.rig.intrinsics
+    for image, pose in zip((left, right), world.stereo.rig.poses()):
+        found = detect_markers(image.image)
+        expected = project_points(markers, pose, K)
+        assert len(found) == 3
+        d = np.linalg.norm(found[:, None] - expected[None], axis=2).min(axis=1)
+        assert d.max() < 1.0
+        seen.append(expected)
+    assert np.abs(seen[0][:, 0] - seen[1][:, 0]).min() > 5  # parallax
 
 
 def test_pybullet_arm_follows_the_true_joints(world):
@@ -33,11 +56,23 @@ def test_pybullet_arm_follows_the_true_joints(world):
     np.testing.assert_allclose(world.pybullet_tip(), world.robot.true_tip_pose()[:3, 3], atol=1e-4)
 
 
-def test_urdf_has_the_five_joints_of_the_mechanism():
-    text = raven_urdf()
-    for name in JOINT_NAMES:
-        assert f'<joint name="{name}"' in text
-    assert 'type="prismatic"' in text and text.count('type="revolute"') == 4
+def test_urdf_encodes_the_kinematics_limits_and_joint_kinds():
+    import xml.etree.ElementTree as ET
+
+    from toolkit.robot.kinematics import RavenKinematics
+
+    kin = RavenKinematics()
+    joints = {j.get("name"): j for j in ET.fromstring(raven_urdf(kin)).iter("joint")}
+    assert [n for n in joints if n in JOINT_NAMES] == list(JOINT_NAMES)
+    for k, name in enumerate(JOINT_NAMES):
+        j = joints[name]
+        assert j.get("type") == ("prismatic" if name == "insertion" else "revolute")
+        scale = 1e-3 if name == "insertion" else 1.0  # URDF lengths in metres
+        lim = j.find("limit")
+        assert float(lim.get("lower")) == pytest.approx(kin.limits.lower[k] * scale, abs=1e-8)
+        assert float(lim.get("upper")) == pytest.approx(kin.limits.upper[k] * scale, abs=1e-8)
+    tip = joints["tip_joint"].find("origin").get("xyz").split()
+    assert float(tip[2]) == pytest.approx(kin.wrist_mm * 1e-3)
 
 
 def test_contact_is_seen_by_pybullet_and_the_tissue(world):

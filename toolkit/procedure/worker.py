@@ -117,7 +117,7 @@ class WorkerAction(Action):
                 bb[key] = value
 
     def _poll(self, bb) -> Status:
-        alive = self._thread is not None and self._thread.is_alive()
+        alive = self.working
         self._deliver(bb)
         if alive:
             return Status.RUNNING
@@ -126,7 +126,7 @@ class WorkerAction(Action):
         return Status.SUCCESS if self._result else Status.FAILURE
 
     def terminate(self, new_status: Status) -> None:
-        if new_status is Status.INVALID and self._thread is not None and self._thread.is_alive():
+        if new_status is Status.INVALID and self.working:
             self._cancel.set()
             if self.on_cancel is not None:
                 self.on_cancel()
@@ -136,3 +136,8 @@ class WorkerAction(Action):
     @property
     def cancelled(self) -> bool:
         return self._cancel.is_set()
+
+    @property
+    def working(self) -> bool:
+        """Is the job still running in its worker thread?"""
+        return self._thread is not None and self._thread.is_alive()
