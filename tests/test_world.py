@@ -4,7 +4,6 @@ import cv2
 import numpy as np
 import pytest
 
-from toolkit.robot import Robot
 from toolkit.sim import ErrorModel, World
 from toolkit.sim.urdf import JOINT_NAMES, raven_urdf
 
