@@ -12,8 +12,8 @@ from .approval import Approval, plan_digest
 from .cell import NotApproved, RavenItpRobot, cavity_workspace, send_plan
 from .clock import RealClock, SimClock
 from .gate import SafetyGate, Verdict
-from .interface import MotionRefused, Robot
+from .interface import MotionRefused, Robot, ToolPose
 from .server import ItpServer, ServerStats
 
 __all__ = ["Approval", "ItpServer", "MotionRefused", "NotApproved", "RavenItpRobot", "RealClock", "Robot",
-           "SafetyGate", "ServerStats", "SimClock", "Verdict", "cavity_workspace", "itp", "plan_digest", "send_plan"]
+           "SafetyGate", "ServerStats", "SimClock", "ToolPose", "Verdict", "cavity_workspace", "itp", "plan_digest", "send_plan"]

@@ -7,10 +7,32 @@ reports what it *believes*: the simulator knows the truth too, a real robot does
 from __future__ import annotations
 
 import abc
+from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["MotionRefused", "Robot"]
+__all__ = ["MotionRefused", "Robot", "ToolPose"]
+
+
+@dataclass(frozen=True, eq=False)
+class ToolPose:
+    """A tracked pose of the tool, as the simplest trackers give it (the stereo tracker's
+    ``TrackedPose`` adds the markers and their trust): ``world_from_tool`` at ``timestamp``, and
+    the SFE's place on the tool (``tool_from_sfe``, identity when the tool carries none).
+    """
+
+    world_from_tool: np.ndarray
+    timestamp: float
+    tool_from_sfe: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+    @property
+    def tip(self) -> np.ndarray:
+        """The tool tip in the world [mm] (a copy)."""
+        return self.world_from_tool[:3, 3].copy()
+
+    @property
+    def world_from_sfe(self) -> np.ndarray:
+        return self.world_from_tool @ self.tool_from_sfe
 
 
 class MotionRefused(RuntimeError):

@@ -9,9 +9,10 @@ There is no rendering, so hundreds of fuzzed plans and minute-long streams run i
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass
 
 import numpy as np
+
+from ..robot.interface import ToolPose
 
 __all__ = ["PointArm", "PointTracker", "PointPose", "PointBench", "fuzz_trial", "FUZZ_BOX"]
 
@@ -61,18 +62,7 @@ class PointArm:
             return self.position.copy()
 
 
-@dataclass(frozen=True, eq=False)
-class PointPose:
-    world_from_tool: np.ndarray
-    timestamp: float
-
-    @property
-    def tip(self) -> np.ndarray:
-        return self.world_from_tool[:3, 3].copy()
-
-    @property
-    def world_from_sfe(self) -> np.ndarray:
-        return self.world_from_tool
+PointPose = ToolPose  # what the point tracker measures (the name older code used)
 
 
 class PointTracker:
@@ -99,11 +89,11 @@ class PointTracker:
     def reset(self, *, at_rest: bool = False) -> None:
         self.last = None
 
-    def measure(self) -> PointPose:
+    def measure(self) -> ToolPose:
         if self.fps is None:
             T = np.eye(4)
             T[:3, 3] = self.arm.true_tip() + self.rng.normal(0.0, 1.0, 3) * self.noise
-            self.last = PointPose(T, float(self.clock.now()))
+            self.last = ToolPose(T, float(self.clock.now()))
             return self.last
         index = max(self.index + 1, int(np.ceil(self.clock.now() * self.fps - 1e-9)))
         self.clock.sleep_until(index / self.fps)
@@ -112,7 +102,7 @@ class PointTracker:
         self.index = index
         T = np.eye(4)
         T[:3, 3] = self.arm.true_tip() + self.rng.normal(0.0, 1.0, 3) * self.noise
-        self.last = PointPose(T, index / self.fps)
+        self.last = ToolPose(T, index / self.fps)
         return self.last
 
 

@@ -174,7 +174,7 @@ def _picture(phantom, tissue, executions) -> bytes:
     return buf.getvalue()
 
 
-def judge(spec, result, tool_area: float) -> tuple:
+def judge(result, tool_area: float) -> tuple:
     """The reasons a finished procedure failed, in the order of :data:`REASONS` (empty: success)."""
     o = result.outcome
     reasons = []
@@ -211,7 +211,7 @@ def run_trial(spec) -> TrialResult:
         world = spec.world()
         options = spec.procedure_options()
         result = run_procedure(world, surgeon=AutoSurgeon(), options=options)
-        reasons = judge(spec, result, options.tool_area)
+        reasons = judge(result, options.tool_area)
         robot, wall = {}, {}
         for _, row in result.timings.iterrows():
             name = _subtask(row["action"])

@@ -35,7 +35,6 @@ import math
 import os
 import socket
 import threading
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -44,7 +43,7 @@ from ..approval import Approval
 from ..clock import RealClock
 from ..commandlog import CommandLog
 from ..gate import SafetyGate, Verdict
-from ..interface import MotionRefused, Robot
+from ..interface import MotionRefused, Robot, ToolPose
 from ..itp import E_STOP, INIT, PEDAL_DN, PEDAL_UP, NONCE_SIZE, datagram_digest, encode, packet_from_increment, sign
 
 __all__ = ["NotApproved", "RavenItpRobot", "send_plan", "cavity_workspace", "cell_executor"]
@@ -61,23 +60,6 @@ def cavity_workspace(phantom, *, margin_mm: float = 3.0, above_mm: float = 20.0)
     ``above_mm`` over the rim (room for the scan and the look positions)."""
     r = float(phantom.rim_radius_mm) + margin_mm
     return ((-r, -r, -float(phantom.depth_mm) - margin_mm), (r, r, float(above_mm)))
-
-
-@dataclass(frozen=True, eq=False)
-class _Pose:
-    """A pose the cell's dry run tracks: the command point, as a perfect robot would reach it."""
-
-    world_from_tool: np.ndarray
-    timestamp: float
-    tool_from_sfe: np.ndarray
-
-    @property
-    def tip(self) -> np.ndarray:
-        return self.world_from_tool[:3, 3].copy()
-
-    @property
-    def world_from_sfe(self) -> np.ndarray:
-        return self.world_from_tool @ self.tool_from_sfe
 
 
 class _VirtualTracker:
@@ -314,12 +296,12 @@ class RavenItpRobot(Robot):
         """A tracker of the dry run's perfect robot (the command point)."""
         return _VirtualTracker(self)
 
-    def _virtual_pose(self) -> _Pose:
+    def _virtual_pose(self) -> ToolPose:
         if self._cmd is None:
             self._start_virtual()
         T = self._virtual_R.copy()
         T[:3, 3] = self._cmd
-        return _Pose(T, self._now(), getattr(self.tracker, "tool_from_sfe", np.eye(4)))
+        return ToolPose(T, self._now(), getattr(self.tracker, "tool_from_sfe", np.eye(4)))
 
     def _start_virtual(self) -> None:
         """The dry run starts where the tracker sees the tool now (or at the last tracked pose)."""
