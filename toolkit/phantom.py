@@ -263,17 +263,24 @@ class Phantom:
     def label_at(self, x, y) -> np.ndarray:
         """Residue id (0 for healthy tissue) of the texture pixel under world ``(x, y)``."""
         x, y = _xy(x, y)
-        col, row = self._texture_colrow(x, y)
+        col, row = self.texture_pixel(x, y)
         col = np.clip(np.floor(col + 0.5).astype(int), 0, self._n_px - 1)
         row = np.clip(np.floor(row + 0.5).astype(int), 0, self._n_px - 1)
         return self.labels[row, col]
 
     # ---------------------------------------------------------------- texture mapping
 
-    def _texture_colrow(self, x, y):
-        """Continuous texture pixel coordinates (pixel centres at integers) of world ``(x, y)``."""
+    def texture_pixel(self, x, y):
+        """Continuous texture pixel coordinates ``(col, row)`` (pixel centres at integers) of world
+        ``(x, y)``: the texture's rows run down world y, from ``ymax``."""
         xmin, _, _, ymax = self.texture_extent
         return (x - xmin) * self.px_per_mm - 0.5, (ymax - y) * self.px_per_mm - 0.5
+
+    def texture_pixel_centre(self, rows, cols):
+        """World ``(x, y)`` of the centres of texture pixels ``(rows, cols)``: the inverse of
+        :meth:`texture_pixel`."""
+        xmin, _, _, ymax = self.texture_extent
+        return xmin + (np.asarray(cols) + 0.5) / self.px_per_mm, ymax - (np.asarray(rows) + 0.5) / self.px_per_mm
 
     def _paint(self, labels: np.ndarray, res: Residue) -> None:
         """Label the texture pixels whose centres lie inside the residue's XY outline."""
@@ -299,7 +306,7 @@ class Phantom:
     def sample_texture(self, x, y) -> np.ndarray:
         """Bilinearly sampled RGB colour ``(..., 3)`` in [0, 255] at world ``(x, y)``."""
         x, y = _xy(x, y)
-        col, row = self._texture_colrow(x, y)
+        col, row = self.texture_pixel(x, y)
         coords = np.stack([row.ravel(), col.ravel()])
         chans = [ndimage.map_coordinates(self.texture[..., c], coords, order=1, mode="nearest") for c in range(3)]
         return np.stack(chans, axis=-1).reshape(*x.shape, 3).astype(np.float64)

@@ -78,8 +78,6 @@ class Tissue:
         self._dirty = False
         self.version = 0  # bumped whenever the tissue changes
         self._texture = np.array(phantom.texture)
-        xmin, _, _, ymax = phantom.texture_extent
-        self._x0, self._y1 = xmin, ymax
         r_px = int(np.ceil(self.radius * self.ppm)) + 1
         dy, dx = np.mgrid[-r_px:r_px + 1, -r_px:r_px + 1]
         self._offsets = (dy, dx)
@@ -96,14 +94,12 @@ class Tissue:
             self.collisions.append(Collision(time, tuple(float(v) for v in tip), -gap))
         if gap > self.reach:
             return False
-        col = (x - self._x0) * self.ppm - 0.5
-        row = (self._y1 - y) * self.ppm - 0.5
+        col, row = self.phantom.texture_pixel(x, y)
         dy, dx = self._offsets
         rows = np.round(row).astype(int) + dy
         cols = np.round(col).astype(int) + dx
         # cell centres within the disc (measured in the XY plane under the tip)
-        cx = self._x0 + (cols + 0.5) / self.ppm
-        cy = self._y1 - (rows + 0.5) / self.ppm
+        cx, cy = self.phantom.texture_pixel_centre(rows, cols)
         inside = (cx - x) ** 2 + (cy - y) ** 2 <= self.radius**2
         h, w = self.labels.shape
         inside &= (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
@@ -143,8 +139,7 @@ class Tissue:
             from ..zones import OUT_OF_REACH_MM, zone_clearance
 
             rows, cols = np.nonzero(self.remaining)
-            x = self._x0 + (cols + 0.5) / self.ppm
-            y = self._y1 - (rows + 0.5) / self.ppm
+            x, y = self.phantom.texture_pixel_centre(rows, cols)
             pts = np.column_stack([x, y, self.phantom.height(x, y)])
             if self.offset is not None:  # the tissue moved with the drift
                 pts = pts + np.asarray(self.offset(), float)
