@@ -267,8 +267,7 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         if target.is_empty:
             return []
         target = as_target(target, "contour")
-        if margin > 0:
-            smoothed = smoothed.difference(keep_out)
+        smoothed = smoothed.difference(keep_out)
     if patterns is None:
         chosen = ["small_area"] if area <= At else ["zigzag", "contour_parallel", "mixed"]
     else:
@@ -296,7 +295,8 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     ctx = CoverageContext(target, r_plan)
     samples = SurfaceSamples(region, project)
 
-    outline = np.asarray(parts(smoothed if margin > 0 and not smoothed.is_empty else target)[0].exterior.coords)[:-1]
+    # the plan reports the smoothed outline less the zones (not the margin the patterns cover)
+    outline = np.asarray(parts(smoothed if not smoothed.is_empty else target)[0].exterior.coords)[:-1]
     tilt_margin = 0.0
     if zones:  # a zone is a prism along its own normal: off the plane, by depth d, it shifts d tan(tilt)
         d = float(np.max(np.abs(plane.signed_distance(samples.points)))) if len(samples.points) else 0.0
