@@ -74,7 +74,7 @@ def _report_residues(bb) -> bool:
     with pd.option_context("display.width", 120, "display.float_format", "{:.3f}".format):
         print("Residues (measured on each residue's guidance plane):")
         print(table.to_string())
-    _save(phantom_figure(phantom), bb["out"] / f"phantom_{phantom.name}.png")
+    _save(phantom_figure(phantom), bb["out"] / f"phantom_{phantom.name}.png", bb, "phantom")
     return True
 
 
@@ -150,7 +150,8 @@ def _report_scan(bb) -> bool:
           f"({scan['robot_s'].iloc[-1]:.0f} s of robot time); tracked camera poses off by "
           f"{tracked.mean():.2f} mm on average (max {tracked.max():.2f})")
     sheet = bb["out"] / f"scan_{bb['phantom'].name}.png"
-    cv2.imwrite(str(sheet), cv2.cvtColor(contact_sheet(frames), cv2.COLOR_RGB2BGR))
+    bb.setdefault("figures", {})["scan"] = image = contact_sheet(frames)  # the report embeds it too
+    cv2.imwrite(str(sheet), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
     print(f"contact sheet: {sheet}\n")
     return True
 
@@ -317,17 +318,13 @@ def _judge_plans(phantom, residues, plans) -> None:
 
 
 def _plot_plans(bb) -> bool:
-    from .viz import plot_point_cloud
-    from .viz.report import plot_plan_grid
+    from .viz.report import plot_plan_grid, point_cloud_figure
 
-    phantom, plans = bb["phantom"], bb["plans"]
+    phantom, result = bb["phantom"], bb["result"]
     if "reconstruction" in bb:
-        rec = bb["reconstruction"]
-        axes = plot_point_cloud(rec.points, rec.colors, residues=bb.get("residues", ()), truth=phantom.residues,
-                                title=f"reconstruction: {len(rec.points)} points; localized (yellow), true (cyan)")
-        _save(axes[0].figure, bb["out"] / f"reconstruction_{phantom.name}.png")
-    fig = plot_plan_grid(plans)
-    _save(fig, bb["out"] / f"plans_{phantom.name}.png")
+        _save(point_cloud_figure(result, phantom), bb["out"] / f"reconstruction_{phantom.name}.png", bb, "point cloud")
+    plans = {rid: ps for rnd in result.rounds for rid, ps in rnd["plans"].items()}  # every round's, as the report
+    _save(plot_plan_grid(plans), bb["out"] / f"plans_{phantom.name}.png", bb, "plans")
     return True
 
 
@@ -364,8 +361,8 @@ def _execute_plans(bb) -> bool:
     from .viz.report import plot_execution
 
     ph = world.phantom
-    fig = plot_execution(ph, world.tissue, list(executions.values())).figure
-    _save(fig, bb["out"] / f"execution_{ph.name}.png")
+    every = [ex for rnd in result.rounds for ex in rnd["execution"].values()]  # every round's, as the report
+    _save(plot_execution(ph, world.tissue, every).figure, bb["out"] / f"execution_{ph.name}.png", bb, "executed paths")
     bb["executions"], bb["outcome"] = executions, o
     judged = result.outcome
     print(f"  procedure success in ground truth (every residue detected and cleared, last check clean, no collision): "
@@ -412,17 +409,19 @@ def _write_exports(bb) -> bool:
     ply_path = out / f"cloud_{name}.ply"
     o3d.io.write_point_cloud(str(ply_path), cloud)
     report = write_report(result, out / "report.html", phantom=phantom, tissue=bb["world"].tissue,
-                          files={"plans (toolkit.planning.load_plans)": plans_path.name, "point cloud": ply_path.name,
+                          figures=bb.get("figures"), files={"plans (toolkit.planning.load_plans)": plans_path.name, "point cloud": ply_path.name,
                                  "tick logs": "procedure_ticks.jsonl, main_job_ticks.jsonl"})
     print(f"exports: {plans_path}, {ply_path}; report: {report}")
     return True
 
 
-def _save(fig, path) -> None:
-    import matplotlib.pyplot as plt
+def _save(fig, path, bb, key: str) -> None:
+    """Draw ``fig`` once: to ``path``, and kept as PNG bytes for the report (``bb["figures"][key]``)."""
+    from .viz.report import png_bytes
 
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    png = png_bytes(fig)  # one rendering for the file and the report
+    path.write_bytes(png)
+    bb.setdefault("figures", {})[key] = png
     print(f"figure: {path}\n")
 
 

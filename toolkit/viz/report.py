@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-__all__ = ["plot_plan_grid", "plot_execution", "check_views", "write_report"]
+__all__ = ["check_views", "plot_execution", "plot_plan_grid", "png_bytes", "point_cloud_figure", "write_report"]
 
 
 def plot_plan_grid(plans_by_residue) -> plt.Figure:
@@ -96,14 +96,31 @@ def _img(data, alt: str) -> str:
         ok, buf = cv2.imencode(".png", cv2.cvtColor(data, cv2.COLOR_RGB2BGR))
         data = buf.tobytes()
     elif isinstance(data, plt.Figure):
-        buf = io.BytesIO()
-        data.savefig(buf, format="png", dpi=90)
-        plt.close(data)
-        data = buf.getvalue()
+        data = png_bytes(data)
     return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{base64.b64encode(data).decode()}">'
 
 
-def write_report(result, path, *, phantom=None, tissue=None, files=None) -> Path:
+def point_cloud_figure(result, phantom=None):
+    """The run's point cloud with the localized residues (and, with ``phantom``, the true ones)."""
+    from .reconstruction import plot_point_cloud
+
+    model = result.tree.blackboard.get("model")
+    residues = result.rounds[0]["residues"] if result.rounds else []
+    axes = plot_point_cloud(model.points, model.colors, residues=residues,
+                            truth=() if phantom is None else phantom.residues,
+                            title=f"reconstruction: {len(model.points)} points; localized (yellow)"
+                                  + ("" if phantom is None else ", true (cyan)"))
+    return axes[0].figure
+
+
+def png_bytes(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def write_report(result, path, *, phantom=None, tissue=None, files=None, figures=None) -> Path:
     """Write the run's report to ``path`` (one HTML page, every figure embedded).
 
     Sections: summary, the tree with every node's final status, the time per subtask (Table
@@ -119,13 +136,16 @@ def write_report(result, path, *, phantom=None, tissue=None, files=None) -> Path
         The simulator's tissue at the end.
     files : dict, optional
         ``{what: file name}`` written beside the report, listed at the end.
+    figures : dict, optional
+        Figures already drawn, to embed instead of drawing them again: PNG bytes, a matplotlib
+        Figure or an RGB array, by section: ``"scan"`` (the contact sheet), ``"point cloud"``
+        (:func:`point_cloud_figure`), ``"phantom"``, ``"plans"`` (every round's) and
+        ``"executed paths"`` (every execution). The main job passes the figures it saved.
     """
     from .figures import contact_sheet
-    from .reconstruction import plot_point_cloud
 
     bb = result.tree.blackboard
     frames, model = bb.get("frames"), bb.get("model")
-    residues = result.rounds[0]["residues"] if result.rounds else []
     plans = {rid: ps for rnd in result.rounds for rid, ps in rnd["plans"].items()}
     chosen = [(rnd["round"], rid, c) for rnd in result.rounds for rid, c in rnd["choice"].items()]
     executions = [ex for rnd in result.rounds for ex in rnd["execution"].values()]
@@ -146,22 +166,27 @@ def write_report(result, path, *, phantom=None, tissue=None, files=None) -> Path
         ("The procedure's tree (Fig. 2.4), final status", result.tree.to_html()),
         ("Time per subtask (Table 6.1)", result.time_table().round(2).to_html()),
     ]
+    drawn = dict(figures or {})
+
+    def figure(key, draw):
+        return drawn[key] if key in drawn else draw()
+
     if frames:
-        sections.append(("Scan", _img(contact_sheet(frames), "scan contact sheet")))
+        sections.append(("Scan", _img(figure("scan", lambda: contact_sheet(frames)), "scan contact sheet")))
     if model is not None:
-        axes = plot_point_cloud(model.points, model.colors, residues=residues,
-                                truth=() if phantom is None else phantom.residues,
-                                title=f"reconstruction: {len(model.points)} points; localized (yellow)"
-                                      + ("" if phantom is None else ", true (cyan)"))
-        sections.append(("Point cloud and residues (Fig. 6.6)", _img(axes[0].figure, "point cloud")))
+        sections.append(("Point cloud and residues (Fig. 6.6)",
+                         _img(figure("point cloud", lambda: point_cloud_figure(result, phantom)), "point cloud")))
     if phantom is not None:
         from .figures import phantom_figure
 
-        sections.append(("Residues (the phantom's truth)", _img(phantom_figure(phantom), "phantom")))
-    sections.append(("Plans", _img(plot_plan_grid(plans), "plans")))
+        sections.append(("Residues (the phantom's truth)", _img(figure("phantom", lambda: phantom_figure(phantom)),
+                                                               "phantom")))
+    sections.append(("Plans", _img(figure("plans", lambda: plot_plan_grid(plans)), "plans")))
     sections.append(("The surgeon's decisions", choices.to_html(index=False) if len(choices) else "<p>none</p>"))
     if tissue is not None and phantom is not None:
-        sections.append(("Executed paths", _img(plot_execution(phantom, tissue, executions).figure, "executed paths")))
+        sections.append(("Executed paths", _img(figure("executed paths",
+                                                       lambda: plot_execution(phantom, tissue, executions).figure),
+                                                "executed paths")))
     checks = "".join(f"<figure>{_img(v, c)}<figcaption>{html.escape(c)} (yellow: where it was looked for; "
                      f"magenta: tumor seen)</figcaption></figure>" for c, v in check_views(result.rounds))
     sections.append(("Check images", checks or "<p>no check</p>"))
