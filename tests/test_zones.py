@@ -30,6 +30,22 @@ def test_a_zone_measures_distance_across_its_plane():
     assert np.isinf(zone_clearance([[3.0, 1.0, 0.0]], []))
 
 
+def test_one_via_point_rule_for_planner_executor_and_tree():
+    from toolkit.zones import first_too_close, too_close
+
+    disc = ForbiddenZone.from_disc([0.0, 0.0], 1.0, label="vessel")
+    far = ForbiddenZone.from_disc([10.0, 0.0], 1.0)
+    segs = [np.array([[4.0, 0.0, -3.0], [3.0, 0.0, -3.0]]),  # 3 and 2 mm from the disc
+            np.array([[2.4, 0.0, -3.0], [1.8, 0.0, -3.0], [2.2, 0.0, -3.0]])]  # 1.4, 0.8, 1.2 mm
+    bad = too_close(segs, [disc, far], 1.5)
+    assert [b.tolist() for b in bad] == [[False, False], [True, True, True]]
+    k, i, point, d, zone = first_too_close(segs, [disc, far], 1.5)
+    assert (k, i, zone.label) == (1, 1, "vessel") and d == pytest.approx(0.8, abs=1e-3)
+    assert point.tolist() == [1.8, 0.0, -3.0]
+    assert first_too_close(segs, [disc, far], 0.5) is None  # every via-point at least 0.5 mm away
+    assert first_too_close(segs, [], 1.5) is None
+
+
 def test_bad_zones_are_refused_by_name():
     with pytest.raises(ValueError, match="radius_mm"):
         ForbiddenZone.from_disc([0, 0], -1.0)

@@ -32,7 +32,8 @@ from shapely.ops import unary_union
 from ._validate import as_finite_float, as_points, as_positive_float
 from .geometry import Plane
 
-__all__ = ["ForbiddenZone", "as_zones", "zone_clearance", "zone_contains", "keep_out_on_plane", "OUT_OF_REACH_MM"]
+__all__ = ["ForbiddenZone", "as_zones", "first_too_close", "too_close", "zone_clearance", "zone_contains", "keep_out_on_plane",
+           "OUT_OF_REACH_MM"]
 
 #: Tumor closer than this to a zone is out of the tool's reach by design: the planner keeps the
 #: disc's centre the tool radius plus a 0.5 mm margin from every zone, and a tilted wall takes up
@@ -150,6 +151,27 @@ def zone_clearance(points, zones) -> np.ndarray:
     for z in as_zones(zones):
         d = np.minimum(d, z.distance(p))
     return d
+
+
+def too_close(segments, zones, clearance: float) -> list[np.ndarray]:
+    """The via-point rule the planner, the executor and the tree all enforce: for each segment
+    ((K, 3) world via-points), which lie nearer than ``clearance`` to a zone [mm] (the tool
+    radius, plus the planner's margin where it adds one; within 1 nm counts as clear)."""
+    return [zone_clearance(np.asarray(g, float).reshape(-1, 3), zones) < clearance - 1e-9 for g in segments]
+
+
+def first_too_close(segments, zones, clearance: float):
+    """The first via-point :func:`too_close` finds: ``(segment, index, point, distance, zone)``,
+    the nearest one of its segment, or None when every via-point is clear."""
+    zones = as_zones(zones)
+    for k, bad in enumerate(too_close(segments, zones, clearance)):
+        if bad.any():
+            seg = np.asarray(segments[k], float).reshape(-1, 3)
+            dist = np.array([z.distance(seg) for z in zones])  # (zones, K)
+            d = dist.min(axis=0)
+            i = int(np.flatnonzero(bad)[np.argmin(d[bad])])
+            return k, i, seg[i], float(d[i]), zones[int(np.argmin(dist[:, i]))]
+    return None
 
 
 def zone_contains(points, zones, *, ceiling_mm: float = np.inf) -> np.ndarray:

@@ -389,17 +389,15 @@ class PlanExecution:
 
 def _refuse_zone_entry(segments, zones, tool_radius: float) -> None:
     """Raise if a via-point is inside a forbidden zone or within the tool radius of one."""
-    for k, seg in enumerate(segments):
-        seg = np.asarray(seg, float).reshape(-1, 3)
-        for z in zones:
-            d = z.distance(seg)
-            bad = np.flatnonzero(d < tool_radius - 1e-9)
-            if len(bad):
-                i = int(bad[np.argmin(d[bad])])
-                name = f" {z.label!r}" if z.label else ""
-                raise ValueError(f"execute_plan refuses the plan: via-point {i} of segment {k} at "
-                                 f"{np.round(seg[i], 2).tolist()} mm is {d[i]:.2f} mm from forbidden zone{name}, "
-                                 f"within the tool radius {tool_radius:.2f} mm (plan again with the zone)")
+    from ..zones import first_too_close
+
+    found = first_too_close(segments, zones, tool_radius)
+    if found is not None:
+        k, i, point, d, z = found
+        name = f" {z.label!r}" if z.label else ""
+        raise ValueError(f"execute_plan refuses the plan: via-point {i} of segment {k} at "
+                         f"{np.round(point, 2).tolist()} mm is {d:.2f} mm from forbidden zone{name}, "
+                         f"within the tool radius {tool_radius:.2f} mm (plan again with the zone)")
 
 
 def _summary(log, with_truth: bool, time_s: float, reason: str, corrected: int = 0, looks=(),

@@ -378,9 +378,9 @@ def _pl_densify_contour(c3: np.ndarray, s3: np.ndarray, step: float) -> np.ndarr
 def _keep_clear(segs3d, zones, clearance: float):
     """The via-points at least ``clearance`` from every zone, segments split where some are not
     (``segs3d`` itself when all are)."""
-    from ..zones import zone_clearance
+    from ..zones import too_close
 
-    ok = [zone_clearance(g, zones) >= clearance for g in segs3d]
+    ok = [~bad for bad in too_close(segs3d, zones, clearance)]
     if all(m.all() for m in ok):
         return segs3d
     out = []

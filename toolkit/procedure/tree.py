@@ -193,10 +193,9 @@ class Bench:
 
 def _enters(plan, zones) -> bool:
     """A via-point of ``plan`` within its tool radius of a zone."""
-    from ..zones import zone_clearance
+    from ..zones import too_close
 
-    r = float(getattr(plan, "tool_radius", 1.5))
-    return any(np.any(zone_clearance(np.asarray(g, float).reshape(-1, 3), zones) < r) for g in plan.segments)
+    return any(bad.any() for bad in too_close(plan.segments, zones, float(getattr(plan, "tool_radius", 1.5))))
 
 
 def _clock(robot) -> float:
