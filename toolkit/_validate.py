@@ -143,6 +143,17 @@ def as_vector3(value, name: str) -> np.ndarray:
     return arr
 
 
+def as_unit_vector3(value, name: str):
+    """Return ``value`` as a 3-vector (:func:`as_vector3`) scaled to unit length; zero is a ValueError."""
+    import numpy as np
+
+    vec = as_vector3(value, name)
+    norm = np.linalg.norm(vec)
+    if norm < 1e-12:
+        raise ValueError(f"{name} must be non-zero, got {vec.tolist()}")
+    return vec / norm
+
+
 def as_transform(value, name: str) -> np.ndarray:
     """Return ``value`` as a finite 4x4 rigid transform (rotation orthonormal, det +1)."""
     import numpy as np
