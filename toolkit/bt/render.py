@@ -19,7 +19,8 @@ LOGIC_BORDER = "#ef6c00"  # logic nodes: orange
 
 
 def _status(tree, node, statuses):
-    return tree._status_of(node, statuses)
+    """The node's status now, or in a replayed tick (``statuses``: uid -> Status)."""
+    return node.status if statuses is None else statuses.get(node.uid, Status.INVALID)
 
 
 def _label(node) -> str:

@@ -7,7 +7,7 @@ import time
 from .._validate import as_int
 from .blackboard import Blackboard
 from .log import LogEntry, TickLog
-from .node import INVALID, RUNNING, Context, Node
+from .node import RUNNING, Context, Node
 from .status import Status
 
 __all__ = ["BehaviorTree", "LogEntry", "TickLog"]
@@ -133,11 +133,6 @@ class BehaviorTree:
         raise KeyError(f"no node named {name!r}; nodes: {[n.name for n in self.nodes]}")
 
     # ---------------------------------------------------------------- rendering
-
-    def _status_of(self, node: Node, statuses) -> Status:
-        if statuses is None:
-            return node.status
-        return statuses.get(node.uid, INVALID)
 
     def to_ascii(self, statuses: dict | None = None) -> str:
         """Indented text; ``statuses`` (uid -> Status, e.g. from ``log.statuses_at``) replays a past tick."""
