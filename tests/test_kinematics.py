@@ -134,6 +134,12 @@ def test_backlash_depends_on_the_approach_direction():
     down.true_joints(q + 0.01)
     from_above = down.true_joints(q)
     np.testing.assert_allclose(from_above[:2] - from_below[:2], np.radians(0.4))
+    # a reversal smaller than the band leaves the joint where it was; a larger one moves it by the
+    # excess only (the joint never jumps against the motor)
+    back = up.true_joints(q - np.radians(0.1))
+    np.testing.assert_allclose(back[:2], from_below[:2], atol=1e-12)
+    further = up.true_joints(q - np.radians(0.5))
+    np.testing.assert_allclose(from_below[:2] - further[:2], np.radians(0.5 - 0.4), atol=1e-12)
 
 
 def test_encoder_noise_statistics():

@@ -8,8 +8,10 @@ and measured ones (what the robot believes):
 - **offsets:** fixed, seeded calibration errors per joint;
 - **cable stretch:** a smooth, seeded function of the configuration, as a gravity load would
   be;
-- **backlash:** a dead-band. The joint lags the motor by half the band, on the side the motor
-  last came from;
+- **backlash:** a dead band of ``backlash_deg`` on the shoulder and elbow. The joint stays
+  where it is until the motor has crossed the band; from then on it lags the motor by half the
+  band, on the side the motor comes from. A reversal smaller than the band does not move the
+  joint at all;
 - **encoder noise** on what the robot reads back.
 
 With the defaults the tip is off by about 1 to 2 mm across the cavity. ``ErrorModel.perfect()``
@@ -62,8 +64,7 @@ class CableState:
         self.offset = np.array([rng.normal(0, deg(model.offset_deg)), rng.normal(0, deg(model.offset_deg)),
                                 rng.normal(0, model.insertion_offset_mm), rng.normal(0, deg(model.offset_deg)), 0.0])
         self._phase = rng.uniform(0, 2 * np.pi, (3, 2))
-        self._side = np.zeros(5)  # -1 or +1 per joint: from which side the motor last came
-        self._last = None
+        self._joint = None  # where the dead band leaves each joint (before offsets and stretch)
         self._noise = np.random.default_rng([model.seed, 12])
 
     def stretch(self, q) -> np.ndarray:
@@ -78,13 +79,11 @@ class CableState:
     def true_joints(self, q_cmd) -> np.ndarray:
         """Where the joints really are when the motors are commanded to ``q_cmd``."""
         q = np.asarray(q_cmd, float)
-        if self._last is not None:
-            dq = q - self._last
-            self._side = np.where(dq > 1e-12, -1.0, np.where(dq < -1e-12, 1.0, self._side))
-        self._last = q.copy()
-        half = 0.5 * np.radians(self.model.backlash_deg)
-        backlash = self._side * np.array([half, half, 0.0, 0.0, 0.0])
-        return q + self.offset + self.stretch(q) + backlash
+        half = 0.5 * np.radians(self.model.backlash_deg) * np.array([1.0, 1.0, 0.0, 0.0, 0.0])
+        # the dead band: the joint moves only when the motor pushes it from one side of the band
+        # or the other (it starts centred: no side known yet)
+        self._joint = q.copy() if self._joint is None else np.clip(self._joint, q - half, q + half)
+        return self._joint + self.offset + self.stretch(q)
 
     def measured_joints(self, q_cmd) -> np.ndarray:
         """What the motor encoders report: the command plus encoder noise (they see no cable)."""
