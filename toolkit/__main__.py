@@ -150,8 +150,9 @@ def _report_scan(bb) -> bool:
           f"({scan['robot_s'].iloc[-1]:.0f} s of robot time); tracked camera poses off by "
           f"{tracked.mean():.2f} mm on average (max {tracked.max():.2f})")
     sheet = bb["out"] / f"scan_{bb['phantom'].name}.png"
-    bb.setdefault("figures", {})["scan"] = image = contact_sheet(frames)  # the report embeds it too
-    cv2.imwrite(str(sheet), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    _, png = cv2.imencode(".png", cv2.cvtColor(contact_sheet(frames), cv2.COLOR_RGB2BGR))
+    sheet.write_bytes(png.tobytes())
+    bb.setdefault("figures", {})["scan"] = png.tobytes()  # encoded once: the report embeds these bytes
     print(f"contact sheet: {sheet}\n")
     return True
 

@@ -192,9 +192,12 @@ def dense_points(model, sparse, frames, options: DenseOptions = DenseOptions(), 
     Empty when ``options.dense`` is False or no pair gives points.
     """
     t0 = time.perf_counter()
-    empty = DensePoints(np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3), np.uint8))
+    def none() -> DensePoints:
+        return DensePoints(np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3), np.uint8), 0,
+                           {"dense": time.perf_counter() - t0})
+
     if not options.dense:
-        return DensePoints(empty.points, empty.errors, empty.colors, 0, {"dense": time.perf_counter() - t0})
+        return none()
     track, frame, poses_cw = model.track, model.frame, sparse.poses_cw
     K = model.intrinsics.matrix
     raw, raw_uv, raw_cam, raw_pair = [], [], [], []
@@ -214,7 +217,7 @@ def dense_points(model, sparse, frames, options: DenseOptions = DenseOptions(), 
                 raw_pair.append(np.full(len(out[0]), len(raw_pair)))
                 break
     if not raw:
-        return DensePoints(empty.points, empty.errors, empty.colors, 0, {"dense": time.perf_counter() - t0})
+        return none()
     Xr, uvr, camr = np.vstack(raw), np.vstack(raw_uv), np.concatenate(raw_cam)
     fused, cell = fuse_heights(Xr, np.concatenate(raw_pair), cell_mm=options.cell_mm, tol_mm=options.fuse_tol_mm,
                                min_sources=options.min_pairs)
