@@ -197,6 +197,36 @@ def test_batched_link_checks_agree_with_single_ones():
     np.testing.assert_array_equal(links_inside(u, 0.05, a, b), expected)
 
 
+def test_surface_samples_coverage_is_the_exact_3d_distance_to_the_path():
+    from toolkit.planning.surface_coverage import SurfaceSamples
+
+    plane = Plane.from_point_normal([1.0, -2.0, -5.0], [0.3, -0.2, 1.0])
+
+    def lift(uv):  # a curved wall over a tilted plane: planar and 3D distances differ
+        uv = np.asarray(uv, float).reshape(-1, 2)
+        return plane.world_from_plane(uv) + (0.15 * uv[:, 0] ** 2 - 0.1 * uv[:, 0] * uv[:, 1])[:, None] * plane.normal
+
+    region = Polygon(shapes.u_shape(8.0, 6.0, 2.0)).buffer(0)
+    near, everywhere = SurfaceSamples(region, lift, plane), SurfaceSamples(region, lift)
+    rng = np.random.default_rng(5)
+    segments = [lift(rng.uniform(-1, 9, (k, 2))) for k in (1, 2, 5, 1)]
+    cov, missed = near.coverage(segments, 1.5)
+    # by hand: every sample's distance to every edge, in 3D
+    p = near.points
+    best = np.full(len(p), np.inf)
+    for g in segments:
+        for a, b in zip(g[:-1] if len(g) > 1 else g, g[1:] if len(g) > 1 else g):
+            e = b - a
+            t = np.clip(((p - a) @ e) / max(e @ e, 1e-300), 0, 1) if e @ e > 0 else np.zeros(len(p))
+            best = np.minimum(best, np.linalg.norm(p - (a + t[:, None] * e), axis=1))
+    expected = best > 1.5
+    assert 0.05 < expected.mean() < 0.95  # a test with both outcomes
+    np.testing.assert_array_equal(missed, expected)
+    assert cov == pytest.approx(1 - expected.mean())
+    np.testing.assert_array_equal(everywhere.coverage(segments, 1.5)[1], expected)
+    assert near.coverage([], 1.5)[0] == 0.0
+
+
 def test_contour_parallel_links_split_offsets():
     # a dumbbell: two discs joined by a neck thinner than the tool; the offset splits in two
     dumbbell = shapely.union_all([Point(-4, 0).buffer(3.0), Point(4, 0).buffer(3.0),

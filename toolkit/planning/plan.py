@@ -293,7 +293,7 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     r_plan, _ = planning_radius(target, r, depth_at)
     s_plan = min(s, 2 * r_plan)
     ctx = CoverageContext(target, r_plan)
-    samples = SurfaceSamples(region, project)
+    samples = SurfaceSamples(region, project, plane)
 
     # the plan reports the smoothed outline less the zones (not the margin the patterns cover)
     outline = np.asarray(parts(smoothed if not smoothed.is_empty else target)[0].exterior.coords)[:-1]

@@ -10,16 +10,12 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 import shapely
-from scipy.spatial import cKDTree
-
-from ..geometry import split_edges
 
 __all__ = ["SurfaceSamples", "planning_radius"]
 
-# a path resampled every 0.25 mm overstates a sample's distance by at most 0.25^2 / (8 r) (5 um at r = 1.5)
-_PATH_STEP_MM = 0.25
 _MAX_SAMPLES = 2500  # grid points over the residue: each stands for at most 0.04 % of its area
 
 
@@ -54,32 +50,95 @@ class SurfaceSamples:
         The residue as read from the input (before smoothing), on the guidance plane.
     lift : callable
         ``lift(uv) -> (N, 3)`` world points on the surface (reverse projection).
+    plane : Plane, optional
+        The guidance plane ``uv`` lies on, with ``plane.plane_from_world(lift(uv)) == uv``
+        (a :class:`~toolkit.planning.projection.DepthMap`'s). With it, :meth:`coverage` visits
+        only the samples near each path edge (their planar distance never exceeds the 3D one);
+        without it, every sample is checked against every edge.
     """
 
-    def __init__(self, region, lift):
+    def __init__(self, region, lift, plane=None):
         area = float(region.area)
         self.spacing = max(0.05, math.sqrt(area / _MAX_SAMPLES))
         x0, y0, x1, y1 = region.bounds
         h = self.spacing
-        gx, gy = np.meshgrid(np.arange(x0 + h / 2, x1, h), np.arange(y0 + h / 2, y1, h))
+        xs, ys = np.arange(x0 + h / 2, x1, h), np.arange(y0 + h / 2, y1, h)
+        gx, gy = np.meshgrid(xs, ys)
         gx, gy = gx.ravel(), gy.ravel()
         inside = shapely.contains_xy(region, gx, gy)
         uv = np.column_stack([gx[inside], gy[inside]])
+        index = np.full(max(len(gx), 1), -1, np.int64)  # sample number per grid node (-1: outside)
+        index[np.flatnonzero(inside)] = np.arange(len(uv))
         if len(uv) == 0:
             uv = np.asarray(region.representative_point().coords)
+            xs, ys, index = uv[:, 0], uv[:, 1], np.zeros(1, np.int64)
         self.uv = uv
         self.points = lift(uv)
-
-    def distances(self, segments, *, step: float | None = None, bound: float = np.inf) -> np.ndarray:
-        """Each sample's distance [mm] to the nearest point of the path resampled every ``step``
-        (never less than the true distance to the path); ``inf`` beyond ``bound``."""
-        step = step if step is not None else _PATH_STEP_MM
-        path = np.vstack([split_edges(g, np.maximum(1, np.ceil(np.linalg.norm(np.diff(g, axis=0), axis=1) / step)
-                                                    .astype(int))) if len(g) > 1 else g for g in segments])
-        d, _ = cKDTree(path).query(self.points, k=1, distance_upper_bound=bound * (1 + 1e-9))
-        return d
+        self.plane = plane
+        self._grid = (float(xs[0]) if len(xs) else x0, float(ys[0]) if len(ys) else y0,
+                      index.reshape(max(len(ys), 1), max(len(xs), 1)))
 
     def coverage(self, segments, tool_radius: float) -> tuple[float, np.ndarray]:
-        """(share of the samples within ``tool_radius`` of the path in 3D, mask of the missed ones)."""
-        missed = self.distances(segments, bound=tool_radius) > tool_radius
+        """(share of the samples within ``tool_radius`` of the path in 3D, mask of the missed ones).
+
+        The path is the polyline through each segment's via-points, as the tool moves between
+        them (a one-point segment is a spot); distances are exact point-to-edge distances.
+        """
+        r = float(tool_radius)
+        segs = [np.asarray(g, float).reshape(-1, 3) for g in segments if len(g)]
+        if not segs:
+            return 0.0, np.ones(len(self.points), bool)
+        a = np.vstack([g[:-1] if len(g) > 1 else g for g in segs])
+        b = np.vstack([g[1:] if len(g) > 1 else g for g in segs])
+        covered = np.zeros(len(self.points), np.bool_)
+        if self.plane is None:
+            _cover_all(self.points, a, b, r, covered)
+        else:
+            x0, y0, index = self._grid
+            _cover_near(self.points, index, x0, y0, self.spacing, a, b,
+                        self.plane.plane_from_world(a), self.plane.plane_from_world(b), r, covered)
+        missed = ~covered
         return 1.0 - float(missed.mean()), missed
+
+
+@numba.njit(cache=True, inline="always")
+def _within(p, a, b, r2) -> bool:
+    """Is ``p`` within sqrt(r2) of the edge a-b (3D)?"""
+    ex, ey, ez = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    px, py, pz = p[0] - a[0], p[1] - a[1], p[2] - a[2]
+    ee = ex * ex + ey * ey + ez * ez
+    t = 0.0
+    if ee > 0.0:
+        t = min(1.0, max(0.0, (px * ex + py * ey + pz * ez) / ee))
+    dx, dy, dz = px - t * ex, py - t * ey, pz - t * ez
+    return dx * dx + dy * dy + dz * dz <= r2
+
+
+@numba.njit(cache=True)
+def _cover_all(points, a, b, r, covered):
+    r2 = r * r
+    for i in range(len(points)):
+        for e in range(len(a)):
+            if _within(points[i], a[e], b[e], r2):
+                covered[i] = True
+                break
+
+
+@numba.njit(cache=True)
+def _cover_near(points, index, x0, y0, h, a, b, a2, b2, r, covered):
+    """Mark the samples within ``r`` of each edge, visiting only grid nodes within ``r`` of the
+    edge's planar bounding box (plus a node for the grid's rounding)."""
+    r2 = r * r
+    ny, nx = index.shape
+    for e in range(len(a)):
+        j0 = max(0, int(np.floor((min(a2[e, 0], b2[e, 0]) - r - x0) / h)) - 1)
+        j1 = min(nx - 1, int(np.ceil((max(a2[e, 0], b2[e, 0]) + r - x0) / h)) + 1)
+        i0 = max(0, int(np.floor((min(a2[e, 1], b2[e, 1]) - r - y0) / h)) - 1)
+        i1 = min(ny - 1, int(np.ceil((max(a2[e, 1], b2[e, 1]) + r - y0) / h)) + 1)
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                k = index[i, j]
+                if k < 0 or covered[k]:
+                    continue
+                if _within(points[k], a[e], b[e], r2):
+                    covered[k] = True
