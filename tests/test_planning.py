@@ -509,6 +509,23 @@ def test_interpolation_keeps_via_points_close():
     np.testing.assert_allclose(uv[[0, -1]], seg)
 
 
+def test_batched_lift_interpolates_each_segment_as_alone():
+    from toolkit.planning.plan import _lift
+
+    rng = np.random.default_rng(0)
+
+    def project(uv):
+        return np.column_stack([uv, 2 * np.sin(uv[:, 0]) + 0.3 * uv[:, 1] ** 2])
+
+    for _ in range(50):
+        segs = [rng.uniform(-5, 5, (int(rng.integers(1, 6)), 2)) for _ in range(int(rng.integers(1, 6)))]
+        batched = _lift(segs, project, 1.0)
+        alone = [interpolate_on_surface(g, project, 1.0)[1] for g in segs]
+        assert len(batched) == len(alone)
+        for x, y in zip(batched, alone):
+            np.testing.assert_array_equal(x, y)
+
+
 def test_time_model_by_hand():
     tm = TimeModel(speed_mm_s=0.5, via_dwell_s=1.0, retraction_s=4.0, spot_dwell_s=2.0, approach_s=3.0)
     assert tm.estimate(length_mm=10.0, n_via=5, n_retractions=2, n_spots=1) == 3 + 20 + 5 + 8 + 2
