@@ -509,6 +509,22 @@ def test_interpolation_keeps_via_points_close():
     np.testing.assert_allclose(uv[[0, -1]], seg)
 
 
+def test_plane_figures_agree_with_the_exact_swept_area():
+    from toolkit.planning.coverage import plane_figures
+
+    region = Point(5, 5).buffer(3, quad_segs=64)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        segs = [rng.uniform(2, 8, (int(rng.integers(1, 6)), 2)) for _ in range(3)]
+        swept = shapely.union_all([LineString(g).buffer(1.5, quad_segs=64) if len(g) > 1
+                                   else Point(g[0]).buffer(1.5, quad_segs=64) for g in segs])
+        share, healthy = plane_figures(segs, region, 1.5)
+        assert share == pytest.approx(swept.intersection(region).area / region.area, abs=0.006)
+        # the filled region keeps the pixels its outline touches: a little less counts as outside
+        assert healthy == pytest.approx(swept.difference(region).area, abs=0.5)
+    assert plane_figures([np.array([[5.0, 5.0]])], region, 1.5)[0] == pytest.approx(1.5**2 / 9, abs=0.006)
+
+
 def test_batched_lift_interpolates_each_segment_as_alone():
     from toolkit.planning.plan import _lift
 

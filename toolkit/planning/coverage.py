@@ -38,11 +38,13 @@ def edge_offset(tool_radius: float) -> float:
 def plane_figures(segments, region, tool_radius: float, *, pixel_mm: float = 0.05) -> tuple[float, float]:
     """(share of ``region`` swept by the disc on the plane, healthy area swept outside it [mm^2]).
 
-    Measured on a ``pixel_mm`` raster (the path drawn, grown by the radius with a Euclidean
-    distance transform, the region filled), which is good to about a pixel along the edges:
-    these are the figures the surgeon compares, not the coverage guarantee.
+    Measured on a raster of about ``pixel_mm`` (the path drawn with round caps and joins as thick
+    as the disc, the region filled; the pixel is adjusted so the radius is a whole number of
+    them), which is good to about a pixel along the edges: these are the figures the surgeon
+    compares, not the coverage guarantee.
     """
-    px = float(pixel_mm)
+    radius_px = max(1, int(round(tool_radius / float(pixel_mm))))
+    px = tool_radius / radius_px
     xmin, ymin, xmax, ymax = region.bounds
     pad = tool_radius + 2 * px
     for seg in segments:
@@ -59,14 +61,16 @@ def plane_figures(segments, region, tool_radius: float, *, pixel_mm: float = 0.0
         cv2.fillPoly(inside, [fixed(np.asarray(part.exterior.coords))], 1, cv2.LINE_8, 4)
         for hole in part.interiors:
             cv2.fillPoly(inside, [fixed(np.asarray(hole.coords))], 0, cv2.LINE_8, 4)
-    path = np.full((h, w), 255, np.uint8)  # the tool-down path drawn thin, then grown by a distance transform
+    # OpenCV draws a line of odd thickness 2R - 1 as the pixels whose centres are within about
+    # R - 1/2 of it, with round caps: within 0.3 % of the disc's exact swept area at R = 30
+    swept = np.zeros((h, w), np.uint8)
+    thickness = 2 * radius_px - 1
     for seg in segments:
         pts = fixed(seg)
         if len(pts) > 1:
-            cv2.polylines(path, [pts], False, 0, 1, cv2.LINE_8, 4)
+            cv2.polylines(swept, [pts], False, 1, thickness, cv2.LINE_8, 4)
         else:
-            cv2.circle(path, (int(pts[0, 0]), int(pts[0, 1])), 0, 0, -1, cv2.LINE_8, 4)
-    swept = (cv2.distanceTransform(path, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) <= tool_radius / px).astype(np.uint8)
+            cv2.circle(swept, (int(pts[0, 0]), int(pts[0, 1])), 8 * thickness, 1, -1, cv2.LINE_8, 4)
     n_in = int(np.count_nonzero(inside))
     covered = int(np.count_nonzero(swept & inside))
     outside = int(np.count_nonzero(swept)) - covered
