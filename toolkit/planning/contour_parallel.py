@@ -1,6 +1,6 @@
 """Contour-parallel (offset) coverage, thesis Algorithm 4.
 
-The outline is deflated again and again with Clipper (Vatti clipping, via pyclipper): the first
+The outline is deflated again and again with Clipper (Vatti clipping, Clipper2 via clipper2-py): the first
 ring lies one tool radius inside the outline, so the treatment disc follows the contour
 exactly, and each further ring lies ``stepover`` further in, until nothing is left. Nested
 rings are linked into continuous tool-down segments (as libarea's curve tree does), wherever

@@ -1,9 +1,9 @@
-"""Inward and outward offsets of polygons with round joins, by Clipper (pyclipper) on integer coordinates."""
+"""Inward and outward offsets of polygons with round joins, by Clipper2 (clipper2-py) on integer coordinates."""
 
 from __future__ import annotations
 
 import numpy as np
-import pyclipper
+import clipper2
 import shapely
 from shapely.geometry import Polygon
 
@@ -17,15 +17,16 @@ ARC_TOLERANCE_MM = 0.005
 
 
 def _to_clipper(poly: Polygon) -> list:
+    """The polygon's rings as integer paths: the exterior counter-clockwise, holes clockwise."""
     ext = np.asarray(poly.exterior.coords)[:-1]
     if shapely.LinearRing(ext).is_ccw is False:
         ext = ext[::-1]
-    paths = [pyclipper.scale_to_clipper(ext.tolist(), CLIPPER_SCALE)]
+    paths = [np.rint(ext * CLIPPER_SCALE).astype(np.int64)]
     for ring in poly.interiors:
         hole = np.asarray(ring.coords)[:-1]
         if shapely.LinearRing(hole).is_ccw:
             hole = hole[::-1]
-        paths.append(pyclipper.scale_to_clipper(hole.tolist(), CLIPPER_SCALE))
+        paths.append(np.rint(hole * CLIPPER_SCALE).astype(np.int64))
     return paths
 
 
@@ -46,9 +47,9 @@ def offset(geom, distance: float) -> list[Polygon]:
         simple = shapely.simplify(part, ARC_TOLERANCE_MM, preserve_topology=False)  # Clipper unions any crossing
         if simple.geom_type != "Polygon" or simple.area <= 0:  # simplification split or collapsed it
             simple = part
-        pco = pyclipper.PyclipperOffset(2.0, ARC_TOLERANCE_MM * CLIPPER_SCALE)
-        pco.AddPaths(_to_clipper(simple), pyclipper.JT_ROUND, pyclipper.ET_CLOSEDPOLYGON)
-        tree = pco.Execute2(distance * CLIPPER_SCALE)
+        co = clipper2.ClipperOffset(2.0, ARC_TOLERANCE_MM * CLIPPER_SCALE)
+        co.add_paths(_to_clipper(simple), clipper2.JoinType.ROUND, clipper2.EndType.POLYGON)
+        tree = co.execute_tree(distance * CLIPPER_SCALE)
         out.extend(_polytree_polygons(tree))
     out = sorted(out, key=lambda g: -g.area)
     if len(_OFFSET_CACHE) >= 32:
@@ -62,13 +63,13 @@ _OFFSET_CACHE: dict = {}
 
 def _polytree_polygons(node) -> list[Polygon]:
     polys = []
-    for child in node.Childs:  # outer rings; their children are holes, whose children are outers again
-        ext = np.asarray(pyclipper.scale_from_clipper(child.Contour, CLIPPER_SCALE))
-        holes = [np.asarray(pyclipper.scale_from_clipper(h.Contour, CLIPPER_SCALE)) for h in child.Childs]
+    for child in node:  # outer rings; their children are holes, whose children are outers again
+        ext = child.polygon / CLIPPER_SCALE
+        holes = [h.polygon / CLIPPER_SCALE for h in child]
         if len(ext) >= 3:
             poly = Polygon(ext, [h for h in holes if len(h) >= 3])
             if poly.area > 0:
                 polys.append(poly if poly.is_valid else shapely.make_valid(poly))
-        for h in child.Childs:
+        for h in child:
             polys.extend(_polytree_polygons(h))
     return [p for g in polys for p in polygons(g)]
