@@ -6,6 +6,7 @@ segments at shapely's default resolution, intersected with the outline.
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 import shapely
@@ -182,6 +183,27 @@ def test_rest_spot_circle_is_the_smallest_enclosing_circle(seed, size, fill):
     assert np.hypot(*(xy - centre).T).max() <= radius + 1e-9
     (cx, cy), _ = cv2.minEnclosingCircle(xy.astype(np.float32))
     assert radius <= np.hypot(xy[:, 0] - cx, xy[:, 1] - cy).max() + 1e-6
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(0.05, 0.7))
+@settings(max_examples=60, deadline=None)
+def test_missed_cells_are_labelled_as_opencv_labels_them(seed, fill):
+    from toolkit.planning.coverage import _label_cells
+
+    rng = np.random.default_rng(seed)
+    h, w = (int(v) for v in rng.integers(1, 50, 2))
+    img = (rng.random((h, w)) < fill).astype(np.uint8)
+    img[0, 0] = 1
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(img, connectivity=8)
+    cells = cv2.findNonZero(img).reshape(-1, 2)
+    rows, cols = cells[:, 1].astype(np.int64), cells[:, 0].astype(np.int64)
+    lab, area, width, height = _label_cells(rows, cols, h, w)
+    theirs = labels[rows, cols]
+    pairs = dict(zip(lab.tolist(), theirs.tolist()))
+    assert len(pairs) == len(set(pairs.values())) == n - 1 == len(area)  # the same regions
+    for ours, cv in pairs.items():
+        assert (area[ours], width[ours], height[ours]) == tuple(stats[cv, [cv2.CC_STAT_AREA, 2, 3]])
+    assert lab[0] == 0 and np.all(np.diff(np.maximum.accumulate(lab)) <= 1)  # numbered in raster order
 
 
 def test_batched_link_checks_agree_with_single_ones():

@@ -246,6 +246,59 @@ def cells_enclosing_circle(rows, cols, px: float = 1.0, origin=(0.0, 0.0)) -> tu
 
 
 @numba.njit(cache=True)
+def _root(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]  # path halving
+        i = parent[i]
+    return i
+
+
+@numba.njit(cache=True)
+def _label_cells(rows, cols, h, w):
+    """8-connected regions of raster cells given in raster order (sorted by row, then column).
+
+    Returns (label of each cell, 0 for the region of the first cell, 1 for the next region met
+    in raster order, ...; each region's area, width and height in cells). Union-find over the
+    cells alone: the missed cells are a few thousand of a raster of ~10^5 pixels.
+    """
+    n = len(rows)
+    index = np.full((h, w), -1, np.int64)
+    for i in range(n):
+        index[rows[i], cols[i]] = i
+    parent = np.arange(n)
+    for i in range(n):
+        r, c = rows[i], cols[i]
+        for dr, dc in ((0, -1), (-1, -1), (-1, 0), (-1, 1)):  # the neighbours met before this cell
+            rr, cc = r + dr, c + dc
+            if rr < 0 or cc < 0 or cc >= w:
+                continue
+            j = index[rr, cc]
+            if j < 0:
+                continue
+            a, b = _root(parent, i), _root(parent, j)
+            if a != b:
+                parent[max(a, b)] = min(a, b)  # the root is the region's first cell
+    label = np.empty(n, np.int64)
+    of_root = np.full(n, -1, np.int64)
+    k = 0
+    for i in range(n):
+        root = _root(parent, i)
+        if of_root[root] < 0:
+            of_root[root] = k
+            k += 1
+        label[i] = of_root[root]
+    area = np.zeros(k, np.int64)
+    r0, r1 = np.full(k, h, np.int64), np.full(k, -1, np.int64)
+    c0, c1 = np.full(k, w, np.int64), np.full(k, -1, np.int64)
+    for i in range(n):
+        q = label[i]
+        area[q] += 1
+        r0[q], r1[q] = min(r0[q], rows[i]), max(r1[q], rows[i])
+        c0[q], c1[q] = min(c0[q], cols[i]), max(c1[q], cols[i])
+    return label, area, c1 - c0 + 1, r1 - r0 + 1
+
+
+@numba.njit(cache=True)
 def _spot_centres(rows, cols, starts, ends, x0, y0, px, reach, ring, depth):
     """One disc centre per missed region (the cells ``rows[s:e], cols[s:e]`` for each start s and
     end e), placed as deep inside the target (``depth`` raster) as the slack allows; NaN where
@@ -367,22 +420,19 @@ def complete_coverage(segments, target, tool_radius: float, *, max_rounds: int =
         miss = grid.missing()
         if np.count_nonzero(miss) <= allowed:  # nothing, or specks that may stay: no need to label them
             break
-        miss = miss.view(np.uint8)
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(miss, connectivity=8)
-        areas = stats[1:, cv2.CC_STAT_AREA]
+        cells = cv2.findNonZero(miss.view(np.uint8)).reshape(-1, 2)  # (x, y) in raster order
+        rows, cols = cells[:, 1].astype(np.int64), cells[:, 0].astype(np.int64)
+        lab, areas, widths, heights = _label_cells(rows, cols, grid.h, grid.w)
         order = np.argsort(-areas)
-        tail = np.cumsum(areas[order][::-1])[::-1]  # pixels in this component and all smaller ones
-        todo = order[tail > allowed] + 1
+        tail = np.cumsum(areas[order][::-1])[::-1]  # pixels in this region and all smaller ones
+        todo = order[tail > allowed]
         if todo.size == 0:
             break
-        cells = cv2.findNonZero(miss).reshape(-1, 2)  # (x, y) in raster order, like np.nonzero but faster
-        rows, cols = cells[:, 1].astype(np.int64), cells[:, 0].astype(np.int64)
-        lab = labels[rows, cols]
         by_label = np.argsort(lab, kind="stable")  # cells of each region together, in raster order
         rows, cols, lab = rows[by_label], cols[by_label], lab[by_label]
         starts, ends = np.searchsorted(lab, todo), np.searchsorted(lab, todo, side="right")
         # a region wider than a disc's diameter fits in no disc: straight to the set cover
-        fits = (np.maximum(stats[todo, 2], stats[todo, 3]) - 1) * grid.px <= 2 * reach
+        fits = (np.maximum(widths[todo], heights[todo]) - 1) * grid.px <= 2 * reach
         spots = _spot_centres(rows, cols, starts[fits], ends[fits], grid.x0, grid.y0, grid.px, reach,
                               _SPOT_RING, ctx.depth_map)
         spot_of = dict(zip(np.flatnonzero(fits).tolist(), spots))
