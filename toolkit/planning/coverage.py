@@ -262,19 +262,33 @@ def _label_cells(rows, cols, h, w):
     cells alone: the missed cells are a few thousand of a raster of ~10^5 pixels.
     """
     n = len(rows)
-    index = np.full((h, w), -1, np.int64)
-    for i in range(n):
-        index[rows[i], cols[i]] = i
     parent = np.arange(n)
+    row_start = 0  # first cell of this row
+    prev_start, prev_end = 0, 0  # the cells of the row above (empty when that row has none)
+    p = 0
     for i in range(n):
         r, c = rows[i], cols[i]
-        for dr, dc in ((0, -1), (-1, -1), (-1, 0), (-1, 1)):  # the neighbours met before this cell
-            rr, cc = r + dr, c + dc
-            if rr < 0 or cc < 0 or cc >= w:
-                continue
-            j = index[rr, cc]
-            if j < 0:
-                continue
+        if i == 0 or r != rows[i - 1]:
+            if i > 0 and rows[i - 1] == r - 1:
+                prev_start, prev_end = row_start, i
+            else:
+                prev_start, prev_end = i, i
+            row_start, p = i, prev_start
+        neighbours = 0
+        if i > row_start and cols[i - 1] == c - 1:  # left
+            neighbours = 1
+        while p < prev_end and cols[p] < c - 1:  # the row above, from column c - 1 (p only moves on)
+            p += 1
+        q = p
+        while True:
+            if neighbours == 1:
+                j = i - 1
+                neighbours = 0
+            elif q < prev_end and cols[q] <= c + 1:  # above left, above, above right
+                j = q
+                q += 1
+            else:
+                break
             a, b = _root(parent, i), _root(parent, j)
             if a != b:
                 parent[max(a, b)] = min(a, b)  # the root is the region's first cell
