@@ -378,6 +378,26 @@ def greedy_discs(pts: np.ndarray, reach: float, depth_of, px: float, max_points:
     return centres
 
 
+@numba.njit(cache=True)
+def _nearest_first(pts, x, y):
+    """Visiting order of ``pts`` from (x, y), always to the nearest point not yet visited (the
+    first of equals)."""
+    n = len(pts)
+    left = np.ones(n, np.bool_)
+    order = np.empty(n, np.int64)
+    for k in range(n):
+        best, pick = np.inf, -1
+        for i in range(n):
+            if left[i]:
+                d2 = (pts[i, 0] - x) ** 2 + (pts[i, 1] - y) ** 2
+                if d2 < best:
+                    best, pick = d2, i
+        left[pick] = False
+        order[k] = pick
+        x, y = pts[pick, 0], pts[pick, 1]
+    return order
+
+
 def _chain(centres, links_ok, start, max_link: float) -> list[np.ndarray]:
     """Order disc centres nearest-first; join neighbours whose link is short and stays inside the
     tumor (``links_ok(starts, ends)``, vectorised).
@@ -388,16 +408,8 @@ def _chain(centres, links_ok, start, max_link: float) -> list[np.ndarray]:
     pts = np.asarray(centres, float).reshape(-1, 2)
     if len(pts) == 0:
         return []
-    left = np.ones(len(pts), bool)
-    pos = np.asarray(start, float) if start is not None else pts[0]
-    order = np.empty(len(pts), np.int64)
-    for n in range(len(pts)):
-        d2 = np.where(left, (pts[:, 0] - pos[0]) ** 2 + (pts[:, 1] - pos[1]) ** 2, np.inf)
-        i = int(np.argmin(d2))
-        left[i] = False
-        order[n] = i
-        pos = pts[i]
-    walk = pts[order]
+    pos = np.asarray(start, float).reshape(2) if start is not None else pts[0]
+    walk = pts[_nearest_first(pts, pos[0], pos[1])]
     join = np.hypot(*(walk[1:] - walk[:-1]).T) <= max_link
     join[join] = links_ok(walk[:-1][join], walk[1:][join])
     cuts = np.flatnonzero(~join) + 1
