@@ -564,6 +564,19 @@ def test_batched_lift_interpolates_each_segment_as_alone():
             np.testing.assert_array_equal(x, y)
 
 
+def test_batched_simplification_is_each_segment_simplified_alone():
+    from toolkit.planning.plan import _simplify_all
+
+    rng = np.random.default_rng(0)
+    segs = [np.cumsum(rng.normal(0, 0.02, (n, 2)), axis=0) for n in (1, 2, 3, 25, 40)]
+    segs[4][-1] = segs[4][0]  # a closed ring stays closed
+    out = _simplify_all(segs, 0.01)
+    for g, simple in zip(segs, out):
+        alone = np.asarray(LineString(g).simplify(0.01, preserve_topology=False).coords) if len(g) >= 3 else g
+        np.testing.assert_array_equal(simple, alone)
+    assert len(out[3]) < 25 and np.array_equal(out[4][0], out[4][-1])
+
+
 def test_time_model_by_hand():
     tm = TimeModel(speed_mm_s=0.5, via_dwell_s=1.0, retraction_s=4.0, spot_dwell_s=2.0, approach_s=3.0)
     assert tm.estimate(length_mm=10.0, n_via=5, n_retractions=2, n_spots=1) == 3 + 20 + 5 + 8 + 2

@@ -311,7 +311,7 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         seen.append(key)
         # drop vertices within 0.01 mm of the path (Clipper's arcs are flattened to 5 um) so that
         # via-points are where the path bends, then interpolate to max_spacing on the surface
-        segs2d = [_simplify(g, 0.01) for g in segs2d]
+        segs2d = _simplify_all(segs2d, 0.01)
         no_go = None
         if keep_out is not None:  # the disc's centre stays a tool radius (and a hair) from every zone
             no_go = keep_out.buffer(r * (1 + 1e-3) + zone_margin + 0.02 + tilt_margin, quad_segs=32)
@@ -498,13 +498,23 @@ def _pl_cover_surface(segs2d, samples, project, spacing, r, r_plan, no_go=None):
 
 
 def _simplify(seg: np.ndarray, tolerance: float) -> np.ndarray:
-    if len(seg) < 3:
-        return seg
-    closed = np.allclose(seg[0], seg[-1])
-    line = LineString(seg).simplify(tolerance, preserve_topology=False)
-    out = np.asarray(line.coords)
-    if closed and not np.allclose(out[0], out[-1]):
-        out = np.vstack([out, out[:1]])
+    return _simplify_all([seg], tolerance)[0]
+
+
+def _simplify_all(segs, tolerance: float) -> list[np.ndarray]:
+    """Douglas-Peucker on each segment (one vectorised call); a closed segment stays closed."""
+    out = list(segs)
+    long = [i for i, g in enumerate(segs) if len(g) >= 3]
+    if not long:
+        return out
+    n = np.array([len(segs[i]) for i in long])
+    lines = shapely.linestrings(np.vstack([segs[i] for i in long]), indices=np.repeat(np.arange(len(long)), n))
+    pts, which = shapely.get_coordinates(shapely.simplify(lines, tolerance, preserve_topology=False), return_index=True)
+    for i, simple in zip(long, np.split(pts, np.flatnonzero(np.diff(which)) + 1)):
+        g = segs[i]
+        if np.allclose(g[0], g[-1]) and not np.allclose(simple[0], simple[-1]):
+            simple = np.vstack([simple, simple[:1]])
+        out[i] = simple
     return out
 
 
