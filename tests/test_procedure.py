@@ -51,6 +51,8 @@ def test_bad_arguments_are_refused():
         ProcedureOptions(segmentation="otsu")
     with pytest.raises(ValueError, match="options.margin_mm must be a number >= 0, got -0.2"):
         ProcedureOptions(margin_mm=-0.2)
+    with pytest.raises(ValueError, match="options.spot_tol_mm must be a positive number, got 0"):
+        ProcedureOptions(spot_tol_mm=0)
     with pytest.raises(TypeError, match="world_or_bench must be a World"):
         run_procedure(object())
     with pytest.raises(ValueError, match="action must be one of"):

@@ -108,7 +108,7 @@ class PlanExecution:
                  speed_mm_s: float = 2.0, lift_mm: float = 0.5, retract_mm: float = 3.0, frames_per_check: int = 6,
                  max_corrections: int = 10, segment_fluorescence=None, truth=None, on_via_point=None,
                  sfe_margin_mm: float = 0.0, offset_gain: float = 1.0, forbidden_zones=(), zone_margin_mm: float = 0.5,
-                 max_correction_mm: float = 1.5):
+                 max_correction_mm: float = 1.5, spot_tol_mm: float = 0.2):
         segs = getattr(plan, "segments", None)
         if segs is None or not len(segs):
             raise ValueError("plan must have at least one tool-down segment (plan.segments)")
@@ -117,6 +117,7 @@ class PlanExecution:
         self.sfe = sfe
         self.correct_with_sfe = bool(correct_with_sfe) and sfe is not None
         self.tol_mm = as_positive_float(tol_mm, "tol_mm")
+        self.spot_tol_mm = min(self.tol_mm, as_positive_float(spot_tol_mm, "spot_tol_mm"))
         self.speed_mm_s = as_positive_float(speed_mm_s, "speed_mm_s")
         self.lift_mm = as_finite_float(lift_mm, "lift_mm")
         self.retract_mm = as_positive_float(retract_mm, "retract_mm")
@@ -364,7 +365,8 @@ class PlanExecution:
                             self.zone_guarded += 1
                     if np.linalg.norm(target - planned) > 1e-9:
                         counts[0] += 1
-                res = move_check_correct(self.robot, self.tracker, target, tol_mm=self.tol_mm,
+                res = move_check_correct(self.robot, self.tracker, target,
+                                         tol_mm=self.spot_tol_mm if len(path) == 1 else self.tol_mm,
                                          max_corrections=self.max_corrections, frames_per_check=self.frames_per_check,
                                          feedforward=offset, speed_mm_s=self.speed_mm_s,
                                          should_stop=lambda: self.stopped)
@@ -480,7 +482,10 @@ def execute_plan(robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = Tru
         tool radius plus this, unless the plan itself is nearer), ``max_correction_mm`` (1.5,
         the tool's radius: an SFE correction that would move a via-point farther is not made;
         the tracking error and the tissue's drift are smaller, and the wall's height far from
-        the plan is not known).
+        the plan is not known), ``spot_tol_mm`` (0.2: the threshold at a spot, a one-point
+        segment, when below ``tol_mm``; a spot is a single disc, so its error is not averaged
+        with neighbouring discs, and a small residue's spot has only a few tenths of a
+        millimetre of slack inside the tool radius).
 
     Raises
     ------

@@ -114,6 +114,11 @@ class ProcedureOptions:
         More options for :func:`toolkit.planning.plan_residue`.
     tol_mm, speed_mm_s, correct_with_sfe : float, float, bool
         For :func:`toolkit.control.execute_plan`.
+    spot_tol_mm : float
+        The move-check-correct threshold at a spot (``execute_plan(spot_tol_mm=...)``), when
+        below ``tol_mm``. 0.2 mm: in 100 trials at the thesis' 0.5 mm everywhere, a 2.8 mm²
+        spot near the rim kept 1 % at its edge, its tip accepted 0.49 mm off with 0.39 mm of
+        slack.
     open_loop : bool
         Execute as the robot believes, with no stereo or SFE feedback
         (:func:`toolkit.control.execute_open_loop`): the ablation that shows what the feedback
@@ -140,6 +145,7 @@ class ProcedureOptions:
     margin_mm: float = 0.3
     planner: dict = field(default_factory=dict)
     tol_mm: float = 0.5
+    spot_tol_mm: float = 0.2
     speed_mm_s: float = 2.0
     correct_with_sfe: bool = True
     open_loop: bool = False
@@ -155,7 +161,7 @@ class ProcedureOptions:
         for name in ("max_retries", "max_replans"):
             v = getattr(self, name)
             as_int(v, f"options.{name}", min=0)
-        for name in ("scan_spacing_mm", "tool_area", "tol_mm", "speed_mm_s", "clean_area_mm2"):
+        for name in ("scan_spacing_mm", "tool_area", "tol_mm", "spot_tol_mm", "speed_mm_s", "clean_area_mm2"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v) or v <= 0:
                 raise ValueError(f"options.{name} must be a positive number, got {v!r}")
@@ -360,6 +366,7 @@ class _Steps:
         report = self._progress(bb, "execute")
         truth = getattr(self.robot, "true_tip_pose", None)  # the simulator's, for the log only
         kwargs = dict(sfe=self.bench.sfe if self.options.correct_with_sfe else None, tol_mm=self.options.tol_mm,
+                      spot_tol_mm=self.options.spot_tol_mm,
                       speed_mm_s=self.options.speed_mm_s, cancel=cancel, forbidden_zones=bb.get("forbidden_zones", ()),
                       truth=None if truth is None else (lambda: truth()[:3, 3]),
                       segment_fluorescence=self._segment,
