@@ -11,7 +11,7 @@ For three residues (a long, narrow one and a serrated one like the thesis', and 
   too: it leaves corners and tendrils untreated.
 
 Then the outline step side by side, on the 1000-vertex ragged residue: the smoothing closing
-by Clipper offsets (ours) against shapely buffers (``buffer(+r).buffer(-r)`` at 16 segments
+by Clipper2 offsets (ours) against shapely buffers (``buffer(+r).buffer(-r)`` at 16 segments
 per quarter circle, what the planner used before), and the reading of the same points
 unordered by our raster closing against shapely's buffer of the points.
 
@@ -98,7 +98,7 @@ def main():
 
 
 def outline_step(base):
-    """The outline step on 1000 vertices: Clipper closing vs shapely buffers; raster vs buffered points."""
+    """The outline step on 1000 vertices: Clipper2 closing vs shapely buffers; raster vs buffered points."""
     from toolkit.planning.outline import read_outline, smooth_outline
 
     poly = resample(base, 1000)
@@ -112,12 +112,12 @@ def outline_step(base):
     theirs_cloud = best(lambda: shapely.MultiPoint(cloud).buffer(gap, quad_segs=16).buffer(-gap / 2, quad_segs=16))
     print(f"\noutline step, ragged residue at 1000 vertices ({region.length:.0f} mm perimeter), best of 5:")
     print(f"{'step':<52} {'ours ms':>8} {'shapely ms':>11} {'ratio':>7}")
-    print(f"{'smoothing: closing by 0.5 mm (Clipper vs buffers)':<52} {ours_close[0] * 1e3:>8.2f} "
+    print(f"{'smoothing: closing by 0.5 mm (Clipper2 vs buffers)':<52} {ours_close[0] * 1e3:>8.2f} "
           f"{theirs_close[0] * 1e3:>11.2f} {theirs_close[0] / ours_close[0]:>6.1f}x")
     print(f"{'unordered points: raster closing vs buffered points':<52} {ours_cloud[0] * 1e3:>8.2f} "
           f"{theirs_cloud[0] * 1e3:>11.2f} {theirs_cloud[0] / ours_cloud[0]:>6.1f}x")
     ours = smooth_outline(region, 0.5)
-    print(f"the Clipper closing contains the input: {ours.buffer(1e-9).contains(region)}; "
+    print(f"the Clipper2 closing contains the input: {ours.buffer(1e-9).contains(region)}; "
           f"area {region.area:.2f} -> {ours.area:.2f} mm^2")
 
 

@@ -31,7 +31,7 @@ def _to_clipper(poly: Polygon) -> list:
 
 
 def offset(geom, distance: float) -> list[Polygon]:
-    """Inward (negative) or outward offset of a (Multi)Polygon with round joins, via Clipper.
+    """Inward (negative) or outward offset of a (Multi)Polygon with round joins, via Clipper2 (clipper2-py).
 
     Coordinates are scaled to integers (``CLIPPER_SCALE``) and arcs flattened to
     ``ARC_TOLERANCE_MM``, set explicitly: at Clipper's defaults round joins explode in vertex count.
