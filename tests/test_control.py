@@ -337,23 +337,26 @@ def test_execute_plan_logs_every_via_point_and_can_be_cancelled(world, tracker):
         execute_plan(world.robot, tracker, _Plan([]))
 
 
-def test_spots_are_held_to_the_tighter_spot_threshold(world, tracker):
+def test_spots_are_held_to_the_tighter_spot_threshold():
     rng = np.random.default_rng(1)
     spots = [np.array([[x, y, -6.0 + 0.02 * (x * x + y * y)]]) for x, y in rng.uniform(-8, 8, (8, 2))]
     path = np.array([[0.0, 0.0, -6.0], [1.0, 0.0, -6.0], [2.0, 0.0, -5.9]])
-    truth = lambda: world.robot.true_tip_pose()[:3, 3]  # noqa: E731
 
     def tracked_errors(ex):
         return np.array([np.linalg.norm(np.subtract(v.tracked, v.target)) for v in ex.via_points])
 
-    loose = tracked_errors(execute_plan(world.robot, tracker, _Plan(spots), lift_mm=0.0, spot_tol_mm=0.5, truth=truth))
-    assert loose.max() > 0.3  # the thesis' 0.5 mm sphere accepts spots well off (this test can fail)
-    ex = execute_plan(world.robot, tracker, _Plan(spots + [path]), lift_mm=0.0, truth=truth)  # default 0.2 mm
-    err = tracked_errors(ex)
-    assert err[:8].max() <= 0.2 and sum(v.corrections for v in ex.via_points[:8]) >= 1
-    assert err[8:].max() <= 0.5  # a path's via-points keep tol_mm
-    with pytest.raises(ValueError, match="spot_tol_mm"):
-        execute_plan(world.robot, tracker, _Plan(spots), spot_tol_mm=0.0)
+    with World(seed=0) as world:  # its own bench: the module's world keeps the pose the other tests expect
+        tracker = world.stereo_tracker()
+        truth = lambda: world.robot.true_tip_pose()[:3, 3]  # noqa: E731
+        loose = tracked_errors(execute_plan(world.robot, tracker, _Plan(spots), lift_mm=0.0, spot_tol_mm=0.5,
+                                            truth=truth))
+        assert loose.max() > 0.3  # the thesis' 0.5 mm sphere accepts spots well off (this test can fail)
+        ex = execute_plan(world.robot, tracker, _Plan(spots + [path]), lift_mm=0.0, truth=truth)  # default 0.2 mm
+        err = tracked_errors(ex)
+        assert err[:8].max() <= 0.2 and sum(v.corrections for v in ex.via_points[:8]) >= 1
+        assert err[8:].max() <= 0.5  # a path's via-points keep tol_mm
+        with pytest.raises(ValueError, match="spot_tol_mm"):
+            execute_plan(world.robot, tracker, _Plan(spots), spot_tol_mm=0.0)
 
 
 def test_fit_rigid_recovers_a_transform():
