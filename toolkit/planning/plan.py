@@ -23,7 +23,7 @@ from .targets import as_target, check_stepover, parts
 from .contour_parallel import contour_parallel
 from .mixed import mixed
 from .outline import is_ordered_contour, read_outline, smooth_outline
-from .projection import DepthMap, guidance_plane
+from .projection import DepthMap, guidance_plane, interpolate_segments_on_surface
 from .surface_coverage import SurfaceSamples, planning_radius
 from .small_area import small_area
 from .zigzag import zigzag
@@ -436,37 +436,8 @@ def _clip_segments(segs2d, no_go) -> list[np.ndarray]:
 
 
 def _lift(segs2d, project, spacing) -> list[np.ndarray]:
-    """Each segment on the surface, interpolated to ``spacing`` as :func:`interpolate_on_surface`
-    does it, all segments in one batch (each round projects only the new points)."""
-    if not segs2d:
-        return []
-    lens = np.array([len(g) for g in segs2d])
-    uv = np.vstack(segs2d).astype(float)
-    pts = project(uv)
-    first = np.cumsum(lens) - lens  # index of each segment's first point
-    for _ in range(8):
-        if len(uv) < 2:
-            break
-        gaps = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        owner = np.repeat(np.arange(len(lens)), lens)[:-1]  # the segment of edge i's start
-        inner = owner == np.repeat(np.arange(len(lens)), lens)[1:]  # not a jump to the next segment
-        too_far = np.zeros(len(lens), bool)
-        np.logical_or.at(too_far, owner[inner], gaps[inner] > spacing)
-        if not too_far.any():
-            break
-        split = inner & too_far[owner]  # every edge of a segment with a gap too long, as one segment alone
-        n = np.where(split, np.maximum(1, np.ceil(gaps / (0.95 * spacing))).astype(int), 1)
-        new_uv = split_edges(uv, n)
-        at = np.r_[0, np.cumsum(n)]  # where the old points land
-        new_pts = np.empty((len(new_uv), pts.shape[1]))
-        added = np.ones(len(new_uv), bool)
-        added[at] = False
-        new_pts[at] = pts
-        new_pts[added] = project(new_uv[added])
-        lens = np.diff(np.r_[at[first], len(new_uv)])
-        first = at[first]
-        uv, pts = new_uv, new_pts
-    return np.split(pts, first[1:])
+    """Each segment on the surface, interpolated to ``spacing`` (all in one batch)."""
+    return [pts for _, pts in interpolate_segments_on_surface(segs2d, project, spacing)]
 
 
 def _pl_cover_surface(segs2d, samples, project, spacing, r, r_plan, no_go=None):

@@ -8,7 +8,8 @@ from scipy.spatial import cKDTree
 
 from ..geometry import Plane, fit_plane, split_edges
 
-__all__ = ["DepthMap", "guidance_plane", "reproject", "interpolate_on_surface", "surface_normals"]
+__all__ = ["DepthMap", "guidance_plane", "reproject", "interpolate_on_surface", "interpolate_segments_on_surface",
+           "surface_normals"]
 
 
 def surface_normals(points: np.ndarray, *, k: int = 16, up=(0.0, 0.0, 1.0), at: int | None = None) -> np.ndarray:
@@ -70,18 +71,47 @@ def reproject(uv: np.ndarray, tree: cKDTree, depth: np.ndarray, plane: Plane, *,
 
 
 def interpolate_on_surface(seg2d: np.ndarray, project, max_spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """Insert via-points until consecutive 3D points are at most ``max_spacing`` apart on the surface."""
-    uv = seg2d
+    """Insert via-points until consecutive 3D points are at most ``max_spacing`` apart on the surface.
+
+    Returns (uv, points): the segment on the plane with the inserted via-points, and on the surface.
+    """
+    return interpolate_segments_on_surface([seg2d], project, max_spacing)[0]
+
+
+def interpolate_segments_on_surface(segs2d, project, max_spacing: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`interpolate_on_surface` of every segment, in one batch: each round projects only the
+    new points. A segment with a gap longer than ``max_spacing`` has every edge split into
+    ``ceil(gap / (0.95 max_spacing))`` parts, for at most 8 rounds; the others are left alone."""
+    if not len(segs2d):
+        return []
+    lens = np.array([len(g) for g in segs2d])
+    uv = np.vstack(segs2d).astype(float)
     pts = project(uv)
+    first = np.cumsum(lens) - lens  # index of each segment's first point
     for _ in range(8):
         if len(uv) < 2:
             break
         gaps = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        if gaps.max() <= max_spacing:
+        seg_of = np.repeat(np.arange(len(lens)), lens)  # the segment of each point
+        owner = seg_of[:-1]
+        inner = owner == seg_of[1:]  # an edge of a segment, not the jump to the next one
+        too_far = np.zeros(len(lens), bool)
+        np.logical_or.at(too_far, owner[inner], gaps[inner] > max_spacing)
+        if not too_far.any():
             break
-        uv = split_edges(uv, np.maximum(1, np.ceil(gaps / (0.95 * max_spacing)).astype(int)))
-        pts = project(uv)
-    return uv, pts
+        split = inner & too_far[owner]
+        n = np.where(split, np.maximum(1, np.ceil(gaps / (0.95 * max_spacing))).astype(int), 1)
+        new_uv = split_edges(uv, n)
+        at = np.r_[0, np.cumsum(n)]  # where the old points land
+        new_pts = np.empty((len(new_uv), pts.shape[1]))
+        added = np.ones(len(new_uv), bool)
+        added[at] = False
+        new_pts[at] = pts
+        new_pts[added] = project(new_uv[added])
+        first = at[first]
+        lens = np.diff(np.r_[first, len(new_uv)])
+        uv, pts = new_uv, new_pts
+    return list(zip(np.split(uv, first[1:]), np.split(pts, first[1:])))
 
 
 class DepthMap:

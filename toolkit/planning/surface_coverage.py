@@ -67,7 +67,7 @@ class SurfaceSamples:
         gx, gy = gx.ravel(), gy.ravel()
         inside = shapely.contains_xy(region, gx, gy)
         uv = np.column_stack([gx[inside], gy[inside]])
-        index = np.full(max(len(gx), 1), -1, np.int64)  # sample number per grid node (-1: outside)
+        index = np.full(len(gx), -1, np.int64)  # sample number per grid node (-1: outside)
         index[np.flatnonzero(inside)] = np.arange(len(uv))
         if len(uv) == 0:
             uv = np.asarray(region.representative_point().coords)
@@ -75,8 +75,7 @@ class SurfaceSamples:
         self.uv = uv
         self.points = lift(uv)
         self.plane = plane
-        self._grid = (float(xs[0]) if len(xs) else x0, float(ys[0]) if len(ys) else y0,
-                      index.reshape(max(len(ys), 1), max(len(xs), 1)))
+        self._grid = (float(xs[0]), float(ys[0]), index.reshape(len(ys), len(xs)))  # origin node, numbers
 
     def coverage(self, segments, tool_radius: float) -> tuple[float, np.ndarray]:
         """(share of the samples within ``tool_radius`` of the path in 3D, mask of the missed ones).
