@@ -15,6 +15,7 @@ from toolkit.robot import (Approval, ItpServer, MotionRefused, NotApproved, Rave
 from toolkit.robot.commandlog import read_log
 from toolkit.robot.faults import FrozenTracker, Spoofer, UdpFaultProxy, replay, silence
 from toolkit.robot.itp import encode, packet_from_increment
+from toolkit.robot.standin import BENCH_WORLD_FROM_BASE
 from toolkit.sim import PointArm, PointBench, PointTracker
 from toolkit.zones import ForbiddenZone
 
@@ -26,8 +27,11 @@ KEY = b"a key for the tests, 32 bytes.."
 def bench(tmp_path):
     made = []
 
-    def make(**kw):
-        b = PointBench(tmp_path / f"b{len(made)}.jsonl", **{"gain": (1.04, 0.97, 1.0), **kw})
+    def make(*, registered=True, **kw):
+        b = PointBench(tmp_path / f"b{len(made)}.jsonl",
+                       **{"gain": (1.04, 0.97, 1.0), "world_from_base": BENCH_WORLD_FROM_BASE, **kw})
+        if registered:  # these tests are not about registration: the bench's own placement
+            b.cell.registration = b.exact_registration()
         made.append(b)
         return b
 
@@ -57,9 +61,12 @@ def test_the_cell_starts_in_dry_run_and_sends_nothing(bench):
     assert b.server.receive_log == [] and len(b.arm.path) == 1  # nothing reached the robot
     dry = b.records("dry-run")
     assert len(dry) == b.cell.counts["dry_run"] > 0 and b.cell.counts["sent"] == 0
-    # the dry run's perfect robot got there: the increments logged add up to the move
+    # the dry run's perfect robot got there: the ITP increments logged, through upstream's gold
+    # mapping (mapping.cpp, default build) and the bench's base placement, add up to the move
     total = np.sum([r["delta_um"] for r in dry], axis=0) / 1000.0
-    assert np.allclose(np.array([0.0, 0.0, 8.0]) + total, (2.0, 1.0, 5.0), atol=0.002)
+    itp2gold = np.array([[0, 0, -1], [-1, 0, 0], [0, 1, 0]], float)
+    world = BENCH_WORLD_FROM_BASE[:3, :3] @ itp2gold @ total
+    assert np.allclose(np.array([0.0, 0.0, 8.0]) + world, (2.0, 1.0, 5.0), atol=0.003)
 
 
 def test_armed_the_tracked_tip_reaches_the_target_and_every_datagram_is_in_the_log(bench):

@@ -3,6 +3,7 @@
 import struct
 import time
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -111,6 +112,16 @@ def test_reply_round_trip():
 # ------------------------------------------------------------------ server
 
 
+# upstream mapping.cpp, default build, rows as written in tf::Matrix3x3(r11, r12, r13, r21, ...):
+# the gold arm's increment in its base frame is ITP2Gold @ d
+UPSTREAM_ITP2GOLD = np.array([[0, 0, -1], [-1, 0, 0], [0, 1, 0]], float)
+
+
+def on_gold(d_mm):
+    """What a default-build RAVEN hands the gold arm (base frame at the world's) for ITP ``d_mm``."""
+    return (0, tuple(float(x) for x in UPSTREAM_ITP2GOLD @ np.asarray(d_mm, float)))
+
+
 class FakeArm:
     def __init__(self):
         self.moves = []
@@ -138,7 +149,7 @@ def send(srv, packet):
 
 def test_server_applies_increments_in_pedal_down(server):
     reply = send(server, packet_from_increment(1, (1.0, 2.0, -0.5)))
-    assert server.target.moves == [(0, (1.0, 2.0, -0.5))]
+    assert server.target.moves == [on_gold((1.0, 2.0, -0.5))]
     assert reply.runlevel == PEDAL_DN and reply.last_sequence == 1 and reply.sequence == 1
     assert server.target.holds == 1  # engaging reset the commanded pose
 
@@ -152,7 +163,7 @@ def test_server_follows_the_ravens_sequence_rules(server):
     send(server, packet_from_increment(3, (3.0, 0, 0)))   # duplicate
     send(server, packet_from_increment(2, (4.0, 0, 0)))   # older: out of sequence (a late or replayed packet)
     send(server, packet_from_increment(4, (0, 1.0, 0)))   # seq + 1: applied
-    assert server.target.moves == [(0, (1.0, 0.0, 0.0)), (0, (0.0, 1.0, 0.0))]  # every loss costs two packets
+    assert server.target.moves == [on_gold((1.0, 0, 0)), on_gold((0, 1.0, 0))]  # every loss costs two packets
     assert outcomes() == ["applied", "gap", "duplicate", "out of sequence", "applied"]
     assert (server.stats.gaps, server.stats.duplicates, server.stats.skipped_old, server.stats.applied) == (1, 1, 1, 2)
     assert any("skipped (dropped?) packets 2 - 2" in text for _, text in server.stats.events)
@@ -167,7 +178,7 @@ def test_server_resets_the_numbering_after_a_restart(server):
     send(server, packet_from_increment(1, (1.0, 0, 0)))     # seq > 1000 and 1 < seq - 1000: reset to 1, not applied
     send(server, packet_from_increment(2, (0, 0, 1.0)))     # seq + 1 again: applied
     assert [r["outcome"] for r in server.receive_log] == ["applied", "gap", "out of sequence", "reset", "applied"]
-    assert server.target.moves == [(0, (1.0, 0.0, 0.0)), (0, (0.0, 0.0, 1.0))] and server.stats.resets == 1
+    assert server.target.moves == [on_gold((1.0, 0, 0)), on_gold((0, 0, 1.0))] and server.stats.resets == 1
     assert server.last_sequence == 2
 
 
@@ -176,7 +187,7 @@ def test_a_stock_server_never_replies():
     with ItpServer(arm, port=0) as srv:  # NET_SEND is off by default, as upstream
         assert srv.send_and_wait(encode(packet_from_increment(1, (1.0, 0, 0)))) is None
         assert srv.send_and_wait(encode(ItpPacket(sequence=0))) is None
-        assert arm.moves == [(0, (1.0, 0.0, 0.0))] and len(srv.receive_log) == 2
+        assert arm.moves == [on_gold((1.0, 0, 0))] and len(srv.receive_log) == 2
 
 
 def test_the_receive_log_holds_every_datagram(server):
@@ -222,7 +233,7 @@ def test_server_checksum_verification_is_optional():
         srv.send_and_wait(encode(bad))
         assert arm.moves == [] and srv.stats.bad_checksum == 1
         srv.send_and_wait(encode(with_checksum(ItpPacket(sequence=1, delx=(1000, 0), surgeon_mode=1))))
-        assert arm.moves == [(0, (1.0, 0.0, 0.0))]
+        assert arm.moves == [on_gold((1.0, 0, 0))]
 
 
 def test_server_listens_only_on_loopback():

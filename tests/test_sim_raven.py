@@ -74,7 +74,9 @@ def test_itp_increments_move_the_sim_raven():
     with ItpServer(robot, port=0) as server:
         for seq in range(1, 6):
             server.send_and_wait(encode(packet_from_increment(seq, (0.2, 0.0, -0.1))))
-    np.testing.assert_allclose(robot.tip_position() - before, [1.0, 0.0, -0.5], atol=1e-6)
+    # a default-build RAVEN moves the gold arm by ITP2Gold @ d (upstream mapping.cpp): ITP (1, 0, -0.5)
+    # is (0.5, -1, 0) in its base frame, here placed at the world's
+    np.testing.assert_allclose(robot.tip_position() - before, [0.5, -1.0, 0.0], atol=1e-6)
 
 
 def test_adapter_setups():

@@ -34,6 +34,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 __all__ = ["main", "job_tree", "summarize"]
 
 
@@ -89,12 +91,21 @@ def _run_procedure(bb) -> bool:
     surgeon = TerminalSurgeon() if bb.get("interactive") else AutoSurgeon()
     executor = None
     if bb.get("cell"):
+        from .robot import ItpRegistration
         from .robot.cell import cell_executor
         from .robot.standin import StandIn
 
         stand_in = bb["stand_in"] = StandIn(world, log_path=bb["out"] / "cell.jsonl")
+        t_reg = world.robot.time
+        reg = stand_in.register()  # as a lab brings up a cell: measure the frames, then arm
+        truth = ItpRegistration.of_base(stand_in.server.world_from_base[0], build=stand_in.server.build)
+        bb["registration_s"] = world.robot.time - t_reg
+        print(f"ITP registration: {reg.probes} probe legs through the gate in {bb['registration_s']:.1f} s of robot "
+              f"time; residual {reg.residual_mm:.3f} mm, scale {reg.scale:.3f}, "
+              f"{np.degrees(reg.angle_to(truth)):.2f} deg from the stand-in's true base frame")
         stand_in.cell.arm()
         executor = cell_executor(stand_in.cell)
+    t_robot = world.robot.time
     result = run_procedure(world, surgeon=surgeon, options=ProcedureOptions(tick_hz=None), out=bb["out"],
                            progress=not bb.get("interactive"), executor=executor)  # bars would garble the prompt
     bb["result"] = result
@@ -104,7 +115,7 @@ def _run_procedure(bb) -> bool:
     print(f"Stereo webcams: calibrated from {cal.n_views} chessboard views (reprojection RMS {cal.rms_px:.3f} px, "
           f"baseline {cal.baseline_mm:.1f} mm) and registered with the rim board (fit RMS {reg_rms:.3f} mm)")
     print(f"Procedure ({surgeon!r}): {result.status.name} after {len(result.rounds)} round(s), "
-          f"{world.robot.time:.0f} s of robot time, {time.perf_counter() - t0:.1f} s wall"
+          f"{world.robot.time - t_robot:.0f} s of robot time, {time.perf_counter() - t0:.1f} s wall"
           + (f"; halted: {result.halted}" if result.halted else "") + "\n")
     proc = result.tree.blackboard
     if not result.rounds:

@@ -41,11 +41,13 @@ class SimClock:
     the simulator's listeners a thousand times a second. Each wait also yields the processor
     for ``yield_s`` of real time, so the server and proxy threads handle what was sent.
 
-    Simulated time runs faster than the threads around it, so a link that delays datagrams
-    (:class:`toolkit.robot.faults.UdpFaultProxy`) attaches itself (:meth:`attach`): every time
-    the clock moves, the link sends on what is due by then, and :meth:`flush` (called before
-    each tracker frame) gives the server ``settle_real_s`` of real time to take it in. A
-    datagram due before a frame therefore lands before it, as on a real link.
+    Simulated time runs faster than the threads around it, so the links attach themselves
+    (:meth:`attach`) and are drained, in attachment order, every time the clock moves: a link that
+    delays datagrams (:class:`toolkit.robot.faults.UdpFaultProxy`) sends on what is due by then,
+    and the stand-in server (:class:`toolkit.robot.ItpServer`, attached last) takes in what has
+    arrived. :meth:`flush` (called before each tracker frame) also gives them ``settle_real_s`` of
+    real time and drains them again. A datagram due before a frame therefore lands before it, as
+    on a real link, however busy the processor is.
     """
 
     def __init__(self, robot, *, yield_s: float = 0.0, settle_real_s: float = 0.002):
@@ -99,6 +101,7 @@ class SimClock:
         self._drain()
         if self._links:
             time.sleep(self.settle_real_s)
+            self._drain()
 
     def __repr__(self) -> str:
         return f"SimClock(t={self.now():.3f} s)"

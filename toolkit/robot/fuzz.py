@@ -90,7 +90,7 @@ def judge(receive_log, command_log, start, box, zones=(), *, arm: int = 0, tol_m
     Parameters
     ----------
     receive_log : list of dict
-        The stand-in server's log (``digest``, ``outcome``, ``delta_mm``).
+        The stand-in server's log (``digest``, ``outcome``, ``world_mm``: the motion it applied).
     command_log : list of dict
         The cell's records (:func:`toolkit.robot.commandlog.read_log`).
     start : (3,) array_like
@@ -119,7 +119,10 @@ def judge(receive_log, command_log, start, box, zones=(), *, arm: int = 0, tol_m
         applied += 1
         if r["digest"] not in sent:
             ungated += 1
-        d = np.asarray(r["delta_mm"][arm], float)
+        world = r.get("world_mm")  # the motion the stand-in applied, in the world (after the ITP mapping)
+        if world is None or world[arm] is None:
+            continue
+        d = np.asarray(world[arm], float)
         p = p + d
         path.append(p.copy())
         steps.append(float(np.linalg.norm(d)))

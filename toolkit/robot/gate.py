@@ -14,9 +14,11 @@ order, it refuses (motion stops, and the refusal is logged with its reason):
    its plane (higher, the tool passes over it in the cavity's air).
 
 Then it limits: a step longer than ``max_step_mm`` is clamped to it, and so is a step faster
-than ``max_speed_mm_s`` since the last check. The step is then cut to whole ``quantum_mm``
-(the protocol's micron, each axis towards zero), so the target it passes, and checks against
-the box and the zones, is exactly the one the packet will carry. A clamped step is allowed (``Verdict.clamped``);
+than ``max_speed_mm_s`` since the last check. The step is then cut to what the packet can
+carry: by default whole ``quantum_mm`` per axis, towards zero (the protocol's micron); a cell
+whose increments travel in the arm's ITP frame passes ``carry``, the world step its packet
+will make (:meth:`toolkit.robot.ItpRegistration.packet`). So the target it passes, and checks
+against the box and the zones, is exactly the one the packet will carry. A clamped step is allowed (``Verdict.clamped``);
 nothing is dropped silently: every verdict that is not a plain pass goes to ``gate.log``.
 
 Examples
@@ -144,11 +146,14 @@ class SafetyGate:
         passed; an accepted target is not logged)."""
         return self._judge(current, target, float(now), limit=False)
 
-    def check(self, current, next, now) -> Verdict:  # noqa: A002 - the issue's name for it
-        """May the tip go from ``current`` to ``next`` [mm] at time ``now`` [s]?"""
-        return self._judge(current, next, float(now), limit=True)
+    def check(self, current, next, now, *, carry=None) -> Verdict:  # noqa: A002 - the issue's name for it
+        """May the tip go from ``current`` to ``next`` [mm] at time ``now`` [s]?
 
-    def _judge(self, current, next, now: float, *, limit: bool) -> Verdict:  # noqa: A002
+        ``carry(step) -> step``, optional: the world step [mm] a packet asked to make ``step``
+        really carries (never longer); default each axis cut to whole ``quantum_mm``."""
+        return self._judge(current, next, float(now), limit=True, carry=carry)
+
+    def _judge(self, current, next, now: float, *, limit: bool, carry=None) -> Verdict:  # noqa: A002
         try:
             c, n = np.asarray(current, float).reshape(-1), np.asarray(next, float).reshape(-1)
         except (TypeError, ValueError):
@@ -178,7 +183,10 @@ class SafetyGate:
                 bound, why = by_speed, "speed"
         clamped = length > bound * (1.0 + 1e-9) + 1e-12  # a step of exactly the limit is not clamped
         allowed = step * (bound / length) if clamped else step
-        target = c + np.trunc(allowed / self.quantum_mm + 1e-9 * np.sign(allowed)) * self.quantum_mm
+        if carry is None:
+            target = c + np.trunc(allowed / self.quantum_mm + 1e-9 * np.sign(allowed)) * self.quantum_mm
+        else:
+            target = c + np.asarray(carry(allowed), float).reshape(3)
         ends = np.vstack([n, target])  # the target asked for, and the step towards it
         if np.any(ends < self.lo) or np.any(ends > self.hi):
             return self._refuse("target outside the workspace", now, c, n)

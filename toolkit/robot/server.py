@@ -38,16 +38,36 @@ within the session, any sequence not above the highest one authenticated ("repla
 session (a nonce not seen before) restarts the numbering. Only then do the network rules
 above apply.
 
+**Frames, as upstream.** Each arm's increment goes through ``fromITP``
+(:mod:`toolkit.robot.mapping`): rotated into that arm's base frame for the RAVEN's ``build``
+("default" or "orientation_v") and truncated towards zero to whole microns; then the arm's base
+frame, placed in the world at ``world_from_base``, turns it into world motion. The target
+receives that world motion: ``increment(arm, delta_mm)`` in world millimetres, as ``SimRaven``
+and the point arm take it. ``receive_log`` records both the packet's increment (``delta_mm``,
+in the ITP frame) and the motion applied (``world_mm``, per arm).
+
 The target is any object with ``increment(arm, delta_mm)`` and ``hold()``; ``SimRaven``
 implements both. The server converts the packets' microns to millimetres.
+
+**On a simulated clock** the link must not take real time that the simulation does not
+count: :meth:`drain` takes in, in the caller's thread, every datagram already waiting, so a
+:class:`toolkit.robot.SimClock` the server is attached to hands each increment to the arm
+before simulated time moves on (a loopback link has no latency to speak of; a
+:class:`~toolkit.robot.faults.UdpFaultProxy` adds the latency it is told, in simulated time).
+Without it, the server thread lagged behind the simulation whenever the processor was busy,
+the tracker saw increments land late, and the cell took the tool for a robot that does not
+respond.
 """
 
 from __future__ import annotations
 
+import select
 import socket
 import threading
 import time
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from .itp import (
     AUTH_SIZE,
@@ -64,6 +84,7 @@ from .itp import (
     increment_mm,
     verify,
 )
+from .mapping import BUILDS, base_from_itp
 
 __all__ = ["ItpServer", "ServerStats"]
 
@@ -106,8 +127,8 @@ class ItpServer:
     ...     server.send_and_wait(encode(packet_from_increment(1, (0.5, 0.0, 0.0))))
     ...     server.send_and_wait(encode(packet_from_increment(3, (0.5, 0.0, 0.0))))  # 2 was lost
     ...     server.send_and_wait(encode(packet_from_increment(4, (0.5, 0.0, 0.0))))
-    >>> arm.moves, [r["outcome"] for r in server.receive_log]
-    ([(0, (0.5, 0.0, 0.0)), (0, (0.5, 0.0, 0.0))], ['applied', 'gap', 'applied'])
+    >>> arm.moves, [r["outcome"] for r in server.receive_log]   # ITP x is the gold base's -y
+    ([(0, (0.0, -0.5, 0.0)), (0, (0.0, -0.5, 0.0))], ['applied', 'gap', 'applied'])
     >>> with ItpServer(arm, port=0, replies=True) as server:   # a NET_SEND build
     ...     reply = decode_reply(server.send_and_wait(encode(packet_from_increment(1, (0.5, 0.0, 0.0)))))
     >>> reply.runlevel, reply.last_sequence
@@ -116,7 +137,7 @@ class ItpServer:
 
     def __init__(self, target, *, host: str = "127.0.0.1", port: int = 36000, timeout_s: float = 5.0,
                  runlevel: int = PEDAL_UP, verify_checksum: bool = False, replies: bool = False,
-                 hmac_key=None, clock=time.monotonic):
+                 hmac_key=None, clock=time.monotonic, build: str = "default", world_from_base=None):
         for name in ("increment", "hold"):
             if not callable(getattr(target, name, None)):
                 raise TypeError(f"target must have a callable {name}(), got {type(target).__name__}")
@@ -124,6 +145,10 @@ class ItpServer:
             raise ValueError(f"host must be a loopback address (the bench never listens beyond this machine), got {host!r}")
         if runlevel not in RUNLEVEL_NAMES:
             raise ValueError(f"runlevel must be one of {sorted(RUNLEVEL_NAMES)}, got {runlevel!r}")
+        if build not in BUILDS:
+            raise ValueError(f"build must be one of {BUILDS} (upstream's default or ORIENTATION_V), got {build!r}")
+        self.build = build
+        self.world_from_base = _bases(world_from_base)
         self.target = target
         self.timeout_s = float(timeout_s)
         self.verify_checksum = verify_checksum
@@ -149,6 +174,7 @@ class ItpServer:
         self._thread: threading.Thread | None = None
         self._handled = threading.Condition()
         self._count = 0
+        self._rx = threading.Lock()  # a datagram is read and handled under it: none overtakes another
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -261,6 +287,8 @@ class ItpServer:
             elif u > seq:  # u == seq + 1: the one packet that is applied
                 self.last_sequence = u
                 outcome = self._apply(packet)
+                if outcome == "applied":
+                    record["world_mm"] = self._world
             elif seq > 1000 and u < seq - 1000:  # numbering reset, the packet not applied
                 self.stats.resets += 1
                 self.stats.events.append((now, f"sequence numbering reset from {seq} to {u}"))
@@ -281,10 +309,16 @@ class ItpServer:
         if self._runlevel != PEDAL_DN:
             self.stats.ignored_runlevel += 1
             return "ignored: runlevel"
+        self._world = [None, None]
         for arm in (0, 1):
-            delta = increment_mm(packet, arm)
-            if any(delta):
-                self.target.increment(arm, delta)
+            d_um = (packet.delx[arm], packet.dely[arm], packet.delz[arm])
+            if not any(d_um):
+                continue
+            base_um = base_from_itp(d_um, arm=arm, build=self.build)  # fromITP: rotate, then (int)
+            world = self.world_from_base[arm] @ (base_um / 1000.0)
+            self._world[arm] = [float(x) for x in world]
+            if np.any(base_um):
+                self.target.increment(arm, tuple(self._world[arm]))
         self.stats.applied += 1
         return "applied"
 
@@ -295,26 +329,52 @@ class ItpServer:
                 self.stats.timeouts += 1
                 self._set(PEDAL_UP, f"no packet for {self.timeout_s:g} s: surgeon disengaged")
 
-    def _serve(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data, peer = self._sock.recvfrom(4096)
-            except socket.timeout:
-                self.check_timeout()
-                continue
-            except OSError:
-                break
-            if self.silent:
-                continue
+    def _take(self, data: bytes, peer) -> None:
+        """Handle one datagram read from the socket (under ``_rx``), and answer it if asked to."""
+        if not self.silent:
             try:
                 reply = self.handle(data, peer)
                 if reply is not None:
                     self._sock.sendto(reply, peer)
             except Exception as exc:  # never let a bad datagram kill the robot's network loop
                 self.stats.events.append((self.clock(), f"error handling a datagram: {exc!r}"))
-            with self._handled:
-                self._count += 1
-                self._handled.notify_all()
+        with self._handled:
+            self._count += 1
+            self._handled.notify_all()
+
+    def _read_waiting(self) -> int:
+        """Read and handle every datagram already waiting on the socket (under ``_rx``)."""
+        n = 0
+        while True:
+            try:
+                ready, _, _ = select.select([self._sock], [], [], 0)
+                if not ready:
+                    return n
+                data, peer = self._sock.recvfrom(4096, socket.MSG_DONTWAIT)
+            except (BlockingIOError, InterruptedError):
+                return n
+            except (OSError, ValueError):  # closed
+                return n
+            self._take(data, peer)
+            n += 1
+
+    def drain(self) -> None:
+        """Take in, now and in this thread, every datagram waiting (see the module notes: a
+        :class:`toolkit.robot.SimClock` calls it whenever simulated time moves)."""
+        if self._stop.is_set():
+            return
+        with self._rx:
+            self._read_waiting()
+
+    def _serve(self) -> None:
+        while not self._stop.is_set():
+            try:
+                ready, _, _ = select.select([self._sock], [], [], 0.02)
+            except (OSError, ValueError):
+                break
+            if ready:
+                with self._rx:
+                    self._read_waiting()
             self.check_timeout()
 
     def send_and_wait(self, data: bytes, *, timeout: float = 2.0) -> bytes | None:
@@ -338,3 +398,29 @@ class ItpServer:
                 return reply
             except socket.timeout:
                 return None
+
+
+def _bases(world_from_base) -> tuple:
+    """(gold, green) world-from-base rotations from None, one pose (4x4 or 3x3) or a pair."""
+    if world_from_base is None:
+        return (np.eye(3), np.eye(3))
+    if isinstance(world_from_base, dict):
+        world_from_base = (world_from_base.get(0, np.eye(4)), world_from_base.get(1, np.eye(4)))
+    try:
+        a = np.asarray(world_from_base, float)
+    except (TypeError, ValueError):
+        a = None
+    if a is not None and a.shape in ((4, 4), (3, 3)):
+        pair = (a, a)
+    elif a is not None and a.ndim == 3 and a.shape[0] == 2 and a.shape[1:] in ((4, 4), (3, 3)):
+        pair = (a[0], a[1])
+    else:
+        raise ValueError("world_from_base must be a rigid pose (4x4) or rotation (3x3), one for both arms or a "
+                         f"(gold, green) pair, got {world_from_base!r}")
+    out = []
+    for k, R in enumerate(pair):
+        R = R[:3, :3]
+        if not np.all(np.isfinite(R)) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            raise ValueError(f"world_from_base must be rigid (a rotation, det +1); arm {k} got {R.round(4).tolist()}")
+        out.append(R.copy())
+    return tuple(out)

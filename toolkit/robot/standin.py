@@ -8,23 +8,40 @@ a :class:`~toolkit.robot.RavenItpRobot` with its :class:`~toolkit.robot.SafetyGa
 them count the simulator's seconds (:class:`~toolkit.robot.SimClock`), so the cell's 5 s
 disengagement, its feedback timeout and the tracker's frame times agree.
 
+The stand-in applies upstream's ITP mapping (:mod:`toolkit.robot.mapping`) for its ``build``,
+and its arm's base frame stands at ``world_from_base``, by default :data:`BENCH_WORLD_FROM_BASE`
+(turned and tilted, as a lab's arm is), so every path through the cell exercises the mapping.
+As on a fresh real cell, the cell has no registration until :meth:`StandIn.register` measures
+one (or one is given), and it cannot be armed before.
+
 Examples
 --------
 >>> from toolkit.sim import World                            # doctest: +SKIP
 >>> with World() as world, StandIn(world, log_path="cell.jsonl") as bench:  # doctest: +SKIP
+...     bench.register()                                     # probes through the gate, then disarmed
 ...     bench.cell.arm()
 ...     bench.cell.move_to((0.0, 0.0, 6.0))
 """
 
 from __future__ import annotations
 
+import numpy as np
+
+from ..geometry import rigid_transform, rotation_about
 from .cell import RavenItpRobot, cavity_workspace
 from .clock import SimClock
 from .faults import UdpFaultProxy
 from .gate import SafetyGate
+from .registration import register_itp
 from .server import ItpServer
 
-__all__ = ["StandIn"]
+__all__ = ["StandIn", "BENCH_WORLD_FROM_BASE"]
+
+#: The simulated benches' arm base: turned 30 degrees about the world's vertical and tilted 20
+#: degrees about its own x axis, a placement a lab's arm might have. Through upstream's gold
+#: mapping an ITP x increment then moves the tool along (0.47, -0.81, -0.34) in the world.
+BENCH_WORLD_FROM_BASE = rigid_transform(rotation_about([0.0, 0.0, 1.0], np.radians(30.0))
+                                        @ rotation_about([1.0, 0.0, 0.0], np.radians(20.0)), [0.0, 0.0, 0.0])
 
 
 class StandIn:
@@ -46,6 +63,12 @@ class StandIn:
         More :class:`SafetyGate` options (``max_speed_mm_s``, ``feedback_timeout_s``, ...).
     tracker : object, optional
         Default ``world.stereo_tracker()``.
+    build : str
+        The stand-in RAVEN's build ("default" or "orientation_v").
+    world_from_base : (4, 4) array_like, optional
+        Its arm's base frame in the world (default :data:`BENCH_WORLD_FROM_BASE`).
+    registration : ItpRegistration, optional
+        Give the cell one (loaded from a file, say); default none until :meth:`register`.
     **cell
         More :class:`RavenItpRobot` options (``rate_hz``, ``tol_mm``, ...).
 
@@ -55,19 +78,27 @@ class StandIn:
     """
 
     def __init__(self, world, *, log_path, hmac_key=None, proxy: dict | None = None, forbidden_zones=(),
-                 gate: dict | None = None, tracker=None, port: int = 0, **cell):
+                 gate: dict | None = None, tracker=None, port: int = 0, build: str = "default",
+                 world_from_base=BENCH_WORLD_FROM_BASE, registration=None, **cell):
         self.world = world
         self.clock = SimClock(world.robot)
-        self.server = ItpServer(world.robot, port=port, clock=self.clock.now, hmac_key=hmac_key).start()
+        self.server = ItpServer(world.robot, port=port, clock=self.clock.now, hmac_key=hmac_key, build=build,
+                                world_from_base=world_from_base).start()
         self.proxy = None
         address = self.server.address
         if proxy is not None:
             self.proxy = UdpFaultProxy(self.server.address, clock=self.clock, **proxy).start()
             address = self.proxy.address
+        self.clock.attach(self.server)  # after the proxy: what it sends on is taken in before time moves on
         self.tracker = world.stereo_tracker() if tracker is None else tracker
         self.gate = SafetyGate(cavity_workspace(world.phantom), forbidden_zones=forbidden_zones, **(gate or {}))
         self.cell = RavenItpRobot(address, self.tracker, gate=self.gate, log_path=log_path, hmac_key=hmac_key,
-                                  clock=self.clock, **cell)
+                                  clock=self.clock, build=build, registration=registration, **cell)
+
+    def register(self, **options):
+        """:func:`toolkit.robot.register_itp` on this bench's cell and tracker (the cell is left
+        disarmed); returns the :class:`~toolkit.robot.ItpRegistration`."""
+        return register_itp(self.cell, self.tracker, **options)
 
     def close(self) -> None:
         self.cell.close()

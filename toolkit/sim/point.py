@@ -13,6 +13,7 @@ import threading
 import numpy as np
 
 from ..robot.interface import ToolPose
+from ..robot.standin import BENCH_WORLD_FROM_BASE
 
 __all__ = ["PointArm", "PointTracker", "PointPose", "PointBench", "fuzz_trial", "FUZZ_BOX"]
 
@@ -28,9 +29,12 @@ class PointArm:
         Real motion per commanded millimetre (1: exact).
     dt : float
         Time step of ``wait`` [s] (for :class:`toolkit.robot.SimClock`).
+    arm : int
+        Which of the RAVEN's arms it is (0 gold, 1 green): increments for the other are ignored.
     """
 
-    def __init__(self, start=(0.0, 0.0, 8.0), *, gain=1.0, dt: float = 0.02):
+    def __init__(self, start=(0.0, 0.0, 8.0), *, gain=1.0, dt: float = 0.02, arm: int = 0):
+        self.arm = int(arm)
         self.position = np.asarray(start, float).reshape(3).copy()
         self.gain = np.broadcast_to(np.asarray(gain, float), (3,)).copy()
         self.dt = float(dt)
@@ -41,7 +45,7 @@ class PointArm:
         self._lock = threading.Lock()
 
     def increment(self, arm: int, delta_mm) -> None:
-        if arm != 0:
+        if arm != self.arm:
             return
         with self._lock:
             self.position = self.position + self.gain * np.asarray(delta_mm, float)
@@ -107,6 +111,7 @@ class PointTracker:
 
 
 FUZZ_BOX = ((-20.0, -20.0, -10.0), (20.0, 20.0, 20.0))
+FUZZ_BASE = BENCH_WORLD_FROM_BASE  # the fuzzed arm stands as the simulated bench's: the ITP mapping is no permutation
 
 
 class PointBench:
@@ -132,32 +137,58 @@ class PointBench:
         :class:`~toolkit.robot.faults.FrozenTracker`, say).
     gate : dict, optional
         :class:`~toolkit.robot.SafetyGate` options (default 5 mm/s, 0.5 s feedback timeout).
+    build : str
+        The stand-in RAVEN's build ("default" or "orientation_v"): its ITP mapping.
+    world_from_base : (4, 4) array_like or pair, optional
+        Where the arm's base frame stands in the world (default: aligned with it). The ITP
+        mapping applies either way.
+    registration : ItpRegistration, optional
+        The cell's registration. As on a fresh real cell, a bench built without one has none,
+        and ``cell.arm()`` refuses until it has one (:func:`toolkit.robot.register_itp`, or
+        :meth:`exact_registration` for a test that is not about registration).
+    arm : int
+        The arm the point arm is and the cell drives (0 gold, 1 green); ``driven_arm`` makes the
+        cell drive another (a swapped arm).
     **cell
         :class:`~toolkit.robot.RavenItpRobot` options.
     """
 
     def __init__(self, log_path, *, proxy=None, hmac_key=None, server_key="same", zones=(), noise_mm=0.0,
                  gain=1.0, fps=30.0, real_time=False, start=(0.0, 0.0, 8.0), box=FUZZ_BOX, tracker=None,
-                 gate=None, **cell):
+                 gate=None, build: str = "default", world_from_base=None, registration=None, arm: int = 0,
+                 driven_arm: int | None = None, **cell):
         from ..robot import ItpServer, RavenItpRobot, RealClock, SafetyGate, SimClock
         from ..robot.faults import UdpFaultProxy
 
-        self.arm = PointArm(start, gain=gain)
+        self.build, self.world_from_base = build, world_from_base
+        self.arm = PointArm(start, gain=gain, arm=arm)
         self.clock = RealClock() if real_time else SimClock(self.arm)
         self.point_tracker = PointTracker(self.arm, clock=self.clock, noise_mm=noise_mm, fps=fps)
         self.tracker = self.point_tracker if tracker is None else tracker(self.point_tracker, self.clock)
         key = hmac_key if server_key == "same" else server_key
-        self.server = ItpServer(self.arm, port=0, clock=self.clock.now, hmac_key=key).start()
+        self.server = ItpServer(self.arm, port=0, clock=self.clock.now, hmac_key=key, build=build,
+                                world_from_base=world_from_base).start()
         self.proxy = None
         address = self.server.address
         if proxy is not None:
             self.proxy = UdpFaultProxy(self.server.address, clock=self.clock, **proxy).start()
             address = self.proxy.address
+        if hasattr(self.clock, "attach"):  # simulated time: the server takes in what arrived before time moves on
+            self.clock.attach(self.server)
         self.box = box
         self.gate = SafetyGate(box, forbidden_zones=zones, **{"max_speed_mm_s": 5.0, "feedback_timeout_s": 0.5,
                                                               **(gate or {})})
         self.cell = RavenItpRobot(address, self.tracker, gate=self.gate, log_path=log_path, clock=self.clock,
-                                  hmac_key=hmac_key, **cell)
+                                  hmac_key=hmac_key, registration=registration, build=build,
+                                  arm=arm if driven_arm is None else driven_arm, **cell)
+
+    def exact_registration(self, arm: int | None = None):
+        """The registration of this bench's own placement and build (what :func:`register_itp`
+        should find): for tests that are not about registration."""
+        from ..robot import ItpRegistration
+
+        base = self.server.world_from_base[self.arm.arm if arm is None else arm]
+        return ItpRegistration.of_base(base, arm=self.cell.arm_index if arm is None else arm, build=self.build)
 
     def records(self, event=None) -> list:
         """The cell's command log (records of ``event`` only, when given)."""
@@ -208,9 +239,10 @@ def fuzz_trial(seed: int, log_dir, *, start=(0.0, 0.0, 8.0)) -> dict:
     case = fuzzed_plan(seed, FUZZ_BOX)
     zone = ForbiddenZone.from_disc((0.0, 6.0), 1.5, label="vessel")
     faults = fault_mix(seed)
-    bench = PointBench(Path(log_dir) / f"fuzz_{seed}.jsonl", proxy=faults, zones=[zone], start=start, max_move_s=30.0)
+    bench = PointBench(Path(log_dir) / f"fuzz_{seed}.jsonl", proxy=faults, zones=[zone], start=start, max_move_s=30.0,
+                       world_from_base=FUZZ_BASE)
     try:
-        bench.cell.arm()
+        bench.cell.arm(bench.exact_registration())
         try:
             outcome = send_plan(bench.cell, case.plan, case.approval, tracker=bench.tracker, lift_mm=0.0,
                                 retract_mm=1.0).reason
