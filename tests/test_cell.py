@@ -469,3 +469,58 @@ def test_the_command_line_dry_runs_an_approved_plan_on_the_stand_in(tmp_path):
     refused = subprocess.run(run + ["--approval", str(tmp_path / "other.json")], capture_output=True, text=True,
                              timeout=300)
     assert refused.returncode == 2 and "matches the approval" in refused.stderr
+
+
+def _saved_plan():
+    from toolkit.phantom import load_phantom
+    from toolkit.planning import plan_residue
+
+    phantom = load_phantom()
+    dot = phantom.residues[0]
+    return plan_residue(dot.contour, np.vstack([dot.interior, phantom.sample_surface(5000, seed=0)]),
+                        patterns=["zigzag"])[0]
+
+
+@pytest.fixture(scope="module")
+def cli_inputs(tmp_path_factory):
+    from toolkit.planning import save_plans
+
+    d = tmp_path_factory.mktemp("cli")
+    plan = _saved_plan()
+    save_plans({1: [plan]}, d / "plans.json")
+    Approval.of(plan, "Dr. CLI").save(d / "approval.json")
+    (d / "raises.py").write_text("def tracker():\n    raise RuntimeError('camera 0 not found')\n")
+    (d / "garbage.json").write_text("{not json")
+    return d
+
+
+@pytest.mark.parametrize("extra, says", [
+    (["--tracker", "nosuchmod_for_the_test:f"], "cannot import 'nosuchmod_for_the_test'"),
+    (["--tracker", "os:nosuchfn"], "module 'os' has no function 'nosuchfn'"),
+    (["--tracker", "raises:tracker"], "tracker() raised RuntimeError: camera 0 not found"),
+    (["--tracker", "os:getcwd"], "returned a str without measure()"),
+    (["--stand-in", "--hmac-key-file", "/no/such/key"], "--hmac-key-file /no/such/key: No such file"),
+    (["--stand-in", "--registration", "GARBAGE"], "garbage.json is not an ITP registration file"),
+    (["--stand-in", "--registration", "/no/such/reg.json"], "--registration /no/such/reg.json: No such file"),
+    (["--tracker", "os:getcwd", "--arm"], "--arm needs the arm's ITP registration"),
+    (["--stand-in", "--workspace", "1,2,x"], "--workspace must be six numbers"),
+])
+def test_every_bad_input_of_the_command_line_is_one_line_and_exit_2(cli_inputs, capsys, monkeypatch, extra, says):
+    from toolkit.robot.cell.__main__ import main
+
+    monkeypatch.syspath_prepend(str(cli_inputs))
+    extra = [str(cli_inputs / "garbage.json") if x == "GARBAGE" else x for x in extra]
+    code = main(["--host", "127.0.0.1", "--port", "0", "--plan", str(cli_inputs / "plans.json"), "--approval",
+                 str(cli_inputs / "approval.json"), "--log", str(cli_inputs / "cell.jsonl"), *extra])
+    err = capsys.readouterr().err.strip().splitlines()
+    err = [line for line in err if not line.startswith("pybullet build time")]
+    assert code == 2 and len(err) == 1 and says in err[0], err
+
+
+def test_a_bad_plans_file_is_named(cli_inputs, capsys):
+    from toolkit.robot.cell.__main__ import main
+
+    code = main(["--host", "127.0.0.1", "--plan", str(cli_inputs / "garbage.json"), "--approval",
+                 str(cli_inputs / "approval.json"), "--stand-in"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "garbage.json is not a plans file" in err and "\n" not in err

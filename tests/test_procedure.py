@@ -135,6 +135,13 @@ def test_an_e_stop_during_execution_is_recovered(tmp_path):
         assert ("robot initialization", Status.SUCCESS) in log and world.robot.runlevel != 0
         assert result.outcome.success and result.outcome.collisions == 0
         assert (tmp_path / "procedure_ticks.jsonl").stat().st_size > 0
+        # nothing lost: the aborted round stays in the history, with its executions and its reason
+        aborted = [r for r in result.rounds if r.get("aborted")]
+        assert len(aborted) == 1 and aborted[0] is result.rounds[0] and aborted[0]["check"] == {}
+        assert "stopped: refused" in aborted[0]["aborted"] and "E_STOP" in aborted[0]["aborted"]
+        stopped = [ex for ex in aborted[0]["execution"].values() if not ex.completed]
+        assert len(stopped) == 1 and len(stopped[0].via_points) >= 4  # what it did before the E-stop
+        assert not result.rounds[-1].get("aborted") and result.rounds[-1]["check"]
 
 
 def test_halting_mid_execution_stops_the_robot_within_a_tick():

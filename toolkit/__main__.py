@@ -114,7 +114,10 @@ def _run_procedure(bb) -> bool:
     cal, _, reg_rms = world.stereo_calibration
     print(f"Stereo webcams: calibrated from {cal.n_views} chessboard views (reprojection RMS {cal.rms_px:.3f} px, "
           f"baseline {cal.baseline_mm:.1f} mm) and registered with the rim board (fit RMS {reg_rms:.3f} mm)")
-    print(f"Procedure ({surgeon!r}): {result.status.name} after {len(result.rounds)} round(s), "
+    aborted = [r for r in result.rounds if r.get("aborted")]
+    print(f"Procedure ({surgeon!r}): {result.status.name} after {len(result.rounds)} round(s)"
+          + (f" ({len(aborted)} aborted: " + "; ".join(f"round {r['round']}: {r['aborted']}" for r in aborted) + ")"
+             if aborted else "") + ", "
           f"{world.robot.time - t_robot:.0f} s of robot time, {time.perf_counter() - t0:.1f} s wall"
           + (f"; halted: {result.halted}" if result.halted else "") + "\n")
     proc = result.tree.blackboard

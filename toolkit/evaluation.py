@@ -247,7 +247,9 @@ def procedure_outcome(phantom, tissue_outcome, history, round_outcomes=(), *, cl
     tissue_outcome : toolkit.sim.Outcome
         The tissue at the end (``world.tissue.outcome()``).
     history : list of dict
-        The procedure's rounds (``ProcedureResult.rounds``): their residues and checks.
+        The procedure's rounds (``ProcedureResult.rounds``): their residues and checks; an aborted
+        round (``aborted``) counts for what it detected and treated, and the last round must be a
+        checked one for success.
     round_outcomes : sequence of Outcome
         The tissue right after each round's check, to judge the checks by (optional).
     """
@@ -290,7 +292,8 @@ def procedure_outcome(phantom, tissue_outcome, history, round_outcomes=(), *, cl
             checks.append({"round": rnd.get("round", k + 1), "residue_id": rid, "true_id": tid,
                            "check_clean": bool(c.clean), "truth_clean": bool(truth_clean),
                            "agree": bool(c.clean) == bool(truth_clean)})
-    last_clean = bool(history) and all(c.clean for c in history[-1].get("check", {}).values())
+    checked = [rnd for rnd in history if not rnd.get("aborted")]  # an aborted round has no check to trust
+    last_clean = bool(checked) and history[-1] is checked[-1] and all(c.clean for c in checked[-1]["check"].values())
     success = (all(r["cleared"] and r["detected"] for r in rows) and last_clean and not tissue_outcome.collisions)
     return ProcedureOutcome(rows, float(tissue_outcome.healthy_removed_mm2), len(tissue_outcome.collisions), checks,
                             bool(success))

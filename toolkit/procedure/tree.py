@@ -62,7 +62,8 @@ Blackboard keys (what the thesis keeps there):
 ``halted``
     The reason, when the surgeon halted.
 ``history``
-    One dict per round: its residues, plans, choices, executions and checks (recovery keeps it).
+    One dict per round: its residues, plans, choices, executions and checks (recovery keeps it);
+    a round that failed before its check has ``aborted`` (why) and no checks.
 ``timings``
     One dict per action run: ``round``, ``action``, ``wall_s``, ``robot_s`` (Table 6.1).
 """
@@ -382,6 +383,8 @@ class _Steps:
             ex = execute_plan(self.robot, self.bench.tracker, plan, correct_with_sfe=self.options.correct_with_sfe,
                               **kwargs)
         bb["execution"] = {**bb["execution"], residue.id: ex}
+        if not ex.completed:
+            bb["aborted"] = f"the execution of residue {residue.id} stopped: {ex.reason}"
         return ex.completed
 
     def check(self, bb, cancel) -> bool:
@@ -408,9 +411,17 @@ class _Steps:
 
     def clean(self, bb) -> bool:
         """Clear what the failed run produced (the thesis: the plans; here everything of the round).
-        A halt is not a failure to recover from: the recovery fails, and the procedure ends."""
+        Nothing is lost: the aborted round goes into ``history`` first, with its residues, plans,
+        choices and executions, no check, and ``aborted``, the reason. A halt is not a failure to
+        recover from: the recovery fails, and the procedure ends."""
+        recorded = {h.get("round") for h in bb.get("history", [])}
+        if bb.get("round") is not None and bb["round"] not in recorded:
+            bb["history"] = bb.get("history", []) + [{
+                "round": bb["round"], "residues": list(bb.get("residues", [])), "plans": dict(bb.get("plans", {})),
+                "choice": dict(bb.get("choice", {})), "execution": dict(bb.get("execution", {})), "check": {},
+                "aborted": bb.get("aborted") or bb.get("halted") or "an action of the round failed"}]
         for key in ("frames", "model", "surface", "residues", "queue", "residue", "outline", "plans", "choice",
-                    "execution", "check", "tumor_left", "progress"):
+                    "execution", "check", "tumor_left", "progress", "aborted"):
             if key in bb:
                 del bb[key]
         return "halted" not in bb

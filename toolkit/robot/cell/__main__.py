@@ -10,10 +10,19 @@ to the last bit, and none is executed when none matches.
 The cell closes its loop on a stereo tracker. ``--tracker module:function`` names a function
 that returns the lab's calibrated tracker (``measure()``, ``reset()``). ``--stand-in`` instead
 starts the simulated bench: a stand-in RAVEN on ``--host``/``--port`` (loopback; port 0 picks
-one) moving the simulated arm, watched by the simulated webcams.
+one) moving the simulated arm (upstream's ITP mapping, its base turned and tilted), watched by
+the simulated webcams.
+
+Before it is armed, the cell must know which way the arm's ITP increments move the tool:
+``--registration FILE`` loads a registration saved earlier (:class:`toolkit.robot.ItpRegistration`),
+``--register`` measures one first with small, slow, gated probes
+(:func:`toolkit.robot.register_itp`), and ``--save-registration FILE`` keeps it. A lab's
+bring-up: ``--register --save-registration reg.json`` (the tool standing still in the cavity),
+a dry run, then ``--arm --registration reg.json``.
 
 Exit status: 0 when the plan was executed (or dry-run) to the end, 1 when it stopped early
-(the reason is printed and logged), 2 for a usage or approval error.
+(the reason is printed and logged), 2 for a usage, file or approval error (one line, naming
+what was wrong).
 """
 
 from __future__ import annotations
@@ -28,8 +37,15 @@ import numpy as np
 
 from ...planning.io import load_plans
 from ..approval import Approval
-from . import NotApproved, RavenItpRobot, cavity_workspace, send_plan
 from ..gate import SafetyGate
+from ..interface import MotionRefused
+from ..mapping import BUILDS
+from ..registration import ItpRegistration, NotRegistered, RegistrationFailed, register_itp
+from . import NotApproved, RavenItpRobot, cavity_workspace, send_plan
+
+
+class UsageError(ValueError):
+    """A bad input of the command line: printed as one line, exit status 2."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -50,11 +66,22 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-speed", type=float, default=5.0, help="the gate's speed limit, mm/s (default 5)")
     p.add_argument("--hmac-key-file", type=Path, default=None,
                    help="authenticated datagrams with this key (not for a stock RAVEN)")
+    p.add_argument("--registration", type=Path, default=None,
+                   help="the arm's ITP registration (toolkit.robot.ItpRegistration.save)")
+    p.add_argument("--register", action="store_true",
+                   help="measure the ITP registration first, with small gated probes (the cell stays disarmed)")
+    p.add_argument("--save-registration", type=Path, default=None, help="write the registration used to this file")
+    p.add_argument("--build", choices=BUILDS, default="default",
+                   help="the RAVEN's build: its ITP mapping (default 'default'; 'orientation_v' for ORIENTATION_V)")
+    p.add_argument("--robot-arm", type=int, choices=(0, 1), default=0, help="0 the gold arm (default), 1 the green")
     return p
 
 
 def _plan_for(approval: Approval, path: Path):
-    plans = load_plans(path)
+    try:
+        plans = load_plans(path)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise UsageError(f"{path} is not a plans file: {exc}") from None
     for rid, ps in plans.items():
         for rank, plan in enumerate(ps, 1):
             if approval.matches(plan):
@@ -65,10 +92,57 @@ def _plan_for(approval: Approval, path: Path):
 
 
 def _tracker_from(spec: str):
+    """The lab's tracker from ``module:function`` (UsageError, one line, for anything wrong)."""
     module, _, name = spec.partition(":")
     if not module or not name:
-        raise ValueError(f"--tracker must be module:function, got {spec!r}")
-    return getattr(importlib.import_module(module), name)()
+        raise UsageError(f"--tracker must be module:function, got {spec!r}")
+    try:
+        found = importlib.import_module(module)
+    except Exception as exc:  # ImportError, or the module's own error while importing
+        raise UsageError(f"--tracker {spec}: cannot import {module!r} ({type(exc).__name__}: {exc})") from None
+    make = getattr(found, name, None)
+    if not callable(make):
+        raise UsageError(f"--tracker {spec}: module {module!r} has no function {name!r}")
+    try:
+        tracker = make()
+    except Exception as exc:
+        raise UsageError(f"--tracker {spec}: {name}() raised {type(exc).__name__}: {exc}") from None
+    for method in ("measure", "reset"):
+        if not callable(getattr(tracker, method, None)):
+            raise UsageError(f"--tracker {spec}: {name}() returned a {type(tracker).__name__} without {method}()")
+    return tracker
+
+
+def _read_key(path: Path) -> bytes:
+    try:
+        key = path.read_bytes().strip()
+    except OSError as exc:
+        raise UsageError(f"--hmac-key-file {path}: {exc.strerror or exc}") from None
+    if len(key) < 16:
+        raise UsageError(f"--hmac-key-file {path}: the key must be at least 16 bytes, got {len(key)}")
+    return key
+
+
+def _registration(args, cell, tracker) -> None:
+    """Give the cell its registration: loaded, or measured (then disarmed), and saved if asked."""
+    if args.registration is not None:
+        try:
+            cell.registration = ItpRegistration.load(args.registration)
+        except OSError as exc:
+            raise UsageError(f"--registration {args.registration}: {exc.strerror or exc}") from None
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        print(f"registration: {cell.registration!r}")
+    if args.register:
+        reg = register_itp(cell, tracker)
+        print(f"registration measured: {reg.probes} probe legs, residual {reg.residual_mm:.3f} mm, scale "
+              f"{reg.scale:.3f}; the cell is disarmed")
+    if args.save_registration is not None and cell.registration is not None:
+        try:
+            cell.registration.save(args.save_registration)
+        except OSError as exc:
+            raise UsageError(f"--save-registration {args.save_registration}: {exc.strerror or exc}") from None
+        print(f"registration saved to {args.save_registration}")
 
 
 def main(argv=None) -> int:
@@ -76,43 +150,59 @@ def main(argv=None) -> int:
     try:
         approval = Approval.load(args.approval)
         rid, rank, plan = _plan_for(approval, args.plan)
-    except (NotApproved, ValueError, OSError) as exc:
+    except OSError as exc:
+        print(f"error: {exc.filename or args.approval}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except (NotApproved, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if not args.stand_in and args.tracker is None:
         print("error: the cell closes its loop on a tracker: give --tracker module:function (the lab's "
               "calibrated webcams), or --stand-in for the simulated bench", file=sys.stderr)
         return 2
-    key = args.hmac_key_file.read_bytes().strip() if args.hmac_key_file else None
     log = args.log or Path(f"cell_{_dt.datetime.now().strftime('%Y%m%d_%H%M%S')}.jsonl")
     world = server = None
     try:
+        key = _read_key(args.hmac_key_file) if args.hmac_key_file else None
+        if args.arm and not (args.register or args.registration or args.stand_in):
+            raise UsageError("--arm needs the arm's ITP registration: --registration FILE, or --register to measure it")
         if args.stand_in:
             from ...phantom import load_phantom
             from ...sim import World
             from ..clock import SimClock
             from ..server import ItpServer
+            from ..standin import BENCH_WORLD_FROM_BASE
 
             world = World(load_phantom(args.phantom))
             clock = SimClock(world.robot)
-            server = ItpServer(world.robot, host=args.host, port=args.port, clock=clock.now, hmac_key=key).start()
+            server = ItpServer(world.robot, host=args.host, port=args.port, clock=clock.now, hmac_key=key,
+                               build=args.build, world_from_base=BENCH_WORLD_FROM_BASE).start()
+            clock.attach(server)
             address, tracker, sfe = server.address, world.stereo_tracker(), world
-            print(f"stand-in RAVEN II listening on {address[0]}:{address[1]} (phantom {args.phantom!r})")
+            print(f"stand-in RAVEN II listening on {address[0]}:{address[1]} (phantom {args.phantom!r}, "
+                  f"build {args.build!r})")
         else:
             clock, address, tracker, sfe = None, (args.host, args.port), _tracker_from(args.tracker), None
         if args.workspace is not None:
-            v = [float(x) for x in args.workspace.split(",")]
+            try:
+                v = [float(x) for x in args.workspace.split(",")]
+            except ValueError:
+                v = []
             if len(v) != 6:
-                raise ValueError(f"--workspace must be six numbers, got {args.workspace!r}")
+                raise UsageError(f"--workspace must be six numbers 'xmin,ymin,zmin,xmax,ymax,zmax' [mm], "
+                                 f"got {args.workspace!r}")
             box = (v[:3], v[3:])
         elif world is not None:
             box = cavity_workspace(world.phantom)
         else:
-            raise ValueError("--workspace is needed for a real robot (the cavity plus a margin, in mm)")
+            raise UsageError("--workspace is needed for a real robot (the cavity plus a margin, in mm)")
         zones = tuple(plan.forbidden_zones)
         gate = SafetyGate(box, forbidden_zones=zones, max_speed_mm_s=args.max_speed)
         with RavenItpRobot(address, tracker, gate=gate, log_path=log, hmac_key=key, clock=clock,
-                           rate_hz=args.rate_hz) as cell:
+                           rate_hz=args.rate_hz, arm=args.robot_arm, build=args.build) as cell:
+            if args.stand_in and args.arm and not (args.register or args.registration):
+                args.register = True  # the simulated bench is brought up as a lab's: measured first
+            _registration(args, cell, tracker)
             if args.arm:
                 cell.arm()
             mode = "ARMED" if args.arm else "dry run (nothing sent; --arm to send)"
@@ -130,8 +220,14 @@ def main(argv=None) -> int:
         if server is not None:
             print(f"stand-in received {len(server.receive_log)} datagrams, applied {server.stats.applied}")
         return 0 if ex.completed else 1
-    except (ValueError, TypeError, OSError, NotApproved) as exc:
+    except (RegistrationFailed, MotionRefused) as exc:
+        print(f"stopped: {exc}", file=sys.stderr)
+        return 1
+    except (UsageError, NotRegistered, NotApproved, ValueError, TypeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"error: {exc.filename + ': ' if exc.filename else ''}{exc.strerror or exc}", file=sys.stderr)
         return 2
     finally:
         if server is not None:
