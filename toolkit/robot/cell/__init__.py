@@ -778,9 +778,15 @@ class RavenItpRobot(Robot):
 
     def _at_rest(self, stamp: float) -> bool:
         """A pose taken after the tool had stood still for ``verify_frames`` frames (the
-        executor's check, or the cell's own settle): a tracker averages those."""
+        executor's check, or the cell's own settle), whose tracker averaged only those: one that
+        has filtered on through the motion before (``frames_filtered`` more than the frames since
+        the last packet) lags the tool, and is not one."""
         period = min(self._intervals) if self._intervals else 0.5 * self.gate.feedback_timeout_s
-        return stamp - self._last_send_t >= (self.verify_frames - 1) * period - 1e-9
+        still = stamp - self._last_send_t
+        if still < (self.verify_frames - 1) * period - 1e-9:
+            return False
+        filtered = getattr(self._pose, "frames_filtered", None)
+        return filtered is None or filtered <= still / period + 1.5
 
     def _rest_check(self, tip, stamp: float) -> bool:
         """A landed pose at rest: held against the last one (see the module notes). False when
@@ -990,8 +996,9 @@ def send_plan(robot: RavenItpRobot, plan, approval, *, tracker, sfe=None, **opti
 
     Checks the approval (:class:`NotApproved` when the plan is not, to the last bit, the one
     approved) and the via-points (ValueError for one that is not finite), moves to the start through the gate and runs the plan with move-check-correct
-    (:func:`toolkit.control.execute_plan`, given ``sfe`` and ``**options``). In a dry run the
-    tracker is the cell's virtual one and no SFE correction is made. Returns the
+    (:func:`toolkit.control.execute_plan`, given ``sfe`` and ``**options``). Armed, ``tracker``
+    is also the cell's own for the plan, so that the executor's checks and the cell's frames
+    are one filter's. In a dry run the tracker is the cell's virtual one and no SFE correction is made. Returns the
     :class:`toolkit.control.Execution`; its ``reason`` starts with "refused:" when the gate,
     the tracker or an E-stop stopped it.
     """
@@ -1021,7 +1028,13 @@ def send_plan(robot: RavenItpRobot, plan, approval, *, tracker, sfe=None, **opti
                     dry_run=robot.dry_run)
     if robot.dry_run:
         tracker, sfe = robot.virtual_tracker(), None
-    ex = execute_plan(robot, tracker, plan, sfe=sfe, correct_with_sfe=sfe is not None, **options)
+    own = robot.tracker
+    if not robot.dry_run and tracker is not own:
+        robot.tracker = tracker  # one tracker for the cell's frames and the executor's checks
+    try:
+        ex = execute_plan(robot, tracker, plan, sfe=sfe, correct_with_sfe=sfe is not None, **options)
+    finally:
+        robot.tracker = own
     robot.log.write(robot.time, "plan end", reason=ex.reason, via_points=len(ex.via_points),
                     path_rms_mm=ex.path_rms_mm)
     return ex
