@@ -16,6 +16,14 @@ belief:
 4. **Authenticated mode.** Spoofed and replayed datagrams.
 5. **Nothing lost.** Every datagram the server received is in the command log.
 6. **Load.** 1 kHz for 60 s over loopback: interval jitter p50 / p99 and the CPU used.
+7. **As fast as direct.** Each residue's first-ranked plan on the default phantom and on
+   ``make_phantom(7)``, executed with stereo and SFE feedback on a fresh bench, directly and
+   through the cell (registered by its own probes, the arm's base turned and tilted), on a clean
+   link and at 20 % loss with 20 ms jitter: robot time as a ratio, and every via-point's true
+   error.
+8. **No stalls.** Full procedures through the cell, ten on each phantom (seeds 0-9), two at a
+   time: faults by kind, "robot not responding" above all, and whether each run succeeded on
+   the simulator's tissue; and one direct run of each for the robot time.
 """
 
 from __future__ import annotations
@@ -30,7 +38,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from toolkit.phantom import load_phantom
+from concurrent.futures import ProcessPoolExecutor
+
+from toolkit.control import execute_plan
+from toolkit.phantom import load_phantom, make_phantom
 from toolkit.planning import plan_residue
 from toolkit.robot import Approval, MotionRefused, send_plan
 from toolkit.robot.commandlog import read_log
@@ -73,6 +84,7 @@ def reach(tmp: Path, plan) -> dict:
     for name, proxy in [("clean", None), ("20 % loss, 20 ms jitter", {"loss": 0.2, "jitter_s": 0.02, "seed": 7})]:
         t0 = time.perf_counter()
         with World(seed=0) as world, StandIn(world, log_path=tmp / f"reach_{len(out)}.jsonl", proxy=proxy) as bench:
+            bench.register()
             bench.cell.arm()
             ex = send_plan(bench.cell, plan, Approval.of(plan, "benchmark"), tracker=bench.tracker,
                            truth=lambda: world.robot.true_tip_pose()[:3, 3])
@@ -104,7 +116,7 @@ def stopping(tmp: Path) -> dict:
     res = {}
     b = PointBench(tmp / "frozen.jsonl", tracker=lambda t, c: FrozenTracker(t, freeze_at_s=1.0, clock=c))
     arm, server, cell = b.arm, b.server, b.cell
-    cell.arm()
+    cell.arm(b.exact_registration())
     try:
         cell.move_to((0.0, 0.0, -8.0))
         reason = "not stopped"
@@ -129,7 +141,7 @@ def stopping(tmp: Path) -> dict:
     # E-stop at 1 kHz, in real time
     b = PointBench(tmp / "estop.jsonl", real_time=True, rate_hz=1000.0, fps=None, gate={"max_speed_mm_s": 2.0})
     server, cell = b.server, b.cell
-    cell.arm()
+    cell.arm(b.exact_registration())
     lat = []
     for k in range(5):
         t = threading.Thread(target=lambda: _quiet(cell.move_to, (5.0 * (-1) ** k, 0.0, 8.0)), daemon=True)
@@ -161,7 +173,7 @@ def authenticated(tmp: Path) -> dict:
     print("\n4. authenticated mode (HMAC-SHA256 over packet and session nonce):")
     b = PointBench(tmp / "hmac.jsonl", hmac_key=KEY, proxy={})
     arm, server, cell, proxy = b.arm, b.server, b.cell, b.proxy
-    cell.arm()
+    cell.arm(b.exact_registration())
     cell.move_to((3.0, 1.0, 6.0))
     proxy.wait_idle()
     before = len(server.receive_log)
@@ -195,7 +207,7 @@ def load(tmp: Path, seconds: float) -> dict:
     b = PointBench(tmp / "load.jsonl", real_time=True, rate_hz=1000.0, fps=None, start=(-15.0, 0.0, 8.0),
                    gate={"max_speed_mm_s": 3.0})
     server, cell = b.server, b.cell
-    cell.arm()
+    cell.arm(b.exact_registration())
     r0, w0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
     k = 0
     while time.monotonic() - w0 < seconds:  # 30 mm legs at 3 mm/s (3 microns a packet), back and forth
@@ -216,11 +228,125 @@ def load(tmp: Path, seconds: float) -> dict:
     return {"p99_ms": float(np.percentile(recv, 99)), "cpu": cpu / wall}
 
 
+def first_plans(phantom) -> list:
+    """Each residue's first-ranked plan, planned from the truth: the same plans for both executors."""
+    out = []
+    for r in phantom.residues:
+        plans = plan_residue(r.contour, np.vstack([r.interior, phantom.sample_surface(30000, seed=0)]))
+        out.append(plans[0])
+    return out
+
+
+def _execute_all(phantom, plans, tmp: Path, *, cell: bool, proxy=None) -> dict:
+    truth_rows = []
+    with World(phantom, seed=0) as world:
+        truth = lambda: world.robot.true_tip_pose()[:3, 3]  # noqa: E731
+        t0 = world.robot.time
+        bench = None
+        if cell:
+            bench = StandIn(world, log_path=tmp / f"vs_{phantom.name}_{proxy is not None}.jsonl", proxy=proxy)
+            bench.register()
+            bench.cell.arm()
+            t0 = world.robot.time  # the registration is bring-up, once per session: not the plans' time
+        tracker = bench.tracker if cell else world.stereo_tracker()
+        robot_s, reasons = 0.0, []
+        for plan in plans:
+            if cell:
+                ex = send_plan(bench.cell, plan, Approval.of(plan, "benchmark"), tracker=tracker, sfe=world, truth=truth)
+            else:
+                ex = execute_plan(world.robot, tracker, plan, sfe=world, truth=truth)
+            robot_s += ex.time_s
+            reasons.append(ex.reason)
+            truth_rows += [np.linalg.norm(np.subtract(v.true, v.target)) for v in ex.via_points]
+        outcome = world.tissue.outcome()
+        faults = bench.cell.counts["faults"] if cell else 0
+        if bench is not None:
+            bench.close()
+    err = np.array(truth_rows)
+    return {"robot s": robot_s, "total s": world.robot.time - t0, "done": all(r == "done" for r in reasons),
+            "via-points": len(err), "true max mm": err.max(), "true mean mm": err.mean(),
+            "within 0.5 mm": float(np.mean(err <= 0.5)), "healthy mm2": outcome.healthy_removed_mm2,
+            "tumor left %": 100.0 * sum(outcome.residual_tumor_mm2.values()) / sum(outcome.initial_tumor_mm2.values()),
+            "faults": faults}
+
+
+def cell_vs_direct(tmp: Path) -> pd.DataFrame:
+    print("\n7. the same plans, directly and through the cell (stereo + SFE feedback, true tip at every via-point):")
+    rows = {}
+    for phantom in (load_phantom(), make_phantom(7)):
+        plans = first_plans(phantom)
+        direct = _execute_all(phantom, plans, tmp, cell=False)
+        rows[(phantom.name, "direct")] = direct
+        for link, proxy in [("cell, clean link", None), ("cell, 20 % loss, 20 ms jitter",
+                                                          {"loss": 0.2, "jitter_s": 0.02, "seed": 7})]:
+            r = _execute_all(phantom, plans, tmp, cell=True, proxy=proxy)
+            r["x direct"] = r["robot s"] / direct["robot s"]
+            rows[(phantom.name, link)] = r
+        rows[(phantom.name, "direct")]["x direct"] = 1.0
+    df = pd.DataFrame(rows).T
+    print(df.to_string(float_format=lambda v: f"{v:.3f}"))
+    print("   goals: through the cell <= 1.3x direct on a clean link, <= 1.6x at 20 % loss and 20 ms jitter, every "
+          "via-point within 0.5 mm of its target (true tip)")
+    return df
+
+
+def _full_run(job) -> dict:
+    """One whole procedure through the cell (or directly), on its own process."""
+    import tempfile as _t
+
+    from toolkit.procedure import ProcedureOptions, run_procedure
+    from toolkit.robot.cell import cell_executor
+
+    name, seed, through_cell = job
+    phantom = load_phantom() if name == "default" else make_phantom(int(name.split()[-1]))
+    tmp = Path(_t.mkdtemp(prefix="stall_"))
+    with World(phantom, seed=seed) as world:
+        executor, bench = None, None
+        if through_cell:
+            bench = StandIn(world, log_path=tmp / "cell.jsonl")
+            bench.register()
+            bench.cell.arm()
+            executor = cell_executor(bench.cell)
+        t0 = world.robot.time
+        result = run_procedure(world, options=ProcedureOptions(tick_hz=None), executor=executor)
+        robot_s = world.robot.time - t0
+        faults = []
+        if bench is not None:
+            faults = [r["what"] for r in read_log(bench.cell.log.path) if r["event"] == "fault"]
+            bench.close()
+        return {"phantom": name, "seed": seed, "cell": through_cell, "status": result.status.name,
+                "success": bool(result.outcome.success), "rounds": len(result.rounds),
+                "aborted": sum(bool(r.get("aborted")) for r in result.rounds), "robot s": robot_s,
+                "faults": len(faults), "stalls": sum("not responding" in f for f in faults),
+                "fault kinds": "; ".join(sorted({f.split(":")[0] for f in faults}))}
+
+
+def stalls(n: int) -> pd.DataFrame:
+    print(f"\n8. full procedures through the cell: {n} on each phantom, and one direct run of each:")
+    jobs = [(name, seed, True) for name in ("default", "make_phantom 7") for seed in range(n)]
+    jobs += [("default", 0, False), ("make_phantom 7", 0, False)]
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        df = pd.DataFrame(list(pool.map(_full_run, jobs)))
+    print(df.to_string(index=False, float_format=lambda v: f"{v:.1f}"))
+    for name in ("default", "make_phantom 7"):
+        c = df[(df.phantom == name) & df.cell]
+        d = df[(df.phantom == name) & ~df.cell]
+        print(f"   {name}: {len(c)} runs through the cell, {int(c.stalls.sum())} stalls, {int(c.faults.sum())} faults, "
+              f"{int(c.success.sum())} succeeded on the tissue; robot time median {c['robot s'].median():.0f} s "
+              f"against {d['robot s'].iloc[0]:.0f} s direct (seed 0): {c['robot s'].median() / d['robot s'].iloc[0]:.2f}x")
+    return df
+
+
 def main(argv=None):  # noqa: C901
     p = argparse.ArgumentParser()
-    p.add_argument("--quick", action="store_true", help="40 fuzzed plans, 10 s of load")
+    p.add_argument("--quick", action="store_true", help="40 fuzzed plans, 10 s of load, 2 full runs per phantom")
+    p.add_argument("--only", choices=("fuzz", "direct", "stalls"), default=None, help="run one part only")
     args = p.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="bench_cell_"))
+    if args.only == "direct":
+        return cell_vs_direct(tmp)
+    if args.only == "stalls":
+        return stalls(2 if args.quick else 10)
     rows = fuzz(40 if args.quick else 200, tmp)
     plan = dot_plan()
     out = reach(tmp, plan)
@@ -230,6 +356,9 @@ def main(argv=None):  # noqa: C901
           f"{int(rows['unlogged'].sum())} over the fuzzed plans, "
           + ", ".join(f"{int(v['unlogged'])} on the {k} link" for k, v in out.items()))
     load(tmp, 10.0 if args.quick else 60.0)
+    if args.only != "fuzz":
+        cell_vs_direct(tmp)
+        stalls(2 if args.quick else 10)
 
 
 if __name__ == "__main__":

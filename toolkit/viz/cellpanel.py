@@ -33,10 +33,18 @@ class CellPanel:
         self.arm_button = widgets.Button(description="arm", icon="play")
         self.disarm_button = widgets.Button(description="disarm", icon="pause")
         self.estop_button.on_click(lambda _: self.cell.estop("E-stop button"))
-        self.arm_button.on_click(lambda _: (self.cell.arm(), self.refresh()))
+        self.arm_button.on_click(lambda _: self._arm())
         self.disarm_button.on_click(lambda _: (self.cell.disarm("disarm button"), self.refresh()))
         self.panel = widgets.VBox([widgets.HTML("<b>Hardware cell</b>"), self.status,
                                    widgets.HBox([self.estop_button, self.arm_button, self.disarm_button])])
+        self.refresh()
+
+    def _arm(self) -> None:
+        """The arm button: a refusal (no ITP registration yet) shows as the last reason."""
+        try:
+            self.cell.arm()
+        except PermissionError as exc:  # NotRegistered
+            self.cell.last_reason = str(exc)
         self.refresh()
 
     def refresh(self) -> None:
@@ -46,6 +54,7 @@ class CellPanel:
         err = s["tracked_error_mm"]
         rows = [("mode", mode), ("runlevel", f"<b style='color:{colour}'>{s['runlevel']}</b>"),
                 ("sequence", s["sequence"]), ("packets sent", s["sent"]), ("dry-run packets", s["dry_run"]),
+                ("ITP registration", "yes" if s.get("registered") else "<b style='color:#b00'>none: arm() refuses</b>"),
                 ("refused", s["refused"]), ("clamped", s["clamped"]), ("faults", s["faults"]),
                 ("tracked error", "—" if err != err else f"{err:.2f} mm"),
                 ("last reason", html.escape(str(s["last_reason"]) or "—"))]
