@@ -233,6 +233,7 @@ def test_delay_counts_on_the_given_clock(bench):
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.sendto(encode(packet_from_increment(1, (0.01, 0, 0))), proxy.address)
         time.sleep(0.05)
+        clock.sleep(0.0)  # on a simulated clock the link runs when the clock is asked: taken in at t = 0
         assert server.receive_log == [] and proxy.pending() == 1  # held for a simulated second
         arm.wait(1.01)
         proxy.wait_idle()
@@ -270,9 +271,15 @@ def test_spoofed_and_replayed_datagrams_are_all_rejected_with_hmac(bench):
     b.cell.disarm()
     b.cell.arm()
     b.cell.move_to((2.0, 1.0, 8.0))
-    old = replay(b.proxy.captured[:20], b.server.address)
+    before = len(b.server.receive_log)
+    stale = b.proxy.captured[:20]
+    old = replay(stale, b.server.address)
     b.settle_network()
-    assert {r["outcome"] for r in b.server.receive_log[-old:]} == {"replayed session"}
+    from toolkit.robot.itp import datagram_digest
+
+    digests = {datagram_digest(d) for d in stale}
+    again = [r for r in b.server.receive_log[before:] if r["digest"] in digests]
+    assert len(again) == old == 20 and {r["outcome"] for r in again} == {"replayed session"}
 
 
 def test_without_hmac_a_spoofer_moves_the_robot_and_a_stock_server_rejects_signed_datagrams(bench):

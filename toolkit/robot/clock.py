@@ -45,8 +45,10 @@ class SimClock:
     (:meth:`attach`) and are drained, in attachment order, every time the clock moves: a link that
     delays datagrams (:class:`toolkit.robot.faults.UdpFaultProxy`) sends on what is due by then,
     and the stand-in server (:class:`toolkit.robot.ItpServer`, attached last) takes in what has
-    arrived. :meth:`flush` (called before each tracker frame) also gives them ``settle_real_s`` of
-    real time and drains them again. A datagram due before a frame therefore lands before it, as
+    arrived. So they are whenever the robot's own time steps (its ``listeners``): a camera that
+    waits for its next frame moves the same time, and a datagram delayed to a moment in it lands
+    then, not when the cell next sends. :meth:`flush` (called before each tracker frame) also gives
+    them ``settle_real_s`` of real time and drains them again. A datagram due before a frame therefore lands before it, as
     on a real link, however busy the processor is.
     """
 
@@ -59,6 +61,13 @@ class SimClock:
         self._pending = 0.0
         self._lock = threading.Lock()
         self._links: list = []
+        listeners = getattr(robot, "listeners", None)
+        if isinstance(listeners, list):  # time moved by anyone (a camera waiting for its frame): the links run
+            listeners.append(self._on_step)
+
+    def _on_step(self, robot) -> None:
+        if self._links:
+            self._drain()
 
     def attach(self, link) -> None:
         """``link.drain()`` is called whenever the clock moves (a delaying link's due datagrams)."""

@@ -112,7 +112,9 @@ class UdpFaultProxy:
         self._out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._stop = threading.Event()
         self._thread = None
-        if callable(getattr(self.clock, "attach", None)):
+        self._rx = threading.Lock()  # a datagram is read and taken under it: none overtakes another
+        self._simulated = callable(getattr(self.clock, "attach", None))
+        if self._simulated:
             self.clock.attach(self)  # simulated time: send on what is due whenever the clock moves
 
     @property
@@ -142,16 +144,17 @@ class UdpFaultProxy:
 
     def drain(self) -> None:
         """Take in what has arrived, and send on every datagram due by now (the clock's)."""
-        while True:
-            try:
-                ready, _, _ = select.select([self._in], [], [], 0)
-                if not ready:
+        with self._rx:
+            while True:
+                try:
+                    ready, _, _ = select.select([self._in], [], [], 0)
+                    if not ready:
+                        break
+                    data, _ = self._in.recvfrom(4096, socket.MSG_DONTWAIT)
+                except (BlockingIOError, socket.timeout, OSError, ValueError):
                     break
-                data, _ = self._in.recvfrom(4096)
-            except (BlockingIOError, socket.timeout, OSError, ValueError):
-                break
-            self._take(data)
-        self._release()
+                self._take(data)
+            self._release()
 
     def __enter__(self) -> "UdpFaultProxy":
         return self.start()
@@ -199,15 +202,24 @@ class UdpFaultProxy:
                 return
 
     def _run(self) -> None:
+        if self._simulated:  # on a simulated clock the clock's moves drive the link: in order, in its time
+            self._stop.wait()
+            return
         while not self._stop.is_set():
             try:
-                data, _ = self._in.recvfrom(4096)
-                self._take(data)
-            except socket.timeout:
-                pass
-            except OSError:
+                ready, _, _ = select.select([self._in], [], [], 0.001)
+            except (OSError, ValueError):
                 break
-            self._release()
+            with self._rx:
+                if ready:
+                    try:
+                        data, _ = self._in.recvfrom(4096, socket.MSG_DONTWAIT)
+                        self._take(data)
+                    except (BlockingIOError, socket.timeout):
+                        pass
+                    except OSError:
+                        break
+                self._release()
 
     def pending(self) -> int:
         """Datagrams waiting to go on (delayed or held back)."""

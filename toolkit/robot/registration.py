@@ -75,8 +75,10 @@ class ItpRegistration:
     rotation : (3, 3) array_like
         ``world_motion = scale * rotation @ itp_increment``.
     scale : float
-        World millimetres per ITP millimetre (1 for a calibrated arm; a cable's gain error
-        shows here).
+        World millimetres per ITP millimetre, as measured (1 for a calibrated arm; a cable's
+        gain error shows here, and so do packets lost while probing, which make it smaller).
+        The cell never predicts a packet's motion with less than 1 (:meth:`packet`): a tool
+        that moves more than the gate believes could pass it.
     residual_mm : float
         RMS misfit of the probe legs [mm] (NaN when not measured).
     when : str
@@ -113,7 +115,7 @@ class ItpRegistration:
             object.__setattr__(self, "when", _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
         object.__setattr__(self, "residual_mm", float(self.residual_mm))
         object.__setattr__(self, "probes", int(self.probes))
-        object.__setattr__(self, "_inverse", self.rotation.T / self.scale)
+        object.__setattr__(self, "_inverse", self.rotation.T / self.step_scale)
 
     @classmethod
     def of_base(cls, world_from_base, *, arm: int = 0, build: str = "default", scale: float = 1.0,
@@ -125,9 +127,17 @@ class ItpRegistration:
         return cls(_rotation(W, "world_from_base") @ itp_to_base(arm, build), scale=scale, residual_mm=0.0, arm=arm,
                    build=build, source=source)
 
+    @property
+    def step_scale(self) -> float:
+        """The scale the cell predicts with: the measured one, but never below 1. Lost packets
+        can only shorten a probe, so a scale below 1 may be the link's, not the arm's; and an arm
+        that moves less than predicted only arrives later, while one that moves more than
+        predicted would be ahead of the gate's point."""
+        return max(1.0, self.scale)
+
     def world_from_itp(self, delta_itp_mm) -> np.ndarray:
-        """World motion [mm] of an ITP increment [mm]."""
-        return self.scale * self.rotation @ np.asarray(delta_itp_mm, float).reshape(3)
+        """World motion [mm] of an ITP increment [mm], as the cell predicts it (:attr:`step_scale`)."""
+        return self.step_scale * self.rotation @ np.asarray(delta_itp_mm, float).reshape(3)
 
     def itp_from_world(self, delta_world_mm) -> np.ndarray:
         """The ITP increment [mm] that moves the tool by ``delta_world_mm`` (not rounded)."""
@@ -142,7 +152,7 @@ class ItpRegistration:
         d_um = np.trunc(v + 1e-6 * np.sign(v)).astype(np.int64)  # the nudge: 10.4999999 um from 0.0105 mm is 10
         M = itp_to_base(self.arm, self.build)
         base_um = np.trunc(M @ d_um.astype(float))  # upstream's (int) after the rotation
-        carried = self.scale * (self.rotation @ M.T) @ base_um / 1000.0
+        carried = self.step_scale * (self.rotation @ M.T) @ base_um / 1000.0
         return d_um, carried
 
     def to_dict(self) -> dict:

@@ -35,7 +35,13 @@ from .gate import SafetyGate
 from .registration import register_itp
 from .server import ItpServer
 
-__all__ = ["StandIn", "BENCH_WORLD_FROM_BASE"]
+__all__ = ["StandIn", "BENCH_WORLD_FROM_BASE", "BENCH_MAX_SPEED_MM_S"]
+
+#: The simulated bench's gate speed [mm/s]: the free-space moves (to a look position, above a
+#: segment, back after it) go at it. The arm driven directly moves in joint space at up to
+#: 0.6 rad/s and 20 mm/s of insertion, tens of millimetres a second at the tip; the tool-down
+#: moves go at the executor's 2 mm/s either way. ``SafetyGate``'s own default is 5 mm/s.
+BENCH_MAX_SPEED_MM_S = 10.0
 
 #: The simulated benches' arm base: turned 30 degrees about the world's vertical and tilted 20
 #: degrees about its own x axis, a placement a lab's arm might have. Through upstream's gold
@@ -60,7 +66,8 @@ class StandIn:
     forbidden_zones : sequence of ForbiddenZone
         For the gate.
     gate : dict, optional
-        More :class:`SafetyGate` options (``max_speed_mm_s``, ``feedback_timeout_s``, ...).
+        More :class:`SafetyGate` options (``max_speed_mm_s``, default :data:`BENCH_MAX_SPEED_MM_S`;
+        ``feedback_timeout_s``, ...).
     tracker : object, optional
         Default ``world.stereo_tracker()``.
     build : str
@@ -91,7 +98,8 @@ class StandIn:
             address = self.proxy.address
         self.clock.attach(self.server)  # after the proxy: what it sends on is taken in before time moves on
         self.tracker = world.stereo_tracker() if tracker is None else tracker
-        self.gate = SafetyGate(cavity_workspace(world.phantom), forbidden_zones=forbidden_zones, **(gate or {}))
+        self.gate = SafetyGate(cavity_workspace(world.phantom), forbidden_zones=forbidden_zones,
+                               **{"max_speed_mm_s": BENCH_MAX_SPEED_MM_S, **(gate or {})})
         self.cell = RavenItpRobot(address, self.tracker, gate=self.gate, log_path=log_path, hmac_key=hmac_key,
                                   clock=self.clock, build=build, registration=registration, **cell)
 

@@ -764,7 +764,7 @@ class RavenItpRobot(Robot):
         elif along > (1.0 + share) * size + noise_mm:
             why = "the arm moves farther than commanded"
             hint = "a wrong ITP registration's scale, or a robot that runs on"
-        elif still and size >= 1.8 * self.follow_check_mm and moved < noise_mm + 0.1 * size:
+        elif still and size >= 1.8 * self.follow_check_mm and moved < 0.5 * noise_mm + 0.05 * size:
             why = "robot not responding: the tool did not move"
             hint = "the wrong arm, a robot not engaged, or a link that passes nothing"
         else:
