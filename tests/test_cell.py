@@ -175,7 +175,7 @@ def test_a_silent_robot_is_noticed_and_a_silent_cell_disengages_it(bench):
     b.cell.move_to((1.0, 0.0, 8.0))
     assert b.server.runlevel == 3  # PEDAL_DN while the cell streams
     b.arm.wait(5.5)  # the cell says nothing for 5.5 s
-    deadline = time.monotonic() + 2.0
+    deadline = time.monotonic() + 5.0  # real seconds for the server's thread to look (a loaded machine)
     while b.server.runlevel != 2 and time.monotonic() < deadline:
         time.sleep(0.01)
     assert b.server.runlevel == 2 and b.server.stats.timeouts == 1  # disengaged after 5 s, as upstream

@@ -204,11 +204,13 @@ def test_a_registration_90_degrees_off_stops_within_a_millimetre(tmp_path):
     assert "does not follow the commands" in why and travel < 1.0 and commanded < 1.0
 
 
-def test_a_swapped_arm_stops_within_a_millimetre(tmp_path):
+def test_a_swapped_arm_stops_before_two_millimetres_commanded(tmp_path):
     """The cell drives the green arm while the tool is on the gold one: the tool never moves."""
     why, travel, commanded = _wrong(tmp_path, "swapped", (5.0, 0.0, 8.0), lambda b: b.exact_registration(arm=1),
                                     driven_arm=1)
-    assert "not responding" in why and "wrong arm" in why and travel < 1e-9 and commanded < 1.0
+    # the tool never moves; the cell commands the other arm less than 2 mm before it stops (lost packets
+    # and the cables' dead band can swallow a first millimetre, so it waits for that much more)
+    assert "not responding" in why and "wrong arm" in why and travel < 1e-9 and commanded < 2.0
 
 
 def test_a_reversed_axis_stops_within_a_millimetre(tmp_path):

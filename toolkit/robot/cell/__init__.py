@@ -193,7 +193,9 @@ class _ProbeLink:
         cell = self.cell
         total_um = np.rint(np.asarray(itp_mm, float) * 1000.0).astype(np.int64)
         length_um = float(np.linalg.norm(total_um))
-        period = 1.0 / cell.rate_hz
+        # packets at least the link's latency apart: none can overtake another, so a jittery link
+        # loses only what it drops (a stock RAVEN drops both of two packets that swap places)
+        period = max(1.0 / cell.rate_hz, cell.link_latency_s)
         n = max(1, int(math.ceil(length_um / max(speed_mm_s * period * 1000.0, 2.0))))
         sent = np.zeros(3, np.int64)
         t_next = cell._now() + period
@@ -270,7 +272,8 @@ class RavenItpRobot(Robot):
         The check that the arm follows the commands (see the module notes): checked at rest
         after every ``follow_check_mm`` commanded, against ``follow_share`` of it plus
         ``follow_noise_mm``; on every moving frame against ``moving_noise_mm`` instead; the first
-        motion after arming is stopped and settled over ``verify_frames`` frames to check it.
+        motion after arming goes at most ``verify_speed_mm_s``, and is stopped and settled over
+        ``verify_frames`` frames to check it.
     frame_noise_mm, offset_drift_mm : float
         The stream's offset filter (robot error and lost packets, tracked minus commanded): one
         moving frame's noise, and how much the offset may drift per frame besides the share
@@ -282,7 +285,8 @@ class RavenItpRobot(Robot):
                  near_tries: int = 3, stall_s: float = 2.0, max_move_s: float = 120.0, max_misses: int = 3,
                  link_latency_s: float = 0.05, typical_latency_s: float = 0.002, confirm_mm: float = 0.25,
                  follow_check_mm: float = 0.5, follow_share: float = 0.5, follow_noise_mm: float = 0.2,
-                 moving_noise_mm: float = 1.0, verify_frames: int = 6, frame_noise_mm: float = 0.25,
+                 moving_noise_mm: float = 1.0, verify_frames: int = 6, verify_speed_mm_s: float = 2.0,
+                 frame_noise_mm: float = 0.25,
                  offset_drift_mm: float = 0.02):
         try:
             host, port = address
@@ -330,6 +334,7 @@ class RavenItpRobot(Robot):
         self.verify_frames = int(verify_frames)
         if self.verify_frames < 1:
             raise ValueError(f"verify_frames must be >= 1, got {verify_frames!r}")
+        self.verify_speed_mm_s = as_positive_float(verify_speed_mm_s, "verify_speed_mm_s")
         self.frame_noise_mm = as_positive_float(frame_noise_mm, "frame_noise_mm")
         self.offset_drift_mm = as_positive_float(offset_drift_mm, "offset_drift_mm")
         self._last_send_t = -math.inf
@@ -746,7 +751,8 @@ class RavenItpRobot(Robot):
         """Fault when the tracked displacement ``tip - tip0`` does not follow the commanded one
         ``c1 - c0``: off its direction by more than ``follow_share`` of it plus ``noise_mm``,
         backwards, or more than ``1 + follow_share`` times as long; with ``still``, also when
-        the tool did not move at all over 1.8 times ``follow_check_mm``. Falling short is allowed
+        the tool did not move at all over 3.6 times ``follow_check_mm`` (the cables' dead band and
+        lost packets can swallow the first millimetre). Falling short is allowed
         (lost packets), short of not moving at all (see the module notes)."""
         commanded = np.asarray(c1, float) - np.asarray(c0, float)
         size = float(np.linalg.norm(commanded))
@@ -764,7 +770,7 @@ class RavenItpRobot(Robot):
         elif along > (1.0 + share) * size + noise_mm:
             why = "the arm moves farther than commanded"
             hint = "a wrong ITP registration's scale, or a robot that runs on"
-        elif still and size >= 1.8 * self.follow_check_mm and moved < 0.5 * noise_mm + 0.05 * size:
+        elif still and size >= 3.6 * self.follow_check_mm and moved < 0.5 * noise_mm + 0.05 * size:
             why = "robot not responding: the tool did not move"
             hint = "the wrong arm, a robot not engaged, or a link that passes nothing"
         else:
@@ -791,7 +797,8 @@ class RavenItpRobot(Robot):
     def _rest_check(self, tip, stamp: float) -> bool:
         """A landed pose at rest: held against the last one (see the module notes). False when
         the tool moved less than half the commanded motion: the reference is kept, so that
-        the next check, over 1.8 times as much, can tell lost packets from a tool that never moved."""
+        the next check, over more (1.8 and then 3.6 times ``follow_check_mm``), can tell lost packets
+        and the cables' dead band from a tool that never moved."""
         c_now = self._commanded.at(stamp)
         if self._rest_ref is not None:
             tip0, c0 = self._rest_ref
@@ -799,7 +806,7 @@ class RavenItpRobot(Robot):
             if size < self.follow_check_mm:
                 return True  # too little commanded since: keep the older reference
             self._misfit(tip0, c0, tip, c_now, self.follow_noise_mm, "at rest", still=True)
-            if float(np.linalg.norm(np.asarray(tip) - tip0)) < 0.5 * size and size < 1.8 * self.follow_check_mm:
+            if float(np.linalg.norm(np.asarray(tip) - tip0)) < 0.5 * size and size < 3.6 * self.follow_check_mm:
                 return False
         self._rest_ref = (np.asarray(tip, float).copy(), c_now)
         return True
@@ -849,7 +856,9 @@ class RavenItpRobot(Robot):
         except (TypeError, ValueError):
             p = np.full(3, np.nan)
         self.target = p
-        speed = min(float(speed_mm_s), self.gate.max_speed_mm_s)
+        speed = full_speed = min(float(speed_mm_s), self.gate.max_speed_mm_s)
+        if self._armed and not self._verified:  # the first motion after arming goes slowly: many packets
+            speed = min(speed, self.verify_speed_mm_s)  # in its check, so lost ones cannot pass for a still tool
         period = 1.0 / self.rate_hz
         step = speed * period
         if step < 2 * self.gate.quantum_mm:  # slower than two microns a packet: send less often
@@ -886,8 +895,10 @@ class RavenItpRobot(Robot):
                 now = self._now()
                 if self._armed and not self._verified and self._rest_ref is not None \
                         and np.linalg.norm(c.sum - self._rest_ref[1]) >= self.follow_check_mm * (
-                            1.0 if self._verify_count <= 1 else 1.8):
+                            (1.0, 1.8, 3.6)[min(self._verify_count, 3) - 1] if self._verify_count else 1.0):
                     self._verify_now()  # the first motion after arming, checked at rest
+                    if self._verified:  # the rest of the move at its own speed
+                        step = max(full_speed * period, step)
                     self._cmd = self._offset.e + c.sum
                     lead[:] = 0.0
                     fence = True
@@ -915,7 +926,8 @@ class RavenItpRobot(Robot):
                         best, best_t = e, now
                     elif now - best_t > self.stall_s:
                         raise MotionRefused(self._fault(f"robot not responding: no progress for {self.stall_s:.1f} s "
-                                                        f"({e:.2f} mm to go)"))
+                                                        f"({e:.2f} mm to go): the wrong arm, a robot not engaged, "
+                                                        "or a link that passes nothing"))
                     if now - t0 > self.max_move_s:
                         raise MotionRefused(self._fault(f"move took over {self.max_move_s:.0f} s ({e:.2f} mm to go)"))
                     if self._landed(stamp):
@@ -926,7 +938,10 @@ class RavenItpRobot(Robot):
                             if near > self.near_tries:
                                 return
                     fence = True
-                d = p - (self._cmd - lead)
+                cmd = self._cmd
+                if cmd is None:  # released from another thread (disarm, E-stop)
+                    return
+                d = p - (cmd - lead)
                 dist = float(np.linalg.norm(d))
                 if not math.isfinite(dist):
                     self._send_toward(p)  # the gate refuses it, and says why
@@ -944,7 +959,8 @@ class RavenItpRobot(Robot):
                     fence = False
                     if not self._send_fence():
                         return
-                if not self._send_toward(self._cmd + d * min(1.0, step / dist)):  # the gate judges from its point
+                cmd = self._cmd
+                if cmd is None or not self._send_toward(cmd + d * min(1.0, step / dist)):  # the gate judges from its point
                     return
                 t_next = max(t_next, self._now()) + period
         finally:
