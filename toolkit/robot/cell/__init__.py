@@ -504,6 +504,7 @@ class RavenItpRobot(Robot):
                 try:
                     self._sock.sendto(data, self.address)
                     self.counts["sent"] += 1
+                    self.clock.sleep_until(self._now())  # a simulated link takes it in at the time it was sent
                     self.log.write(self._now(), "sent", seq=self.sequence, digest=datagram_digest(data),
                                    delta_um=[0, 0, 0], surgeon_mode=0)
                 except OSError as exc:
@@ -680,6 +681,7 @@ class RavenItpRobot(Robot):
             self.counts["sent"] += 1
             self._last_send_t = now
             self._commanded.add(now, carried)
+            self.clock.sleep_until(now)  # a simulated link takes it in at the time it was sent
         else:
             self.counts["dry_run"] += 1
         self.log.write(now, event, seq=self.sequence, digest=datagram_digest(data), delta_um=np.asarray(delta_um),
