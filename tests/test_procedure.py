@@ -121,8 +121,9 @@ def test_an_e_stop_during_execution_is_recovered(tmp_path):
         fired = []
 
         def on_tick(tree):
-            done = tree.blackboard.get("progress", {}).get("execute", (0, 1))[0]
-            if not fired and tree.node("execute").status is Status.RUNNING and done >= 5:
+            done, total = tree.blackboard.get("progress", {}).get("execute", (0, 1))
+            # well inside the plan, so that the E-stop lands during its execution, not after it
+            if not fired and tree.node("execute").status is Status.RUNNING and 5 <= done <= total - 5:
                 world.robot.set_runlevel(0)  # E_STOP: the robot refuses to move
                 fired.append(world.robot.time)
 
