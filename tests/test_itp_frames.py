@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 
 from toolkit.robot import (ItpRegistration, ItpServer, MotionRefused, NotRegistered, RegistrationFailed,
                            fit_registration, register_itp)
-from toolkit.robot.itp import encode, packet_from_increment, ItpPacket
-from toolkit.robot.mapping import base_from_itp, itp_to_base, world_from_itp
+from toolkit.robot.itp import ItpPacket, encode
+from toolkit.robot.mapping import base_from_itp, itp_to_base
 from toolkit.robot.standin import BENCH_WORLD_FROM_BASE
 from toolkit.sim import PointArm, PointBench
 

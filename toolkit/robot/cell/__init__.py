@@ -62,7 +62,7 @@ from ..._validate import as_positive_float
 from ..approval import Approval
 from ..clock import RealClock
 from ..commandlog import CommandLog
-from ..gate import SafetyGate, Verdict
+from ..gate import SafetyGate
 from ..interface import MotionRefused, Robot, ToolPose
 from ..itp import E_STOP, INIT, PEDAL_DN, PEDAL_UP, NONCE_SIZE, datagram_digest, encode, packet_from_increment, sign
 from ..mapping import BUILDS
