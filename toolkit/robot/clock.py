@@ -65,6 +65,13 @@ class SimClock:
         if isinstance(listeners, list):  # time moved by anyone (a camera waiting for its frame): the links run
             listeners.append(self._on_step)
 
+    def close(self) -> None:
+        """Stop listening to the robot's time steps (the bench around it is gone; the robot lives on)."""
+        listeners = getattr(self.robot, "listeners", None)
+        if isinstance(listeners, list) and self._on_step in listeners:
+            listeners.remove(self._on_step)
+        self._links.clear()
+
     def _on_step(self, robot) -> None:
         if self._links:
             self._drain()

@@ -113,6 +113,8 @@ class StandIn:
         if self.proxy is not None:
             self.proxy.stop()
         self.server.stop()
+        if hasattr(self.clock, "close"):
+            self.clock.close()
 
     def __enter__(self) -> "StandIn":
         return self

@@ -213,6 +213,8 @@ class PointBench:
         if self.proxy is not None:
             self.proxy.stop()
         self.server.stop()
+        if hasattr(self.clock, "close"):
+            self.clock.close()
 
     def __enter__(self) -> "PointBench":
         return self
