@@ -202,6 +202,39 @@ def test_twenty_percent_loss_and_jitter_only_slow_the_cell_down(bench):
     assert lossy.server.stats.gaps > 10 and times[1] > times[0]
 
 
+def _legs(b, speed_mm_s: float = 1.0):
+    """Four 3 mm tool-down legs, each checked at rest as the executor does; the tool's own speed
+    over the last two (from the arm's true path and the bench clock)."""
+    from toolkit.control import move_check_correct
+
+    b.cell.arm()
+    start = b.arm.true_tip().copy()
+    rates = []
+    for k in range(1, 5):
+        target = start + [3.0 * (k % 2), 0.0, -0.5 * k]
+        p0, t0 = b.arm.true_tip().copy(), b.clock.now()
+        b.cell.follow_path(target[None], speed_mm_s=speed_mm_s)
+        rates.append(np.linalg.norm(b.arm.true_tip() - p0) / (b.clock.now() - t0))
+        move_check_correct(b.cell, b.tracker, target, speed_mm_s=speed_mm_s)  # the settle the gain is measured on
+    return float(np.mean(rates[2:]))
+
+
+def test_on_a_lossy_link_the_tool_keeps_the_speed_asked(bench):
+    lossy = {"loss": 0.2, "jitter_s": 0.02, "seed": 3}
+    clean = bench(noise_mm=0.02)
+    v_clean = _legs(clean)
+    assert clean.cell.link_gain > 0.9 and 0.85 < v_clean <= 1.05  # 1 mm/s asked: at most the gate's rules
+    b = bench(noise_mm=0.02, proxy=lossy)
+    v = _legs(b)
+    assert 0.3 < b.cell.link_gain < 0.8  # about (1 - 0.2)^2: a lost packet costs the next one too
+    plain = bench(noise_mm=0.02, proxy=lossy, max_speedup=1.0)  # the stream at the speed asked
+    v_plain = _legs(plain)
+    assert v_plain < 0.8 and v > 0.8 and v > 1.3 * v_plain and v < 1.3
+    for m in (0.5, 11.0, float("nan")):
+        with pytest.raises(ValueError, match="max_speedup"):
+            bench(max_speedup=m)
+
+
 def test_the_proxy_loses_duplicates_and_reorders_as_told(bench):
     arm = PointArm()
     with ItpServer(arm, port=0) as server:
@@ -380,7 +413,7 @@ def test_fuzzed_plans_under_random_faults_never_move_the_arm_outside_the_gate(tm
     assert {r["kind"] for r in rows} == set(KINDS)
     for r in rows:  # the judge reads the server's receive log, and integrates the arm's own path
         assert r["ungated"] == r["outside"] == r["in_zone"] == r["unlogged"] == 0, r
-        assert r["max_step_mm"] <= 0.05 + 1e-9
+        assert r["max_step_mm"] <= 5.0 / 50.0 + 1e-9  # the point bench's gate speed over the cell's packet rate
     by = {r["kind"]: r for r in rows}
     assert by["changed after approval"]["applied"] == 0 and by["changed after approval"]["outcome"] == "not approved"
     assert by["nan"]["applied"] == 0 and by["nan"]["outcome"].startswith("refused before motion")

@@ -144,8 +144,8 @@ def _report_cell(stand_in) -> None:
     unlogged = sum(r["digest"] not in sent for r in server.receive_log)
     print(f"Hardware cell: {len(plans)} approved plan(s) sent to the stand-in RAVEN II at "
           f"{server.address[0]}:{server.address[1]} (approved by {', '.join(sorted({p['approved_by'] for p in plans}))}); "
-          f"{cell.counts['sent']} packets sent, {server.stats.applied} applied, {server.stats.gaps} gaps (fences "
-          f"included), {cell.counts['refused']} refused by the gate, {cell.counts['faults']} faults; datagrams "
+          f"{cell.counts['sent']} packets sent, {server.stats.applied} applied, {server.stats.gaps} gaps, "
+          f"{cell.counts['refused']} refused by the gate, {cell.counts['faults']} faults; datagrams "
           f"received that are not in the command log: {unlogged}; log {cell.log.path}")
     stand_in.close()
 

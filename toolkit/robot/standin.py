@@ -39,9 +39,10 @@ __all__ = ["StandIn", "BENCH_WORLD_FROM_BASE", "BENCH_MAX_SPEED_MM_S"]
 
 #: The simulated bench's gate speed [mm/s]: the free-space moves (to a look position, above a
 #: segment, back after it) go at it. The arm driven directly moves in joint space at up to
-#: 0.6 rad/s and 20 mm/s of insertion, tens of millimetres a second at the tip; the tool-down
-#: moves go at the executor's 2 mm/s either way. ``SafetyGate``'s own default is 5 mm/s.
-BENCH_MAX_SPEED_MM_S = 10.0
+#: 0.6 rad/s and 20 mm/s of insertion, so the cell's gate allows the same 20 mm/s at the tip,
+#: to compare like with like; the tool-down moves go at the executor's 2 mm/s either way.
+#: ``SafetyGate``'s own default, for a real RAVEN, is 5 mm/s.
+BENCH_MAX_SPEED_MM_S = 20.0
 
 #: The simulated benches' arm base: turned 30 degrees about the world's vertical and tilted 20
 #: degrees about its own x axis, a placement a lab's arm might have. Through upstream's gold

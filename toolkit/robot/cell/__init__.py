@@ -14,12 +14,15 @@ truncation of the rotated increment, so that the point the gate checks is the on
 reach. :meth:`~RavenItpRobot.arm` refuses while the cell has no registration.
 
 **A streaming servo.** A move streams increments at ``rate_hz`` along the straight line to
-the target, each at most the gate's speed times the packet period. It takes a tracker frame
-whenever one is due, without stopping the stream. Each frame re-aims the stream: the command
-point becomes the tracked tip plus what was sent too recently to show in that frame (after
-its time stamp less ``link_latency_s``). Each re-aim starts with a **fence**, the next
-sequence number skipped, so that a packet later than the link's latency is ignored by the
-robot's own rule (older than the last taken). The move ends when a frame that saw every
+the target, each at most the gate's speed times the packet period. On a lossy link the stream
+goes faster than asked, by the inverse of the share of the commanded motion that the tool was
+seen to make (:attr:`~RavenItpRobot.link_gain`, at most ``max_speedup`` and never faster than
+the gate allows), so that the tool keeps the speed asked: an ablation's dwell is the plan's.
+It takes a tracker frame whenever one is due, without stopping the stream. Each frame re-aims
+the stream: the command point becomes the tracked tip plus what was sent too recently to show
+in that frame (after its time stamp less ``link_latency_s``). A packet still on its way after
+a newer one landed is ignored by the robot's own rule (older than the last taken), so the
+stream needs no fence of its own. The move ends when a frame that saw every
 increment land shows the tip within ``tol_mm``, or after ``near_tries`` re-aims at the end of
 the line, when the caller's own check (move-check-correct) has the last word. The cell does
 not settle its own frames: the executor's check is the one settle per via-point.
@@ -69,6 +72,9 @@ from ..mapping import BUILDS
 from ..registration import ItpRegistration, NotRegistered, RegistrationFailed
 
 __all__ = ["NotApproved", "RavenItpRobot", "send_plan", "cavity_workspace", "cell_executor"]
+
+GAIN_MIN_MM = 2.0  # commanded motion at rest checks before the cell trusts its link gain
+GAIN_DECAY = 0.7  # per leg: the gain follows a link that changes within a few legs
 
 RUNLEVEL_NAMES = {E_STOP: "E_STOP", INIT: "INIT", PEDAL_UP: "PEDAL_UP", PEDAL_DN: "PEDAL_DN"}
 
@@ -231,7 +237,10 @@ class RavenItpRobot(Robot):
     arm : int
         0 the gold arm, 1 the green arm.
     rate_hz : float
-        Packets per second while moving.
+        Packets per second while moving. The default, 50, leaves 20 ms between packets, more
+        than a loaded network's usual jitter: upstream takes a packet only when its sequence
+        number is the next one, so two packets that swap on the way are both lost, and at
+        100 Hz with 20 ms of jitter one packet in eight swaps (``benchmarks/cell.py``).
     gate : SafetyGate
         Every increment passes it first.
     log_path : path
@@ -263,7 +272,7 @@ class RavenItpRobot(Robot):
     link_latency_s : float
         The longest a datagram may take to reach the robot. A frame stamped ``t`` is taken to
         show every increment sent before ``t - link_latency_s``; what was sent after is added to
-        it for the gate's point (see the module notes), and each re-aim starts with a fence.
+        it for the gate's point (see the module notes).
     typical_latency_s : float
         What a datagram usually takes: the stream aims as if the frame showed what was sent
         before ``t - typical_latency_s``, so it does not stop short by the link's worst case
@@ -278,16 +287,21 @@ class RavenItpRobot(Robot):
         The stream's offset filter (robot error and lost packets, tracked minus commanded): one
         moving frame's noise, and how much the offset may drift per frame besides the share
         ``follow_share`` of the motion between frames.
+    max_speedup : float
+        A lossy link loses motion (every lost packet costs two). The cell measures the share of
+        the commanded motion that the tool makes (:attr:`link_gain`, from the poses at rest) and
+        streams ``1 / link_gain`` times faster, at most this many times and never faster than
+        the gate allows, so that the *tool* goes at the speed asked (see the module notes).
     """
 
-    def __init__(self, address, tracker, *, arm: int = 0, rate_hz: float = 100.0, gate, log_path,
+    def __init__(self, address, tracker, *, arm: int = 0, rate_hz: float = 50.0, gate, log_path,
                  registration=None, build: str = "default", hmac_key=None, clock=None, tol_mm: float = 0.25,
                  near_tries: int = 3, stall_s: float = 2.0, max_move_s: float = 120.0, max_misses: int = 3,
                  link_latency_s: float = 0.05, typical_latency_s: float = 0.002, confirm_mm: float = 0.25,
                  follow_check_mm: float = 0.5, follow_share: float = 0.5, follow_noise_mm: float = 0.2,
                  moving_noise_mm: float = 1.0, verify_frames: int = 6, verify_speed_mm_s: float = 2.0,
                  frame_noise_mm: float = 0.25,
-                 offset_drift_mm: float = 0.02):
+                 offset_drift_mm: float = 0.02, max_speedup: float = 2.5):
         try:
             host, port = address
             address = (str(host), int(port))
@@ -337,10 +351,13 @@ class RavenItpRobot(Robot):
         self.verify_speed_mm_s = as_positive_float(verify_speed_mm_s, "verify_speed_mm_s")
         self.frame_noise_mm = as_positive_float(frame_noise_mm, "frame_noise_mm")
         self.offset_drift_mm = as_positive_float(offset_drift_mm, "offset_drift_mm")
+        self.max_speedup = float(max_speedup)
+        if not 1.0 <= self.max_speedup <= 10.0:
+            raise ValueError(f"max_speedup must be in [1, 10], got {max_speedup!r}")
         self._last_send_t = -math.inf
         self.log = CommandLog(log_path)
         self.sequence = 0
-        self.counts = {"sent": 0, "dry_run": 0, "refused": 0, "clamped": 0, "faults": 0, "frames": 0, "fences": 0}
+        self.counts = {"sent": 0, "dry_run": 0, "refused": 0, "clamped": 0, "faults": 0, "frames": 0}
         self.last_reason = ""
         self.target: np.ndarray | None = None
         self._registration = None
@@ -362,6 +379,7 @@ class RavenItpRobot(Robot):
         self._verified = False  # the first motion since arming was checked at rest
         self._verify_count = 0  # settles of that check so far (the first one is the reference)
         self._offset = _Offset(self.frame_noise_mm, self.offset_drift_mm, self.follow_share)
+        self._gain_sums = np.zeros(2)  # decayed sums over legs at rest: (tracked along, commanded)
         self._packed = None  # the last (delta_um, carried) the gate's carry made
         self._virtual_t = None
         self._virtual_R = np.eye(4)
@@ -404,6 +422,16 @@ class RavenItpRobot(Robot):
             self.log.write(self._now(), "registration", rotation=registration.rotation, scale=registration.scale,
                            residual_mm=registration.residual_mm, probes=registration.probes,
                            build=registration.build, source=registration.source, when=registration.when)
+
+    @property
+    def link_gain(self) -> float:
+        """The share of the commanded motion the tool makes, measured between poses at rest over
+        the last legs (1.0 until :data:`GAIN_MIN_MM` of motion has been seen): on a clean link
+        about 1, at 20 % loss about 0.5 (a lost packet costs two, see :mod:`toolkit.robot.server`)."""
+        along, commanded = self._gain_sums
+        if commanded < GAIN_MIN_MM:
+            return 1.0
+        return float(np.clip(along / commanded, 0.0, 1.0))
 
     @property
     def runlevel(self) -> int:
@@ -475,6 +503,7 @@ class RavenItpRobot(Robot):
         self._armed = True
         self._stop.clear()
         self._pose, self._cmd, self._rest_ref, self._verified, self._verify_count = None, None, None, False, 0
+        self._gain_sums = np.zeros(2)  # a new session measures its link afresh
         self.log.write(self._now(), event, session=None if self._nonce is None else self._nonce.hex()[:8])
 
     @contextlib.contextmanager
@@ -688,16 +717,6 @@ class RavenItpRobot(Robot):
                        **extra)
         self._moving = True
 
-    def _send_fence(self) -> bool:
-        """A re-aim's fence: the next sequence number skipped, with a zero increment (see the module notes)."""
-        with self._send_lock:
-            if self._stop.is_set():
-                return False
-            self.sequence += 1  # the number skipped: anything older that lands late is ignored
-            self.counts["fences"] += 1
-            self._emit(np.zeros(3, np.int64), np.zeros(3), self._now(), extra={"to": self._cmd, "fence": True})
-            return True
-
     def _send_probe(self, delta_um) -> None:
         """One of :func:`register_itp`'s probe packets: a raw ITP increment. Its world direction is
         not known yet, so the box and the zones were checked over the probes' whole ball; here the
@@ -810,6 +829,8 @@ class RavenItpRobot(Robot):
             self._misfit(tip0, c0, tip, c_now, self.follow_noise_mm, "at rest", still=True)
             if float(np.linalg.norm(np.asarray(tip) - tip0)) < 0.5 * size and size < 3.6 * self.follow_check_mm:
                 return False
+            along = float((np.asarray(tip, float) - tip0) @ (c_now - c0)) / size
+            self._gain_sums = GAIN_DECAY * self._gain_sums + (along, size)
         self._rest_ref = (np.asarray(tip, float).copy(), c_now)
         return True
 
@@ -858,7 +879,9 @@ class RavenItpRobot(Robot):
         except (TypeError, ValueError):
             p = np.full(3, np.nan)
         self.target = p
-        speed = full_speed = min(float(speed_mm_s), self.gate.max_speed_mm_s)
+        # the tool's speed is the one asked: the stream makes up for the motion a lossy link loses
+        speedup = 1.0 / max(self.link_gain, 1.0 / self.max_speedup)
+        speed = full_speed = min(float(speed_mm_s) * speedup, self.gate.max_speed_mm_s)
         if self._armed and not self._verified:  # the first motion after arming goes slowly: many packets
             speed = min(speed, self.verify_speed_mm_s)  # in its check, so lost ones cannot pass for a still tool
         period = 1.0 / self.rate_hz
@@ -889,7 +912,6 @@ class RavenItpRobot(Robot):
         e = float(np.linalg.norm(p - tip))
         best, best_t, near = e, t0, 0
         lead = np.zeros(3)  # the gate's point less the aim (see below)
-        fence = self._armed
         seen_sum = c.sum.copy()  # what had been commanded at the last frame
         t_next = self._now()
         try:
@@ -903,7 +925,6 @@ class RavenItpRobot(Robot):
                         step = max(full_speed * period, step)
                     self._cmd = self._offset.e + c.sum
                     lead[:] = 0.0
-                    fence = True
                     continue
                 if self._armed and now + period > self._frame_due():  # a frame is due before the next packet
                     self._frame()
@@ -939,7 +960,6 @@ class RavenItpRobot(Robot):
                             near += 1
                             if near > self.near_tries:
                                 return
-                    fence = True
                 cmd = self._cmd
                 if cmd is None:  # released from another thread (disarm, E-stop)
                     return
@@ -957,10 +977,6 @@ class RavenItpRobot(Robot):
                 self._sleep_until(t_next)  # the packet's slot
                 if not self._armed:
                     self.gate.note_feedback(self._now())  # a dry run's tracker is its command point: always fresh
-                if fence:  # in the same packet slot as the step after it: the fence costs no time
-                    fence = False
-                    if not self._send_fence():
-                        return
                 cmd = self._cmd
                 if cmd is None or not self._send_toward(cmd + d * min(1.0, step / dist)):  # the gate judges from its point
                     return

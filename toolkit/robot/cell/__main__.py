@@ -62,7 +62,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--phantom", default="default", help="the stand-in's phantom (default 'default')")
     p.add_argument("--workspace", default=None,
                    help="gate box 'xmin,ymin,zmin,xmax,ymax,zmax' in mm (default: the stand-in's cavity)")
-    p.add_argument("--rate-hz", type=float, default=100.0, help="packets per second (default 100)")
+    p.add_argument("--rate-hz", type=float, default=50.0, help="packets per second (default 50)")
     p.add_argument("--max-speed", type=float, default=5.0, help="the gate's speed limit, mm/s (default 5)")
     p.add_argument("--hmac-key-file", type=Path, default=None,
                    help="authenticated datagrams with this key (not for a stock RAVEN)")
