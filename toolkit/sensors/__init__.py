@@ -1,0 +1,13 @@
+"""The real devices, beside the simulated ones and behind the same small interfaces (issue 28).
+
+- :class:`VideoStereo`: a stereo webcam pair over ``cv2.VideoCapture`` (a device, a video
+  file or an image sequence), with ``capture() -> StereoPair``, which unpacks as the
+  ``(left, right)`` a :class:`toolkit.control.StereoTracker` takes.
+- :func:`load_image`, :func:`load_images`: PNG, JPEG, TIFF (8 and 16 bit, multi-page) and the
+  frames of a video, in RGB.
+"""
+
+from .images import load_image, load_images
+from .video import CameraError, StereoPair, VideoStereo
+
+__all__ = ["VideoStereo", "StereoPair", "CameraError", "load_image", "load_images"]
