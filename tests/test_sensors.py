@@ -155,3 +155,156 @@ def test_images_load_in_rgb_at_their_depth_with_pages(tmp_path):
         load_image(tmp_path / "junk.png")
     with pytest.raises(TypeError, match="path must be a file path"):
         load_image(3)
+
+
+# ---------------------------------------------------------------- calibration from files
+
+from toolkit.geometry import Intrinsics, rigid_transform  # noqa: E402
+from toolkit.sensors import Charuco, Chessboard, calibrate_stereo_from_files  # noqa: E402
+from toolkit.sim.chessboard import Chessboard as PrintedChessboard  # noqa: E402
+from toolkit.sim.chessboard import board_poses, distorted_rays, render_chessboard, render_printed_board  # noqa: E402
+
+W, H = 640, 480
+KL = Intrinsics(820.0, 818.0, 323.5, 241.2, (-0.11, 0.06, 0.001, -0.0008), W, H)
+KR = Intrinsics(812.0, 811.0, 316.0, 244.5, (-0.09, 0.04, -0.0005, 0.0006), W, H)
+
+
+def _rig():
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_rotvec([0.0, np.radians(9.0), 0.0]).as_matrix()  # turned in, towards the left camera
+    right_from_left = rigid_transform(R, -R @ np.array([60.0, 0.0, 0.0]))  # the right camera 60 mm to the right
+    return right_from_left, [np.eye(4), np.linalg.inv(right_from_left)], [distorted_rays(K, W, H) for K in (KL, KR)]
+
+
+def _write_views(folder, board, n, *, seed=2, deep=()):
+    """Both cameras' views of ``board`` at ``n`` random poses, written as PNG (or 16-bit TIFF
+    for the pairs in ``deep``); the cameras' intrinsics (with distortion) are KL and KR."""
+    _, world_from, rays = _rig()
+    if isinstance(board, Charuco):
+        tex = (20 + board.image(8.0).astype(np.float32) * (215 / 255)).astype(np.uint8)
+        size = np.array(board.squares) * board.square_mm
+        poses = board_poses(n, distance_mm=330, spread_mm=70, tilt_rad=0.9, seed=seed)
+    else:
+        printed = PrintedChessboard(squares=tuple(c + 1 for c in board.inner_corners), square_mm=board.square_mm)
+        size = np.array(printed.squares) * board.square_mm
+        poses = board_poses(n, distance_mm=330, spread_mm=40, tilt_rad=0.6, seed=seed, facing_camera=True)
+    centre = rigid_transform(np.eye(3), [-size[0] / 2, -size[1] / 2, 0.0])
+    lefts, rights = [], []
+    for k, T in enumerate(poses):
+        for side, out in ((0, lefts), (1, rights)):
+            K = (KL, KR)[side]
+            if isinstance(board, Charuco):
+                img = render_printed_board(tex, 8.0, T @ centre, world_from[side], K, rays=rays[side], supersample=2)
+            else:
+                img = render_chessboard(printed, T @ centre, world_from[side], K, rays=rays[side], supersample=2)
+            if k in deep:  # a 12-bit camera's frame stored in 16 bits
+                path = folder / f"{'LR'[side]}_{k:02d}.tif"
+                cv2.imwrite(str(path), (img.astype(np.uint16) * 16 + 100))
+            else:
+                path = folder / f"{'LR'[side]}_{k:02d}.png"
+                cv2.imwrite(str(path), img)
+            out.append(path)
+    return lefts, rights
+
+
+def test_rendered_boards_match_opencvs_projection():
+    """The stand-in's views are checked against OpenCV's own model: the corners a detector finds
+    are where cv2.projectPoints puts the board's corners through the distorted camera."""
+    board = Charuco((7, 5), 20.0, 15.0)
+    _, world_from, rays = _rig()
+    T = board_poses(1, distance_mm=330, spread_mm=20, tilt_rad=0.3, seed=0)[0] @ rigid_transform(
+        np.eye(3), [-70.0, -50.0, 0.0])
+    tex = board.image(8.0)
+    img = render_printed_board(tex, 8.0, T, world_from[1], KR, rays=rays[1])
+    ids, px, obj = board.detect(img)
+    X = obj @ T[:3, :3].T + T[:3, 3]
+    Xr = X @ np.linalg.inv(world_from[1])[:3, :3].T + np.linalg.inv(world_from[1])[:3, 3]
+    uv, _ = cv2.projectPoints(Xr, np.zeros(3), np.zeros(3), KR.matrix, KR.dist_coeffs)
+    err = np.linalg.norm(uv.reshape(-1, 2) - px, axis=1)
+    assert len(ids) >= 16 and err.max() < 0.4 and abs(np.mean(uv.reshape(-1, 2) - px)) < 0.05
+
+
+def test_charuco_calibration_from_files_recovers_the_cameras_and_reports(tmp_path):
+    board = Charuco((7, 5), 20.0, 15.0)
+    lefts, rights = _write_views(tmp_path, board, 22, deep=(3, 7))
+    # three pairs that must be rejected, each for its own reason
+    (tmp_path / "L_90.png").write_bytes(b"not an image")
+    cv2.imwrite(str(tmp_path / "R_90.png"), np.zeros((H, W), np.uint8))
+    cv2.imwrite(str(tmp_path / "L_91.png"), np.full((H, W), 128, np.uint8))
+    cv2.imwrite(str(tmp_path / "R_91.png"), np.full((H, W), 128, np.uint8))
+    cv2.imwrite(str(tmp_path / "L_92.png"), np.zeros((H // 2, W // 2), np.uint8))
+    cv2.imwrite(str(tmp_path / "R_92.png"), np.zeros((H // 2, W // 2), np.uint8))
+    cal = calibrate_stereo_from_files(lefts + [tmp_path / f"L_9{k}.png" for k in range(3)],
+                                      rights + [tmp_path / f"R_9{k}.png" for k in range(3)], board)
+    why = {i: w for i, _, _, w in cal.rejected}
+    assert "unreadable" in why[22] and "corners found" in why[23] and "320x240, the others 640x480" in why[24]
+    assert cal.n_views + len(cal.rejected) == 25 and cal.n_views >= 15
+    assert len(cal.per_view_px) == cal.n_views and cal.rms_px < 0.3
+    for K, truth in ((cal.left, KL), (cal.right, KR)):  # the issue's goal
+        assert abs(K.fx / truth.fx - 1) < 0.005 and abs(K.fy / truth.fy - 1) < 0.005
+        assert abs(K.cx - truth.cx) < 1.0 and abs(K.cy - truth.cy) < 1.0, (K, truth)
+        assert K.rms_px is not None and K.rms_px < 0.3
+    assert abs(cal.baseline_mm - 60.0) < 0.3
+    kept = {f for pair in cal.views for f in pair}
+    assert str(lefts[3]) in kept  # a 16-bit TIFF pair counts like the others
+
+
+def test_chessboard_calibration_from_glob_patterns(tmp_path):
+    board = Chessboard((8, 5), 15.0)
+    _write_views(tmp_path, board, 12, seed=5)
+    cal = calibrate_stereo_from_files(str(tmp_path / "L_*.png"), str(tmp_path / "R_*.png"), board)
+    assert cal.n_views >= 10 and cal.rms_px < 0.3
+    assert abs(cal.left.fx / KL.fx - 1) < 0.01 and abs(cal.baseline_mm - 60.0) < 0.6
+
+
+def test_a_calibration_saves_everything_it_knows():
+    board = Charuco((7, 5), 20.0, 15.0)
+    import tempfile
+    from pathlib import Path
+
+    d = Path(tempfile.mkdtemp())
+    lefts, rights = _write_views(d, board, 8, seed=3)
+    cal = calibrate_stereo_from_files(lefts, rights, board).registered(rigid_transform(np.eye(3), [1.0, 2.0, 3.0]))
+    from toolkit.control import StereoCalibration
+
+    back = StereoCalibration.from_dict(cal.to_dict())
+    assert np.allclose(back.world_from_stereo, cal.world_from_stereo) and back.per_view_px == cal.per_view_px
+    assert back.rejected == cal.rejected and back.views == cal.views and back.left.rms_px == cal.left.rms_px
+
+
+def test_calibration_inputs_are_refused_by_name(tmp_path):
+    with pytest.raises(ValueError, match="marker_mm must be smaller"):
+        Charuco((7, 5), 20.0, 25.0)
+    with pytest.raises(ValueError, match="dictionary must be one of"):
+        Charuco((7, 5), 20.0, 15.0, dictionary="DICT_NOPE")
+    with pytest.raises(ValueError, match="has 50 markers"):
+        Charuco((15, 11), 20.0, 15.0, dictionary="DICT_4X4_50")
+    with pytest.raises(ValueError, match="inner_corners must be two whole numbers"):
+        Chessboard((8.5, 5), 15.0)
+    with pytest.raises(TypeError, match="board must be a Chessboard or a Charuco"):
+        calibrate_stereo_from_files([], [], board=(8, 5))
+    with pytest.raises(FileNotFoundError, match="left: no file matches"):
+        calibrate_stereo_from_files(str(tmp_path / "L_*.png"), str(tmp_path / "R_*.png"), Chessboard((8, 5), 15))
+    for k in range(3):
+        cv2.imwrite(str(tmp_path / f"L_{k}.png"), np.full((H, W), 128, np.uint8))
+        cv2.imwrite(str(tmp_path / f"R_{k}.png"), np.full((H, W), 128, np.uint8))
+    with pytest.raises(ValueError, match="left and right must pair up"):
+        calibrate_stereo_from_files(str(tmp_path / "L_*.png"), [tmp_path / "R_0.png"], Chessboard((8, 5), 15))
+    with pytest.raises(ValueError, match=r"usable in 0 of 3 image pairs, need 3 \(pair 0: the 8x5 chessboard was not"):
+        calibrate_stereo_from_files(str(tmp_path / "L_*.png"), str(tmp_path / "R_*.png"), Chessboard((8, 5), 15))
+
+
+def test_calibrate_camera_keeps_its_rms_and_takes_16_bit_views():
+    from toolkit.imaging import calibrate_camera
+
+    board = PrintedChessboard(squares=(9, 6), square_mm=15.0)
+    poses = board_poses(8, distance_mm=330, spread_mm=40, tilt_rad=0.6, seed=1, facing_camera=True)
+    centre = rigid_transform(np.eye(3), [-67.5, -45.0, 0.0])
+    rays = distorted_rays(KL, W, H)
+    views = [render_chessboard(board, T @ centre, np.eye(4), KL, rays=rays, supersample=2) for T in poses]
+    K8 = calibrate_camera(views, board.pattern_size, 15.0)
+    K16 = calibrate_camera([v.astype(np.uint16) * 16 + 100 for v in views], board.pattern_size, 15.0)
+    assert 0 < K8.rms_px < 0.3 and 0 < K16.rms_px < 0.3 and abs(K16.fx / KL.fx - 1) < 0.01
+    with pytest.raises(ValueError, match="RGBA: drop the alpha channel"):
+        calibrate_camera([np.zeros((H, W, 4), np.uint8)] * 3, board.pattern_size, 15.0)

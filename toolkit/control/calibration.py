@@ -12,7 +12,7 @@ there to remove.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -39,6 +39,16 @@ class StereoCalibration:
         RMS reprojection error of the stereo calibration [px].
     n_views : int
         Image pairs in which the board was found in both cameras.
+    per_view_px : tuple of (float, float)
+        Each kept pair's RMS reprojection error, left and right [px] (from files:
+        :func:`toolkit.sensors.calibrate_stereo_from_files`).
+    rejected : tuple of (int, str, str, str)
+        Each pair left out: its number, the two files, and why.
+    views : tuple of (str, str)
+        The files of the pairs kept.
+    world_from_stereo : (4, 4) ndarray or None
+        The left camera's frame in the world, once registered (:func:`register_to_world`);
+        saved with the rest by :meth:`to_dict`.
     """
 
     left: Intrinsics
@@ -51,6 +61,18 @@ class StereoCalibration:
     Q: np.ndarray
     rms_px: float
     n_views: int = 0
+    per_view_px: tuple = ()
+    rejected: tuple = ()
+    views: tuple = ()
+    world_from_stereo: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.world_from_stereo is not None:
+            object.__setattr__(self, "world_from_stereo", as_transform(self.world_from_stereo, "world_from_stereo"))
+
+    def registered(self, world_from_stereo) -> "StereoCalibration":
+        """The same calibration with its ``world_from_stereo`` (from :func:`register_to_world`)."""
+        return replace(self, world_from_stereo=as_transform(world_from_stereo, "world_from_stereo"))
 
     @property
     def baseline_mm(self) -> float:
@@ -84,17 +106,24 @@ class StereoCalibration:
         return {"left": self.left.to_dict(), "right": self.right.to_dict(),
                 "right_from_left": self.right_from_left.tolist(), "R1": self.R1.tolist(), "R2": self.R2.tolist(),
                 "P1": self.P1.tolist(), "P2": self.P2.tolist(), "Q": self.Q.tolist(), "rms_px": self.rms_px,
-                "n_views": self.n_views}
+                "n_views": self.n_views, "per_view_px": [list(v) for v in self.per_view_px],
+                "rejected": [list(r) for r in self.rejected], "views": [list(v) for v in self.views],
+                "world_from_stereo": None if self.world_from_stereo is None else self.world_from_stereo.tolist()}
 
     @classmethod
     def from_dict(cls, data: dict) -> "StereoCalibration":
         try:
+            wfs = data.get("world_from_stereo")
             return cls(Intrinsics.from_dict(data["left"]), Intrinsics.from_dict(data["right"]),
                        as_transform(data["right_from_left"], "right_from_left"),
                        *(np.asarray(data[k], float) for k in ("R1", "R2", "P1", "P2", "Q")),
-                       float(data["rms_px"]), int(data.get("n_views", 0)))
-        except KeyError as exc:
-            raise ValueError(f"data must hold a StereoCalibration's fields, missing {exc}") from None
+                       float(data["rms_px"]), int(data.get("n_views", 0)),
+                       tuple(tuple(float(x) for x in v) for v in data.get("per_view_px", ())),
+                       tuple((int(r[0]), str(r[1]), str(r[2]), str(r[3])) for r in data.get("rejected", ())),
+                       tuple(tuple(str(x) for x in v) for v in data.get("views", ())),
+                       None if wfs is None else as_transform(wfs, "world_from_stereo"))
+        except (KeyError, TypeError, IndexError) as exc:
+            raise ValueError(f"data must hold a StereoCalibration's fields, got a bad or missing {exc}") from None
 
 
 def _pattern(pattern_size) -> tuple[int, int]:

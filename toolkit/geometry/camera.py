@@ -4,7 +4,7 @@ optical axis; a pose ``world_from_camera`` maps camera coordinates into the worl
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,6 +30,9 @@ class Intrinsics:
         OpenCV order ``(k1, k2, p1, p2[, k3[, k4, k5, k6]])``; empty for none.
     width, height : int or None
         Image size [px], when known.
+    rms_px : float or None
+        The RMS reprojection error of the calibration that measured it [px], when one did
+        (not compared by ``==``).
 
     Examples
     --------
@@ -45,6 +48,7 @@ class Intrinsics:
     distortion: tuple = ()
     width: int | None = None
     height: int | None = None
+    rms_px: float | None = field(default=None, compare=False)
 
     def __post_init__(self):
         for name in ("fx", "fy"):
@@ -68,6 +72,8 @@ class Intrinsics:
                 if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val <= 0:
                     raise ValueError(f"{name} must be a positive int or None, got {val!r}")
                 object.__setattr__(self, name, int(val))
+        if self.rms_px is not None:
+            object.__setattr__(self, "rms_px", as_finite_float(self.rms_px, "rms_px"))
 
     @property
     def matrix(self) -> np.ndarray:
@@ -80,12 +86,12 @@ class Intrinsics:
         return np.array(self.distortion, dtype=np.float64)
 
     @classmethod
-    def from_matrix(cls, matrix, distortion=(), *, width=None, height=None) -> "Intrinsics":
+    def from_matrix(cls, matrix, distortion=(), *, width=None, height=None, rms_px=None) -> "Intrinsics":
         """Build from a 3x3 camera matrix K and OpenCV distortion coefficients."""
         K = as_array(matrix, "matrix")
         if K.shape != (3, 3):
             raise ValueError(f"matrix must have shape (3, 3), got {K.shape}")
-        return cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], tuple(np.ravel(distortion)), width, height)
+        return cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], tuple(np.ravel(distortion)), width, height, rms_px)
 
     def without_distortion(self) -> "Intrinsics":
         """The same camera with its distortion removed."""
@@ -96,6 +102,7 @@ class Intrinsics:
         return {
             "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy,
             "distortion": list(self.distortion), "width": self.width, "height": self.height,
+            **({} if self.rms_px is None else {"rms_px": self.rms_px}),
         }
 
     @classmethod
@@ -103,7 +110,7 @@ class Intrinsics:
         """Inverse of :meth:`to_dict`."""
         try:
             return cls(data["fx"], data["fy"], data["cx"], data["cy"], tuple(data.get("distortion", ())),
-                       data.get("width"), data.get("height"))
+                       data.get("width"), data.get("height"), data.get("rms_px"))
         except KeyError as exc:
             raise ValueError(f"data must hold fx, fy, cx and cy, missing {exc}") from None
 

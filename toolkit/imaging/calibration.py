@@ -8,7 +8,7 @@ import numpy as np
 from .._validate import as_positive_float
 from ..geometry import Intrinsics
 
-__all__ = ["calibrate_camera", "find_chessboard", "chessboard_points"]
+__all__ = ["calibrate_camera", "find_chessboard", "chessboard_points", "grey8"]
 
 
 def calibrate_camera(chessboard_images, pattern_size, square_mm) -> Intrinsics:
@@ -16,8 +16,9 @@ def calibrate_camera(chessboard_images, pattern_size, square_mm) -> Intrinsics:
 
     Parameters
     ----------
-    chessboard_images : sequence of (H, W[, 3]) uint8 arrays
-        Views of one board from different angles (at least 3 in which it is found).
+    chessboard_images : sequence of (H, W[, 3]) uint8 or uint16 arrays
+        Views of one board from different angles (at least 3 in which it is found); 16-bit
+        views are stretched to 8 bits for the corner search.
     pattern_size : (int, int)
         Inner corners per row and column, as OpenCV counts them.
     square_mm : float
@@ -26,8 +27,8 @@ def calibrate_camera(chessboard_images, pattern_size, square_mm) -> Intrinsics:
     Returns
     -------
     Intrinsics
-        With ``width`` and ``height`` of the images. Raises ``ValueError`` when the board is
-        found in fewer than 3 images.
+        With ``width`` and ``height`` of the images, and the calibration's RMS reprojection
+        error as ``rms_px``. Raises ``ValueError`` when the board is found in fewer than 3 images.
     """
     try:
         nx, ny = (int(v) for v in pattern_size)
@@ -40,7 +41,7 @@ def calibrate_camera(chessboard_images, pattern_size, square_mm) -> Intrinsics:
     objp = chessboard_points((nx, ny), sq).astype(np.float32)
     obj, img_pts, size = [], [], None
     for i, image in enumerate(images):
-        img = _grey(image, f"chessboard_images[{i}]")
+        img = grey8(image, f"chessboard_images[{i}]")
         if size is None:
             size = img.shape[::-1]
         elif img.shape[::-1] != size:
@@ -51,8 +52,8 @@ def calibrate_camera(chessboard_images, pattern_size, square_mm) -> Intrinsics:
             img_pts.append(corners.astype(np.float32).reshape(-1, 1, 2))
     if len(obj) < 3:
         raise ValueError(f"the {nx}x{ny} chessboard was found in {len(obj)} of {len(images)} images; need at least 3")
-    _, K, D, _, _ = cv2.calibrateCamera(obj, img_pts, size, None, None, flags=cv2.CALIB_FIX_K3)
-    return Intrinsics.from_matrix(K, D.ravel()[:4], width=size[0], height=size[1])
+    rms, K, D, _, _ = cv2.calibrateCamera(obj, img_pts, size, None, None, flags=cv2.CALIB_FIX_K3)
+    return Intrinsics.from_matrix(K, D.ravel()[:4], width=size[0], height=size[1], rms_px=float(rms))
 
 
 def chessboard_points(pattern_size, square_mm) -> np.ndarray:
@@ -69,12 +70,23 @@ def chessboard_points(pattern_size, square_mm) -> np.ndarray:
     return objp
 
 
-def _grey(image, name: str) -> np.ndarray:
-    img = np.asarray(image)
+def grey8(image, name: str = "image") -> np.ndarray:
+    """``image`` as the 8-bit grey image the corner and marker detectors take.
+
+    Grey or RGB, 8 or 16 bit; a 16-bit image is stretched linearly between its 0.1 and 99.9
+    percentiles (a 12-bit sensor stored in 16 bits would otherwise look black). Anything else
+    (RGBA, float, more channels) is refused with ``name`` in the message.
+    """
+    img = np.asarray(getattr(image, "image", image))
     if img.ndim == 3 and img.shape[2] == 3:
         img = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
-    if img.dtype != np.uint8 or img.ndim != 2:
-        raise ValueError(f"{name} must be a uint8 grey or RGB image, got {img.dtype} {img.shape}")
+    if img.ndim != 2 or img.dtype not in (np.uint8, np.uint16):
+        raise ValueError(f"{name} must be a grey or RGB image, 8 or 16 bit, got {img.dtype} {img.shape}"
+                         + (" (RGBA: drop the alpha channel)" if img.ndim == 3 and img.shape[2] == 4 else ""))
+    if img.dtype == np.uint16:
+        lo, hi = np.percentile(img, [0.1, 99.9])
+        scale = 255.0 / max(hi - lo, 1.0)
+        img = np.clip((img.astype(np.float32) - lo) * scale, 0, 255).astype(np.uint8)
     return img
 
 
@@ -89,7 +101,7 @@ def find_chessboard(image, pattern_size) -> np.ndarray | None:
     one. A board with odd squares both ways looks the same turned by 180 degrees, and its
     order stays ambiguous.
     """
-    img = _grey(image, "image")
+    img = grey8(image, "image")
     nx, ny = (int(v) for v in pattern_size)
     ok, corners = cv2.findChessboardCorners(img, (nx, ny))
     if not ok:

@@ -5,9 +5,14 @@
   ``(left, right)`` a :class:`toolkit.control.StereoTracker` takes.
 - :func:`load_image`, :func:`load_images`: PNG, JPEG, TIFF (8 and 16 bit, multi-page) and the
   frames of a video, in RGB.
+- :func:`calibrate_stereo_from_files` with a :class:`Chessboard` or a :class:`Charuco` board:
+  the webcam pair's calibration from images on disk, with its RMS, each view's error, and the
+  views it rejected and why.
 """
 
+from .calibration import Charuco, Chessboard, calibrate_stereo_from_files
 from .images import load_image, load_images
 from .video import CameraError, StereoPair, VideoStereo
 
-__all__ = ["VideoStereo", "StereoPair", "CameraError", "load_image", "load_images"]
+__all__ = ["VideoStereo", "StereoPair", "CameraError", "load_image", "load_images", "Chessboard", "Charuco",
+           "calibrate_stereo_from_files"]

@@ -16,7 +16,7 @@ from .._validate import as_transform
 from ..geometry import Intrinsics
 from .render import camera_rays
 
-__all__ = ["Chessboard", "render_chessboard"]
+__all__ = ["Chessboard", "render_chessboard", "render_printed_board", "distorted_rays"]
 
 
 @dataclass(frozen=True)
@@ -80,3 +80,82 @@ def render_chessboard(board: Chessboard, world_from_board, world_from_camera, in
             value = np.where(on_board, np.where(in_squares & parity, 20.0, 235.0), float(background))
             acc += np.where(np.isfinite(value), value, background)
     return np.clip(acc / supersample**2, 0, 255).astype(np.uint8)
+
+
+def distorted_rays(intrinsics: Intrinsics, width: int, height: int) -> np.ndarray:
+    """Each pixel's ray (H, W, 3), z = 1, for a camera *with* its distortion: the ideal rays
+    of the undistorted pixel positions (``cv2.undistortPoints``), so a board rendered through
+    them looks as that camera would see it."""
+    import cv2
+
+    u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+    pix = np.column_stack([u.ravel(), v.ravel()]).reshape(-1, 1, 2)
+    if intrinsics.distortion:
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 60, 1e-12)
+        xy = cv2.undistortPoints(pix, intrinsics.matrix, intrinsics.dist_coeffs, R=None, P=None,
+                                 criteria=crit).reshape(-1, 2)
+    else:
+        xy = np.column_stack([(pix[:, 0, 0] - intrinsics.cx) / intrinsics.fx, (pix[:, 0, 1] - intrinsics.cy) / intrinsics.fy])
+    return np.dstack([xy[:, 0].reshape(height, width), xy[:, 1].reshape(height, width), np.ones((height, width))])
+
+
+def render_printed_board(texture: np.ndarray, px_per_mm: float, world_from_board, world_from_camera,
+                         intrinsics: Intrinsics, *, width: int | None = None, height: int | None = None,
+                         rays: np.ndarray | None = None, supersample: int = 3, background: int = 60) -> np.ndarray:
+    """A grey uint8 image of a printed board (a ChArUco board's ``image()``, say) lying in the
+    board frame's z = 0 plane, pixel (i, j) of ``texture`` covering board points
+    ([j, j + 1) / px_per_mm, [i, i + 1) / px_per_mm), seen by a camera (ideal pinhole, or the
+    given per-pixel ``rays``, e.g. :func:`distorted_rays`). Supersampled, bilinear in the print."""
+    import cv2
+
+    T_b = as_transform(world_from_board, "world_from_board")
+    T_c = as_transform(world_from_camera, "world_from_camera")
+    tex = np.asarray(texture, np.float32)
+    if rays is None:
+        w = int(width or intrinsics.width or 600)
+        h = int(height or intrinsics.height or 600)
+        base = camera_rays(intrinsics, w, h).astype(np.float64)
+    else:
+        base = np.asarray(rays, np.float64)
+        h, w = base.shape[:2]
+    board_from_camera = np.linalg.inv(T_b) @ T_c
+    R, o = board_from_camera[:3, :3], board_from_camera[:3, 3]
+    acc = np.zeros((h, w), np.float64)
+    offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
+    s = float(px_per_mm)
+    for du in offsets:
+        for dv in offsets:
+            d = base.copy()
+            d[..., 0] += du / intrinsics.fx
+            d[..., 1] += dv / intrinsics.fy
+            d = d @ R.T
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = -o[2] / d[..., 2]
+                mx = (o[0] + t * d[..., 0]) * s - 0.5
+                my = (o[1] + t * d[..., 1]) * s - 0.5
+            bad = ~(np.isfinite(mx) & np.isfinite(my) & (t > 0))
+            mx = np.where(bad, -10.0, mx).astype(np.float32)
+            my = np.where(bad, -10.0, my).astype(np.float32)
+            acc += cv2.remap(tex, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=float(background))
+    return np.clip(acc / supersample**2, 0, 255).astype(np.uint8)
+
+
+def board_poses(n: int, *, distance_mm: float, spread_mm: float, tilt_rad: float = 0.45, seed: int = 0,
+                facing_camera: bool = False) -> list:
+    """``n`` random poses (4, 4) of a board in front of a camera at the origin looking down +z
+    (OpenCV's frame), its centre ``distance_mm`` away within ``spread_mm`` sideways, tilted up to
+    ``tilt_rad``. The board's z axis points away from the camera (a print read from the front:
+    rows down, columns right), or towards it with ``facing_camera``. The board's corner, not its
+    centre, is its origin: callers shift by half its size (``centre_mm``) themselves."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng([int(seed), 47])
+    flip = np.diag([1.0, -1.0, -1.0]) if facing_camera else np.eye(3)
+    out = []
+    for _ in range(int(n)):
+        tilt = Rotation.from_rotvec(rng.uniform(-tilt_rad, tilt_rad, 3) * [1.0, 1.0, 0.4]).as_matrix()
+        p = np.array([*rng.uniform(-spread_mm, spread_mm, 2), distance_mm + rng.uniform(-0.2, 0.2) * distance_mm])
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = tilt @ flip, p
+        out.append(T)
+    return out
