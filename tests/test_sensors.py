@@ -162,7 +162,8 @@ def test_images_load_in_rgb_at_their_depth_with_pages(tmp_path):
 from toolkit.geometry import Intrinsics, rigid_transform  # noqa: E402
 from toolkit.sensors import Charuco, Chessboard, calibrate_stereo_from_files  # noqa: E402
 from toolkit.sim.chessboard import Chessboard as PrintedChessboard  # noqa: E402
-from toolkit.sim.chessboard import board_poses, distorted_rays, render_chessboard, render_printed_board  # noqa: E402
+from toolkit.sim.chessboard import (board_poses, distorted_rays, render_chessboard, render_printed_board,  # noqa: E402
+                                    write_stereo_board_views)
 
 W, H = 640, 480
 KL = Intrinsics(820.0, 818.0, 323.5, 241.2, (-0.11, 0.06, 0.001, -0.0008), W, H)
@@ -177,35 +178,10 @@ def _rig():
     return right_from_left, [np.eye(4), np.linalg.inv(right_from_left)], [distorted_rays(K, W, H) for K in (KL, KR)]
 
 
-def _write_views(folder, board, n, *, seed=2, deep=()):
-    """Both cameras' views of ``board`` at ``n`` random poses, written as PNG (or 16-bit TIFF
-    for the pairs in ``deep``); the cameras' intrinsics (with distortion) are KL and KR."""
-    _, world_from, rays = _rig()
-    if isinstance(board, Charuco):
-        tex = (20 + board.image(8.0).astype(np.float32) * (215 / 255)).astype(np.uint8)
-        size = np.array(board.squares) * board.square_mm
-        poses = board_poses(n, distance_mm=330, spread_mm=70, tilt_rad=0.9, seed=seed)
-    else:
-        printed = PrintedChessboard(squares=tuple(c + 1 for c in board.inner_corners), square_mm=board.square_mm)
-        size = np.array(printed.squares) * board.square_mm
-        poses = board_poses(n, distance_mm=330, spread_mm=40, tilt_rad=0.6, seed=seed, facing_camera=True)
-    centre = rigid_transform(np.eye(3), [-size[0] / 2, -size[1] / 2, 0.0])
-    lefts, rights = [], []
-    for k, T in enumerate(poses):
-        for side, out in ((0, lefts), (1, rights)):
-            K = (KL, KR)[side]
-            if isinstance(board, Charuco):
-                img = render_printed_board(tex, 8.0, T @ centre, world_from[side], K, rays=rays[side], supersample=2)
-            else:
-                img = render_chessboard(printed, T @ centre, world_from[side], K, rays=rays[side], supersample=2)
-            if k in deep:  # a 12-bit camera's frame stored in 16 bits
-                path = folder / f"{'LR'[side]}_{k:02d}.tif"
-                cv2.imwrite(str(path), (img.astype(np.uint16) * 16 + 100))
-            else:
-                path = folder / f"{'LR'[side]}_{k:02d}.png"
-                cv2.imwrite(str(path), img)
-            out.append(path)
-    return lefts, rights
+def _write_views(folder, board, n, *, seed=2, deep=(), **how):
+    """Both cameras' views of ``board`` at ``n`` random poses (the cameras are KL and KR, with
+    their distortion), written as PNG, or 16-bit TIFF for the pairs in ``deep``."""
+    return write_stereo_board_views(folder, board, KL, KR, _rig()[0], n, seed=seed, deep=deep, **how)
 
 
 def test_rendered_boards_match_opencvs_projection():
@@ -226,8 +202,8 @@ def test_rendered_boards_match_opencvs_projection():
 
 
 def test_charuco_calibration_from_files_recovers_the_cameras_and_reports(tmp_path):
-    board = Charuco((7, 5), 20.0, 15.0)
-    lefts, rights = _write_views(tmp_path, board, 22, deep=(3, 7))
+    board = Charuco((9, 7), 16.0, 12.0)  # benchmarks/calibration.py's board and poses
+    lefts, rights = _write_views(tmp_path, board, 30, deep=(3, 7), tilt_rad=0.6, spread_mm=60.0, distance_mm=300.0)
     # three pairs that must be rejected, each for its own reason
     (tmp_path / "L_90.png").write_bytes(b"not an image")
     cv2.imwrite(str(tmp_path / "R_90.png"), np.zeros((H, W), np.uint8))
@@ -238,13 +214,13 @@ def test_charuco_calibration_from_files_recovers_the_cameras_and_reports(tmp_pat
     cal = calibrate_stereo_from_files(lefts + [tmp_path / f"L_9{k}.png" for k in range(3)],
                                       rights + [tmp_path / f"R_9{k}.png" for k in range(3)], board)
     why = {i: w for i, _, _, w in cal.rejected}
-    assert "unreadable" in why[22] and "corners found" in why[23] and "320x240, the others 640x480" in why[24]
-    assert cal.n_views + len(cal.rejected) == 25 and cal.n_views >= 15
+    assert "unreadable" in why[30] and "corners found" in why[31] and "320x240, the others 640x480" in why[32]
+    assert cal.n_views + len(cal.rejected) == 33 and cal.n_views >= 25
     assert len(cal.per_view_px) == cal.n_views and cal.rms_px < 0.3
     for K, truth in ((cal.left, KL), (cal.right, KR)):  # the issue's goal
         assert abs(K.fx / truth.fx - 1) < 0.005 and abs(K.fy / truth.fy - 1) < 0.005
         assert abs(K.cx - truth.cx) < 1.0 and abs(K.cy - truth.cy) < 1.0, (K, truth)
-        assert K.rms_px is not None and K.rms_px < 0.3
+        assert K.rms_px is not None and K.rms_px < 0.3, K
     assert abs(cal.baseline_mm - 60.0) < 0.3
     kept = {f for pair in cal.views for f in pair}
     assert str(lefts[3]) in kept  # a 16-bit TIFF pair counts like the others

@@ -8,6 +8,9 @@ the board in each, calibrates each camera and then the pair (``cv2.calibrateCame
 
 - ``rms_px``, the pair's RMS reprojection error;
 - ``per_view_px``, each kept pair's error, left and right;
+- each camera's own ``rms_px`` (its intrinsics are calibrated first from every view it saw
+  the board in, a ChArUco view seen by one camera only included; the pair's geometry is then
+  fitted with them held, as OpenCV advises);
 - ``rejected``, each pair it left out and why: unreadable, another size, the board not found
   (in which camera), too few corners seen by both, or an outlier (its error over
   ``outlier_factor`` times the median, and over 1 px; such pairs are dropped once and the
@@ -26,7 +29,6 @@ Two boards (``board=``):
 from __future__ import annotations
 
 import glob
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -136,6 +138,9 @@ class Charuco:
                     f"need {self.min_corners}")
         ids = np.asarray(ids).ravel()
         obj = np.asarray(board.getChessboardCorners(), np.float64)[ids]
+        xy = obj[:, :2] - obj[:, :2].mean(axis=0)
+        if np.linalg.svd(xy, compute_uv=False)[-1] < 0.5 * self.square_mm:
+            return f"the ChArUco board: its {len(ids)} corners found lie on one line (a view needs a patch)"
         return ids, np.asarray(corners, np.float64).reshape(-1, 2), obj
 
 
@@ -155,20 +160,33 @@ def _files(spec, name: str) -> list:
     return files
 
 
-def _stereo_views(views, size, flags):
-    """(rms, K1, D1, K2, D2, R, T, per-view errors (N, 2)) from matched views."""
+def _mono(own, size, flags):
+    """One camera's intrinsics from every view in which it saw the board (``cv2.calibrateCamera``)."""
+    obj = [o.astype(np.float32) for o, _ in own]
+    img = [p.astype(np.float32).reshape(-1, 1, 2) for _, p in own]
+    rms, K, D, _, _ = cv2.calibrateCamera(obj, img, size, None, None, flags=flags)
+    return K, D, float(rms)
+
+
+def _stereo_views(views, own, size, flags):
+    """(rms, K1, D1, K2, D2, R, T, per-view errors (N, 2), each camera's own RMS) from matched views.
+
+    Each camera is calibrated on its own first, from every view it saw the board in (a ChArUco
+    view seen by one camera only still counts there); the pair's geometry is then fitted with
+    those intrinsics held (``CALIB_FIX_INTRINSIC``, as OpenCV advises), on the corners both
+    cameras saw."""
+    K1, D1, rms1 = _mono(own[0], size, flags)
+    K2, D2, rms2 = _mono(own[1], size, flags)
     obj = [v["obj"].astype(np.float32) for v in views]
     pl = [v["left"].astype(np.float32).reshape(-1, 1, 2) for v in views]
     pr = [v["right"].astype(np.float32).reshape(-1, 1, 2) for v in views]
-    _, K1, D1, _, _ = cv2.calibrateCamera(obj, pl, size, None, None, flags=flags)
-    _, K2, D2, _, _ = cv2.calibrateCamera(obj, pr, size, None, None, flags=flags)
     crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-9)
     R0, T0 = np.eye(3), np.zeros((3, 1))
     out = cv2.stereoCalibrateExtended(obj, pl, pr, K1, D1, K2, D2, size, R0, T0, criteria=crit,
-                                      flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS)
+                                      flags=flags | cv2.CALIB_FIX_INTRINSIC)
     rms, K1, D1, K2, D2, R, T = out[:7]
     per_view = np.asarray(out[-1], float).reshape(-1, 2)
-    return float(rms), K1, D1, K2, D2, R, T, per_view
+    return float(rms), K1, D1, K2, D2, R, T, per_view, (rms1, rms2)
 
 
 def calibrate_stereo_from_files(left, right, board, *, min_views: int = 3, outlier_factor: float = 3.0,
@@ -211,6 +229,7 @@ def calibrate_stereo_from_files(left, right, board, *, min_views: int = 3, outli
         raise ValueError(f"min_views must be at least 3, got {min_views!r}")
     factor = as_positive_float(outlier_factor, "outlier_factor")
     views, rejected, size = [], [], None
+    own = ([], [])  # per camera: (pair, image size, board points, image points) wherever it saw the board
     for i, (a, b) in enumerate(zip(lefts, rights)):
         why = None
         try:
@@ -225,6 +244,9 @@ def calibrate_stereo_from_files(left, right, board, *, min_views: int = 3, outli
             why = f"{shapes[0][0]}x{shapes[0][1]}, the others {size[0]}x{size[1]}"
         if why is None:
             found = [board.detect(img) for img in images]
+            for side, f in enumerate(found):
+                if not isinstance(f, str):
+                    own[side].append((i, shapes[0], f[2], f[1]))
             missing = [side for side, f in zip(("left", "right"), found) if isinstance(f, str)]
             if missing:
                 why = f"{found[0] if 'left' in missing else found[1]} in the {' and '.join(missing)} image"
@@ -244,7 +266,10 @@ def calibrate_stereo_from_files(left, right, board, *, min_views: int = 3, outli
         listed = "; ".join(f"pair {i}: {why}" for i, _, _, why in rejected[:6])
         raise ValueError(f"the board was usable in {len(views)} of {len(lefts)} image pairs, need {min_views}"
                          + (f" ({listed}{'; ...' if len(rejected) > 6 else ''})" if rejected else ""))
-    rms, K1, D1, K2, D2, R, T, per_view = _stereo_views(views, size, flags)
+    def mono(side, drop=()):
+        return [(o, p) for i, shape, o, p in own[side] if shape == size and i not in drop]
+
+    rms, K1, D1, K2, D2, R, T, per_view, rms_cam = _stereo_views(views, (mono(0), mono(1)), size, flags)
     worst = per_view.max(axis=1)
     limit = max(1.0, factor * float(np.median(worst)))
     out = np.flatnonzero(worst > limit)
@@ -253,11 +278,12 @@ def calibrate_stereo_from_files(left, right, board, *, min_views: int = 3, outli
             v = views[k]
             rejected.append((v["index"], *v["files"], f"an outlier: {worst[k]:.2f} px, over {limit:.2f} px "
                              f"({factor:g}x the median)"))
-        views = [v for k, v in enumerate(views) if k not in set(out.tolist())]
-        rms, K1, D1, K2, D2, R, T, per_view = _stereo_views(views, size, flags)
+        drop = {views[k]["index"] for k in out}
+        views = [v for v in views if v["index"] not in drop]
+        rms, K1, D1, K2, D2, R, T, per_view, rms_cam = _stereo_views(views, (mono(0, drop), mono(1, drop)), size,
+                                                                     flags)
     R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(K1, D1, K2, D2, size, R, T, flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
     w, h = size
-    rms_cam = [math.sqrt(float(np.mean(per_view[:, k] ** 2))) for k in (0, 1)]
     left_K = Intrinsics.from_matrix(K1, D1.ravel()[:4], width=w, height=h, rms_px=rms_cam[0])
     right_K = Intrinsics.from_matrix(K2, D2.ravel()[:4], width=w, height=h, rms_px=rms_cam[1])
     return StereoCalibration(left_K, right_K, rigid_transform(_orthonormal(R), T.ravel()), R1, R2, P1, P2, Q,

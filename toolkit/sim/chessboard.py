@@ -16,7 +16,8 @@ from .._validate import as_transform
 from ..geometry import Intrinsics
 from .render import camera_rays
 
-__all__ = ["Chessboard", "render_chessboard", "render_printed_board", "distorted_rays"]
+__all__ = ["Chessboard", "render_chessboard", "render_printed_board", "distorted_rays", "board_poses",
+           "write_stereo_board_views"]
 
 
 @dataclass(frozen=True)
@@ -159,3 +160,56 @@ def board_poses(n: int, *, distance_mm: float, spread_mm: float, tilt_rad: float
         T[:3, :3], T[:3, 3] = tilt @ flip, p
         out.append(T)
     return out
+
+
+def write_stereo_board_views(folder, board, left, right, right_from_left, n: int, *, seed: int = 0,
+                             deep=(), distance_mm: float = 330.0, px_per_mm: float = 8.0, tilt_rad: float | None = None,
+                             spread_mm: float | None = None) -> tuple[list, list]:
+    """Render ``n`` poses of a calibration ``board`` seen by a stereo pair with known, distorted
+    intrinsics ``left`` and ``right`` (the left camera at the origin, the right one at
+    ``right_from_left``), and write them to ``folder`` as a lab's recorder would: ``L_00.png``,
+    ``R_00.png``, ... (16-bit TIFF for the pose numbers in ``deep``: a 12-bit camera's frames).
+
+    ``board`` is a printed board with ``image(px_per_mm)`` and ``squares`` (a
+    :class:`toolkit.sensors.Charuco`), or a chessboard with ``inner_corners`` and
+    ``square_mm`` (:class:`toolkit.sensors.Chessboard`), which must be seen whole, so it is
+    held less tilted and nearer the middle by default (``tilt_rad``, ``spread_mm``: see
+    :func:`board_poses`). Returns the (left, right) paths."""
+    import cv2
+    from pathlib import Path
+
+    folder = Path(folder)
+    world_from = [np.eye(4), np.linalg.inv(as_transform(right_from_left, "right_from_left"))]
+    cams = (left, right)
+    rays = [distorted_rays(K, K.width, K.height) for K in cams]
+    printed = hasattr(board, "image")
+    if printed:
+        tex = (20 + board.image(px_per_mm).astype(np.float32) * (215 / 255)).astype(np.uint8)
+        size = np.array(board.squares) * board.square_mm
+        poses = board_poses(n, distance_mm=distance_mm, spread_mm=spread_mm or 0.21 * distance_mm,
+                            tilt_rad=tilt_rad or 0.9, seed=seed)
+    else:
+        squares = Chessboard(squares=tuple(c + 1 for c in board.inner_corners), square_mm=board.square_mm)
+        size = np.array(squares.squares) * board.square_mm
+        poses = board_poses(n, distance_mm=distance_mm, spread_mm=spread_mm or 0.12 * distance_mm,
+                            tilt_rad=tilt_rad or 0.6, seed=seed, facing_camera=True)
+    centre = np.eye(4)
+    centre[:2, 3] = -size / 2
+    lefts, rights = [], []
+    for k, T in enumerate(poses):
+        for side, out in ((0, lefts), (1, rights)):
+            if printed:
+                img = render_printed_board(tex, px_per_mm, T @ centre, world_from[side], cams[side], rays=rays[side],
+                                           supersample=2)
+            else:
+                img = render_chessboard(squares, T @ centre, world_from[side], cams[side], rays=rays[side],
+                                        supersample=2)
+            name = f"{'LR'[side]}_{k:02d}"
+            if k in deep:
+                path = folder / f"{name}.tif"
+                cv2.imwrite(str(path), img.astype(np.uint16) * 16 + 100)
+            else:
+                path = folder / f"{name}.png"
+                cv2.imwrite(str(path), img)
+            out.append(path)
+    return lefts, rights
