@@ -284,3 +284,87 @@ def test_calibrate_camera_keeps_its_rms_and_takes_16_bit_views():
     assert 0 < K8.rms_px < 0.3 and 0 < K16.rms_px < 0.3 and abs(K16.fx / KL.fx - 1) < 0.01
     with pytest.raises(ValueError, match="RGBA: drop the alpha channel"):
         calibrate_camera([np.zeros((H, W, 4), np.uint8)] * 3, board.pattern_size, 15.0)
+
+
+# ---------------------------------------------------------------- SFE recordings
+
+from toolkit.imaging import SfeCalibration  # noqa: E402
+from toolkit.sensors import SfeSource, load_scan  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def sfe_recording(tmp_path_factory):
+    """A raw 3x3 raster scan of the bench written as a lab's recorder would: raw VGA frames
+    (BGR PNG), poses.csv (position and quaternion of the believed poses) and the SFE's
+    calibration; beside it the simulator's own ideal frames of the same poses."""
+    import json
+
+    from scipy.spatial.transform import Rotation
+
+    d = tmp_path_factory.mktemp("sfe")
+    with World(seed=3, error_model=None) as w:
+        raw = w.scan(n=3, raw=True)
+        ideal = w.scan(n=3)
+        o = w.sfe.optics
+        cal = SfeCalibration(o.raw_intrinsics, o.rotation_rad, (100, 0), 600, o.fov_radius_px)
+        phantom = w.phantom
+    rows = ["frame,timestamp,x,y,z,qx,qy,qz,qw"]
+    for k, f in enumerate(raw):
+        cv2.imwrite(str(d / f"sfe_{k:03d}.png"), f.image[..., ::-1])
+        q = Rotation.from_matrix(f.world_from_camera[:3, :3]).as_quat()
+        rows.append(",".join(str(v) for v in [k, f.timestamp, *f.world_from_camera[:3, 3], *q]))
+    (d / "poses.csv").write_text("\n".join(rows) + "\n")
+    (d / "sfe_calibration.json").write_text(json.dumps(cal.to_dict()))
+    return d, raw, ideal, phantom
+
+
+def test_a_recorded_scan_loads_as_the_frames_reconstruct_takes(sfe_recording):
+    from toolkit.reconstruction import reconstruct
+
+    d, raw, ideal, phantom = sfe_recording
+    frames = load_scan(d)
+    assert len(frames) == len(ideal) == 9
+    for f, g, r in zip(frames, ideal, raw):
+        assert np.allclose(f.world_from_camera, r.world_from_camera, atol=1e-9) and f.timestamp == r.timestamp
+        assert f.image.shape == g.image.shape and f.intrinsics == g.intrinsics
+        inside = g.image.sum(axis=2) > 0
+        assert np.abs(f.image.astype(int) - g.image.astype(int))[inside].mean() < 8  # preprocessed raw = ideal
+    r = reconstruct(frames)
+    d_mm = phantom.surface_distance(r.points)
+    assert len(r.points) > 3000 and np.sqrt(np.mean(d_mm**2)) <= 0.15
+
+
+def test_sfe_source_replays_and_refuses_bad_recordings(sfe_recording, tmp_path):
+    d, raw, _, _ = sfe_recording
+    files = sorted(d.glob("sfe_*.png"))
+    src = SfeSource(files, poses=d / "poses.csv", calibration=d / "sfe_calibration.json")
+    assert len(src) == 9 and src.posed
+    first = src.capture(fluorescence=True)
+    assert np.allclose(first.world_from_camera, raw[0].world_from_camera)
+    for _ in range(8):
+        src.capture()
+    with pytest.raises(CameraError, match="recording .* has ended"):
+        src.capture()
+    # frames already preprocessed, 16 bit, no poses: for segmentation
+    deep = tmp_path / "deep"
+    deep.mkdir()
+    ideal = np.full((40, 40, 3), 1000, np.uint16)
+    ideal[10:20, 10:20, 0] = 3000  # T/B 3 in red
+    cv2.imwrite(str(deep / "a.tif"), ideal[..., ::-1])
+    s = SfeSource(deep, intrinsics=Intrinsics(50.0, 50.0, 19.5, 19.5))
+    img = s.frame(0).image
+    assert not s.posed and img.dtype == np.uint8 and img[15, 15, 0] / img[0, 0, 0] == pytest.approx(3.0, rel=0.02)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("frame,x,y,z,qx,qy,qz,qw\n0,0,0,0,0,0,0,2\n")
+    with pytest.raises(ValueError, match="quaternion of norm 2.0000"):
+        SfeSource(files[:1], poses=bad, calibration=d / "sfe_calibration.json")
+    bad.write_text("frame,x,y\n0,1,2\n")
+    with pytest.raises(ValueError, match="needs the columns x, y, z"):
+        SfeSource(files[:1], poses=bad, calibration=d / "sfe_calibration.json")
+    bad.write_text("frame,x,y,z,qx,qy,qz,qw\n1,0,0,0,0,0,0,1\n")
+    with pytest.raises(ValueError, match=r"no row for frame\(s\) \[0\]"):
+        SfeSource(files[:1], poses=bad, calibration=d / "sfe_calibration.json")
+    with pytest.raises(ValueError, match="exactly one of calibration"):
+        SfeSource(files, poses=d / "poses.csv")
+    with pytest.raises(ValueError, match="neither frames.json"):
+        load_scan(tmp_path)

@@ -5,6 +5,8 @@
   ``(left, right)`` a :class:`toolkit.control.StereoTracker` takes.
 - :func:`load_image`, :func:`load_images`: PNG, JPEG, TIFF (8 and 16 bit, multi-page) and the
   frames of a video, in RGB.
+- :class:`SfeSource`, :func:`load_scan`: recorded SFE frames (a folder or a video) with a
+  poses CSV, preprocessed with the SFE's calibration: what ``reconstruct`` takes.
 - :func:`calibrate_stereo_from_files` with a :class:`Chessboard` or a :class:`Charuco` board:
   the webcam pair's calibration from images on disk, with its RMS, each view's error, and the
   views it rejected and why.
@@ -12,7 +14,8 @@
 
 from .calibration import Charuco, Chessboard, calibrate_stereo_from_files
 from .images import load_image, load_images
+from .sfe import SfeSource, load_scan, read_poses_csv
 from .video import CameraError, StereoPair, VideoStereo
 
 __all__ = ["VideoStereo", "StereoPair", "CameraError", "load_image", "load_images", "Chessboard", "Charuco",
-           "calibrate_stereo_from_files"]
+           "calibrate_stereo_from_files", "SfeSource", "load_scan", "read_poses_csv"]
