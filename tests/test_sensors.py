@@ -368,3 +368,33 @@ def test_sfe_source_replays_and_refuses_bad_recordings(sfe_recording, tmp_path):
         SfeSource(files, poses=d / "poses.csv")
     with pytest.raises(ValueError, match="neither frames.json"):
         load_scan(tmp_path)
+
+
+def test_the_sfe_crop_and_rotation_are_measured_not_typed_in():
+    """From a raw frame of the cavity and a raw frame of the reference board (its rows along the
+    image's x axis), the crop, the field and the power-up rotation come out as the simulated
+    SFE was built; preprocessing with them gives the frame an ideal camera would take."""
+    from toolkit.imaging import preprocess_frame
+    from toolkit.sensors import sfe_calibration_from_images
+
+    printed = PrintedChessboard(squares=(8, 7), square_mm=0.6)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = np.diag([1.0, -1.0, -1.0]), [-2.4, 2.1, 9.0]  # facing the SFE, rows along its x
+    for seed in (1, 4):
+        with World(seed=seed, error_model=None) as w:
+            o = w.sfe.optics
+            field = w.sfe.capture_raw().image
+        board_raw = render_chessboard(printed, T, np.eye(4), o.intrinsics, rays=o.raw_rays, background=0)
+        cal = sfe_calibration_from_images(field, board_raw, Chessboard(printed.pattern_size, 0.6), o.raw_intrinsics)
+        assert cal.crop_offset == (100, 0) and abs(cal.fov_radius_px - o.fov_radius_px) < 1.5
+        assert abs(np.degrees(cal.rotation_rad - o.rotation_rad)) < 0.1, (cal.rotation_rad, o.rotation_rad)
+        ideal = render_chessboard(printed, T, np.eye(4), o.intrinsics, background=0)
+        back = preprocess_frame(board_raw, calibration=cal)
+        assert np.abs(back.astype(int) - ideal.astype(int))[ideal > 0].mean() < 5  # of 255
+    from toolkit.sensors import estimate_sfe_rotation
+
+    with pytest.raises(ValueError, match="even number of squares"):
+        estimate_sfe_rotation(board_raw, Chessboard((7, 5), 0.6), crop_offset=(100, 0))  # 8x6 squares
+    with pytest.raises(ValueError, match="black"):
+        sfe_calibration_from_images(np.zeros((600, 800), np.uint8), board_raw, Chessboard((7, 6), 0.6),
+                                    o.raw_intrinsics)

@@ -14,8 +14,10 @@
 
 from .calibration import Charuco, Chessboard, calibrate_stereo_from_files
 from .images import load_image, load_images
-from .sfe import SfeSource, load_scan, read_poses_csv
+from .sfe import (SfeSource, estimate_sfe_field, estimate_sfe_rotation, load_scan, read_poses_csv,
+                  sfe_calibration_from_images)
 from .video import CameraError, StereoPair, VideoStereo
 
 __all__ = ["VideoStereo", "StereoPair", "CameraError", "load_image", "load_images", "Chessboard", "Charuco",
-           "calibrate_stereo_from_files", "SfeSource", "load_scan", "read_poses_csv"]
+           "calibrate_stereo_from_files", "SfeSource", "load_scan", "read_poses_csv",
+           "estimate_sfe_field", "estimate_sfe_rotation", "sfe_calibration_from_images"]

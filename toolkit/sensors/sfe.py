@@ -32,7 +32,8 @@ from ..imaging.preprocess import SfeCalibration, preprocess_frame
 from .images import IMAGE_SUFFIXES, VIDEO_SUFFIXES, load_images
 from .video import CameraError
 
-__all__ = ["SfeSource", "load_scan", "read_poses_csv"]
+__all__ = ["SfeSource", "load_scan", "read_poses_csv", "estimate_sfe_field", "estimate_sfe_rotation",
+           "sfe_calibration_from_images"]
 
 _QUAT = ("x", "y", "z", "qx", "qy", "qz", "qw")
 _MATRIX = tuple(f"T{i}{j}" for i in range(4) for j in range(4))
@@ -235,3 +236,74 @@ def load_scan(folder) -> list[Frame]:
     files = sorted(f for f in d.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES + VIDEO_SUFFIXES)
     source = SfeSource(files, poses=d / "poses.csv", **({"calibration": cal} if cal.is_file() else {"intrinsics": intr}))
     return source.frames()
+
+
+# ---------------------------------------------------------------- the SFE's crop and rotation, measured
+
+def estimate_sfe_field(raw, *, size: int = 600, threshold: float = 0.04) -> tuple[tuple[int, int], float]:
+    """Where the SFE's circular field lies in a raw frame: ((column, row) of the ``size`` square
+    around it, as ``SfeCalibration.crop_offset``; its radius [px], as ``fov_radius_px``).
+
+    Any raw frame with something in view will do. The field is the largest region brighter
+    than ``threshold`` of the frame's 99th percentile; its circle is the enclosing circle of
+    that region (``cv2.minEnclosingCircle``), which dark patches inside the field do not move.
+    """
+    import cv2
+
+    img = np.asarray(raw)
+    grey = img.astype(np.float32) if img.ndim == 2 else img.astype(np.float32).max(axis=2)
+    if grey.ndim != 2 or grey.size == 0:
+        raise ValueError(f"raw must be an (H, W) or (H, W, 3) image, got shape {img.shape}")
+    top = float(np.percentile(grey, 99))
+    if top <= 0:
+        raise ValueError("raw is black: the SFE's field needs something in view")
+    mask = (grey > threshold * top).astype(np.uint8)
+    mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((9, 9), np.uint8))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask)
+    if n < 2:
+        raise ValueError("raw: no bright field found")
+    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    pts = cv2.findNonZero((labels == k).astype(np.uint8))
+    (cx, cy), r = cv2.minEnclosingCircle(pts)
+    h, w = grey.shape
+    if 2 * r < 0.5 * size or 2 * r > 1.1 * size:
+        raise ValueError(f"raw: the bright field is {2 * r:.0f} px across, not a field of about {size} px "
+                         "(is size right, and is the field in view?)")
+    col, row = int(round(cx - (size - 1) / 2)), int(round(cy - (size - 1) / 2))
+    col, row = min(max(col, 0), w - size), min(max(row, 0), h - size)
+    return (col, row), float(min(r - 0.5, (size - 1) / 2))
+
+
+def estimate_sfe_rotation(raw, board, *, crop_offset, size: int = 600) -> float:
+    """The SFE's power-up rotation [rad] from a raw frame of a reference chessboard held with
+    its rows along the image's x axis (the reference direction of thesis §5.2.1, step 3), as
+    ``SfeCalibration.rotation_rad``: the angle of the board's rows in the cropped raw frame
+    (image axes, y down). ``board`` is a :class:`toolkit.sensors.Chessboard` with an even number
+    of squares along exactly one side, so that its 180-degree turn is told apart."""
+    from ..imaging.calibration import grey8
+
+    nx, ny = board.inner_corners
+    if (nx + ny) % 2 == 0:
+        raise ValueError(f"board must have an even number of squares along exactly one side (inner corners "
+                         f"{nx}x{ny} give {nx + 1}x{ny + 1} squares, which look the same turned by 180 degrees)")
+    img = grey8(raw, "raw")
+    c0, r0 = (int(v) for v in crop_offset)
+    crop = img[r0:r0 + size, c0:c0 + size]
+    found = board.detect(crop)
+    if isinstance(found, str):
+        raise ValueError(f"raw: {found} in the cropped frame")
+    _, px, _ = found
+    rows = px.reshape(ny, nx, 2)
+    d = rows[:, -1] - rows[:, 0]  # each row's span, first to last corner: the board's x axis
+    v = d.sum(axis=0)
+    return float(np.arctan2(v[1], v[0]))
+
+
+def sfe_calibration_from_images(field_image, board_image, board, intrinsics, *, size: int = 600) -> SfeCalibration:
+    """The SFE's :class:`~toolkit.imaging.SfeCalibration` measured, not typed in: the crop and
+    field from ``field_image`` (any raw frame, :func:`estimate_sfe_field`), the rotation from
+    ``board_image`` (a raw frame of the reference board, :func:`estimate_sfe_rotation`), and the
+    ``intrinsics`` calibrated on cropped, de-rotated frames (step 4)."""
+    crop, radius = estimate_sfe_field(field_image, size=size)
+    rotation = estimate_sfe_rotation(board_image, board, crop_offset=crop, size=size)
+    return SfeCalibration(intrinsics, rotation, crop, size, radius)
