@@ -398,3 +398,80 @@ def test_the_sfe_crop_and_rotation_are_measured_not_typed_in():
     with pytest.raises(ValueError, match="black"):
         sfe_calibration_from_images(np.zeros((600, 800), np.uint8), board_raw, Chessboard((7, 6), 0.6),
                                     o.raw_intrinsics)
+
+
+# ---------------------------------------------------------------- the lab file
+
+from toolkit.sensors import Lab  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def lab_inputs(recording, sfe_recording, tmp_path_factory):
+    """A lab file for the bench's cameras (replayed from the recording), its SFE (a recorded
+    folder), and a plan with its approval."""
+    from toolkit.phantom import load_phantom
+    from toolkit.planning import plan_residue, save_plans
+    from toolkit.robot import Approval, cavity_workspace
+
+    d = tmp_path_factory.mktemp("lab")
+    rec, _, _, tracker = recording
+    sfe_dir = sfe_recording[0]
+    import json
+
+    from toolkit.imaging import SfeCalibration as _Cal
+
+    lab = Lab(tracker.calibration.registered(tracker.world_from_stereo), tracker.adapter,
+              cameras=(str(rec / "left" / "frame_%04d.png"), str(rec / "right" / "frame_%04d.png")),
+              sfe=_Cal.from_dict(json.loads((sfe_dir / "sfe_calibration.json").read_text())),
+              sfe_source=str(sfe_dir), address=("127.0.0.1", 36000),
+              workspace=cavity_workspace(load_phantom()), gate_options={"max_speed_mm_s": 4.0})
+    lab.save(d / "lab.json")
+    phantom = load_phantom()
+    r = phantom.residues[0]
+    plan = plan_residue(r.contour, np.vstack([r.interior, phantom.sample_surface(5000, seed=0)]),
+                        patterns=["zigzag"])[0]
+    save_plans({1: [plan]}, d / "plans.json")
+    Approval.of(plan, "Dr. Lab").save(d / "approval.json")
+    return d, lab
+
+
+def test_a_lab_file_keeps_everything_and_builds_the_parts(lab_inputs):
+    d, lab = lab_inputs
+    back = Lab.load(d / "lab.json")
+    assert back.cameras == lab.cameras and back.adapter == lab.adapter and back.sfe == lab.sfe
+    assert np.allclose(back.stereo.world_from_stereo, lab.stereo.world_from_stereo)
+    assert back.workspace == lab.workspace and back.gate().max_speed_mm_s == 4.0
+    tracker = back.tracker()
+    try:
+        pose = tracker.measure()  # the recording through VideoStereo into the lab's tracker
+        assert pose is not None and np.isfinite(np.asarray(pose.world_from_tool)).all()
+    finally:
+        tracker.cameras.close()
+    sfe = back.sfe_camera()
+    assert len(sfe) == 9 and sfe.capture().image.shape == (600, 600, 3)
+    yml = lab.write_opencv_yaml(d / "cameras.yml")
+    fs = cv2.FileStorage(str(yml), cv2.FILE_STORAGE_READ)
+    assert np.allclose(fs.getNode("left_camera_matrix").mat(), lab.stereo.left.matrix)
+    assert np.allclose(fs.getNode("world_from_stereo").mat(), lab.stereo.world_from_stereo)
+    assert int(fs.getNode("image_width").real()) == lab.stereo.left.width
+    fs.release()
+
+
+def test_the_cell_command_line_runs_from_a_lab_file(lab_inputs, capsys):
+    from toolkit.robot.cell.__main__ import main
+
+    d, lab = lab_inputs
+    args = ["--plan", str(d / "plans.json"), "--approval", str(d / "approval.json"), "--log", str(d / "cell.jsonl")]
+    code = main(["--lab", str(d / "lab.json"), *args])
+    out = capsys.readouterr().out
+    assert code == 0 and "dry run" in out and "result: done" in out, out
+    # a camera that is not there, a file that is not a lab file: one line each, exit 2
+    from dataclasses import replace
+
+    replace(lab, cameras=(str(d / "none_%04d.png"), lab.cameras[1])).save(d / "nocam.json")
+    (d / "garbage.json").write_text('{"version": 1, "stereo": {}}')
+    for name, says in (("nocam.json", "left camera: no image sequence"), ("garbage.json", "is not a lab file"),
+                       ("missing.json", "no lab file")):
+        code = main(["--lab", str(d / name), *args])
+        err = [ln for ln in capsys.readouterr().err.strip().splitlines() if not ln.startswith("pybullet")]
+        assert code == 2 and len(err) == 1 and says in err[0], err

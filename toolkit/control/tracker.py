@@ -82,7 +82,7 @@ class StereoTracker:
     calibration : StereoCalibration
     adapter : object
         With ``markers`` (N, 3): the marker centres in the tool frame [mm], and
-        ``tool_from_sfe`` (4, 4). :class:`toolkit.sim.ToolAdapter` is one.
+        ``tool_from_sfe`` (4, 4). :class:`toolkit.adapter.ToolAdapter` is one.
     world_from_stereo : (4, 4) array_like
         The left camera's frame in the world (from :func:`register_to_world`).
     cameras : object, optional

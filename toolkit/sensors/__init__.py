@@ -7,6 +7,8 @@
   frames of a video, in RGB.
 - :class:`SfeSource`, :func:`load_scan`: recorded SFE frames (a folder or a video) with a
   poses CSV, preprocessed with the SFE's calibration: what ``reconstruct`` takes.
+- :class:`Lab`: one file for a lab's hardware (calibrations, adapter, sources, robot, gate),
+  from which the tracker, the SFE and the gate are built.
 - :func:`calibrate_stereo_from_files` with a :class:`Chessboard` or a :class:`Charuco` board:
   the webcam pair's calibration from images on disk, with its RMS, each view's error, and the
   views it rejected and why.
@@ -14,10 +16,11 @@
 
 from .calibration import Charuco, Chessboard, calibrate_stereo_from_files
 from .images import load_image, load_images
-from .sfe import (SfeSource, estimate_sfe_field, estimate_sfe_rotation, load_scan, read_poses_csv,
+from .lab import Lab
+from .sfe import (SfeSource, VideoSfe, estimate_sfe_field, estimate_sfe_rotation, load_scan, read_poses_csv,
                   sfe_calibration_from_images)
 from .video import CameraError, StereoPair, VideoStereo
 
 __all__ = ["VideoStereo", "StereoPair", "CameraError", "load_image", "load_images", "Chessboard", "Charuco",
-           "calibrate_stereo_from_files", "SfeSource", "load_scan", "read_poses_csv",
+           "calibrate_stereo_from_files", "SfeSource", "VideoSfe", "load_scan", "read_poses_csv", "Lab",
            "estimate_sfe_field", "estimate_sfe_rotation", "sfe_calibration_from_images"]

@@ -32,7 +32,7 @@ from ..imaging.preprocess import SfeCalibration, preprocess_frame
 from .images import IMAGE_SUFFIXES, VIDEO_SUFFIXES, load_images
 from .video import CameraError
 
-__all__ = ["SfeSource", "load_scan", "read_poses_csv", "estimate_sfe_field", "estimate_sfe_rotation",
+__all__ = ["SfeSource", "VideoSfe", "load_scan", "read_poses_csv", "estimate_sfe_field", "estimate_sfe_rotation",
            "sfe_calibration_from_images"]
 
 _QUAT = ("x", "y", "z", "qx", "qy", "qz", "qw")
@@ -307,3 +307,47 @@ def sfe_calibration_from_images(field_image, board_image, board, intrinsics, *, 
     crop, radius = estimate_sfe_field(field_image, size=size)
     rotation = estimate_sfe_rotation(board_image, board, crop_offset=crop, size=size)
     return SfeCalibration(intrinsics, rotation, crop, size, radius)
+
+
+class VideoSfe:
+    """A live SFE (its frame grabber as a ``cv2.VideoCapture`` device, as the Epiphan grabber of
+    thesis §5.2.1 is on Linux) or an SFE video, behind the simulated SFE's interface:
+    :meth:`capture` gives the next frame preprocessed with ``calibration``, as a
+    :class:`toolkit.frames.Frame` stamped with ``time.monotonic()`` whose pose is the identity
+    (the executor puts the tracker's SFE pose on it)."""
+
+    def __init__(self, source, *, calibration: SfeCalibration):
+        import cv2
+
+        if not isinstance(calibration, SfeCalibration):
+            raise TypeError(f"calibration must be an SfeCalibration, got {type(calibration).__name__}")
+        if isinstance(source, bool) or not isinstance(source, (int, str, os.PathLike)):
+            raise TypeError(f"source must be a device index or a video file, got {type(source).__name__}")
+        if not isinstance(source, int) and not Path(source).is_file():
+            raise CameraError(f"SFE: no such video file {str(source)!r}")
+        self.source, self.calibration = source, calibration
+        self._cap = cv2.VideoCapture(source if isinstance(source, int) else str(source))
+        if not self._cap.isOpened():
+            self._cap.release()
+            raise CameraError(f"SFE: OpenCV cannot open {source!r}")
+        if isinstance(source, int):
+            self._cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)  # the latest frame, not a buffered one
+
+    def capture(self, *, fluorescence: bool = False) -> Frame:
+        import time
+
+        ok, img = self._cap.read()
+        if not ok:
+            raise CameraError(f"SFE ({self.source!r}) stopped: no frame (unplugged, or the end of the video)")
+        rgb = np.ascontiguousarray(img[..., ::-1]) if img.ndim == 3 else img
+        return Frame(preprocess_frame(rgb, calibration=self.calibration), np.eye(4),
+                     self.calibration.ideal_intrinsics, time.monotonic())
+
+    def close(self) -> None:
+        self._cap.release()
+
+    def __enter__(self) -> "VideoSfe":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -6,68 +6,21 @@ exactly. The real joints differ by the cable-driven error model, so the tip the 
 *believes* (its encoders and kinematics) is not the *true* tip (what the simulator renders and
 ablates with): about 1 to 2 mm apart by default, exactly together with a perfect model.
 
-The tool adapter (thesis section 6.1.2) holds the 7 French suction tool (about Ø2.3 mm) and
-the Ø1.6 mm SFE side by side, in the parallel setup or the angled one, with three blue markers
-on its flat face for stereo tracking.
+The arm carries the tool adapter, :class:`toolkit.adapter.ToolAdapter` (thesis section 6.1.2).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from .._validate import as_points, as_positive_float
-from ..geometry import rigid_transform, rotation_about
+from ..adapter import ToolAdapter  # its home is hardware-neutral; the old name stays importable here
 from ..robot.interface import MotionRefused, Robot
 from ..robot.itp import E_STOP, INIT, PEDAL_DN, PEDAL_UP
 from ..robot.kinematics import RavenKinematics
 from .error_model import ErrorModel
 
 __all__ = ["ToolAdapter", "SimRaven"]
-
-
-@dataclass(frozen=True)
-class ToolAdapter:
-    """Geometry of the 3D-printed adapter (thesis Fig. 6.2), in the tool frame (z along the tool).
-
-    Attributes
-    ----------
-    setup : str
-        "parallel": the SFE beside the suction tube, looking along it. "angled": the SFE tilted
-        towards the tube's tip, so it sees where the tool ablates.
-    suction_diameter_mm, sfe_diameter_mm : float
-    sfe_offset_mm : float
-        Centre-to-centre distance of the SFE from the suction tube (beside it, along tool -y).
-    sfe_setback_mm : float
-        How far the SFE's lens sits behind the suction tip, along the tool.
-    angle_rad : float
-        Tilt of the SFE in the angled setup.
-    markers_mm : tuple
-        Three blue marker centres on the adapter, in the tool frame.
-    """
-
-    setup: str = "parallel"
-    suction_diameter_mm: float = 2.3
-    sfe_diameter_mm: float = 1.6
-    sfe_offset_mm: float = 2.2
-    sfe_setback_mm: float = 1.0
-    angle_rad: float = np.radians(12.0)
-    markers_mm: tuple = ((-8.0, 4.0, -36.0), (8.0, 4.0, -36.0), (-9.4, 4.0, -58.0))
-
-    def __post_init__(self):
-        if self.setup not in ("parallel", "angled"):
-            raise ValueError(f"setup must be 'parallel' or 'angled', got {self.setup!r}")
-
-    @property
-    def tool_from_sfe(self) -> np.ndarray:
-        """Pose of the SFE's (OpenCV) camera frame in the tool frame; the camera looks along +z."""
-        R = np.eye(3) if self.setup == "parallel" else rotation_about([1.0, 0.0, 0.0], -self.angle_rad)
-        return rigid_transform(R, [0.0, -self.sfe_offset_mm, -self.sfe_setback_mm])
-
-    @property
-    def markers(self) -> np.ndarray:
-        return np.asarray(self.markers_mm, float)
 
 
 class SimRaven(Robot):

@@ -7,8 +7,12 @@ and nothing is sent. The plan file is one :func:`toolkit.planning.save_plans` wr
 procedure's, or notebook 07's); the plan executed is the one in it that the approval matches,
 to the last bit, and none is executed when none matches.
 
-The cell closes its loop on a stereo tracker. ``--tracker module:function`` names a function
-that returns the lab's calibrated tracker (``measure()``, ``reset()``). ``--stand-in`` instead
+The cell closes its loop on a stereo tracker. ``--lab lab.json`` (:class:`toolkit.sensors.Lab`)
+builds it from the lab's file: the webcams through ``cv2.VideoCapture``, their calibration,
+the adapter's markers; the SFE too, and the robot's address, arm, build, registration and the
+gate's workspace, each unless given on the command line. ``--tracker module:function`` stays
+as the escape hatch: a function that returns the lab's calibrated tracker (``measure()``,
+``reset()``). ``--stand-in`` instead
 starts the simulated bench: a stand-in RAVEN on ``--host``/``--port`` (loopback; port 0 picks
 one) moving the simulated arm (upstream's ITP mapping, its base turned and tilted), watched by
 the simulated webcams.
@@ -40,6 +44,7 @@ from ..approval import Approval
 from ..gate import SafetyGate
 from ..interface import MotionRefused
 from ..mapping import BUILDS
+from ...sensors.video import CameraError
 from ..registration import ItpRegistration, NotRegistered, RegistrationFailed, register_itp
 from . import NotApproved, RavenItpRobot, cavity_workspace, send_plan
 
@@ -51,8 +56,10 @@ class UsageError(ValueError):
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m toolkit.robot.cell", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--host", required=True, help="the RAVEN's address")
-    p.add_argument("--port", type=int, default=36000, help="its network command port (default 36000)")
+    p.add_argument("--lab", type=Path, default=None,
+                   help="the lab file (toolkit.sensors.Lab): cameras, calibrations, adapter, SFE, robot, gate")
+    p.add_argument("--host", default=None, help="the RAVEN's address (default: the lab file's)")
+    p.add_argument("--port", type=int, default=None, help="its network command port (default: the lab file's, or 36000)")
     p.add_argument("--plan", required=True, type=Path, help="plans file (toolkit.planning.save_plans)")
     p.add_argument("--approval", required=True, type=Path, help="approval file (toolkit.robot.Approval.save)")
     p.add_argument("--arm", action="store_true", help="send packets (default: dry run)")
@@ -63,7 +70,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--workspace", default=None,
                    help="gate box 'xmin,ymin,zmin,xmax,ymax,zmax' in mm (default: the stand-in's cavity)")
     p.add_argument("--rate-hz", type=float, default=50.0, help="packets per second (default 50)")
-    p.add_argument("--max-speed", type=float, default=5.0, help="the gate's speed limit, mm/s (default 5)")
+    p.add_argument("--max-speed", type=float, default=None,
+                   help="the gate's speed limit, mm/s (default: the lab file's, or 5)")
     p.add_argument("--hmac-key-file", type=Path, default=None,
                    help="authenticated datagrams with this key (not for a stock RAVEN)")
     p.add_argument("--registration", type=Path, default=None,
@@ -71,9 +79,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--register", action="store_true",
                    help="measure the ITP registration first, with small gated probes (the cell stays disarmed)")
     p.add_argument("--save-registration", type=Path, default=None, help="write the registration used to this file")
-    p.add_argument("--build", choices=BUILDS, default="default",
-                   help="the RAVEN's build: its ITP mapping (default 'default'; 'orientation_v' for ORIENTATION_V)")
-    p.add_argument("--robot-arm", type=int, choices=(0, 1), default=0, help="0 the gold arm (default), 1 the green")
+    p.add_argument("--build", choices=BUILDS, default=None,
+                   help="the RAVEN's build: its ITP mapping (default: the lab file's, or 'default'; "
+                        "'orientation_v' for ORIENTATION_V)")
+    p.add_argument("--robot-arm", type=int, choices=(0, 1), default=None,
+                   help="0 the gold arm, 1 the green (default: the lab file's, or 0)")
     return p
 
 
@@ -111,6 +121,16 @@ def _tracker_from(spec: str):
         if not callable(getattr(tracker, method, None)):
             raise UsageError(f"--tracker {spec}: {name}() returned a {type(tracker).__name__} without {method}()")
     return tracker
+
+
+def _defaults(args, lab) -> None:
+    """What the command line leaves out comes from the lab file, then from the defaults."""
+    for name, from_lab, default in (("host", lab and lab.address[0], None), ("port", lab and lab.address[1], 36000),
+                                    ("build", lab and lab.build, "default"), ("robot_arm", lab and lab.arm, 0)):
+        if getattr(args, name) is None:
+            setattr(args, name, from_lab if lab is not None else default)
+    if args.host is None and args.stand_in:
+        args.host = "127.0.0.1"
 
 
 def _read_key(path: Path) -> bytes:
@@ -156,15 +176,26 @@ def main(argv=None) -> int:
     except (NotApproved, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    if not args.stand_in and args.tracker is None:
-        print("error: the cell closes its loop on a tracker: give --tracker module:function (the lab's "
-              "calibrated webcams), or --stand-in for the simulated bench", file=sys.stderr)
+    lab = None
+    if args.lab is not None:
+        from ...sensors import Lab
+
+        try:
+            lab = Lab.load(args.lab)
+        except (OSError, ValueError) as exc:
+            print(f"error: --lab {args.lab}: {exc}", file=sys.stderr)
+            return 2
+    if not args.stand_in and args.tracker is None and lab is None:
+        print("error: the cell closes its loop on a tracker: give --lab lab.json (the lab's cameras and "
+              "calibrations), --tracker module:function, or --stand-in for the simulated bench", file=sys.stderr)
         return 2
+    _defaults(args, lab)
     log = args.log or Path(f"cell_{_dt.datetime.now().strftime('%Y%m%d_%H%M%S')}.jsonl")
     world = server = None
     try:
         key = _read_key(args.hmac_key_file) if args.hmac_key_file else None
-        if args.arm and not (args.register or args.registration or args.stand_in):
+        if args.arm and not (args.register or args.registration or args.stand_in
+                             or (lab is not None and lab.registration is not None)):
             raise UsageError("--arm needs the arm's ITP registration: --registration FILE, or --register to measure it")
         if args.stand_in:
             from ...phantom import load_phantom
@@ -182,7 +213,15 @@ def main(argv=None) -> int:
             print(f"stand-in RAVEN II listening on {address[0]}:{address[1]} (phantom {args.phantom!r}, "
                   f"build {args.build!r})")
         else:
-            clock, address, tracker, sfe = None, (args.host, args.port), _tracker_from(args.tracker), None
+            if args.host is None:
+                raise UsageError("--host is needed (or a lab file with the robot's address)")
+            clock, address, sfe = None, (args.host, args.port), None
+            if args.tracker is not None:  # the escape hatch: a lab's own code builds the tracker
+                tracker = _tracker_from(args.tracker)
+            else:
+                tracker = lab.tracker()
+            if lab is not None:
+                sfe = lab.sfe_camera()
         if args.workspace is not None:
             try:
                 v = [float(x) for x in args.workspace.split(",")]
@@ -194,14 +233,22 @@ def main(argv=None) -> int:
             box = (v[:3], v[3:])
         elif world is not None:
             box = cavity_workspace(world.phantom)
+        elif lab is not None and lab.workspace is not None:
+            box = lab.workspace
         else:
-            raise UsageError("--workspace is needed for a real robot (the cavity plus a margin, in mm)")
+            raise UsageError("--workspace is needed for a real robot (the cavity plus a margin, in mm), or a lab "
+                             "file with one")
         zones = tuple(plan.forbidden_zones)
-        gate = SafetyGate(box, forbidden_zones=zones, max_speed_mm_s=args.max_speed)
+        options = dict(lab.gate_options) if lab is not None else {}
+        options["max_speed_mm_s"] = args.max_speed if args.max_speed is not None else options.get("max_speed_mm_s", 5.0)
+        gate = SafetyGate(box, forbidden_zones=zones, **options)
         with RavenItpRobot(address, tracker, gate=gate, log_path=log, hmac_key=key, clock=clock,
                            rate_hz=args.rate_hz, arm=args.robot_arm, build=args.build) as cell:
             if args.stand_in and args.arm and not (args.register or args.registration):
                 args.register = True  # the simulated bench is brought up as a lab's: measured first
+            if lab is not None and lab.registration is not None and args.registration is None:
+                cell.registration = lab.registration
+                print(f"registration (from the lab file): {cell.registration!r}")
             _registration(args, cell, tracker)
             if args.arm:
                 cell.arm()
@@ -223,7 +270,7 @@ def main(argv=None) -> int:
     except (RegistrationFailed, MotionRefused) as exc:
         print(f"stopped: {exc}", file=sys.stderr)
         return 1
-    except (UsageError, NotRegistered, NotApproved, ValueError, TypeError) as exc:
+    except (UsageError, NotRegistered, NotApproved, ValueError, TypeError, CameraError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
