@@ -167,7 +167,7 @@ def test_grey_and_odd_sized_images_work(reference):
 
 @pytest.mark.parametrize("image, exc, message", [
     (np.zeros((0, 0, 3), np.uint8), ValueError, "rgb must not be empty"),
-    (np.zeros((64, 64, 4), np.uint8), ValueError, r"rgb must be an \(H, W\) grey or \(H, W, 3\) RGB image, got shape \(64, 64, 4\)"),
+    (np.zeros((64, 64, 4), np.uint8), ValueError, r"rgb must be .* RGB image, got an RGBA image \(64, 64, 4\): drop its alpha"),
     (np.full((64, 64, 3), np.nan), ValueError, "rgb must be finite"),
     (np.zeros((64, 64, 3), bool), TypeError, "rgb must be uint8, uint16 or float, got bool"),
     (np.zeros((64, 64, 3), np.int32), TypeError, "got int32"),

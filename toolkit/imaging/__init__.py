@@ -6,6 +6,7 @@ seeded generator of fluorescence images with ground truth.
 from .calibration import calibrate_camera
 from .chan_vese import ChanVeseResult, chan_vese, initial_level_set
 from .fluorescence import correct_crosstalk, correct_crosstalk_channels, snr_db
+from .options import save_segmentation_options, segmentation_options
 from .preprocess import SfeCalibration, preprocess_frame
 from .color import segment_color
 from .field import field_of_view
@@ -17,4 +18,4 @@ from .synthetic import FluorescenceModel, SyntheticFluorescence, dice, fluoresce
 __all__ = ["ChanVeseResult", "FluorescenceModel", "Region", "Segmentation", "SfeCalibration", "SyntheticFluorescence",
            "calibrate_camera", "chan_vese", "correct_crosstalk", "correct_crosstalk_channels", "dice", "field_of_view",
            "fluorescence_rgb", "initial_level_set", "make_fluorescence_image", "preprocess_frame", "remove_specular",
-           "segment_color", "segment_fluorescence", "snr_db", "specular_mask", "tb_ratio"]
+           "save_segmentation_options", "segment_color", "segmentation_options", "segment_fluorescence", "snr_db", "specular_mask", "tb_ratio"]

@@ -21,6 +21,9 @@ def as_image(image, name: str = "image", *, min_size: int = 8) -> np.ndarray:
         raise TypeError(f"{name} must be uint8, uint16 or float, got {img.dtype}")
     if img.size == 0:
         raise ValueError(f"{name} must not be empty, got shape {img.shape}")
+    if img.ndim == 3 and img.shape[2] == 4:
+        raise ValueError(f"{name} must be an (H, W) grey or (H, W, 3) RGB image, got an RGBA image {img.shape}: "
+                         f"drop its alpha channel ({name}[..., :3])")
     if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
         raise ValueError(f"{name} must be an (H, W) grey or (H, W, 3) RGB image, got shape {img.shape}")
     if min(img.shape[:2]) < min_size:

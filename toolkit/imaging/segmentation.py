@@ -43,7 +43,7 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
                          init="circle", init_size_px: float = 50.0, b: float = 0.7, g: float = 0.3,
                          median_px: int = 3, open_px: int = 7, close_px: int = 15, band_px: int = 20,
                          min_area_px: int = 50, min_tb: float | None = 1.3, glare_level: float = 250.0,
-                         glare_grow_px: int = 6, fov="auto") -> Segmentation:
+                         glare_grow_px: int = 6, fov="auto", options=None) -> Segmentation:
     """Tumor regions in an mmSFE fluorescence frame (thesis Fig. 4.4).
 
     Parameters
@@ -76,6 +76,10 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
     fov : "auto", None or (H, W) bool array_like
         The field of view: found from the black border (``"auto"``), the whole image
         (``None``), or given.
+    options : dict or path, optional
+        Options from a file (the tuner's export, :mod:`toolkit.imaging.options`): each one it
+        names replaces the default of a keyword left at its default; a keyword given here
+        with another value wins.
 
     Returns
     -------
@@ -93,6 +97,16 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
     >>> seg.n_regions >= 1 and dice(seg.mask, img.tumor) > 0.85
     True
     """
+    if options is not None:
+        given = {k: v for k, v in locals().items() if k not in ("rgb", "options")}  # the keywords, as called
+        from .options import SEGMENTATION_OPTIONS, segmentation_options
+
+        loaded = segmentation_options(options)
+        for k, v in loaded.items():
+            if isinstance(given[k], str) or given[k] is None or np.isscalar(given[k]):
+                if given[k] == SEGMENTATION_OPTIONS[k]:
+                    given[k] = v
+        return segment_fluorescence(rgb, **given)
     if method not in ("local", "thesis"):
         raise ValueError(f"method must be 'local' or 'thesis', got {method!r}")
     img = as_image(rgb, "rgb", min_size=16)

@@ -128,6 +128,10 @@ class ProcedureOptions:
         The ``method`` of :func:`toolkit.imaging.segment_fluorescence` for the check and the SFE
         correction. ``"thesis"`` is the thesis' own routine (§4.2), with no glare masking,
         background fit or T/B floor: the ablation that shows what those steps are worth.
+    segmentation_options : dict or path, optional
+        More :func:`toolkit.imaging.segment_fluorescence` options, or the tuner's JSON file of
+        them (:mod:`toolkit.imaging.options`), checked here; a ``method`` in it gives way to
+        ``segmentation`` when that is not the default.
     clean_area_mm2 : float
         The check calls a residue clean when less tumor than this is seen where it was.
     max_replans : int
@@ -151,6 +155,7 @@ class ProcedureOptions:
     correct_with_sfe: bool = True
     open_loop: bool = False
     segmentation: str = "local"
+    segmentation_options: dict | str | None = None
     clean_area_mm2: float = 0.1
     max_replans: int = 2
     safe_position: tuple = (0.0, 0.0, 8.0)
@@ -173,6 +178,14 @@ class ProcedureOptions:
             raise ValueError(f"options.margin_mm must be a number >= 0, got {self.margin_mm!r}")
         if self.segmentation not in ("local", "thesis"):
             raise ValueError(f"options.segmentation must be 'local' or 'thesis', got {self.segmentation!r}")
+        if self.segmentation_options is not None:
+            from ..imaging.options import segmentation_options
+
+            try:
+                loaded = segmentation_options(self.segmentation_options)
+            except (OSError, ValueError) as exc:
+                raise ValueError(f"options.segmentation_options: {exc}") from None
+            object.__setattr__(self, "segmentation_options", loaded)
         if not isinstance(self.planner, dict):
             raise TypeError(f"options.planner must be a dict of plan_residue options, got {type(self.planner).__name__}")
 
@@ -217,7 +230,8 @@ class _Steps:
         self.robot, self.bench, self.surgeon, self.options = robot, bench, surgeon, options
         from ..imaging import segment_fluorescence
 
-        self._segment = functools.partial(segment_fluorescence, method=options.segmentation)
+        self._segment = functools.partial(segment_fluorescence, method=options.segmentation,
+                                          options=options.segmentation_options)
 
     # -------------------------------------------------------------- bookkeeping
 
