@@ -136,3 +136,19 @@ def test_interactive_asks_at_the_terminal(tmp_path):
     assert _parser().parse_args(["--interactive"]).interactive
     assert job_tree(out=tmp_path, interactive=True).blackboard["interactive"] is True
     assert job_tree(out=tmp_path).blackboard["interactive"] is False
+
+
+def test_the_main_job_takes_the_tuners_options_file(tmp_path, capsys):
+    from toolkit.imaging import save_segmentation_options
+
+    path = save_segmentation_options({"min_tb": 1.4, "min_area_px": 60}, tmp_path / "tuned.json")
+    assert job_tree(out=tmp_path, segmentation_options={"min_tb": 1.4}).blackboard["segmentation_options"] == {
+        "min_tb": 1.4}
+    (tmp_path / "bad.json").write_text('{"min_tb": "high"}')
+    with pytest.raises(SystemExit) as exc:
+        main(["--segmentation-options", str(tmp_path / "bad.json"), "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and "min_tb must be a number" in err[-1]
+    from toolkit.imaging import segmentation_options
+
+    assert segmentation_options(path) == {"min_tb": 1.4, "min_area_px": 60}

@@ -49,6 +49,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="ask at the terminal which plan to execute for every residue (default: the best ranked)")
     p.add_argument("--cell", action="store_true",
                    help="execute through the hardware cell: ITP to a stand-in RAVEN II, behind the safety gate")
+    p.add_argument("--segmentation-options", default=None, metavar="FILE",
+                   help="segmentation options for the check and the SFE correction (the tuner's JSON export, "
+                        "notebook 03)")
     return p
 
 
@@ -106,7 +109,8 @@ def _run_procedure(bb) -> bool:
         stand_in.cell.arm()
         executor = cell_executor(stand_in.cell)
     t_robot = world.robot.time
-    result = run_procedure(world, surgeon=surgeon, options=ProcedureOptions(tick_hz=None), out=bb["out"],
+    options = ProcedureOptions(tick_hz=None, segmentation_options=bb.get("segmentation_options"))
+    result = run_procedure(world, surgeon=surgeon, options=options, out=bb["out"],
                            progress=not bb.get("interactive"), executor=executor)  # bars would garble the prompt
     bb["result"] = result
     if bb.get("cell"):
@@ -452,7 +456,7 @@ def _clean_blackboard(bb) -> bool:
 
 
 def job_tree(*, phantom: str = "default", seed: int | None = None, out="out", interactive: bool = False,
-             cell: bool = False):
+             cell: bool = False, segmentation_options=None):
     """The main job as a behavior tree (steps as actions, a Recovery node over them)."""
     from .bt import Action, Blackboard, BehaviorTree, Recovery, Sequence
 
@@ -474,7 +478,8 @@ def job_tree(*, phantom: str = "default", seed: int | None = None, out="out", in
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
     return BehaviorTree(root, blackboard=Blackboard(phantom_name=phantom, seed=seed, out=out_dir, timings={},
-                                                    interactive=bool(interactive), cell=bool(cell)))
+                                                    interactive=bool(interactive), cell=bool(cell),
+                                                    segmentation_options=segmentation_options))
 
 
 def main(argv=None) -> int:
@@ -487,12 +492,22 @@ def main(argv=None) -> int:
         if not (name.suffix == ".json" and name.is_file()) and args.phantom not in phantom_names():
             parser.error(f"argument --phantom: {args.phantom!r} is neither a phantom in phantoms/ "
                          f"({', '.join(phantom_names())}) nor a .json file")  # one line, exit code 2
+    seg_options = None
+    if args.segmentation_options is not None:
+        from .imaging import segmentation_options
+
+        try:
+            seg_options = segmentation_options(args.segmentation_options)
+        except (OSError, ValueError) as exc:
+            parser.error(f"argument --segmentation-options: {exc}")  # one line, exit code 2
+        print(f"segmentation options from {args.segmentation_options}: {seg_options}")
     import matplotlib
 
     matplotlib.use("Agg")
     from .bt import Status
 
-    tree = job_tree(phantom=args.phantom, seed=args.seed, out=args.out, interactive=args.interactive, cell=args.cell)
+    tree = job_tree(phantom=args.phantom, seed=args.seed, out=args.out, interactive=args.interactive, cell=args.cell,
+                    segmentation_options=seg_options)
     try:
         status = tree.run()
     finally:
