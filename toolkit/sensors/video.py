@@ -126,6 +126,10 @@ class _PairGrabber:
 
     def __init__(self, caps, live, sources, period_s: float, size):
         self.caps, self.live, self.sources = caps, live, sources
+        # an image sequence ends where its next file is missing: looked up first, so that OpenCV's
+        # reader is not asked for it (it would log a warning for the missing file)
+        self.sequences = [str(src) if not is_live and "%" in str(src) else None for src, is_live in zip(sources, live)]
+        self.first = [0 if seq is None or Path(seq % 0).exists() else 1 for seq in self.sequences]
         self.period_s, self.size = period_s, size
         self.cond = threading.Condition()
         self.pair = None  # (left RGB, right RGB, timestamp, skew)
@@ -143,7 +147,10 @@ class _PairGrabber:
                 if delay > 0 and self._stop.wait(delay):
                     break
             stamps = []
-            for side, cap, live in zip(SIDES, self.caps, self.live):
+            for n, (side, cap, live) in enumerate(zip(SIDES, self.caps, self.live)):
+                seq = self.sequences[n]
+                if seq is not None and not Path(seq % (self.first[n] + k)).exists():
+                    return self._fail(side, f"the recording ended after {k} frames")
                 if not cap.grab():
                     return self._fail(side, "the device stopped delivering frames" if live
                                       else f"the recording ended after {k} frames")
