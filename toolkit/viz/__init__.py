@@ -10,9 +10,11 @@ from .imaging import plot_segmentation, plot_segmentation_steps, segmentation_ta
 from .reconstruction import plot_grid_map, plot_point_cloud
 from .planning import plan_table, plot_plan, plot_plans, plot_segments
 from .tables import residue_comparison, residue_table
+from .tuner import SegmentationTuner
 
 __all__ = [
     "PlanChooser",
+    "SegmentationTuner",
     "contact_sheet",
     "phantom_figure",
     "plan_table",
