@@ -21,7 +21,7 @@ def own(tmp_path):
 def test_every_option_has_a_widget_in_a_group():
     t = SegmentationTuner()
     grouped = [k for keys in TUNER_GROUPS.values() for k in keys]
-    assert sorted(grouped) == sorted(t.defaults) and len(grouped) == len(set(grouped)) == 20
+    assert sorted(grouped) == sorted(t.defaults) and len(grouped) == len(set(grouped)) == 21
     widgets = t._make_widgets()
     assert set(widgets) == set(t.defaults)
 
@@ -42,6 +42,8 @@ def test_the_widgets_resegment_your_image_not_the_generated_one(own):
     assert t.values["nu"] == 15000.0 and t.result["area_px"] < np.count_nonzero(segment_fluorescence(t.image).mask)
     t._widgets["open_px"].value = 4  # an even window becomes odd
     assert t.values["open_px"] == 5
+    t._widgets["fov"].value = None  # the whole image as the field
+    assert t.values["fov"] is None and t.result["segmentation"].field.all()
 
 
 def test_the_export_is_the_options_file_the_commands_take(own, tmp_path):
@@ -52,6 +54,16 @@ def test_the_export_is_the_options_file_the_commands_take(own, tmp_path):
     path = t.export(tmp_path / "tuned.json")
     again = segment_fluorescence(t.image, options=path)
     assert np.array_equal(again.mask, t.result["segmentation"].mask)
+
+
+def test_the_devices_meet_their_protocols(own):
+    from toolkit.sensors import Cameras, Sfe, SfeSource, Tracker, VideoStereo
+    from toolkit.sim import World
+
+    with World(seed=0) as w:
+        assert isinstance(w.stereo, Cameras) and isinstance(w, Sfe) and isinstance(w.stereo_tracker(), Tracker)
+    assert all(callable(getattr(c, "capture", None)) for c in (VideoStereo, SfeSource))
+    assert not isinstance(object(), Tracker)
 
 
 def test_bad_images_are_refused_by_name(tmp_path):

@@ -17,10 +17,11 @@
 from .calibration import Charuco, Chessboard, calibrate_stereo_from_files
 from .images import load_image, load_images
 from .lab import Lab
+from .protocols import Cameras, Sfe, Tracker
 from .sfe import (SfeSource, VideoSfe, estimate_sfe_field, estimate_sfe_rotation, load_scan, read_poses_csv,
                   sfe_calibration_from_images)
 from .video import CameraError, StereoPair, VideoStereo
 
 __all__ = ["VideoStereo", "StereoPair", "CameraError", "load_image", "load_images", "Chessboard", "Charuco",
            "calibrate_stereo_from_files", "SfeSource", "VideoSfe", "load_scan", "read_poses_csv", "Lab",
-           "estimate_sfe_field", "estimate_sfe_rotation", "sfe_calibration_from_images"]
+           "estimate_sfe_field", "estimate_sfe_rotation", "sfe_calibration_from_images", "Cameras", "Tracker", "Sfe"]

@@ -23,7 +23,7 @@ __all__ = ["SegmentationTuner", "TUNER_GROUPS"]
 
 #: the options by group, as the routine of Fig. 4.4 (and the local extras) runs them
 TUNER_GROUPS = {
-    "method": ("method",),
+    "method": ("method", "fov"),
     "crosstalk (eq. 4.13)": ("b", "g"),
     "smoothing and morphology": ("median_px", "open_px", "close_px"),
     "Chan-Vese (eq. 4.12)": ("mu", "nu", "lambda1", "lambda2", "dt", "max_iter", "tol", "init", "init_size_px"),
@@ -69,7 +69,7 @@ class SegmentationTuner:
         from ..imaging.options import SEGMENTATION_OPTIONS, segmentation_options
 
         segmentation_options({})  # fills SEGMENTATION_OPTIONS
-        self.defaults = {k: v for k, v in SEGMENTATION_OPTIONS.items() if k != "fov"}
+        self.defaults = dict(SEGMENTATION_OPTIONS)
         self.values = {**self.defaults, **segmentation_options(options)}
         self.image = None
         self.truth = None
@@ -179,6 +179,9 @@ class SegmentationTuner:
             desc = name
             if name == "method":
                 out[name] = W.Dropdown(options=["local", "thesis"], value=v, description=desc)
+            elif name == "fov":  # the field of view: found from the black border, or the whole image
+                out[name] = W.Dropdown(options=[("found (auto)", "auto"), ("whole image", None)], value=v,
+                                       description="field")
             elif name == "init":
                 out[name] = W.Dropdown(options=["circle", "chessboard"], value=v, description=desc)
             elif name == "min_tb":
