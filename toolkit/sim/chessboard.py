@@ -47,6 +47,24 @@ def render_chessboard(board: Chessboard, world_from_board, world_from_camera, in
                       width: int | None = None, height: int | None = None, rays: np.ndarray | None = None,
                       supersample: int = 3, background: int = 60) -> np.ndarray:
     """A grey uint8 image of the board seen by a camera (ideal pinhole, or given per-pixel ``rays``)."""
+    acc = None
+    sq = board.square_mm
+    cols, rows = board.squares
+    m = board.margin_squares * sq
+    for t, x, y in _board_plane(world_from_board, world_from_camera, intrinsics, width, height, rays, supersample):
+        if acc is None:
+            acc = np.zeros(t.shape)
+        on_board = (t > 0) & (x >= -m) & (x <= cols * sq + m) & (y >= -m) & (y <= rows * sq + m)
+        in_squares = (x >= 0) & (x < cols * sq) & (y >= 0) & (y < rows * sq)
+        parity = (np.floor(x / sq) + np.floor(y / sq)) % 2 == 0
+        value = np.where(on_board, np.where(in_squares & parity, 20.0, 235.0), float(background))
+        acc += np.where(np.isfinite(value), value, background)
+    return np.clip(acc / supersample**2, 0, 255).astype(np.uint8)
+
+
+def _board_plane(world_from_board, world_from_camera, intrinsics: Intrinsics, width, height, rays, supersample: int):
+    """For each of ``supersample``² sub-pixel offsets: (t, x, y) per pixel, where its ray meets
+    the board's z = 0 plane (x, y in the board frame [mm]; t > 0 in front of the camera)."""
     T_b = as_transform(world_from_board, "world_from_board")
     T_c = as_transform(world_from_camera, "world_from_camera")
     if rays is None:
@@ -55,33 +73,18 @@ def render_chessboard(board: Chessboard, world_from_board, world_from_camera, in
         base = camera_rays(intrinsics, w, h).astype(np.float64)
     else:
         base = np.asarray(rays, np.float64)
-        h, w = base.shape[:2]
-    # camera pose in the board frame
-    board_from_camera = np.linalg.inv(T_b) @ T_c
+    board_from_camera = np.linalg.inv(T_b) @ T_c  # the camera's pose in the board frame
     R, o = board_from_camera[:3, :3], board_from_camera[:3, 3]
-    acc = np.zeros((h, w))
     offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
-    fx, fy = intrinsics.fx, intrinsics.fy
     for du in offsets:
         for dv in offsets:
             d = base.copy()
-            d[..., 0] += du / fx  # sub-pixel shift (small-angle: exact for the ideal camera)
-            d[..., 1] += dv / fy
+            d[..., 0] += du / intrinsics.fx  # sub-pixel shift (small-angle: exact for the ideal camera)
+            d[..., 1] += dv / intrinsics.fy
             d = d @ R.T
             with np.errstate(divide="ignore", invalid="ignore"):
                 t = -o[2] / d[..., 2]
-                x = o[0] + t * d[..., 0]
-                y = o[1] + t * d[..., 1]
-            sq = board.square_mm
-            cols, rows = board.squares
-            m = board.margin_squares * sq
-            on_board = (t > 0) & (x >= -m) & (x <= cols * sq + m) & (y >= -m) & (y <= rows * sq + m)
-            in_squares = (x >= 0) & (x < cols * sq) & (y >= 0) & (y < rows * sq)
-            parity = (np.floor(x / sq) + np.floor(y / sq)) % 2 == 0
-            value = np.where(on_board, np.where(in_squares & parity, 20.0, 235.0), float(background))
-            acc += np.where(np.isfinite(value), value, background)
-    return np.clip(acc / supersample**2, 0, 255).astype(np.uint8)
-
+                yield t, o[0] + t * d[..., 0], o[1] + t * d[..., 1]
 
 def distorted_rays(intrinsics: Intrinsics, width: int, height: int) -> np.ndarray:
     """Each pixel's ray (H, W, 3), z = 1, for a camera *with* its distortion: the ideal rays
@@ -109,35 +112,17 @@ def render_printed_board(texture: np.ndarray, px_per_mm: float, world_from_board
     given per-pixel ``rays``, e.g. :func:`distorted_rays`). Supersampled, bilinear in the print."""
     import cv2
 
-    T_b = as_transform(world_from_board, "world_from_board")
-    T_c = as_transform(world_from_camera, "world_from_camera")
     tex = np.asarray(texture, np.float32)
-    if rays is None:
-        w = int(width or intrinsics.width or 600)
-        h = int(height or intrinsics.height or 600)
-        base = camera_rays(intrinsics, w, h).astype(np.float64)
-    else:
-        base = np.asarray(rays, np.float64)
-        h, w = base.shape[:2]
-    board_from_camera = np.linalg.inv(T_b) @ T_c
-    R, o = board_from_camera[:3, :3], board_from_camera[:3, 3]
-    acc = np.zeros((h, w), np.float64)
-    offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
     s = float(px_per_mm)
-    for du in offsets:
-        for dv in offsets:
-            d = base.copy()
-            d[..., 0] += du / intrinsics.fx
-            d[..., 1] += dv / intrinsics.fy
-            d = d @ R.T
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t = -o[2] / d[..., 2]
-                mx = (o[0] + t * d[..., 0]) * s - 0.5
-                my = (o[1] + t * d[..., 1]) * s - 0.5
-            bad = ~(np.isfinite(mx) & np.isfinite(my) & (t > 0))
-            mx = np.where(bad, -10.0, mx).astype(np.float32)
-            my = np.where(bad, -10.0, my).astype(np.float32)
-            acc += cv2.remap(tex, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=float(background))
+    acc = None
+    for t, x, y in _board_plane(world_from_board, world_from_camera, intrinsics, width, height, rays, supersample):
+        if acc is None:
+            acc = np.zeros(t.shape)
+        mx, my = x * s - 0.5, y * s - 0.5
+        bad = ~(np.isfinite(mx) & np.isfinite(my) & (t > 0))
+        mx = np.where(bad, -10.0, mx).astype(np.float32)
+        my = np.where(bad, -10.0, my).astype(np.float32)
+        acc += cv2.remap(tex, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=float(background))
     return np.clip(acc / supersample**2, 0, 255).astype(np.uint8)
 
 
