@@ -191,7 +191,7 @@ def main(argv=None) -> int:
         return 2
     _defaults(args, lab)
     log = args.log or Path(f"cell_{_dt.datetime.now().strftime('%Y%m%d_%H%M%S')}.jsonl")
-    world = server = None
+    world = server = tracker = sfe = None
     try:
         key = _read_key(args.hmac_key_file) if args.hmac_key_file else None
         if args.arm and not (args.register or args.registration or args.stand_in
@@ -277,6 +277,9 @@ def main(argv=None) -> int:
         print(f"error: {exc.filename + ': ' if exc.filename else ''}{exc.strerror or exc}", file=sys.stderr)
         return 2
     finally:
+        for device in (getattr(tracker, "cameras", None), sfe):  # the lab's cameras and SFE, released
+            if device is not None and device is not world and callable(getattr(device, "close", None)):
+                device.close()
         if server is not None:
             server.stop()
         if world is not None:
