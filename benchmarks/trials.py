@@ -14,6 +14,10 @@ Run: ``python benchmarks/trials.py [--n 100 | --stored [PARQUET]] [--scale 8] [-
    specs with the SFE correction off, with no feedback at all (open loop, as the robot
    believes) and with the thesis' own segmentation routine (``segment_fluorescence(method=
    "thesis")`` in the check and the SFE correction), against the full procedure.
+4. **Through the cell.** ``cell`` trials whose plans go through the hardware cell to the
+   stand-in RAVEN (registered by its own probes), each over its seed's fault mix
+   (``run_trials(..., through_cell=True)``): successes, and the datagrams the stand-in received
+   that the cell never sent through its gate (goal: all succeed, 0). ``--only cell``.
 """
 
 from __future__ import annotations
@@ -40,11 +44,13 @@ def cluster(workers: int, *, pinned: bool = True):
     return c, Client(c)
 
 
-def run(n: int, workers: int, *, seed: int = 0, out=None, overrides=None, pinned: bool = True):
+def run(n: int, workers: int, *, seed: int = 0, out=None, overrides=None, pinned: bool = True,
+        through_cell: bool = False):
     c, client = cluster(workers, pinned=pinned)
     try:
         t0 = time.perf_counter()
-        df = run_trials(n, seed=seed, client=client, out=out, progress=False, overrides=overrides)
+        df = run_trials(n, seed=seed, client=client, out=out, progress=False, overrides=overrides,
+                        through_cell=through_cell)
         return df, time.perf_counter() - t0
     finally:
         client.close()
@@ -68,7 +74,11 @@ def main(argv=None):
                    help="read the success run from a stored result (default: make trials') instead")
     p.add_argument("--scale", type=int, default=8, help="trials for the scaling run (default 8)")
     p.add_argument("--ablation", type=int, default=20, help="trials per ablation arm (default 20)")
+    p.add_argument("--cell", type=int, default=50, help="trials through the hardware cell (default 50)")
+    p.add_argument("--only", choices=("cell",), default=None, help="run one part only")
     args = p.parse_args(argv)
+    if args.only == "cell":
+        return through_the_cell(args.cell)
     tmp = Path(tempfile.mkdtemp(prefix="bench_trials_"))
 
     if args.stored:
@@ -105,6 +115,23 @@ def main(argv=None):
                           ("the thesis' segmentation routine", {"segmentation": "thesis"})]:
         ablated, _ = run(args.ablation, 2, overrides={"options": options})
         show(name, ablated)
+    through_the_cell(args.cell)
+
+
+def through_the_cell(n: int) -> pd.DataFrame:
+    """4. The trials' plans sent through the hardware cell, each over its seed's fault mix."""
+    import json
+
+    print(f"\n4. through the cell: {n} trials (seeds 0-{n - 1}), each registered by its own probes and executed over "
+          "a link with the seed's faults (up to 20 % loss, 20 ms jitter, 5 ms delay, 5 % duplicates, 5 % reordering)")
+    df, wall = run(n, 2, through_cell=True)
+    show("through the cell", df, wall)
+    cell = pd.DataFrame([json.loads(c) for c in df["cell"]])
+    print(f"   datagrams the stand-in received that the cell never sent through its gate: {int(cell['unlogged'].sum())} "
+          f"(goal 0); packets sent {int(cell['sent'].sum())}, applied {int(cell['applied'].sum())} "
+          f"({cell['applied'].sum() / max(cell['sent'].sum(), 1):.0%}); cell faults {int(cell['faults'].sum())}, "
+          f"refusals {int(cell['refused'].sum())}; robot time per trial median {df['robot_total_s'].median():.0f} s")
+    return df
 
 
 if __name__ == "__main__":

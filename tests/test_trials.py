@@ -179,6 +179,36 @@ def test_a_real_trial_is_judged_by_the_tissue():
     assert json.loads(row["residues"])[0]["shape"] == "spot" and row["robot_s_scanning"] > 0
 
 
+def test_a_trial_through_the_cell_draws_its_link_and_leaves_the_rest_as_it_was():
+    from dataclasses import replace
+
+    from toolkit.trials.spec import link_faults
+
+    direct, cell = TrialSpec.from_seed(9), TrialSpec.from_seed(9, through_cell=True)
+    assert direct.link is None and cell.link == link_faults(9) and replace(cell, link=None) == direct
+    assert 0 <= cell.link["loss"] <= 0.2 and 0 <= cell.link["jitter_s"] <= 0.02
+    assert link_faults(9) != link_faults(10)
+    assert TrialSpec.from_seed(9, through_cell=True, link={}).link == {}  # a clean link, asked for
+    with pytest.raises(ValueError, match="link has unknown fault option"):
+        TrialSpec.from_seed(9, link={"lossy": 0.1})
+
+
+def test_a_real_trial_through_the_cell_is_judged_by_the_tissue_and_the_link():
+    """The spot trial, its plans sent through the hardware cell (registered by its own probes)
+    over a lossy, jittery link: judged by the tissue, and by the stand-in's receive log."""
+    spec = TrialSpec.from_seed(5, wet=False)
+    phantom = dict(spec.phantom, residues=[{"shape": "spot", "params": {"diameter_mm": 2.2}, "center_mm": [1.0, -2.0],
+                                            "angle_rad": 0.0}])
+    spec = TrialSpec.from_seed(5, wet=False, phantom=phantom, drift_mm_per_min=(0.0, 0.0),
+                               link={"loss": 0.15, "jitter_s": 0.01, "duplicate": 0.05, "seed": 5})
+    r = run_trial(spec)
+    assert r.traceback == "", r.traceback
+    c = r.cell
+    assert c["sent"] > 0 and 0 < c["applied"] < c["sent"] and c["unlogged"] == 0  # loss, and nothing ungated
+    assert r.success and r.residues[0]["cleared"]
+    assert json.loads(r.to_row()["cell"])["unlogged"] == 0
+
+
 def test_local_cluster_holds_each_worker_to_its_threads():
     from distributed import Client
 

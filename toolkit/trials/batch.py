@@ -146,7 +146,7 @@ def _client(client):
 
 
 def run_trials(n: int, *, seed: int = 0, client=None, out=None, progress: bool = True, overrides=None,
-               trial=run_trial) -> pd.DataFrame:
+               trial=run_trial, through_cell: bool = False) -> pd.DataFrame:
     """Run ``n`` trials (seeds ``seed`` to ``seed + n - 1``) on Dask; one row per trial, by seed.
 
     Parameters
@@ -165,6 +165,10 @@ def run_trials(n: int, *, seed: int = 0, client=None, out=None, progress: bool =
         For every :meth:`TrialSpec.from_seed` (``{"options": {"correct_with_sfe": False}}``).
     trial : callable
         ``trial(spec) -> TrialResult``; :func:`run_trial` by default.
+    through_cell : bool
+        Execute every trial's plans through the hardware cell on the stand-in RAVEN, over a
+        link with the seed's fault mix (:func:`toolkit.trials.spec.link_faults`); the result's
+        ``cell`` column says what went over it.
     """
     seeds = trial_seeds(n, seed)
     overrides = dict(overrides or {})
@@ -182,7 +186,7 @@ def run_trials(n: int, *, seed: int = 0, client=None, out=None, progress: bool =
 
         c, close = _client(client)
         try:
-            specs = [TrialSpec.from_seed(s, **overrides) for s in todo]
+            specs = [TrialSpec.from_seed(s, through_cell=bool(through_cell), **overrides) for s in todo]
             futures = c.map(_run_safely, [trial] * len(specs), specs, pure=False)
             bar = None
             if progress:

@@ -28,11 +28,12 @@ import resource
 import time
 import traceback
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 __all__ = ["TrialResult", "run_trial", "REASONS"]
 
 REASONS = ("procedure error", "collision", "residue missed", "small residue uncleaned",
-           "residue partially uncleaned", "check disagreed with truth")
+           "residue partially uncleaned", "check disagreed with truth", "datagrams not passed by the gate")
 SUBTASKS = ("scanning", "3D reconstruction", "tumor localization", "planning", "select", "execute", "check")
 
 
@@ -67,6 +68,11 @@ class TrialResult:
     robot_total_s, wall_total_s : float
     peak_rss_mb : float
         The worker process's peak resident memory after the trial.
+    cell : dict
+        Through the hardware cell (``TrialSpec.link``): packets sent, datagrams received and
+        applied by the stand-in, the cell's faults and refusals, and ``unlogged``, the datagrams
+        the stand-in received that the cell never logged as sent after its gate (must be 0;
+        otherwise the trial fails with "datagrams not passed by the gate"). Empty when direct.
     picture : bytes
         For a failed trial: a PNG of its outcome on the tissue (b"" otherwise).
     """
@@ -92,6 +98,7 @@ class TrialResult:
     robot_total_s: float = float("nan")
     wall_total_s: float = float("nan")
     peak_rss_mb: float = float("nan")
+    cell: dict = field(default_factory=dict)
     picture: bytes = field(default=b"", repr=False)
 
     @classmethod
@@ -105,7 +112,7 @@ class TrialResult:
         """A flat row for a table (lists and dicts as JSON text; no picture)."""
         row = asdict(self)
         row.pop("picture")
-        for k in ("reasons", "shapes", "patterns", "residues", "robot_s", "wall_s"):
+        for k in ("reasons", "shapes", "patterns", "residues", "robot_s", "wall_s", "cell"):
             row[k] = json.dumps(row[k])
         for name in SUBTASKS:
             row[f"robot_s_{name}"] = self.robot_s.get(name, 0.0)
@@ -206,12 +213,18 @@ def run_trial(spec) -> TrialResult:
     base = dict(seed=spec.seed, hard_case=spec.hard_case, wet=spec.wet, error_scale=spec.error_scale,
                 shapes=spec.shapes)  # the spec's, in every result
     t0 = time.perf_counter()
-    world = None
+    world = stand_in = None
     try:
         world = spec.world()
         options = spec.procedure_options()
-        result = run_procedure(world, surgeon=AutoSurgeon(), options=options)
+        executor = None
+        if spec.link is not None:  # through the hardware cell, over the spec's damaged link
+            stand_in, executor = _cell(world, spec)
+        result = run_procedure(world, surgeon=AutoSurgeon(), options=options, executor=executor)
         reasons = judge(result, options.tool_area)
+        cell = {} if stand_in is None else _cell_report(stand_in)
+        if cell.get("unlogged"):
+            reasons = reasons + ("datagrams not passed by the gate",)
         robot, wall = {}, {}
         for _, row in result.timings.iterrows():
             name = _subtask(row["action"])
@@ -232,10 +245,41 @@ def run_trial(spec) -> TrialResult:
                            collisions=int(result.outcome.collisions),
                            check_agreement=float(result.outcome.check_agreement), patterns=patterns,
                            robot_s=robot, wall_s=wall, robot_total_s=float(world.robot.time),
-                           wall_total_s=time.perf_counter() - t0, peak_rss_mb=_peak_rss_mb(), picture=picture,
-                           **base)
+                           wall_total_s=time.perf_counter() - t0, peak_rss_mb=_peak_rss_mb(), cell=cell,
+                           picture=picture, **base)
     except Exception:  # a trial never takes down the run
         return TrialResult.procedure_error(spec, traceback.format_exc(), time.perf_counter() - t0, _peak_rss_mb())
     finally:
+        if stand_in is not None:
+            stand_in.close()
         if world is not None:
             world.close()
+
+
+def _cell(world, spec):
+    """The stand-in RAVEN and its cell for ``world``, over ``spec.link``, registered by its own
+    probes and armed, as a lab brings one up; and the procedure's executor through it."""
+    import tempfile
+
+    from ..robot.cell import cell_executor
+    from ..robot.standin import StandIn
+
+    log = Path(tempfile.mkdtemp(prefix=f"trial_{spec.seed}_")) / "cell.jsonl"
+    stand_in = StandIn(world, log_path=log, proxy=dict(spec.link) or None)
+    stand_in.register()
+    stand_in.cell.arm()
+    return stand_in, cell_executor(stand_in.cell)
+
+
+def _cell_report(stand_in) -> dict:
+    """What went over the link, judged on the stand-in's own receive log: every datagram it
+    received must be one the cell logged as sent, which it does only after the gate passed it."""
+    from ..robot.commandlog import read_log
+
+    stand_in.cell.disarm("trial done")
+    sent = {r["digest"] for r in read_log(stand_in.cell.log.path) if r["event"] == "sent"}
+    received = stand_in.server.receive_log
+    return {"sent": int(stand_in.cell.counts["sent"]), "received": len(received),
+            "applied": int(stand_in.server.stats.applied), "faults": int(stand_in.cell.counts["faults"]),
+            "refused": int(stand_in.cell.counts["refused"]),
+            "unlogged": int(sum(r["digest"] not in sent for r in received))}

@@ -29,7 +29,7 @@ from shapely.geometry import Polygon
 from ..phantom import RANDOM_SHAPES, Phantom, random_shape_params
 from ..shapes import make_shape
 
-__all__ = ["TrialSpec", "HARD_CASES"]
+__all__ = ["TrialSpec", "HARD_CASES", "link_faults"]
 
 HARD_CASES = ("feature-sparse", "small next to big", "two close", "near the rim")
 _REACH = 0.85  # residues lie within this share of the rim radius (well inside the scan's reach)
@@ -57,6 +57,12 @@ class TrialSpec:
         The tissue's slow (x, y) drift.
     options : dict
         Overrides of :class:`toolkit.procedure.ProcedureOptions`.
+    link : dict or None
+        None: the plans are executed directly on the simulated arm. A dict: through the
+        hardware cell (:class:`toolkit.robot.standin.StandIn`, registered by its own probes),
+        over a link damaged by these :class:`toolkit.robot.faults.UdpFaultProxy` options
+        (``{}`` for a clean link). ``from_seed(seed, through_cell=True)`` draws a fault mix
+        from the seed, independently of everything else it draws (:func:`link_faults`).
     """
 
     seed: int
@@ -68,14 +74,18 @@ class TrialSpec:
     webcam_noise_dn: float = 16.0
     drift_mm_per_min: tuple = (0.0, 0.0)
     options: dict = field(default_factory=dict)
+    link: dict | None = None
 
     @classmethod
-    def from_seed(cls, seed: int, **overrides) -> "TrialSpec":
+    def from_seed(cls, seed: int, *, through_cell: bool = False, **overrides) -> "TrialSpec":
         """The trial of ``seed``; ``overrides`` replace drawn fields (``wet=False``,
         ``options={"correct_with_sfe": False}``, ``hard_case="two close"``, ...). A new
-        ``hard_case`` draws the phantom again for it."""
+        ``hard_case`` draws the phantom again for it. ``through_cell`` executes through the
+        hardware cell over a link with the seed's fault mix (the rest of the trial unchanged)."""
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise TypeError(f"seed must be an int >= 0, got {seed!r}")
+        if through_cell and "link" not in overrides:
+            overrides["link"] = link_faults(int(seed))
         names = {f.name for f in fields(cls)} - {"seed"}
         unknown = set(overrides) - names
         if unknown:
@@ -100,6 +110,13 @@ class TrialSpec:
 
     def __post_init__(self):
         object.__setattr__(self, "drift_mm_per_min", tuple(float(v) for v in self.drift_mm_per_min))
+        if self.link is not None:
+            if not isinstance(self.link, dict):
+                raise TypeError(f"link must be a dict of UdpFaultProxy options or None, got {type(self.link).__name__}")
+            known = {"loss", "delay_s", "jitter_s", "duplicate", "reorder", "seed"}
+            unknown = set(self.link) - known
+            if unknown:
+                raise ValueError(f"link has unknown fault option(s) {sorted(unknown)}; known: {sorted(known)}")
         from ..procedure import ProcedureOptions
 
         try:
@@ -136,6 +153,16 @@ class TrialSpec:
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), sort_keys=True)
+
+
+def link_faults(seed: int) -> dict:
+    """The fault mix of trial ``seed`` through the cell: up to 20 % loss, 20 ms of jitter, 5 ms
+    of delay, 5 % duplicates and 5 % reordering, each drawn from its own stream of the seed
+    (so the trial's phantom, robot error and cameras are those of the direct trial)."""
+    rng = np.random.default_rng([int(seed), 27])
+    return {"loss": round(float(rng.uniform(0.0, 0.2)), 3), "jitter_s": round(float(rng.uniform(0.0, 0.02)), 4),
+            "delay_s": round(float(rng.uniform(0.0, 0.005)), 4), "duplicate": round(float(rng.uniform(0.0, 0.05)), 3),
+            "reorder": round(float(rng.uniform(0.0, 0.05)), 3), "seed": int(seed)}
 
 
 def _phantom(seed: int, hard: str) -> dict:
