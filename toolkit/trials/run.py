@@ -25,6 +25,8 @@ from __future__ import annotations
 import io
 import json
 import resource
+import shutil
+import tempfile
 import time
 import traceback
 from dataclasses import asdict, dataclass, field
@@ -213,13 +215,14 @@ def run_trial(spec) -> TrialResult:
     base = dict(seed=spec.seed, hard_case=spec.hard_case, wet=spec.wet, error_scale=spec.error_scale,
                 shapes=spec.shapes)  # the spec's, in every result
     t0 = time.perf_counter()
-    world = stand_in = None
+    world = stand_in = cell_dir = None
     try:
         world = spec.world()
         options = spec.procedure_options()
         executor = None
         if spec.link is not None:  # through the hardware cell, over the spec's damaged link
-            stand_in, executor = _cell(world, spec)
+            cell_dir = tempfile.mkdtemp(prefix=f"trial_{spec.seed}_cell_")  # the command log, removed after
+            stand_in, executor = _cell(world, spec, Path(cell_dir) / "cell.jsonl")
         result = run_procedure(world, surgeon=AutoSurgeon(), options=options, executor=executor)
         reasons = judge(result, options.tool_area)
         cell = {} if stand_in is None else _cell_report(stand_in)
@@ -252,19 +255,18 @@ def run_trial(spec) -> TrialResult:
     finally:
         if stand_in is not None:
             stand_in.close()
+        if cell_dir is not None:
+            shutil.rmtree(cell_dir, ignore_errors=True)
         if world is not None:
             world.close()
 
 
-def _cell(world, spec):
+def _cell(world, spec, log: Path):
     """The stand-in RAVEN and its cell for ``world``, over ``spec.link``, registered by its own
     probes and armed, as a lab brings one up; and the procedure's executor through it."""
-    import tempfile
-
     from ..robot.cell import cell_executor
     from ..robot.standin import StandIn
 
-    log = Path(tempfile.mkdtemp(prefix=f"trial_{spec.seed}_")) / "cell.jsonl"
     stand_in = StandIn(world, log_path=log, proxy=dict(spec.link) or None)
     stand_in.register()
     stand_in.cell.arm()
