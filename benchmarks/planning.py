@@ -15,8 +15,14 @@ by Clipper2 offsets (ours) against shapely buffers (``buffer(+r).buffer(-r)`` at
 per quarter circle, what the planner used before), and the reading of the same points
 unordered by our raster closing against shapely's buffer of the points.
 
-Goal: all plans of a 1000-vertex residue, ragged ones included, in <= 20 ms on one core (the
-thesis took about 1 s, Table 6.1). Run: ``.venv/bin/python benchmarks/planning.py``.
+Last, the ranking (issue 29, part 6): on the residues of the default phantom and of
+``make_phantom(0..19)``, planned from the truth with the procedure's 0.3 mm margin, the healthy
+tissue the first-ranked plan sweeps against the least of the complete plans, for the ranking by
+healthy tissue first (the default) and the former weighted sum (1 mm^2 at 2 s).
+
+Goals: all plans of a 1000-vertex residue, ragged ones included, in <= 20 ms on one core (the
+thesis took about 1 s, Table 6.1); the first-ranked plan sweeps at most 1.15x the least healthy
+tissue of the complete plans. Run: ``.venv/bin/python benchmarks/planning.py [--only ranking]``.
 """
 
 from __future__ import annotations
@@ -121,5 +127,40 @@ def outline_step(base):
           f"area {region.area:.2f} -> {ours.area:.2f} mm^2")
 
 
+def ranking(n_phantoms: int = 20):
+    """First-ranked plan against the least healthy tissue of the complete plans, both rankings."""
+    import pandas as pd
+
+    from toolkit.phantom import load_phantom, make_phantom
+
+    rows = []
+    for phantom in [load_phantom()] + [make_phantom(s) for s in range(n_phantoms)]:
+        surface = phantom.sample_surface(30000, seed=0)
+        for residue in phantom.residues:
+            for name, weight in (("healthy first", None), ("weighted, 2 s per mm^2", 2.0)):
+                plans = plan_residue(residue.contour, np.vstack([residue.interior, surface]), margin_mm=0.3,
+                                     healthy_weight_s_per_mm2=weight)
+                best_cov = max(p.metrics.coverage for p in plans)
+                least = min(p.metrics.over_cover_mm2 for p in plans if p.metrics.coverage >= best_cov - 0.005)
+                m = plans[0].metrics
+                rows.append({"ranking": name, "phantom": phantom.name, "residue": residue.id,
+                             "first": plans[0].pattern, "healthy mm^2": m.over_cover_mm2, "time s": m.est_time_s,
+                             "x least healthy": m.over_cover_mm2 / max(least, 1e-9)})
+    df = pd.DataFrame(rows)
+    print(f"\nranking: the first-ranked plan of {df.residue.size // 2} residues ({n_phantoms + 1} phantoms), "
+          "planned from the truth with the 0.3 mm margin")
+    print(df[df.phantom == "default"].to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+    summary = df.groupby("ranking")[["healthy mm^2", "time s", "x least healthy"]].agg(["mean", "max"])
+    print(summary.to_string(float_format=lambda v: f"{v:.3f}"))
+    print("goal: the first-ranked plan sweeps at most 1.15x the least healthy tissue of the complete plans")
+    return df
+
+
 if __name__ == "__main__":
-    main()
+    import sys
+
+    if "--only" in sys.argv and sys.argv[sys.argv.index("--only") + 1] == "ranking":
+        ranking()
+    else:
+        main()
+        ranking()

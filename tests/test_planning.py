@@ -420,7 +420,12 @@ def test_plan_residue_big_area_gives_three_ranked_plans():
     plans = plan_residue(contour, surface)
     # a big, irregular residue gets all three big-area patterns, each once
     assert sorted(p.pattern for p in plans) == ["contour_parallel", "mixed", "zigzag"]
-    costs = [p.metrics.est_time_s + 2.0 * p.metrics.over_cover_mm2 for p in plans]
+    # healthy tissue first: the first plan sweeps at most 1.1x the least of the complete plans
+    healthy = [p.metrics.over_cover_mm2 for p in plans]
+    assert healthy[0] <= 1.10 * min(healthy) + 1e-9
+    # a weight ranks by the weighted sum instead
+    weighted = plan_residue(contour, surface, healthy_weight_s_per_mm2=2.0)
+    costs = [p.metrics.est_time_s + 2.0 * p.metrics.over_cover_mm2 for p in weighted]
     assert costs == sorted(costs)
     for plan in plans:
         assert isinstance(plan, Plan) and isinstance(plan.metrics, PlanMetrics)
@@ -862,3 +867,39 @@ def test_plans_round_trip_through_json(tmp_path):
     (tmp_path / "other.json").write_text('{"format": "x"}')
     with pytest.raises(ValueError, match="not a plans file"):
         load_plans(tmp_path / "other.json")
+
+
+def _ranked(coverage, healthy, time, pattern="p"):
+    from types import SimpleNamespace
+    return SimpleNamespace(pattern=pattern, metrics=SimpleNamespace(coverage=coverage, over_cover_mm2=healthy,
+                                                                    est_time_s=time))
+
+
+def test_rank_plans_by_hand():
+    from toolkit.planning import rank_plans
+    zigzag = _ranked(0.999, 23.1, 178.0, "zigzag")  # the default dot before: first by the weighted sum
+    mixed = _ranked(0.998, 11.2, 219.0, "mixed")
+    cp = _ranked(0.999, 11.9, 200.0, "contour_parallel")  # within 10 % of the least: the faster wins
+    partial = _ranked(0.90, 1.0, 10.0, "partial")  # incomplete: last, however little it sweeps
+    assert [p.pattern for p in rank_plans([zigzag, mixed, cp, partial])] == ["contour_parallel", "mixed", "zigzag",
+                                                                              "partial"]
+    assert [p.pattern for p in rank_plans([zigzag, mixed], healthy_weight_s_per_mm2=2.0)] == ["zigzag", "mixed"]
+    assert [p.pattern for p in rank_plans([zigzag, mixed], healthy_weight_s_per_mm2=4.0)] == ["mixed", "zigzag"]
+    assert rank_plans([]) == []
+    with pytest.raises(ValueError, match="healthy_tolerance"):
+        rank_plans([mixed], healthy_tolerance=-0.1)
+    with pytest.raises(ValueError, match="coverage_tolerance"):
+        rank_plans([mixed], coverage_tolerance=1.5)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.99, 1.0), st.floats(0.0, 50.0), st.floats(1.0, 500.0)), min_size=1, max_size=6))
+def test_rank_plans_first_sweeps_least_healthy_tissue(rows):
+    from toolkit.planning import rank_plans
+    plans = [_ranked(*r) for r in rows]
+    ranked = rank_plans(plans)
+    assert sorted(map(id, ranked)) == sorted(map(id, plans))  # a permutation: nothing lost
+    best = max(c for c, _, _ in rows)
+    complete = [h for c, h, _ in rows if c >= best - 0.005]
+    assert ranked[0].metrics.over_cover_mm2 <= 1.10 * min(complete) + 1e-12
+    assert ranked[0].metrics.coverage >= best - 0.005

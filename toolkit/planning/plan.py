@@ -29,7 +29,7 @@ from .small_area import small_area
 from .zigzag import zigzag
 from ..zones import as_zones, keep_out_on_plane
 
-__all__ = ["Plan", "PlanMetrics", "TimeModel", "plan_residue", "plan_score", "PATTERNS"]
+__all__ = ["Plan", "PlanMetrics", "TimeModel", "plan_residue", "plan_score", "rank_plans", "PATTERNS"]
 
 PATTERNS = ("small_area", "zigzag", "contour_parallel", "mixed")
 
@@ -133,7 +133,7 @@ class Plan:
 
 def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=0.5, min_circularity=0.8,
                  stepover=None, patterns=None, search_radius_mm=0.5, max_spacing_mm=1.0, time_model=None,
-                 healthy_weight_s_per_mm2=2.0, ordered=None, forbidden_zones=(), zone_margin_mm=0.5,
+                 healthy_weight_s_per_mm2=None, ordered=None, forbidden_zones=(), zone_margin_mm=0.5,
                  margin_mm=0.0) -> list[Plan]:
     """Plan the ablation of one residue: 1 to ``max_plans`` plans, best first.
 
@@ -162,8 +162,10 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     max_spacing_mm : float
         Via-points are at most this far apart on the surface (1 mm).
     time_model : TimeModel, optional
-    healthy_weight_s_per_mm2 : float
-        Ranking cost of each mm^2 of healthy tissue swept, in seconds of execution time.
+    healthy_weight_s_per_mm2 : float, optional
+        How the plans are ranked (:func:`rank_plans`). ``None`` (default): healthy tissue first,
+        time as the tie-break. A number: by ``est_time_s + weight * over_cover_mm2``, the cost
+        of each mm^2 of healthy tissue swept in seconds of execution (:func:`plan_score`).
     ordered : bool or None
         ``True``: the contour points trace the outline in the order given (a valid polygon is
         used as that polygon, however uneven its vertex spacing). ``False``: an unordered cloud,
@@ -186,7 +188,7 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     Returns
     -------
     list of Plan
-        Ranked by ``est_time_s + healthy_weight * over_cover_mm2``; identical plans are merged.
+        Ranked by :func:`rank_plans` (healthy tissue first); identical plans are merged.
         Without forbidden zones each plan covers at least 99.5 % of the input residue on the
         surface (``metrics.coverage``); with them, what the zones allow. Empty when the zones
         leave nothing of the residue to treat.
@@ -227,7 +229,8 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         raise ValueError(f"min_circularity must be in (0, 1], got {fmin}")
     radius = as_positive_float(search_radius_mm, "search_radius_mm")
     spacing = as_positive_float(max_spacing_mm, "max_spacing_mm")
-    weight = as_finite_float(healthy_weight_s_per_mm2, "healthy_weight_s_per_mm2")
+    weight = None if healthy_weight_s_per_mm2 is None else \
+        as_finite_float(healthy_weight_s_per_mm2, "healthy_weight_s_per_mm2")
     model = TimeModel() if time_model is None else time_model
     if not isinstance(model, TimeModel):
         raise TypeError(f"time_model must be a TimeModel, got {type(model).__name__}")
@@ -340,14 +343,66 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         metrics = PlanMetrics(n_via, n_ret, length, model.estimate(length, n_via, n_ret, n_spots), coverage, over,
                               plane_cov, untreated)
         plans.append(Plan(name, segs3d, metrics, segs2d, plane, outline, r, zones))
-    plans.sort(key=lambda p: plan_score(p, healthy_weight_s_per_mm2=weight))
-    return plans[:n_max]
+    return rank_plans(plans, healthy_weight_s_per_mm2=weight)[:n_max]
 
 
 def plan_score(plan: Plan, *, healthy_weight_s_per_mm2: float = 2.0) -> float:
-    """The ranking key of :func:`plan_residue` (lower is better): the estimated time [s] plus
-    ``healthy_weight_s_per_mm2`` times the healthy area the plan sweeps [mm^2]."""
+    """A trade-off cost of a plan (lower is better): the estimated time [s] plus
+    ``healthy_weight_s_per_mm2`` times the healthy area the plan sweeps [mm^2].
+
+    :func:`rank_plans` ranks by it when given a weight; by default it ranks healthy tissue
+    first, which no finite weight guarantees."""
     return float(plan.metrics.est_time_s + healthy_weight_s_per_mm2 * plan.metrics.over_cover_mm2)
+
+
+def rank_plans(plans, *, healthy_weight_s_per_mm2=None, healthy_tolerance=0.10, coverage_tolerance=0.005) -> list:
+    """The plans of one residue, best first, by what the surgeon values.
+
+    Complete plans come first: those whose coverage of the input residue is within
+    ``coverage_tolerance`` of the best plan's (with forbidden zones, what the zones allow).
+    Among them the least healthy tissue swept (``metrics.over_cover_mm2``) wins, and plans
+    within ``healthy_tolerance`` (relative) of the least are ranked by estimated time; the
+    others follow by healthy tissue, then time. Incomplete plans come last, by coverage.
+
+    Why healthy tissue first: the thesis prefers slow ablation, and a surgeon gives up tens of
+    seconds of robot time far more readily than mm^2 of cortex. A weighted sum of time and
+    area (the former ranking, 1 mm^2 at 2 s) put a zigzag sweeping 23 mm^2 of healthy tissue in
+    178 s ahead of a mixed plan sweeping 11 mm^2 in 219 s. Ranked this way, the first plan
+    sweeps at most ``1 + healthy_tolerance`` times the least healthy tissue of the complete plans.
+
+    Parameters
+    ----------
+    plans : sequence of Plan
+    healthy_weight_s_per_mm2 : float, optional
+        Rank instead by :func:`plan_score` with this weight (complete plans still first).
+    healthy_tolerance : float
+        Plans within this fraction of the least healthy tissue count as equal, and the faster wins.
+    coverage_tolerance : float
+        Plans within this much coverage (a fraction) of the best are complete.
+    """
+    tol = as_finite_float(healthy_tolerance, "healthy_tolerance")
+    if tol < 0:
+        raise ValueError(f"healthy_tolerance must be >= 0, got {tol}")
+    ctol = as_finite_float(coverage_tolerance, "coverage_tolerance")
+    if not 0 <= ctol < 1:
+        raise ValueError(f"coverage_tolerance must be in [0, 1), got {ctol}")
+    plans = list(plans)
+    if not plans:
+        return []
+    best = max(float(p.metrics.coverage) for p in plans)
+    complete = [p for p in plans if float(p.metrics.coverage) >= best - ctol]
+    rest = sorted((p for p in plans if float(p.metrics.coverage) < best - ctol),
+                  key=lambda p: (-float(p.metrics.coverage), float(p.metrics.over_cover_mm2), float(p.metrics.est_time_s)))
+    if healthy_weight_s_per_mm2 is not None:
+        w = as_finite_float(healthy_weight_s_per_mm2, "healthy_weight_s_per_mm2")
+        return sorted(complete, key=lambda p: plan_score(p, healthy_weight_s_per_mm2=w)) + rest
+    least = min(float(p.metrics.over_cover_mm2) for p in complete)
+    limit = least * (1 + tol)
+    band = sorted((p for p in complete if float(p.metrics.over_cover_mm2) <= limit),
+                  key=lambda p: (float(p.metrics.est_time_s), float(p.metrics.over_cover_mm2)))
+    others = sorted((p for p in complete if float(p.metrics.over_cover_mm2) > limit),
+                    key=lambda p: (float(p.metrics.over_cover_mm2), float(p.metrics.est_time_s)))
+    return band + others + rest
 
 
 # Long contour edges are split on the wall (straight on the world XY plane, as the grid map of

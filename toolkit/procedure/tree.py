@@ -334,15 +334,16 @@ class _Steps:
     def select(self, bb, cancel) -> bool:
         """Ask the surgeon (in a worker: a person may take minutes, and the tree keeps ticking;
         a halt sets ``cancel``, which ``context['cancel']`` hands to the surgeon)."""
-        from ..planning import plan_residue, plan_score
+        from ..planning import plan_residue, rank_plans
 
         residue = bb["residue"]
         plans, seen = [], set()
-        for p in sorted(bb["plans"].get(residue.id, []), key=plan_score):  # one of each, as plan_residue merges them
+        for p in bb["plans"].get(residue.id, []):  # one of each, as plan_residue merges them
             key = b"".join(np.round(np.asarray(g, float), 6).tobytes() for g in p.segments)
             if key not in seen:
                 seen.add(key)
                 plans.append(p)
+        plans = rank_plans(plans, healthy_weight_s_per_mm2=self.options.planner.get("healthy_weight_s_per_mm2"))
         for attempt in range(self.options.max_replans + 1):
             bb["plans"] = {**bb["plans"], residue.id: plans}
             decision = self.surgeon.choose(residue, plans, {"round": bb.get("round", 1), "attempt": attempt,
