@@ -206,6 +206,55 @@ def test_tracker_sees_the_true_tip_not_the_believed_one(world, tracker):
     assert poses[-1].timestamp > poses[0].timestamp
 
 
+def test_a_frame_window_is_the_whole_frame_there(world):
+    left, right = world.stereo.capture()
+    h, w = left.shape[:2]
+    boxes = [(100, 260, 200, 420), (0, 40, 0, 64), (h - 30, h + 10, w - 50, w), (5, 6, 7, 9)]
+    crops = [left.window(*b) for b in boxes]  # rendered window by window, before the whole frame
+    whole = left.image  # noise, blur and flicker included
+    for (r0, r1, c0, c1), crop in zip(boxes, crops):
+        np.testing.assert_array_equal(crop, whole[r0:r1, c0:c1])
+    np.testing.assert_array_equal(left.window(*boxes[0]), whole[100:260, 200:420])  # sliced once rendered
+    with pytest.raises(ValueError, match="window"):
+        right.window(h + 5, h + 9, 0, 10)
+
+
+def test_region_of_interest_tracking_gives_the_whole_frames_poses(world):
+    """The tracker searching windows sees what the whole-frame tracker sees, frame by frame,
+    and falls back to the whole frame when the markers are not all in the window."""
+
+    class Tee:  # the same frames to both trackers
+        def capture(self):
+            self.pair = world.stereo.capture()
+            return self.pair
+
+    tee = Tee()
+    roi = world.stereo_tracker()
+    roi.cameras = tee
+    whole = world.stereo_tracker()
+    whole.roi = False
+    start = world.robot.true_tip_pose()[:3, 3]
+    diffs, lost = [], 0
+    for k in range(24):
+        if k in (8, 16):
+            world.robot.move_to(start + [2.0 * (k // 8), -1.5, 1.0])  # a jump: the window must grow or miss
+        if k == 12:
+            world.stereo.hidden = {2}
+        if k == 13:
+            world.stereo.hidden = set()
+        a = roi.measure()
+        b = whole.update(*tee.pair)
+        assert (a is None) == (b is None)
+        if a is None:
+            lost += 1
+            continue
+        diffs.append(np.abs(a.markers - b.markers).max())
+    assert lost == 1 and max(diffs) < 1e-4
+    assert roi.roi_stats["window"] >= 18 and roi.roi_stats["whole frame"] >= 1  # the hidden marker's frame
+    with pytest.raises(TypeError, match="roi"):
+        StereoTracker(roi.calibration, world.robot.adapter, world_from_stereo=np.eye(4), roi="yes")
+
+
 def test_move_check_correct_converges_with_the_error_model(world, tracker):
     rng = np.random.default_rng(5)
     errors = []

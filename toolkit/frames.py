@@ -91,6 +91,15 @@ class WebcamFrame:
             raise ValueError(f"image must be a uint8 (H, W, 3) array, got {img.dtype} {img.shape}")
         object.__setattr__(self, "timestamp", float(self.timestamp))
 
+    @property
+    def shape(self) -> tuple:
+        return self.image.shape
+
+    def window(self, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+        """Rows ``r0:r1`` and columns ``c0:c1`` of the image (clipped to it): what a
+        region-of-interest tracker reads."""
+        return self.image[max(int(r0), 0):int(r1), max(int(c0), 0):int(c1)]
+
 
 def save_frames(frames, directory) -> Path:
     """Write frames as ``frame_000.png``, ... plus ``frames.json``; returns the directory."""

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from functools import lru_cache
 from pathlib import Path
 
@@ -129,8 +130,23 @@ class Phantom:
         (True, 0.0)
         """
         x, y = _xy(x, y)
+        if x.size == 1:  # one point (the tool tip at each motion step): the same sum, without array overhead
+            return np.full(x.shape, self._height_at(float(x.flat[0]), float(y.flat[0])))
         z, _, _ = self._surface(x, y, gradient=False)
         return z
+
+    def _height_at(self, x: float, y: float) -> float:
+        """:meth:`_surface`'s height at one point, in Python floats."""
+        R, rr = self.curvature_radius_mm, self.rim_radius_mm
+        r2 = x * x + y * y
+        if not r2 < rr * rr:
+            return 0.0
+        cap = self._centre_z - math.sqrt(max(R * R - r2, 1e-12))
+        t = min(max((math.sqrt(r2) - 0.8 * rr) / (0.2 * rr), 0.0), 1.0)
+        rough = 0.0
+        for kx, ky, phase, amp in self._waves:
+            rough += amp * math.sin(kx * x + ky * y + phase)
+        return cap + (1.0 - t * t * (3.0 - 2.0 * t)) * rough
 
     def normal(self, x, y) -> np.ndarray:
         """Unit surface normal ``(..., 3)`` at world ``(x, y)``, pointing up out of the tissue."""

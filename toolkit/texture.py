@@ -126,5 +126,22 @@ def blur_region(texture: np.ndarray, region: dict, ppm: float, half: float) -> n
     X, Y = np.meshgrid(coords, -coords)  # rows run from +y (top) to -y, as the texture does
     dist = np.hypot(X - cx, Y - cy)
     weight = np.clip((r + 0.5 - dist) / 1.0, 0.0, 1.0)[..., None].astype(np.float32)
-    blurred = cv2.GaussianBlur(texture.astype(np.float32), (0, 0), 1.5 * ppm)
+    # blur only the disc's box and the kernel's reach around it (OpenCV's float kernel reaches
+    # 4 std): the same values there as blurring the whole texture, at a fraction of the cost
+    sigma = 1.5 * ppm
+    rows, cols = np.nonzero(weight[..., 0] > 0)
+    out = np.array(texture, dtype=np.result_type(texture.dtype, np.float32))
+    if rows.size == 0:
+        return out
+    reach = int(np.ceil(4 * sigma)) + 2
+    r0, r1 = max(rows.min() - reach, 0), min(rows.max() + 1 + reach, n)
+    c0, c1 = max(cols.min() - reach, 0), min(cols.max() + 1 + reach, texture.shape[1])
+    box = (slice(r0, r1), slice(c0, c1))
+    blurred = cv2.GaussianBlur(np.ascontiguousarray(texture[box], np.float32), (0, 0), sigma)
+    if r0 > 0 or c0 > 0 or r1 < n or c1 < texture.shape[1]:  # the kernel reaches past the box's inner edges
+        inner = (slice(rows.min() - r0, rows.max() + 1 - r0), slice(cols.min() - c0, cols.max() + 1 - c0))
+        w = weight[box][inner]
+        region_box = (slice(rows.min(), rows.max() + 1), slice(cols.min(), cols.max() + 1))
+        out[region_box] = texture[region_box] * (1.0 - w) + blurred[inner] * w
+        return out
     return texture * (1.0 - weight) + blurred * weight

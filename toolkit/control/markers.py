@@ -19,6 +19,7 @@ border) are dropped, never patched: an occluded marker is missing, not guessed.
 from __future__ import annotations
 
 import cv2
+import numba
 import numpy as np
 
 from .._validate import as_finite_float
@@ -125,27 +126,52 @@ def _edge_circle(dominance: np.ndarray, centre: np.ndarray, radius: float) -> np
     """
     steps = radius + np.linspace(-4.0, 4.0, 81)  # 0.1 px apart, around the binary radius
     steps = steps[steps > 0.5]
-    xy = centre[None, None, :] + _DIRS[:, None, :] * steps[None, :, None]
-    prof = cv2.remap(dominance, xy[..., 0].astype(np.float32), xy[..., 1].astype(np.float32), cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_REPLICATE)
     i_in = int(np.searchsorted(steps, radius - 2.0))
     i_out = int(np.searchsorted(steps, radius + 2.5))
-    inside = prof[:, i_in]
-    outside = np.median(prof[:, i_out:], axis=1)
-    level = 0.5 * (inside + outside)
-    edges = []
-    for a in range(len(_DIRS)):
-        p = prof[a]
-        below = np.flatnonzero((p[i_in:-1] >= level[a]) & (p[i_in + 1:] < level[a]))
-        if inside[a] - outside[a] < 20 or below.size == 0:
+    out = _mk_edge_circle(np.ascontiguousarray(dominance, np.float32), float(centre[0]), float(centre[1]), steps,
+                          i_in, i_out, _DIRS)
+    return None if np.isnan(out[0]) else out
+
+
+@numba.njit(cache=True)
+def _mk_edge_circle(dom, cx, cy, steps, i_in, i_out, dirs):
+    """The edge points along each ray (bilinear samples, the border replicated) and the
+    least-squares circle through them (normal equations of x^2 + y^2 = 2ax + 2by + c)."""
+    h, w = dom.shape
+    n = steps.size
+    prof = np.empty(n)
+    M = np.zeros((3, 3))
+    rhs = np.zeros(3)
+    count = 0
+    for a in range(dirs.shape[0]):
+        for k in range(n):
+            x = min(max(cx + dirs[a, 0] * steps[k], 0.0), w - 1.0)
+            y = min(max(cy + dirs[a, 1] * steps[k], 0.0), h - 1.0)
+            x0, y0 = min(int(x), w - 2), min(int(y), h - 2)
+            fx, fy = x - x0, y - y0
+            prof[k] = ((1 - fy) * ((1 - fx) * dom[y0, x0] + fx * dom[y0, x0 + 1])
+                       + fy * ((1 - fx) * dom[y0 + 1, x0] + fx * dom[y0 + 1, x0 + 1]))
+        inside = prof[i_in]
+        outside = np.median(prof[i_out:])
+        if inside - outside < 20:
             continue
-        i = i_in + int(below[0])
-        f = (p[i] - level[a]) / (p[i] - p[i + 1])
-        r = steps[i] + f * (steps[i + 1] - steps[i])
-        edges.append(centre + r * _DIRS[a])
-    if len(edges) < 16:
-        return None
-    e = np.asarray(edges)
-    A = np.column_stack([2 * e, np.ones(len(e))])
-    sol, *_ = np.linalg.lstsq(A, (e**2).sum(axis=1), rcond=None)
-    return sol[:2]
+        level = 0.5 * (inside + outside)
+        for i in range(i_in, n - 1):
+            if prof[i] >= level and prof[i + 1] < level:
+                f = (prof[i] - level) / (prof[i] - prof[i + 1])
+                r = steps[i] + f * (steps[i + 1] - steps[i])
+                ex, ey = cx + r * dirs[a, 0], cy + r * dirs[a, 1]
+                row = (2 * ex, 2 * ey, 1.0)
+                b = ex * ex + ey * ey
+                for p in range(3):
+                    rhs[p] += row[p] * b
+                    for q in range(3):
+                        M[p, q] += row[p] * row[q]
+                count += 1
+                break
+    result = np.full(2, np.nan)
+    if count < 16:
+        return result
+    sol = np.linalg.solve(M, rhs)
+    result[0], result[1] = sol[0], sol[1]
+    return result

@@ -13,6 +13,12 @@ model is fitted to them: that rigid transform is ``world_from_tool``, and
 A frame in which any marker is not seen in both images (or with more than 8 blobs in an
 image, where the assignment would be a guess) yields ``None``: the tracker never fills in a
 marker it did not see.
+
+:meth:`StereoTracker.measure` searches a region of interest, as real trackers do: a window
+around where the markers were last seen, grown by how far they can have moved since, and the
+whole frame when they are not all found there (or were never seen). With frames that render
+on demand (the simulator's) only the windows are drawn; the poses are those of the whole
+frame (``tests/test_control.py``).
 """
 
 from __future__ import annotations
@@ -102,11 +108,19 @@ class StereoTracker:
         Keyword arguments for each :class:`KalmanFilter` (default the thesis' values).
     detector : dict, optional
         Keyword arguments for :func:`detect_markers`.
+    roi : bool
+        :meth:`measure` searches a window around the markers last seen first (default), and
+        the whole frame when they are not all found there. False: always the whole frame.
+    roi_margin_px : float
+        Each marker's window reaches this far around where it was last seen [px] ...
+    roi_speed_px_s : float
+        ... plus this much per second since they were seen (how fast their images can move).
     """
 
     def __init__(self, calibration, adapter, *, world_from_stereo, cameras=None, color: str = "blue",
                  filtered: bool = True, gate_px: float = 3.0, epipolar_px: float = 2.0,
-                 max_residual_mm: float = 1.0, kalman: dict | None = None, detector: dict | None = None):
+                 max_residual_mm: float = 1.0, kalman: dict | None = None, detector: dict | None = None,
+                 roi: bool = True, roi_margin_px: float = 24.0, roi_speed_px_s: float = 150.0):
         if not isinstance(calibration, StereoCalibration):
             raise TypeError(f"calibration must be a StereoCalibration, got {type(calibration).__name__}")
         model = np.asarray(getattr(adapter, "markers", None), dtype=float)
@@ -127,6 +141,13 @@ class StereoTracker:
         self.max_residual_mm = as_positive_float(max_residual_mm, "max_residual_mm")
         self.kalman = dict(kalman or {})
         self.detector = dict(detector or {})
+        if not isinstance(roi, (bool, np.bool_)):
+            raise TypeError(f"roi must be True or False, got {type(roi).__name__}")
+        self.roi = bool(roi)
+        self.roi_margin_px = as_positive_float(roi_margin_px, "roi_margin_px")
+        self.roi_speed_px_s = as_positive_float(roi_speed_px_s, "roi_speed_px_s")
+        self._seen = None  # (left px, right px, timestamp) where the markers were last all seen
+        self.roi_stats = {"window": 0, "whole frame": 0}  # how measure() found the markers (or lost them)
         self._check_layout()
         self.reset()
 
@@ -161,13 +182,23 @@ class StereoTracker:
 
     # ------------------------------------------------------------------ one frame pair
 
-    def _assign(self, left_px: np.ndarray, right_px: np.ndarray):
-        """(left pixels, right pixels) per model marker, or None when no assignment fits."""
+    def _assign(self, left_px: np.ndarray, right_px: np.ndarray, *, in_order: bool = False):
+        """(left pixels, right pixels) per model marker, or None when no assignment fits.
+
+        ``in_order``: row k of both is likely marker k (each found in its own window); that
+        assignment is taken when it fits (the scalene layout leaves no other one that does),
+        and all of them are tried otherwise.
+        """
         n = len(self.model)
         if len(left_px) < n or len(right_px) < n or len(left_px) > 8 or len(right_px) > 8:
             return None
         rl = self.calibration.rectify(left_px, "left")
         rr = self.calibration.rectify(right_px, "right")
+        if in_order and len(left_px) == n and len(right_px) == n and \
+                np.all(np.abs(rl[:, 1] - rr[:, 1]) <= self.epipolar_px) and np.all(rl[:, 0] - rr[:, 0] > 0):
+            _, rms = fit_rigid(self.model, self.calibration.triangulate(left_px, right_px))
+            if rms < 0.5 * self.max_residual_mm:
+                return left_px, right_px
         pairs = [(i, j) for i in range(len(rl)) for j in range(len(rr))
                  if abs(rl[i, 1] - rr[j, 1]) <= self.epipolar_px and rl[i, 0] - rr[j, 0] > 0]
         if len(pairs) < n:
@@ -190,18 +221,39 @@ class StereoTracker:
         """Track one image pair: a :class:`TrackedPose`, or None when the markers are not all seen.
 
         ``left`` and ``right`` are RGB images or objects with ``image`` (and ``timestamp``).
+        The whole of each image is searched.
         """
+        return self._track(lambda: [self._detect(img) for img in (left, right)], self._timestamp(left, timestamp))
+
+    @staticmethod
+    def _timestamp(frame, timestamp=None) -> float:
         if timestamp is None:
-            timestamp = getattr(left, "timestamp", None)
-        timestamp = float(_time.monotonic() if timestamp is None else timestamp)
-        found = [detect_markers(img, color=self.color, **self.detector) for img in (left, right)]
+            timestamp = getattr(frame, "timestamp", None)
+        return float(_time.monotonic() if timestamp is None else timestamp)
+
+    def _detect(self, image) -> np.ndarray:
+        return detect_markers(image, color=self.color, **self.detector)
+
+    def _track(self, detect, timestamp: float, window=None) -> TrackedPose | None:
+        """Predict, assign the detections (``window()`` first when given, then ``detect()``), update."""
         for cam in range(2):
             for f in self._filters[cam]:
                 f.predict()
-        assigned = self._assign(found[0], found[1])
+        assigned = None
+        if window is not None:
+            found = window()
+            assigned = None if found is None else self._assign(found[0], found[1], in_order=found[2])
+            if assigned is not None:
+                self.roi_stats["window"] += 1
+        if assigned is None:
+            found = detect()
+            assigned = self._assign(found[0], found[1])
+            if window is not None:
+                self.roi_stats["whole frame"] += 1
         if assigned is None:
             self.last = None
             return None
+        self._seen = (assigned[0], assigned[1], timestamp)
         restarted = False
         for cam in range(2):
             for f, y in zip(self._filters[cam], assigned[cam]):
@@ -220,9 +272,87 @@ class StereoTracker:
         self.last = TrackedPose(markers, raw, T, T @ self.tool_from_sfe, T_raw, timestamp, rms, self._age)
         return self.last
 
+    def _windows(self, frames, timestamp: float):
+        """Per camera, the windows (r0, r1, c0, c1) around each marker last seen (merged where
+        they overlap), or None: search the whole frames."""
+        if not self.roi or self._seen is None:
+            return None
+        dt = max(timestamp - self._seen[2], 0.0)
+        reach = self.roi_margin_px + self.roi_speed_px_s * dt
+        out = []
+        for frame, px in zip(frames, self._seen[:2]):
+            shape = getattr(frame, "shape", None) or np.shape(getattr(frame, "image", frame))
+            h, w = int(shape[0]), int(shape[1])
+            boxes = [[int(np.floor(v - reach)), int(np.ceil(v + reach)) + 1, int(np.floor(u - reach)),
+                      int(np.ceil(u + reach)) + 1] for u, v in px]
+            merged = True
+            while merged and len(boxes) > 1:  # a marker inside another's window is found in one merged window
+                merged = False
+                for a, b in itertools.combinations(range(len(boxes)), 2):
+                    A, B = boxes[a], boxes[b]
+                    if A[0] < B[1] and B[0] < A[1] and A[2] < B[3] and B[2] < A[3]:
+                        boxes[a] = [min(A[0], B[0]), max(A[1], B[1]), min(A[2], B[2]), max(A[3], B[3])]
+                        del boxes[b]
+                        merged = True
+                        break
+            clipped = []
+            for r0, r1, c0, c1 in boxes:
+                r0, r1, c0, c1 = max(r0, 0), min(r1, h), max(c0, 0), min(c1, w)
+                if r1 <= r0 or c1 <= c0:
+                    return None  # gone from the frame
+                clipped.append((r0, r1, c0, c1, h, w))
+            if sum((b[1] - b[0]) * (b[3] - b[2]) for b in clipped) > 0.5 * h * w:
+                return None  # the windows would be most of the frame
+            out.append(clipped)
+        return out
+
+    def _detect_windows(self, frame, boxes, seen: np.ndarray) -> tuple[np.ndarray, bool] | None:
+        """The markers found in the windows, in frame pixels, and whether they are one per
+        marker, put in the model's order by where each was last seen (``seen``); None when
+        one may be cut by a window's edge."""
+        found = []
+        for box in boxes:
+            pts = self._detect_window(frame, box)
+            if pts is None:
+                return None
+            found.append(pts)
+        pts = np.vstack(found)
+        if len(pts) != len(seen):
+            return pts, False
+        d = np.linalg.norm(pts[:, None, :] - seen[None, :, :], axis=2)  # found x last seen
+        order = min(itertools.permutations(range(len(pts))), key=lambda p: d[list(p), range(len(p))].sum())
+        return pts[list(order)], True
+
+    def _detect_window(self, frame, box) -> np.ndarray | None:
+        """The markers found in one window, in frame pixels; None when one may be cut by its edge."""
+        r0, r1, c0, c1, h, w = box
+        window = getattr(frame, "window", None)
+        img = window(r0, r1, c0, c1) if callable(window) else np.asarray(getattr(frame, "image", frame))[r0:r1, c0:c1]
+        pts, areas = detect_markers(img, color=self.color, return_areas=True, **self.detector)
+        # the edge fit reads up to 4 px beyond a blob: nearer the window's edge than the frame's,
+        # it would read pixels the frame has and the window has not
+        room = np.sqrt(areas / np.pi) + 6.0
+        near = ((pts[:, 0] - room < 0) & (c0 > 0)) | ((pts[:, 0] + room > c1 - c0 - 1) & (c1 < w)) | \
+               ((pts[:, 1] - room < 0) & (r0 > 0)) | ((pts[:, 1] + room > r1 - r0 - 1) & (r1 < h))
+        if near.any():
+            return None
+        return pts + np.array([c0, r0], float)
+
     def measure(self) -> TrackedPose | None:
-        """Grab a fresh pair from ``cameras`` and track it."""
+        """Grab a fresh pair from ``cameras`` and track it: in the windows around the markers
+        last seen first (``roi``), in the whole frames when they are not all found there."""
         if self.cameras is None:
             raise RuntimeError("this tracker has no cameras: pass cameras=... or call update(left, right)")
         left, right = self.cameras.capture()
-        return self.update(left, right)
+        timestamp = self._timestamp(left)
+        boxes = self._windows((left, right), timestamp)
+        detect = lambda: [self._detect(img) for img in (left, right)]  # noqa: E731
+        if boxes is None:
+            return self._track(detect, timestamp)
+
+        def window():
+            found = [self._detect_windows(f, b, px) for f, b, px in zip((left, right), boxes, self._seen[:2])]
+            if any(f is None for f in found):
+                return None
+            return found[0][0], found[1][0], found[0][1] and found[1][1]
+        return self._track(detect, timestamp, window)

@@ -129,9 +129,10 @@ def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_ti
     tissue = getattr(world, "tissue", None)  # the simulator's truth, only read, never given to the tree
     round_tissue = []
     # even "as fast as it goes" leaves the workers the interpreter: a loop that never sleeps holds the
-    # GIL against every numpy and OpenCV call of the worker threads (measured: 20x slower)
+    # GIL against every numpy and OpenCV call of the worker threads (measured: 20x slower); 100 Hz
+    # answers a finished step within 10 ms and takes the workers 1 % of the interpreter
     if tree.tick_hz is None:
-        tree.tick_hz = 500.0
+        tree.tick_hz = 100.0
 
     bars = _Bars() if progress else None
 

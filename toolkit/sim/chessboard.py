@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .._validate import as_transform
@@ -47,19 +48,52 @@ def render_chessboard(board: Chessboard, world_from_board, world_from_camera, in
                       width: int | None = None, height: int | None = None, rays: np.ndarray | None = None,
                       supersample: int = 3, background: int = 60) -> np.ndarray:
     """A grey uint8 image of the board seen by a camera (ideal pinhole, or given per-pixel ``rays``)."""
-    acc = None
-    sq = board.square_mm
-    cols, rows = board.squares
-    m = board.margin_squares * sq
-    for t, x, y in _board_plane(world_from_board, world_from_camera, intrinsics, width, height, rays, supersample):
-        if acc is None:
-            acc = np.zeros(t.shape)
-        on_board = (t > 0) & (x >= -m) & (x <= cols * sq + m) & (y >= -m) & (y <= rows * sq + m)
-        in_squares = (x >= 0) & (x < cols * sq) & (y >= 0) & (y < rows * sq)
-        parity = (np.floor(x / sq) + np.floor(y / sq)) % 2 == 0
-        value = np.where(on_board, np.where(in_squares & parity, 20.0, 235.0), float(background))
-        acc += np.where(np.isfinite(value), value, background)
+    T_b = as_transform(world_from_board, "world_from_board")
+    T_c = as_transform(world_from_camera, "world_from_camera")
+    if rays is None:
+        w = int(width or intrinsics.width or 600)
+        h = int(height or intrinsics.height or 600)
+        base = camera_rays(intrinsics, w, h)
+    else:
+        base = np.asarray(rays)
+    board_from_camera = np.linalg.inv(T_b) @ T_c  # the camera's pose in the board frame
+    offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
+    acc = _cb_render(np.ascontiguousarray(base, np.float64), np.ascontiguousarray(board_from_camera[:3, :3]),
+                     np.ascontiguousarray(board_from_camera[:3, 3]), offsets / intrinsics.fx, offsets / intrinsics.fy,
+                     float(board.square_mm), int(board.squares[0]), int(board.squares[1]),
+                     float(board.margin_squares * board.square_mm), float(background))
     return np.clip(acc / supersample**2, 0, 255).astype(np.uint8)
+
+
+@numba.njit(parallel=True, cache=True)
+def _cb_render(base, R, o, du, dv, sq, cols, rows, m, background):
+    """The sum over the sub-pixel rays of each pixel of the board's grey where the ray meets its
+    z = 0 plane (20 on dark squares, 235 on light ones and the border, ``background`` off it)."""
+    h, w = base.shape[0], base.shape[1]
+    acc = np.zeros((h, w))
+    for i in numba.prange(h):
+        for j in range(w):
+            total = 0.0
+            for a in range(du.size):
+                for b in range(dv.size):
+                    x0 = base[i, j, 0] + du[a]
+                    x1 = base[i, j, 1] + dv[b]
+                    x2 = base[i, j, 2]
+                    d0 = x0 * R[0, 0] + x1 * R[0, 1] + x2 * R[0, 2]
+                    d1 = x0 * R[1, 0] + x1 * R[1, 1] + x2 * R[1, 2]
+                    d2 = x0 * R[2, 0] + x1 * R[2, 1] + x2 * R[2, 2]
+                    value = background
+                    if d2 != 0.0:
+                        t = -o[2] / d2
+                        x, y = o[0] + t * d0, o[1] + t * d1
+                        if t > 0 and -m <= x <= cols * sq + m and -m <= y <= rows * sq + m:
+                            value = 235.0
+                            if 0 <= x < cols * sq and 0 <= y < rows * sq and \
+                                    (np.floor(x / sq) + np.floor(y / sq)) % 2 == 0:
+                                value = 20.0
+                    total += value
+            acc[i, j] = total
+    return acc
 
 
 def _board_plane(world_from_board, world_from_camera, intrinsics: Intrinsics, width, height, rays, supersample: int):

@@ -81,6 +81,7 @@ class Tissue:
         r_px = int(np.ceil(self.radius * self.ppm)) + 1
         dy, dx = np.mgrid[-r_px:r_px + 1, -r_px:r_px + 1]
         self._offsets = (dy, dx)
+        self._last = None  # (x, y, z, surface) of the last tip that cleared: clearing again there changes nothing
 
     def apply_tool(self, tip, *, time: float = 0.0) -> bool:
         """The suction tool's tip is at ``tip`` (world, mm): clear what is in reach. True if it cleared."""
@@ -88,12 +89,17 @@ class Tissue:
         if self.offset is not None:  # in the tissue's own (phantom) frame
             dx, dy, dz = (float(v) for v in self.offset())
             x, y, z = x - dx, y - dy, z - dz
-        surface = float(self.phantom.height(x, y))
+        last = self._last
+        same = last is not None and last[0] == x and last[1] == y
+        surface = last[3] if same else float(self.phantom.height(x, y))
         gap = z - surface
         if gap < -self.tolerance:
             self.collisions.append(Collision(time, tuple(float(v) for v in tip), -gap))
         if gap > self.reach:
             return False
+        if same and last[2] == z:  # a tool at rest (a check, a settle): its disc is already cleared
+            return True
+        self._last = (x, y, z, surface)
         col, row = self.phantom.texture_pixel(x, y)
         dy, dx = self._offsets
         rows = np.round(row).astype(int) + dy

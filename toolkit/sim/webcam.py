@@ -24,6 +24,7 @@ markers are lost now and then, so the band cannot be read as one standard deviat
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -71,7 +72,21 @@ class WebcamSensor:
     def gain(self, camera: int, index: int) -> float:
         if self.flicker == 0:
             return 1.0
-        return float(1.0 + self.flicker * np.random.default_rng([self.seed, camera, index, 7]).standard_normal())
+        return _wc_gain(self.seed, camera, index, self.flicker)
+
+    def noise_key(self, camera: int, index: int) -> int:
+        """The counter key of frame ``index``'s noise."""
+        return _wc_key(self.seed, camera, index)
+
+
+@functools.lru_cache(maxsize=64)  # a frame read window by window asks for the same frame's draws again
+def _wc_gain(seed: int, camera: int, index: int, flicker: float) -> float:
+    return float(1.0 + flicker * np.random.default_rng([seed, camera, index, 7]).standard_normal())
+
+
+@functools.lru_cache(maxsize=64)
+def _wc_key(seed: int, camera: int, index: int) -> int:
+    return int(np.random.default_rng([seed, camera, index, 8]).integers(0, 2**62))
 
 
 @numba.njit(inline="always")
@@ -84,12 +99,14 @@ def _wc_hash(x):
 
 
 @numba.njit(parallel=True, cache=True)
-def _wc_noise(image, sigma, key):
+def _wc_noise(image, sigma, key, row0, col0, width):
     """Add zero-mean noise of std ``sigma`` and round to uint8.
 
-    Each value's 64-bit hash gives four 16-bit uniforms; their centred sum (Irwin-Hall, four
-    terms) is close to normal, within +-3.5 std: one hash per value instead of Box-Muller's
-    two, a logarithm and a cosine.
+    ``image`` is the window of the frame at ``(row0, col0)``, of a frame ``width`` pixels wide:
+    each value is keyed by its place in the whole frame, so a window's noise is the whole
+    frame's noise there. Each value's 64-bit hash gives four 16-bit uniforms; their centred
+    sum (Irwin-Hall, four terms) is close to normal, within +-3.5 std: one hash per value
+    instead of Box-Muller's two, a logarithm and a cosine.
     """
     h, w, c = image.shape
     out = np.empty((h, w, c), np.uint8)
@@ -98,7 +115,7 @@ def _wc_noise(image, sigma, key):
     for i in numba.prange(h):
         for j in range(w):
             for k in range(c):
-                x = _wc_hash(np.uint64((i * w + j) * c + k) + key)
+                x = _wc_hash(np.uint64(((i + row0) * width + j + col0) * c + k) + key)
                 total = (float(x & mask) + float((x >> np.uint64(16)) & mask) + float((x >> np.uint64(32)) & mask)
                          + float(x >> np.uint64(48)))
                 v = image[i, j, k] + scale * (total - 131070.0) + 0.5
@@ -108,8 +125,9 @@ def _wc_noise(image, sigma, key):
 
 @numba.njit(parallel=True, cache=True)
 def _wc_objects(image, depth, cam, R, origin, spheres, sphere_rgb, p0, p1, shaft_r, shaft_rgb, light,
-                r0, r1, c0, c1, fx):
-    """Ray-cast the shaft and the spheres over rows r0:r1, cols c0:c1 of ``image`` (float32, in place)."""
+                r0, r1, c0, c1, fx, row0, col0):
+    """Ray-cast the shaft and the spheres over frame rows r0:r1, cols c0:c1 into ``image``
+    (float32, in place), the window of the frame at ``(row0, col0)``."""
     axis = p1 - p0
     length = np.sqrt(axis[0] ** 2 + axis[1] ** 2 + axis[2] ** 2)
     a_hat = axis / max(length, 1e-12)
@@ -142,7 +160,8 @@ def _wc_objects(image, depth, cam, R, origin, spheres, sphere_rgb, p0, p1, shaft
                         shade = 0.45 + 0.55 * max(0.0, lam)
                         best = t
                         cr, cg, cb = shaft_rgb[0] * shade, shaft_rgb[1] * shade, shaft_rgb[2] * shade
-            cur_r, cur_g, cur_b = image[i, j, 0], image[i, j, 1], image[i, j, 2]
+            ii, jj = i - row0, j - col0
+            cur_r, cur_g, cur_b = image[ii, jj, 0], image[ii, jj, 1], image[ii, jj, 2]
             if cr >= 0:
                 cur_r, cur_g, cur_b = cr, cg, cb
             for m in range(spheres.shape[0]):
@@ -176,9 +195,9 @@ def _wc_objects(image, depth, cam, R, origin, spheres, sphere_rgb, p0, p1, shaft
                 cur_r, cur_g, cur_b = cr, cg, cb
                 best = tc
             if cr >= 0:
-                image[i, j, 0] = cr
-                image[i, j, 1] = cg
-                image[i, j, 2] = cb
+                image[ii, jj, 0] = cr
+                image[ii, jj, 1] = cg
+                image[ii, jj, 2] = cb
 
 
 def _window(points_cam: np.ndarray, pad_mm: np.ndarray, K, w: int, h: int, margin: int):
@@ -196,7 +215,7 @@ def _window(points_cam: np.ndarray, pad_mm: np.ndarray, K, w: int, h: int, margi
 
 def render_objects(background: np.ndarray, depth: np.ndarray, cam_rays: np.ndarray, world_from_camera, K, *,
                    spheres: np.ndarray, sphere_rgb, shaft, shaft_rgb, light, sensor: WebcamSensor,
-                   camera: int = 0, index: int = 0) -> np.ndarray:
+                   camera: int = 0, index: int = 0, window=None) -> np.ndarray:
     """One webcam frame: the objects drawn over the cached ``background``, then the sensor.
 
     Parameters
@@ -213,37 +232,66 @@ def render_objects(background: np.ndarray, depth: np.ndarray, cam_rays: np.ndarr
     sensor : WebcamSensor
     camera, index : int
         Which camera and which frame: they key the flicker and the noise.
+    window : (r0, r1, c0, c1), optional
+        Render only these rows and columns of the frame (what a region-of-interest tracker
+        reads). The pixels are the whole frame's there: the objects are drawn and blurred over
+        the window grown by the blur's reach, and the noise is keyed by each pixel's place in
+        the frame.
     """
     h, w = background.shape[:2]
+    W0 = (0, h, 0, w) if window is None else _clip_window(window, h, w)
     T = np.asarray(world_from_camera, float)
     R, o = np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3])
     p0, p1, shaft_r = np.asarray(shaft[0], float), np.asarray(shaft[1], float), float(shaft[2])
     sph = np.ascontiguousarray(np.asarray(spheres, float).reshape(-1, 4))
-    # the window: everything the objects can cover, plus room for the blur
+    # the objects' window: everything they can cover, plus room for the blur
     pts = np.vstack([sph[:, :3], p0, p1])
     pads = np.r_[sph[:, 3], shaft_r, shaft_r]
     cam_pts = (pts - o) @ R
     margin = int(np.ceil(3 * sensor.blur_px)) + 2
     r0, r1, c0, c1 = _window(cam_pts, pads, K, w, h, margin)
-    image = background.copy()
-    if r1 > r0 and c1 > c0:
+    # what is drawn: the asked window grown by the blur kernel's reach (OpenCV's float kernel
+    # reaches 4 std), so that the blur inside the asked window sees what the whole frame's does
+    reach = int(np.ceil(4 * sensor.blur_px)) + 1 if sensor.blur_px > 0 else 0
+    e0, e1 = max(W0[0] - reach, 0), min(W0[1] + reach, h)
+    f0, f1 = max(W0[2] - reach, 0), min(W0[3] + reach, w)
+    image = background[e0:e1, f0:f1].copy()
+    d0, d1, g0, g1 = max(r0, e0), min(r1, e1), max(c0, f0), min(c1, f1)  # the objects' window in it
+    if d1 > d0 and g1 > g0:
         _wc_objects(image, depth, cam_rays, R, o, sph, np.asarray(sphere_rgb, float), p0, p1, shaft_r,
-                    np.asarray(shaft_rgb, float), np.asarray(light, float), r0, r1, c0, c1, float(K.fx))
+                    np.asarray(shaft_rgb, float), np.asarray(light, float), d0, d1, g0, g1, float(K.fx), e0, f0)
         if sensor.blur_px > 0:
-            win = image[r0:r1, c0:c1]
-            image[r0:r1, c0:c1] = cv2.GaussianBlur(win, (0, 0), sensor.blur_px, borderType=cv2.BORDER_REPLICATE)
-    return add_sensor_noise(image, sensor, camera, index)
+            win = image[d0 - e0:d1 - e0, g0 - f0:g1 - f0]
+            image[d0 - e0:d1 - e0, g0 - f0:g1 - f0] = cv2.GaussianBlur(win, (0, 0), sensor.blur_px,
+                                                                       borderType=cv2.BORDER_REPLICATE)
+    image = image[W0[0] - e0:W0[1] - e0, W0[2] - f0:W0[3] - f0]
+    return add_sensor_noise(image, sensor, camera, index, origin=(W0[0], W0[2]), width=w)
 
 
-def add_sensor_noise(image: np.ndarray, sensor: WebcamSensor, camera: int = 0, index: int = 0) -> np.ndarray:
+def _clip_window(window, h: int, w: int) -> tuple[int, int, int, int]:
+    try:
+        r0, r1, c0, c1 = (int(v) for v in window)
+    except (TypeError, ValueError):
+        raise TypeError(f"window must be (r0, r1, c0, c1) integers, got {window!r}") from None
+    r0, r1, c0, c1 = max(r0, 0), min(r1, h), max(c0, 0), min(c1, w)
+    if r1 <= r0 or c1 <= c0:
+        raise ValueError(f"window must cover part of the {w}x{h} frame, got {tuple(window)}")
+    return r0, r1, c0, c1
+
+
+def add_sensor_noise(image: np.ndarray, sensor: WebcamSensor, camera: int = 0, index: int = 0, *,
+                     origin=(0, 0), width: int | None = None) -> np.ndarray:
     """The frame's exposure gain and sensor noise on a float32 (H, W, 3) image, rounded to uint8.
 
-    ``image`` may be changed in place.
+    ``image`` may be changed in place. For a window of a frame, ``origin`` is its (row, column)
+    in the frame and ``width`` the frame's width: the noise is then the frame's own there.
     """
     gain = sensor.gain(camera, index)
     if gain != 1.0:
         image *= gain
     if sensor.noise_dn > 0:
-        key = np.uint64(np.random.default_rng([sensor.seed, camera, index, 8]).integers(0, 2**62))
-        return _wc_noise(np.ascontiguousarray(image, np.float32), float(sensor.noise_dn), key)
+        key = np.uint64(sensor.noise_key(camera, index))
+        w = image.shape[1] if width is None else int(width)
+        return _wc_noise(np.ascontiguousarray(image, np.float32), float(sensor.noise_dn), key,
+                         int(origin[0]), int(origin[1]), w)
     return np.clip(image + 0.5, 0, 255).astype(np.uint8)

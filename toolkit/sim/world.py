@@ -20,7 +20,6 @@ import numpy as np
 import pybullet as pb
 from scipy.spatial.transform import Rotation
 
-from ..frames import WebcamFrame
 from ..geometry import look_at, rigid_transform
 from ..phantom import load_phantom
 from ..robot.kinematics import RavenKinematics
@@ -34,7 +33,7 @@ from .tissue import Tissue
 from .urdf import JOINT_NAMES, joint_positions, write_raven_urdf
 from .webcam import WebcamSensor, add_sensor_noise, render_objects
 
-__all__ = ["World", "StereoCameras"]
+__all__ = ["World", "StereoCameras", "RenderedFrame"]
 
 MM = 1e-3
 
@@ -43,7 +42,7 @@ class StereoCameras:
     """The webcam pair, looking at the arm's adapter markers and shaft as they really are.
 
     ``capture()`` waits for the next frame of the pair (``sensor.fps``, 7.5 by default: the
-    robot's clock advances) and returns two :class:`~toolkit.frames.WebcamFrame`. The frames
+    robot's clock advances) and returns two :class:`RenderedFrame`. The frames
     carry no pose: the control code finds the rig by calibration (``World.stereo_tracker``).
     The cavity and the table are ray-cast once per camera; each frame adds the shaft and the
     markers in their window, then the sensor's blur, flicker and noise
@@ -80,29 +79,66 @@ class StereoCameras:
     def render_pair(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         """The pair of frame ``index`` at the arm's present true pose (no waiting)."""
         spheres, shaft = self.scene()
-        K = self.rig.intrinsics
-        rays = camera_rays(K, *self.rig.size)
-        images = []
-        for cam, (pose, img, depth) in enumerate(self._background()):
-            images.append(render_objects(img, depth, rays, pose, K, spheres=spheres, sphere_rgb=MARKER_RGB,
-                                         shaft=shaft, shaft_rgb=SHAFT_RGB, light=LIGHT, sensor=self.sensor,
-                                         camera=cam, index=index))
-        return images[0], images[1]
+        return self._render(0, index, spheres, shaft), self._render(1, index, spheres, shaft)
 
-    def capture(self) -> tuple[WebcamFrame, WebcamFrame]:
-        """Wait for the next frame time and return the (left, right) pair taken then."""
+    def _render(self, cam: int, index: int, spheres, shaft, window=None) -> np.ndarray:
+        pose, img, depth = self._background()[cam]
+        K = self.rig.intrinsics
+        return render_objects(img, depth, camera_rays(K, *self.rig.size), pose, K, spheres=spheres,
+                              sphere_rgb=MARKER_RGB, shaft=shaft, shaft_rgb=SHAFT_RGB, light=LIGHT, sensor=self.sensor,
+                              camera=cam, index=index, window=window)
+
+    def capture(self) -> tuple["RenderedFrame", "RenderedFrame"]:
+        """Wait for the next frame time and return the (left, right) pair taken then.
+
+        The frames hold the scene as it was then and render their pixels when read: the whole
+        image (``.image``), or only a window of it (``.window(r0, r1, c0, c1)``), the same pixels
+        either way. A region-of-interest tracker reads windows; the whole frame costs 20x more.
+        """
         fps = self.sensor.fps
         index = max(self.index + 1, int(np.ceil(self.robot.time * fps - 1e-9)))
         self.robot.wait(index / fps - self.robot.time)
         self.index = index
-        left, right = self.render_pair(index)
+        spheres, shaft = self.scene()
         t = index / fps
-        return WebcamFrame(left, t, index), WebcamFrame(right, t, index)
+        return (RenderedFrame(self, 0, index, t, spheres, shaft), RenderedFrame(self, 1, index, t, spheres, shaft))
 
     def true_markers(self) -> np.ndarray:
         """Marker centres in the world (simulation only)."""
         T = self.robot.true_tip_pose()
         return (T[:3, :3] @ self.robot.adapter.markers.T).T + T[:3, 3]
+
+
+class RenderedFrame:
+    """A simulated webcam frame (a :class:`~toolkit.frames.WebcamFrame` with the same fields),
+    rendered when its pixels are read.
+
+    ``image`` renders the whole frame once; ``window(r0, r1, c0, c1)`` renders only those rows
+    and columns (or slices the whole frame when it was already rendered). Both give the same
+    pixels: noise, blur and flicker are keyed by the pixel's place and the frame's index.
+    """
+
+    def __init__(self, cameras: StereoCameras, camera: int, index: int, timestamp: float, spheres, shaft):
+        self._cameras, self._camera, self._scene = cameras, camera, (spheres, shaft)
+        self.index, self.timestamp = int(index), float(timestamp)
+        self._image = None
+        w, h = cameras.rig.size
+        self.shape = (h, w, 3)
+
+    @property
+    def image(self) -> np.ndarray:
+        if self._image is None:
+            self._image = self._cameras._render(self._camera, self.index, *self._scene)
+        return self._image
+
+    def window(self, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+        """Rows ``r0:r1`` and columns ``c0:c1`` of the frame (clipped to it)."""
+        if self._image is not None:
+            return self._image[max(r0, 0):r1, max(c0, 0):c1]
+        return self._cameras._render(self._camera, self.index, *self._scene, window=(r0, r1, c0, c1))
+
+    def __repr__(self) -> str:
+        return f"RenderedFrame(camera={self._camera}, index={self.index}, timestamp={self.timestamp:.3f})"
 
 
 class World:
