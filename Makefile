@@ -19,10 +19,11 @@ bench: setup
 	$(PY) -m pip install -q -e '.[test,bench]'
 	@for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
-# 100 randomized trials of the whole procedure on a local Dask cluster (resumes an interrupted run);
-# the stored result in data/trials/ is this run's table
+# N randomized trials of the whole procedure (seeds 0 .. N-1) on a local Dask cluster (resumes an
+# interrupted run, and extends a shorter one); the stored result in data/trials/ is this run's table
+N ?= 100
 trials: setup
-	$(PY) -m toolkit.trials --n 100 --out out/trials
+	$(PY) -m toolkit.trials --n $(N) --out out/trials
 	@mkdir -p data/trials
 	$(PY) -c "from toolkit.trials import load_results; load_results('out/trials').to_parquet('data/trials/trials.parquet', index=False)"
 

@@ -1,6 +1,6 @@
 """Vision-guided execution on the simulated bench, side by side with open loop (thesis Tables 5.1, 5.2, §6.2.2).
 
-Run: ``python benchmarks/control.py [--quick] [--no-ablation] [--no-sfe]``.
+Run: ``python benchmarks/control.py [--quick] [--no-ablation] [--no-sfe] [--only moves]``.
 
 1. Tracker noise on a stationary marker (Table 5.1): raw centroid tracker and Kalman-filtered,
    in the left webcam's frame (x right, y down, z along the view), as std and as the
@@ -74,6 +74,39 @@ def random_moves(world, tracker, n=40, tol_mm=0.5):
     print(f"{'thesis Table 5.2':<30}" + "".join(f"{v:>8.3f}" for v in (0.248, 0.198, 0.333)))
     print(f"corrections per move: mean {np.nanmean(corrections):.2f}, max {np.nanmax(corrections):.0f}; "
           f"not reached: {int(np.isnan(corrections).sum())}   (goal: <= 0.15 mm on every axis)")
+
+
+def held_out_moves(seeds=(0, 1, 2), n=100, tol_mm=0.5):
+    """Part 6: ``n`` held-out random moves on each of three error-model seeds, with the default
+    options: the true error per axis (mean and worst), and how much of it the tracker itself
+    carries (its tip against the truth where each move ended)."""
+    rows = []
+    for seed in seeds:
+        with World(seed=seed) as world:
+            tracker = world.stereo_tracker()
+            rng = np.random.default_rng([seed, 99])  # not the moves of part 2
+            for _ in range(n):
+                target = np.r_[rng.uniform(-9, 9, 2), rng.uniform(-3, 4)]
+                res = move_check_correct(world.robot, tracker, target, tol_mm=tol_mm)
+                true = world.robot.true_tip_pose()[:3, 3]
+                rows.append({"seed": seed, "reached": res.reached, "corrections": res.corrections,
+                             **{f"true {a}": abs(v) for a, v in zip("xyz", true - target)},
+                             **{f"tracker {a}": abs(v) for a, v in zip("xyz", (res.tracked if res.tracked is not None
+                                                                               else np.nan) - true)}})
+    import pandas as pd
+
+    df = pd.DataFrame(rows)
+    print(f"\n6. Held-out moves: {n} random moves on each of the error-model seeds {list(seeds)}, default options "
+          f"(tolerance sphere {tol_mm} mm), true error per axis [mm]")
+    table = pd.DataFrame({"mean": df[[f"true {a}" for a in "xyz"]].mean().to_numpy(),
+                          "worst": df[[f"true {a}" for a in "xyz"]].max().to_numpy(),
+                          "tracker's own, mean": df[[f"tracker {a}" for a in "xyz"]].mean().to_numpy(),
+                          "tracker's own, worst": df[[f"tracker {a}" for a in "xyz"]].max().to_numpy()},
+                         index=list("xyz"))
+    print(table.to_string(float_format=lambda v: f"{v:.3f}"))
+    print(f"reached {int(df['reached'].sum())} of {len(df)}; corrections per move mean {df['corrections'].mean():.2f}, "
+          f"max {df['corrections'].max()}   (goal: mean <= 0.12 mm and worst <= 0.35 mm on every axis)")
+    return df
 
 
 def ablation(phantom, plan):
@@ -184,6 +217,8 @@ def speed(world, tracker):
 
 
 def main():
+    if "--only" in sys.argv and sys.argv[sys.argv.index("--only") + 1] == "moves":
+        return held_out_moves(n=20 if QUICK else 100)
     phantom = load_phantom()
     with World(phantom, seed=SEED) as world:
         t0 = time.perf_counter()
@@ -203,6 +238,7 @@ def main():
         ablation(phantom, plan)
     if "--no-sfe" not in sys.argv:
         sfe_experiment(phantom)
+    held_out_moves(n=20 if QUICK else 100)
 
 
 if __name__ == "__main__":

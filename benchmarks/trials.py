@@ -18,12 +18,22 @@ Run: ``python benchmarks/trials.py [--n 100 | --stored [PARQUET]] [--scale 8] [-
    stand-in RAVEN (registered by its own probes), each over its seed's fault mix
    (``run_trials(..., through_cell=True)``): successes, and the datagrams the stand-in received
    that the cell never sent through its gate (goal: all succeed, 0). ``--only cell``.
+5. **A faster bench, side by side.** The same ``speed`` specs, one trial at a time on one core,
+   with the code of ``--before`` (a git revision, checked out in a temporary worktree) and with
+   this code, alternating, in the same run: the median wall time per subtask and the bench's
+   speed (robot time over wall time), before and after, and whether each trial ended the same
+   way. Then the outcomes of the stored runs by reason and by hard case: ``--stored-before``
+   (the stored table before the faster bench) against ``--stored`` (``make trials``), with a
+   two-sided Fisher test on the success rate. ``--only speed``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -35,6 +45,10 @@ from toolkit.trials import run_trials, summary
 from toolkit.trials.batch import STORED_RESULT, local_cluster
 
 OUTCOME = ["seed", "success", "reason", "rounds", "healthy_removed_mm2", "collisions", "residues", "patterns"]
+ROOT = Path(__file__).resolve().parents[1]
+#: the last commit before the faster bench (issue 29, part 1): same procedure, same ranking
+BEFORE = "6c7f18d"
+STORED_BEFORE = ROOT / "data" / "trials" / "before_issue29.parquet"
 
 
 def cluster(workers: int, *, pinned: bool = True):
@@ -75,10 +89,15 @@ def main(argv=None):
     p.add_argument("--scale", type=int, default=8, help="trials for the scaling run (default 8)")
     p.add_argument("--ablation", type=int, default=20, help="trials per ablation arm (default 20)")
     p.add_argument("--cell", type=int, default=50, help="trials through the hardware cell (default 50)")
-    p.add_argument("--only", choices=("cell",), default=None, help="run one part only")
+    p.add_argument("--speed", type=int, default=6, help="specs run before and after, side by side (default 6)")
+    p.add_argument("--before", default=BEFORE, help=f"the git revision to compare with (default {BEFORE})")
+    p.add_argument("--stored-before", default=str(STORED_BEFORE), help="the stored run before the faster bench")
+    p.add_argument("--only", choices=("cell", "speed"), default=None, help="run one part only")
     args = p.parse_args(argv)
     if args.only == "cell":
         return through_the_cell(args.cell)
+    if args.only == "speed":
+        return speed(args.speed, args.before, args.stored_before, args.stored or str(STORED_RESULT))
     tmp = Path(tempfile.mkdtemp(prefix="bench_trials_"))
 
     if args.stored:
@@ -116,6 +135,7 @@ def main(argv=None):
         ablated, _ = run(args.ablation, 2, overrides={"options": options})
         show(name, ablated)
     through_the_cell(args.cell)
+    speed(args.speed, args.before, args.stored_before, args.stored or str(STORED_RESULT))
 
 
 def through_the_cell(n: int) -> pd.DataFrame:
@@ -131,6 +151,71 @@ def through_the_cell(n: int) -> pd.DataFrame:
           f"(goal 0); packets sent {int(cell['sent'].sum())}, applied {int(cell['applied'].sum())} "
           f"({cell['applied'].sum() / max(cell['sent'].sum(), 1):.0%}); cell faults {int(cell['faults'].sum())}, "
           f"refusals {int(cell['refused'].sum())}; robot time per trial median {df['robot_total_s'].median():.0f} s")
+    return df
+
+
+_ONE_TRIAL = """
+import json, sys, time
+t0 = time.perf_counter()
+from toolkit.trials import TrialSpec, run_trial
+r = run_trial(TrialSpec.from_seed(int(sys.argv[1])))
+print(json.dumps({"success": bool(r.success), "reason": r.reason, "wall_s": r.wall_s, "robot_s": r.robot_s,
+                  "healthy_mm2": r.healthy_removed_mm2, "trial_wall_s": time.perf_counter() - t0}))
+"""
+
+
+def speed(n: int, before: str, stored_before: str, stored_after: str) -> pd.DataFrame:
+    """5. The bench before and after, side by side on the same specs; the stored runs by reason and hard case."""
+    from scipy.stats import fisher_exact
+
+    print(f"\n5. a faster bench: {n} specs (seeds 0-{n - 1}), one trial at a time on one core, with the code of "
+          f"{before} and with this code, alternating")
+    tmp = Path(tempfile.mkdtemp(prefix="bench_speed_"))
+    tree = tmp / "before"
+    subprocess.run(["git", "worktree", "add", "--detach", str(tree), before], cwd=ROOT, check=True,
+                   capture_output=True)
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OPENCV_FOR_THREADS_NUM": "1", "TOOLKIT_TEST": ""}
+    rows = []
+    try:
+        for seed in range(n):
+            for code, path in (("before", tree), ("after", ROOT)):
+                out = subprocess.run([sys.executable, "-c", _ONE_TRIAL, str(seed)], cwd=path, check=True,
+                                     capture_output=True, text=True, env={**env, "PYTHONPATH": str(path)})
+                r = json.loads(out.stdout.strip().splitlines()[-1])
+                rows.append({"code": code, "seed": seed, "success": r["success"], "reason": r["reason"],
+                             "healthy mm^2": r["healthy_mm2"], "robot s": sum(r["robot_s"].values()),
+                             "wall s": r["trial_wall_s"], **{f"wall {k}": v for k, v in r["wall_s"].items()}})
+    finally:
+        subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, capture_output=True)
+    df = pd.DataFrame(rows)
+    df["x real time"] = df["robot s"] / df["wall s"]
+    cols = [c for c in df.columns if c.startswith("wall ")] + ["wall s", "robot s", "x real time"]
+    med = df.groupby("code")[cols].median().T[["before", "after"]]
+    med["after / before"] = med["after"] / med["before"]
+    print(med.to_string(float_format=lambda v: f"{v:.2f}"))
+    pair = df.pivot(index="seed", columns="code", values=["success", "reason", "healthy mm^2"])
+    same = (pair["success"]["before"] == pair["success"]["after"]) & (pair["reason"]["before"] == pair["reason"]["after"])
+    print(f"   the same outcome (success and reason) in {int(same.sum())} of {n}; healthy tissue removed, median "
+          f"{pair['healthy mm^2']['before'].median():.1f} mm^2 before, {pair['healthy mm^2']['after'].median():.1f} after")
+    print("   goal: the bench >= 15x real time (median robot time over wall time)")
+
+    if Path(stored_before).exists() and Path(stored_after).exists():
+        a, b = pd.read_parquet(stored_before), pd.read_parquet(stored_after)
+        common = sorted(set(a["seed"]) & set(b["seed"]))
+        a, b = a[a["seed"].isin(common)], b[b["seed"].isin(common)]
+        print(f"\n   the stored runs on the same {len(common)} seeds: {stored_before} (before) and {stored_after} (after)")
+        case = lambda d: d.groupby(d["hard_case"].replace("", "ordinary"))["success"]  # noqa: E731
+        by_case = pd.DataFrame({"trials": case(a).size(), "before": case(a).sum(), "after": case(b).sum()})
+        print("   successes by hard case:\n     " + by_case.fillna(0).astype(int).to_string().replace("\n", "\n     "))
+        reason = lambda d: d["reason"].replace("", "(success)").value_counts()  # noqa: E731
+        by_reason = pd.DataFrame({"before": reason(a), "after": reason(b)}).fillna(0).astype(int)
+        print("   trials by reason:\n     " + by_reason.to_string().replace("\n", "\n     "))
+        sa, sb = int(a["success"].sum()), int(b["success"].sum())
+        _, p = fisher_exact([[sa, len(a) - sa], [sb, len(b) - sb]])
+        print(f"   success {sa} of {len(a)} before, {sb} of {len(b)} after: Fisher two-sided p = {p:.2f}; "
+              f"median robot/wall {(a['robot_total_s'] / a['wall_total_s']).median():.1f}x before, "
+              f"{(b['robot_total_s'] / b['wall_total_s']).median():.1f}x after (2 workers); median healthy tissue "
+              f"removed {a['healthy_removed_mm2'].median():.1f} mm^2 before, {b['healthy_removed_mm2'].median():.1f} after")
     return df
 
 

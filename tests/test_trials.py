@@ -80,6 +80,37 @@ def test_wilson_interval():
     assert 0.945 < lo < 0.946 and 0.998 < hi < 0.999  # the textbook values for 99 of 100
 
 
+def test_the_readmes_trials_table_is_the_stored_runs(tmp_path):
+    """The README's measured table is written by toolkit.trials.table from the stored run, not by hand."""
+    from pathlib import Path
+
+    from toolkit.trials.batch import STORED_RESULT
+    from toolkit.trials.table import BEGIN, END, measured_table, update_readme
+
+    stored = pd.read_parquet(STORED_RESULT)
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = readme.split(BEGIN, 1)[1].split(END, 1)[0].strip()
+    assert block == measured_table(stored)
+    ok = int(stored["success"].sum())
+    assert f"**{ok} of {len(stored)}**" in block
+    # by hand: two trials, one failed
+    two = stored.head(2).assign(success=[True, False], reason=["", "collision"])
+    table = measured_table(two)
+    assert "**1 of 2**" in table and "collision 1 (trial " in table
+    other = tmp_path / "README.md"
+    other.write_text(f"intro\n{BEGIN}\nold\n{END}\nrest\n")
+    assert update_readme(other, two) and not update_readme(other, two)
+    assert other.read_text() == f"intro\n{BEGIN}\n{table}\n{END}\nrest\n"
+    with pytest.raises(ValueError, match="readme"):
+        update_readme(_no_block(tmp_path), two)
+
+
+def _no_block(tmp_path):
+    path = tmp_path / "plain.md"
+    path.write_text("no table here\n")
+    return path
+
+
 CALLS = []
 LOCK = threading.Lock()
 

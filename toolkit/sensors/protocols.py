@@ -15,7 +15,9 @@ __all__ = ["Cameras", "Tracker", "Sfe"]
 class Cameras(Protocol):
     """A stereo webcam pair: ``capture()`` returns ``(left, right)``, RGB ``uint8`` images or
     objects with ``.image`` and ``.timestamp`` (:class:`toolkit.sensors.VideoStereo`, the
-    simulated ``StereoCameras``)."""
+    simulated ``StereoCameras``). Frames that also have ``window(r0, r1, c0, c1)`` let the
+    tracker read only the windows it searches (:class:`toolkit.frames.WebcamFrame` slices its
+    image; the simulator's ``RenderedFrame`` renders only those pixels)."""
 
     def capture(self): ...
 

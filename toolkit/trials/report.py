@@ -125,6 +125,27 @@ def _durations(df: pd.DataFrame) -> str:
     return _png(fig)
 
 
+def _accumulating(df: pd.DataFrame) -> str:
+    """Success rate and its Wilson 95 % interval as the trials accumulate, in seed order."""
+    import matplotlib.pyplot as plt
+
+    ok = df.sort_values("seed")["success"].astype(bool).to_numpy()
+    if len(ok) < 2:
+        return ""
+    n = np.arange(1, len(ok) + 1)
+    k = np.cumsum(ok)
+    band = np.array([wilson_interval(int(a), int(b)) for a, b in zip(k, n)])
+    fig, ax = plt.subplots(figsize=(8, 3.0), layout="constrained")
+    ax.fill_between(n, 100 * band[:, 0], 100 * band[:, 1], color="tab:blue", alpha=0.2, label="Wilson 95 % interval")
+    ax.plot(n, 100 * k / n, color="tab:blue", label="success rate")
+    ax.plot(n[~ok], 100 * k[~ok] / n[~ok], "rx", label="a failure")
+    ax.axhline(70, color="tab:red", ls=":", label="thesis: 7 of 10")
+    ax.set(xlabel="trials (in seed order)", ylabel="succeeded [%]", ylim=(max(0, 100 * band[:, 0].min() - 5), 100.5),
+           title="success as the trials accumulate")
+    ax.legend(loc="lower right", fontsize=7)
+    return _png(fig)
+
+
 def write_report(df: pd.DataFrame, path, *, pictures=None, title: str = "Monte-Carlo trials") -> Path:
     """Write the trials page for results ``df`` (:func:`run_trials`' table) to ``path``.
 
@@ -139,7 +160,7 @@ def write_report(df: pd.DataFrame, path, *, pictures=None, title: str = "Monte-C
              f"<p><b>{s['successes']} of {s['n']} trials succeeded</b> ({s['rate']:.1%}; Wilson 95 % interval "
              f"{lo:.1%} to {hi:.1%}). The thesis: 7 of 10 (40 % to 89 %). Success is judged by the simulator's "
              "tissue: every residue detected and cleared to at least 99.5 % of its area, the last check clean, "
-             "no collision.</p>", "<h2>Failures by reason</h2>"]
+             "no collision.</p>", _accumulating(df), "<h2>Failures by reason</h2>"]
     reasons = pd.DataFrame({"trials": s["by_reason"]})
     parts.append(reasons.to_html())
     failed = df[~df["success"].astype(bool)]
