@@ -268,6 +268,54 @@ def test_move_check_correct_converges_with_the_error_model(world, tracker):
     assert max(errors) < 0.6 and np.mean(errors) < 0.4
 
 
+class _ScriptedArm:
+    """A robot whose k-th move lands ``misses[k]`` mm off along x, and a tracker that sees the truth."""
+
+    def __init__(self, misses):
+        self.misses, self.moves, self.time, self.tip = list(misses), 0, 0.0, np.zeros(3)
+        self.believed = np.zeros(3)
+
+    def move_to(self, point):
+        self.believed = np.asarray(point, float)
+        self.tip = np.array([0.0, 0.0, 0.0]) + [self.misses[min(self.moves, len(self.misses) - 1)], 0.0, 0.0]
+        self.moves += 1
+        self.time += 1.0
+
+    def tip_position(self):
+        return self.believed.copy()
+
+    def stop(self):
+        pass
+
+    # the tracker's side
+    def reset(self, *, at_rest=False):
+        pass
+
+    def measure(self):
+        from types import SimpleNamespace
+        return SimpleNamespace(tip=self.tip.copy(), timestamp=self.time)
+
+
+def test_a_tip_inside_the_sphere_is_corrected_towards_the_aim_by_hand():
+    # the target is the origin; the moves land 1.0, then 0.4, then 0.1 mm off
+    arm = _ScriptedArm([1.0, 0.4, 0.1])
+    thesis = move_check_correct(arm, arm, np.zeros(3), aim_mm=None)  # the sphere alone accepts 0.4 mm
+    assert thesis.reached and thesis.corrections == 1 and thesis.error_mm == pytest.approx(0.4)
+    arm = _ScriptedArm([1.0, 0.4, 0.1])
+    aimed = move_check_correct(arm, arm, np.zeros(3))  # default: 0.4 > 0.25, one more correction
+    assert aimed.reached and aimed.corrections == 2 and aimed.error_mm == pytest.approx(0.1)
+    arm = _ScriptedArm([1.0, 0.4, 0.3])  # the refinement lands 0.3 off: inside the sphere, accepted
+    once = move_check_correct(arm, arm, np.zeros(3))
+    assert once.reached and once.corrections == 2 and once.error_mm == pytest.approx(0.3)
+    arm = _ScriptedArm([1.0, 0.4, 0.3, 0.05])
+    twice = move_check_correct(arm, arm, np.zeros(3), refinements=2)
+    assert twice.corrections == 3 and twice.error_mm == pytest.approx(0.05)
+    arm = _ScriptedArm([0.45])
+    assert move_check_correct(arm, arm, np.zeros(3), max_corrections=0).reached  # no room to refine
+    with pytest.raises(ValueError, match="aim_mm"):
+        move_check_correct(arm, arm, np.zeros(3), aim_mm=-1.0)
+
+
 def test_move_check_correct_stops_when_the_markers_vanish(world, tracker):
     world.stereo.hidden = {1}
     try:
@@ -398,7 +446,7 @@ def test_spots_are_held_to_the_tighter_spot_threshold():
         tracker = world.stereo_tracker()
         truth = lambda: world.robot.true_tip_pose()[:3, 3]  # noqa: E731
         loose = tracked_errors(execute_plan(world.robot, tracker, _Plan(spots), lift_mm=0.0, spot_tol_mm=0.5,
-                                            truth=truth))
+                                            aim_mm=None, truth=truth))
         assert loose.max() > 0.3  # the thesis' 0.5 mm sphere accepts spots well off (this test can fail)
         ex = execute_plan(world.robot, tracker, _Plan(spots + [path]), lift_mm=0.0, truth=truth)  # default 0.2 mm
         err = tracked_errors(ex)

@@ -108,7 +108,7 @@ class PlanExecution:
                  speed_mm_s: float = 2.0, lift_mm: float = 0.5, retract_mm: float = 3.0, frames_per_check: int = 6,
                  max_corrections: int = 10, segment_fluorescence=None, truth=None, on_via_point=None,
                  sfe_margin_mm: float = 0.0, offset_gain: float = 1.0, forbidden_zones=(), zone_margin_mm: float = 0.5,
-                 max_correction_mm: float = 1.5, spot_tol_mm: float = 0.2):
+                 max_correction_mm: float = 1.5, spot_tol_mm: float = 0.2, aim_mm: float | None = 0.25):
         segs = getattr(plan, "segments", None)
         if segs is None or not len(segs):
             raise ValueError("plan must have at least one tool-down segment (plan.segments)")
@@ -118,6 +118,7 @@ class PlanExecution:
         self.correct_with_sfe = bool(correct_with_sfe) and sfe is not None
         self.tol_mm = as_positive_float(tol_mm, "tol_mm")
         self.spot_tol_mm = min(self.tol_mm, as_positive_float(spot_tol_mm, "spot_tol_mm"))
+        self.aim_mm = None if aim_mm is None else as_positive_float(aim_mm, "aim_mm")
         self.speed_mm_s = as_positive_float(speed_mm_s, "speed_mm_s")
         self.lift_mm = as_finite_float(lift_mm, "lift_mm")
         self.retract_mm = as_positive_float(retract_mm, "retract_mm")
@@ -183,7 +184,7 @@ class PlanExecution:
             tip, d = look_position(self._surface_points, self.robot.tip_pose(), self.tracker.tool_from_sfe, K)
             res = move_check_correct(self.robot, self.tracker, tip, tol_mm=self.tol_mm,
                                      max_corrections=self.max_corrections, frames_per_check=self.frames_per_check,
-                                     feedforward=offset, should_stop=lambda: self.stopped)
+                                     feedforward=offset, should_stop=lambda: self.stopped, aim_mm=self.aim_mm)
             if res.tracked is None:
                 return None, res
         pose = self.tracker.last.world_from_sfe
@@ -345,7 +346,7 @@ class PlanExecution:
             above = move_check_correct(self.robot, self.tracker, path[0] + self.retract_mm * self.normal,
                                        tol_mm=self.tol_mm, max_corrections=self.max_corrections,
                                        frames_per_check=self.frames_per_check, feedforward=offset,
-                                       should_stop=lambda: self.stopped)
+                                       should_stop=lambda: self.stopped, aim_mm=self.aim_mm)
             if above.reason in ("markers lost", "stopped"):
                 reason = above.reason
                 break
@@ -369,7 +370,7 @@ class PlanExecution:
                                          tol_mm=self.spot_tol_mm if len(path) == 1 else self.tol_mm,
                                          max_corrections=self.max_corrections, frames_per_check=self.frames_per_check,
                                          feedforward=offset, speed_mm_s=self.speed_mm_s,
-                                         should_stop=lambda: self.stopped)
+                                         should_stop=lambda: self.stopped, aim_mm=self.aim_mm)
                 if res.offset is not None:  # low-pass along the path: the error is smooth, the checks are noisy
                     offset = res.offset if offset is None else offset + self.offset_gain * (res.offset - offset)
                 true = tuple(np.asarray(self.truth(), float)) if self.truth is not None else None
@@ -485,7 +486,9 @@ def execute_plan(robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = Tru
         the plan is not known), ``spot_tol_mm`` (0.2: the threshold at a spot, a one-point
         segment, when below ``tol_mm``; a spot is a single disc, so its error is not averaged
         with neighbouring discs, and a small residue's spot has only a few tenths of a
-        millimetre of slack inside the tool radius).
+        millimetre of slack inside the tool radius), ``aim_mm`` (0.25: a tip found inside the
+        sphere but farther than this is corrected once more, ``move_check_correct(aim_mm=)``;
+        None keeps the thesis' sphere alone).
 
     Raises
     ------

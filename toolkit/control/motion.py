@@ -84,7 +84,8 @@ def settle(tracker, frames: int = 6, *, max_misses: int = 3):
 
 def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corrections: int = 10,
                        frames_per_check: int = 6, max_misses: int = 3, gain: float = 1.0,
-                       feedforward=None, speed_mm_s: float | None = None, should_stop=None) -> MoveResult:
+                       feedforward=None, speed_mm_s: float | None = None, should_stop=None,
+                       aim_mm: float | None = 0.25, refinements: int = 1) -> MoveResult:
     """Bring the tracked tool tip to ``target`` (world, mm) within ``tol_mm`` (Fig. 5.7).
 
     Parameters
@@ -113,6 +114,14 @@ def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corre
         must; default the robot's own point-to-point motion (``robot.move_to``).
     should_stop : callable, optional
         Checked before every motion; True ends the move (reason "stopped").
+    aim_mm : float or None
+        A tip found within ``tol_mm`` but farther than this is corrected once more (up to
+        ``refinements`` times) before it is accepted: the sphere says when the tip is good
+        enough, the aim where it should be. Without it a tip is accepted anywhere in the
+        sphere; on 300 held-out moves that left 0.12 mm mean and 0.49 mm worst along the
+        webcams' depth axis (``benchmarks/control.py``, part 6). None: the thesis' rule alone.
+    refinements : int
+        At most this many corrections towards ``aim_mm`` (each costs a check).
     """
     p = as_points(np.atleast_2d(np.asarray(target, float)), "target", dim=3)[0]
     tol = as_positive_float(tol_mm, "tol_mm")
@@ -120,6 +129,9 @@ def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corre
     if not 0 < g <= 1.5:
         raise ValueError(f"gain must be in (0, 1.5], got {g}")
     max_corrections = as_int(max_corrections, "max_corrections", min=0)
+    aim = tol if aim_mm is None else min(tol, as_positive_float(aim_mm, "aim_mm"))
+    refinements = as_int(refinements, "refinements", min=0)
+    refined = 0
     stop = should_stop or (lambda: False)
     if speed_mm_s is None:
         go = robot.move_to
@@ -148,8 +160,10 @@ def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corre
         iterations.append(MoveIteration(tuple(command), tuple(robot.tip_position()), tuple(pose.tip), e,
                                         float(getattr(robot, "time", pose.timestamp))))
         offset = robot.tip_position() - pose.tip
-        if e <= tol:
+        if e <= aim or (e <= tol and (refined >= refinements or corrections >= max_corrections)):
             return MoveResult(True, corrections, e, pose.tip, "reached", tuple(iterations), offset)
+        if e <= tol:
+            refined += 1
         if corrections >= max_corrections:
             return MoveResult(False, corrections, e, pose.tip, "max corrections", tuple(iterations), offset)
         if stop():
