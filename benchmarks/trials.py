@@ -189,10 +189,13 @@ def speed(n: int, before: str, stored_before: str, stored_after: str) -> pd.Data
         subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, capture_output=True)
     df = pd.DataFrame(rows)
     df["x real time"] = df["robot s"] / df["wall s"]
-    cols = [c for c in df.columns if c.startswith("wall ")] + ["wall s", "robot s", "x real time"]
+    cols = [c for c in df.columns if c.startswith("wall ") and c != "wall s"] + ["wall s", "robot s", "x real time"]
     med = df.groupby("code")[cols].median().T[["before", "after"]]
     med["after / before"] = med["after"] / med["before"]
     print(med.to_string(float_format=lambda v: f"{v:.2f}"))
+    print("   per trial (the first of each code also compiles its numba kernels, if its cache is cold):")
+    print("   " + df[["code", "seed", "success", "wall s", "robot s", "x real time"]].to_string(
+        index=False, float_format=lambda v: f"{v:.1f}").replace("\n", "\n   "))
     pair = df.pivot(index="seed", columns="code", values=["success", "reason", "healthy mm^2"])
     same = (pair["success"]["before"] == pair["success"]["after"]) & (pair["reason"]["before"] == pair["reason"]["after"])
     print(f"   the same outcome (success and reason) in {int(same.sum())} of {n}; healthy tissue removed, median "
