@@ -118,15 +118,20 @@ def test_check_sees_an_untreated_residue_and_aims_at_it(run):
 
 def test_an_e_stop_during_execution_is_recovered(tmp_path):
     with World(seed=0) as world:
-        fired = []
+        armed, fired = [], []
 
         def on_tick(tree):
             done, total = tree.blackboard.get("progress", {}).get("execute", (0, 1))
             # well inside the plan, so that the E-stop lands during its execution, not after it
-            if not fired and tree.node("execute").status is Status.RUNNING and 5 <= done <= total - 5:
-                world.robot.set_runlevel(0)  # E_STOP: the robot refuses to move
-                fired.append(world.robot.time)
+            if not armed and tree.node("execute").status is Status.RUNNING and 5 <= done <= total - 5:
+                armed.append(done)
 
+        def e_stop(robot):  # at the next motion step, in the executing thread: whatever the ticks' timing
+            if armed and not fired:
+                robot.set_runlevel(0)  # E_STOP: the robot refuses to move
+                fired.append(robot.time)
+
+        world.robot.listeners.append(e_stop)
         result = run_procedure(world, options=FAST, on_tick=on_tick, out=tmp_path)
         assert fired and result.status is Status.SUCCESS
         tree = result.tree
