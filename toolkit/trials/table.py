@@ -98,11 +98,16 @@ def main(argv=None) -> None:
     p.add_argument("parquet", nargs="?", default=str(STORED_RESULT))
     p.add_argument("--readme", default=None, help="replace the table block in this file")
     args = p.parse_args(argv)
-    df = pd.read_parquet(args.parquet)
-    if args.readme:
-        print(f"{args.readme}: {'updated' if update_readme(args.readme, df) else 'already up to date'}")
-    else:
-        print(measured_table(df))
+    try:
+        df = pd.read_parquet(args.parquet)
+        if not {"success", "residues", "hard_case"} <= set(df.columns):
+            raise ValueError(f"parquet must be a trials table (run_trials' results), got columns {list(df.columns)[:6]}")
+        if args.readme:
+            print(f"{args.readme}: {'updated' if update_readme(args.readme, df) else 'already up to date'}")
+        else:
+            print(measured_table(df))
+    except (OSError, ValueError) as exc:
+        p.exit(2, f"{p.prog}: error: {exc}\n")
 
 
 if __name__ == "__main__":
