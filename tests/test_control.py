@@ -535,3 +535,16 @@ def test_sfe_correction_farther_than_max_correction_mm_is_not_made():
         np.testing.assert_allclose([v.target for v in ex.via_points], [v.planned for v in ex.via_points])
         with pytest.raises(ValueError, match="max_correction_mm"):
             execute_plan(world.robot, tracker, plan, sfe=world, max_correction_mm=0.0)
+
+
+def test_open_loop_follows_the_plans_clearance_above_the_working_height():
+    seg = np.array([[0.0, 0.0, -4.0], [1.0, 0.0, -4.0], [2.0, 0.5, -4.0]])
+    plan = _Plan([seg])
+    plan.clearance_mm = [np.array([0.0, 0.1, 0.3])]
+    with World(seed=0, error_model=None) as w:
+        ex = execute_open_loop(w.robot, plan, truth=lambda: w.robot.true_tip_pose()[:3, 3])
+        heights = [v.true[2] - p[2] for v, p in zip(ex.via_points, seg)]
+        assert heights == pytest.approx([0.5, 0.6, 0.8], abs=1e-6)
+        plan.clearance_mm = [np.array([0.1])]
+        with pytest.raises(ValueError, match=r"clearance_mm\[0\] must have one value per via-point \(3\)"):
+            execute_open_loop(w.robot, plan)

@@ -903,3 +903,45 @@ def test_rank_plans_first_sweeps_least_healthy_tissue(rows):
     complete = [h for c, h, _ in rows if c >= best - 0.005]
     assert ranked[0].metrics.over_cover_mm2 <= 1.10 * min(complete) + 1e-12
     assert ranked[0].metrics.coverage >= best - 0.005
+
+
+def test_via_points_where_the_wall_model_only_guesses_are_held_higher():
+    """A wall model fitted to the cap less a 3.5 mm hole over the residue's east side: the via-points
+    there get the clearance of their distance to the nearest fitted point, the others none; the
+    clearance survives a save and load, and the executor follows it."""
+    from toolkit.planning import clearance_mm, load_plans, save_plans
+    from toolkit.reconstruction import fit_surface
+
+    contour, surface = residue_on_cap(shapes.tendril_blob(3.0, n_tendrils=3, seed=11))
+    hole = np.array([5.0, -2.0])
+    cloud = surface[np.hypot(*(surface[:, :2] - hole).T) > 3.5]
+    wall = fit_surface(cloud)
+    plans = plan_residue(contour, surface, wall=wall)
+    assert plans
+    for plan in plans:
+        assert len(plan.clearance_mm) == len(plan.segments)
+        vias, clear = np.vstack(plan.segments), np.concatenate(plan.clearance_mm)
+        d = np.min(np.linalg.norm(vias[:, None, :2] - cloud[None, :, :2], axis=2), axis=1)  # by brute force
+        np.testing.assert_allclose(clear, clearance_mm(d), atol=0.15 * 0.25)  # the support is on a 0.25 mm grid
+        assert clear[d < 0.9].max(initial=0.0) == 0.0 and (d > 2.5).any() and clear[d > 2.5].min() >= 0.2
+        assert clear.max() <= 0.3
+    # without a wall model, none; the same plans otherwise
+    bare = plan_residue(contour, surface)
+    assert all(p.clearance_mm == [] for p in bare)
+    assert [p.metrics for p in bare] == [p.metrics for p in plans]
+    with pytest.raises(TypeError, match="wall must be a Surface"):
+        plan_residue(contour, surface, wall=cloud)
+
+
+def test_clearance_survives_a_save_and_load(tmp_path):
+    from toolkit.planning import load_plans, save_plans
+    from toolkit.reconstruction import fit_surface
+
+    contour, surface = residue_on_cap(shapes.spot(2.8))
+    wall = fit_surface(surface[np.hypot(*(surface[:, :2] - [3.0, -2.0]).T) > 2.5])
+    plans = plan_residue(contour, surface, wall=wall)
+    back = load_plans(save_plans(plans, tmp_path / "plans.json"))[0]
+    for a, b in zip(plans, back):
+        assert len(a.clearance_mm) == len(b.clearance_mm) and np.concatenate(a.clearance_mm).max() > 0
+        for x, y in zip(a.clearance_mm, b.clearance_mm):
+            np.testing.assert_array_equal(x, y)

@@ -52,7 +52,7 @@ def test_surface_matches_scipy_thin_plate_spline_at_equal_smoothing():
     pts = phantom.sample_surface(600, seed=2)
     pts[:, 2] += np.random.default_rng(1).normal(0, 0.02, len(pts))
     lam = 1.0
-    ours = fit_surface(pts, smoothing=lam, spacing_mm=0.25)
+    ours = fit_surface(pts, smoothing=lam, spacing_mm=0.25, trend=None)
     theirs = RBFInterpolator(pts[:, :2], pts[:, 2], kernel="thin_plate_spline", smoothing=8 * np.pi * lam)
     xs = np.linspace(-12, 12, 60)
     X, Y = np.meshgrid(xs, xs)
@@ -66,7 +66,57 @@ def test_surface_matches_scipy_thin_plate_spline_at_equal_smoothing():
     assert err_ours <= 1.1 * err_theirs  # no worse than scipy's TPS
 
 
+def _cap_with_a_hole():
+    """The default phantom's dome sampled densely (with 0.03 mm of noise), less a washed-out
+    sector that reaches the rim: no point between -150° and -60° beyond 7 mm of the axis."""
+    phantom = load_phantom()
+    pts = phantom.sample_surface(8000, seed=3)
+    pts[:, 2] += np.random.default_rng(0).normal(0, 0.03, len(pts))
+    r, ang = np.hypot(pts[:, 0], pts[:, 1]), np.degrees(np.arctan2(pts[:, 1], pts[:, 0]))
+    return phantom, pts[~((ang > -150) & (ang < -60) & (r > 7))]
+
+
+def test_the_quadratic_trend_follows_the_dome_across_a_hole_as_scipys_degree_2_spline_does():
+    """Across a hole that reaches the rim, the spline alone tends to a plane and sinks below the
+    steep wall (0.8 mm at 12.5 mm from the axis); with the quadric taken out it follows the
+    curvature, as scipy's thin-plate spline with a degree-2 polynomial does."""
+    phantom, pts = _cap_with_a_hole()
+    a = np.radians(np.arange(-140, -70, 10))
+    q = np.vstack([np.column_stack([r * np.cos(a), r * np.sin(a)]) for r in (11.0, 12.5)])
+    truth = phantom.height(q[:, 0], q[:, 1])
+    plain = fit_surface(pts, trend=None).height(q[:, 0], q[:, 1]) - truth
+    drift = fit_surface(pts).height(q[:, 0], q[:, 1]) - truth
+    theirs = RBFInterpolator(pts[:, :2], pts[:, 2], kernel="thin_plate_spline", smoothing=8 * np.pi,
+                             degree=2, neighbors=300)(q) - truth
+    assert np.abs(plain).max() > 0.6  # the failure the trend is for
+    assert np.abs(drift).max() < 0.25
+    assert np.abs(drift).max() < 1.5 * np.abs(theirs).max() + 0.05
+    # a quadric itself is reproduced exactly, whatever the smoothing
+    xy = np.random.default_rng(0).uniform(-8, 8, (300, 2))
+    z = 0.02 * xy[:, 0] ** 2 - 0.01 * xy[:, 0] * xy[:, 1] + 0.03 * xy[:, 1] ** 2 + 0.1 * xy[:, 1] - 5.0
+    s = fit_surface(np.column_stack([xy, z]), smoothing=100.0)
+    assert s.trend == "quadratic"
+    assert s.height(xy[:, 0], xy[:, 1]) == pytest.approx(z, abs=1e-6)
+
+
+def test_support_is_the_distance_to_the_nearest_fitted_point():
+    phantom, pts = _cap_with_a_hole()
+    s = fit_surface(pts)
+    # by hand: a point is at 0; inside the sector, 12 mm out on its bisector (-105°), the nearest
+    # points are on its edges or at 7 mm from the axis
+    x, y = 12 * np.cos(np.radians(-105)), 12 * np.sin(np.radians(-105))
+    assert float(s.support_mm(x, y)) == pytest.approx(min(12 * np.sin(np.radians(45)), 5.0), abs=0.3)
+    assert float(s.support_mm(*pts[0, :2])) == pytest.approx(0.0, abs=0.2)
+    assert np.isnan(s.support_mm(40.0, 0.0))
+    q = np.random.default_rng(1).uniform(-10, 10, (200, 2))
+    from scipy.spatial import cKDTree
+    d, _ = cKDTree(pts[:, :2]).query(q)
+    assert s.support_mm(q[:, 0], q[:, 1]) == pytest.approx(d, abs=0.25)  # to within a node
+
+
 def test_surface_bad_input():
+    with pytest.raises(ValueError, match="trend must be one of"):
+        fit_surface(np.random.default_rng(0).random((20, 3)), trend="cubic")
     with pytest.raises(ValueError, match=r"points must have shape \(N, 3\) with N >= 3"):
         fit_surface(np.zeros((2, 3)))
     with pytest.raises(ValueError, match="smoothing must be >= 0"):
@@ -415,3 +465,62 @@ def test_reject_outliers_drops_planted_outliers():
     assert not reject_outliers(cloud)[-4]
     with pytest.raises(ValueError, match=r"points must have shape \(N, 3\)"):
         reject_outliers(np.zeros((5, 2)))
+
+
+def _disc_views(radius_mm=2.0, height_mm=10.0, size=200, f=200.0):
+    """Nine straight-down pinhole views of a flat wall at z = 0 with a tumor disc at the origin,
+    masks drawn by hand: each pixel's ray meets the wall, inside the disc or not."""
+    from types import SimpleNamespace
+
+    from toolkit.frames import Frame
+    from toolkit.geometry import Intrinsics
+
+    K = Intrinsics(f, f, (size - 1) / 2, (size - 1) / 2)
+    v, u = np.mgrid[0:size, 0:size].astype(float)
+    frames, segs = [], []
+    for cx in (-3.0, 0.0, 3.0):
+        for cy in (-3.0, 0.0, 3.0):
+            pose = np.diag([1.0, -1.0, -1.0, 1.0])  # camera z (forward) is world -z
+            pose[:3, 3] = (cx, cy, height_mm)
+            # a ray (x, y, 1) in the camera is (x, -y, -1) in the world: it meets z = 0 at t = height
+            wx = cx + height_mm * (u - K.cx) / f
+            wy = cy - height_mm * (v - K.cy) / f
+            frames.append(Frame(np.zeros((size, size, 3), np.uint8), pose, K))
+            segs.append(SimpleNamespace(mask=np.hypot(wx, wy) <= radius_mm))
+    return frames, segs
+
+
+def test_tumor_heights_finds_the_wall_at_the_tumors_edge_and_decides_nothing_without_one():
+    from toolkit.reconstruction import tumor_heights
+
+    frames, segs = _disc_views()
+    g = np.mgrid[-6:6.1:0.5, -6:6.1:0.5].reshape(2, -1).T
+    wrong = fit_surface(np.column_stack([g, np.full(len(g), -0.6)]))  # the model 0.6 mm below the wall
+    q = np.array([[2.0, 0.0], [0.0, -2.0], [1.4, 1.4], [0.0, 0.0], [4.5, 0.0]])
+    found = tumor_heights(frames, segs, wrong, q, window_mm=1.0)
+    # on the edge: the wall is 0.6 mm above the model
+    assert found.offset_mm[:3] == pytest.approx([0.6, 0.6, 0.6], abs=0.05)
+    assert found.points(wrong)[:, 2] == pytest.approx([0.0, 0.0, 0.0], abs=0.05)
+    # no edge within the window (the disc's middle, bare wall): no cue, and no guess
+    assert not found.decided[3] and not found.decided[4]
+    assert found.contrast[:3].min() > 0.4
+    # a right model is left where it is
+    right = fit_surface(np.column_stack([g, np.zeros(len(g))]))
+    assert tumor_heights(frames, segs, right, q[:3], window_mm=1.0).offset_mm == pytest.approx([0, 0, 0], abs=0.05)
+
+
+def test_tumor_heights_checks_its_input():
+    from toolkit.reconstruction import tumor_heights
+
+    frames, segs = _disc_views(size=40)
+    g = np.mgrid[-6:6.1:1.0, -6:6.1:1.0].reshape(2, -1).T
+    wall = fit_surface(np.column_stack([g, np.zeros(len(g))]))
+    with pytest.raises(ValueError, match="one entry per frame"):
+        tumor_heights(frames, segs[:-1], wall, [[0.0, 0.0]])
+    with pytest.raises(TypeError, match="surface must be a Surface"):
+        tumor_heights(frames, segs, "wall", [[0.0, 0.0]])
+    with pytest.raises(ValueError, match="xy must be finite"):
+        tumor_heights(frames, segs, wall, [[np.nan, 0.0]])
+    with pytest.raises(ValueError, match="window_mm"):
+        tumor_heights(frames, segs, wall, [[0.0, 0.0]], window_mm=0.0)
+    assert len(tumor_heights(frames, segs, wall, np.zeros((0, 2))).offset_mm) == 0

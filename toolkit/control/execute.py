@@ -329,7 +329,9 @@ class PlanExecution:
         reason = "done"
         offset = None
         for s, seg in enumerate(self.plan.segments):
-            path = np.asarray(seg, float).reshape(-1, 3) + self.lift_mm * self.normal
+            seg = np.asarray(seg, float).reshape(-1, 3)
+            lifts = _lifts(self.plan, s, len(seg), self.lift_mm)[:, None]
+            path = seg + lifts * self.normal
             if self.stopped:
                 reason = "stopped"
                 break
@@ -340,7 +342,7 @@ class PlanExecution:
                     reason = res.reason if res.reason in ("markers lost", "stopped") else "markers lost"
                     break
                 offset = res.offset if res.offset is not None else offset
-                targets = self._correct_segment(s, look) + self.lift_mm * self.normal
+                targets = self._correct_segment(s, look) + lifts * self.normal
             # above the segment's start, checked there: what the tracker sees of the robot's error on
             # the way down is subtracted in advance from every move after it (feed-forward)
             above = move_check_correct(self.robot, self.tracker, path[0] + self.retract_mm * self.normal,
@@ -390,6 +392,18 @@ class PlanExecution:
         return reason
 
 
+def _lifts(plan, s: int, n: int, lift: float) -> np.ndarray:
+    """How high above the wall segment ``s``'s ``n`` via-points are followed [mm]: ``lift`` plus
+    the plan's clearance where its wall model is uncertain (``Plan.clearance_mm``)."""
+    clear = getattr(plan, "clearance_mm", None) or ()
+    extra = np.asarray(clear[s], float).reshape(-1) if s < len(clear) else np.zeros(0)
+    if len(extra) != n:
+        if len(extra):
+            raise ValueError(f"plan.clearance_mm[{s}] must have one value per via-point ({n}), got {len(extra)}")
+        extra = np.zeros(n)
+    return lift + extra
+
+
 def _refuse_zone_entry(segments, zones, tool_radius: float) -> None:
     """Raise if a via-point is inside a forbidden zone or within the tool radius of one."""
     from ..zones import first_too_close
@@ -424,7 +438,7 @@ def execute_open_loop(robot, plan, *, lift_mm: float = 0.5, retract_mm: float = 
     """Execute ``plan`` as the robot believes it, with no feedback: the baseline of §6.2.2.
 
     The same path as :func:`execute_plan` (``lift_mm`` above the wall along the guidance plane's
-    normal, above each segment first, back ``retract_mm`` after it), with the tool-down moves at
+    normal, plus the plan's ``clearance_mm`` where it has one, above each segment first, back ``retract_mm`` after it), with the tool-down moves at
     ``speed_mm_s``, so the tissue is sampled along the path. On a perfect robot this is the
     plan as planned. ``truth()`` (simulator only) logs the true tip.
     """
@@ -441,7 +455,8 @@ def execute_open_loop(robot, plan, *, lift_mm: float = 0.5, retract_mm: float = 
                           else _time.monotonic())
     t0, log = clock(), []
     for s, seg in enumerate(segs):
-        path = np.asarray(seg, float).reshape(-1, 3) + lift * normal
+        seg = np.asarray(seg, float).reshape(-1, 3)
+        path = seg + _lifts(plan, s, len(seg), lift)[:, None] * normal
         robot.move_to(path[0] + retract * normal)
         for i, p in enumerate(path):
             robot.follow_path(p[None], speed_mm_s=speed)
@@ -461,7 +476,8 @@ def execute_plan(robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = Tru
     tracker : StereoTracker
     plan : Plan
         Its ``segments`` (on the surface) are followed ``lift_mm`` above the wall, along the
-        guidance plane's normal.
+        guidance plane's normal, plus the plan's ``clearance_mm`` per via-point where it has
+        one (where its wall model is uncertain, :func:`toolkit.planning.clearance_mm`).
     sfe : object, optional
         With ``capture(fluorescence=True) -> Frame`` (e.g. ``toolkit.sim.World``).
     correct_with_sfe : bool

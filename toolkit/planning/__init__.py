@@ -13,7 +13,7 @@ from .contour_parallel import contour_parallel
 from .mixed import mixed
 from .outline import is_ordered_contour, outline_region, read_outline, smooth_outline
 from .io import load_plans, save_plans
-from .plan import PATTERNS, Plan, PlanMetrics, TimeModel, plan_residue, plan_score, rank_plans
+from .plan import PATTERNS, Plan, PlanMetrics, TimeModel, clearance_mm, plan_residue, plan_score, rank_plans
 from .small_area import centroid_coverage, small_area
 from .zigzag import zigzag
 from ..zones import ForbiddenZone, zone_clearance
@@ -30,6 +30,7 @@ __all__ = [
     "mixed",
     "outline_region",
     "load_plans",
+    "clearance_mm",
     "plan_residue",
     "save_plans",
     "plan_score",

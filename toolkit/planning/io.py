@@ -2,7 +2,7 @@
 
 One file holds the plans of several residues, ``{residue id: [Plan, ...]}`` (ranked), with
 every field: the pattern, the tool-down segments on the surface and on the guidance plane,
-the metrics, the plane, the outline and the tool radius. Floats are written in full (JSON's
+the metrics, the plane, the outline, the tool radius, the zones and the via-points' clearance. Floats are written in full (JSON's
 shortest round-trip repr), so a loaded plan equals the saved one exactly.
 """
 
@@ -35,7 +35,8 @@ def plan_to_dict(plan: Plan) -> dict:
     return {"pattern": plan.pattern, "segments": [_arr(s) for s in plan.segments],
             "segments_2d": [_arr(s) for s in plan.segments_2d], "metrics": asdict(plan.metrics), "plane": plane,
             "outline": _arr(plan.outline), "tool_radius": float(plan.tool_radius),
-            "forbidden_zones": [z.to_dict() for z in plan.forbidden_zones]}
+            "forbidden_zones": [z.to_dict() for z in plan.forbidden_zones],
+            "clearance_mm": [_arr(c) for c in plan.clearance_mm]}
 
 
 def plan_from_dict(data: dict) -> Plan:
@@ -47,7 +48,8 @@ def plan_from_dict(data: dict) -> Plan:
                     PlanMetrics(**data["metrics"]), [np.asarray(s, float).reshape(-1, 2) for s in data["segments_2d"]],
                     plane, None if data["outline"] is None else np.asarray(data["outline"], float),
                     float(data["tool_radius"]),
-                    tuple(ForbiddenZone.from_dict(z) for z in data.get("forbidden_zones", ())))
+                    tuple(ForbiddenZone.from_dict(z) for z in data.get("forbidden_zones", ())),
+                    [np.asarray(c, float).reshape(-1) for c in data.get("clearance_mm", ())])
     except (KeyError, TypeError) as exc:
         raise ValueError(f"not a plan written by plan_to_dict: {exc}") from None
 

@@ -29,7 +29,7 @@ from .small_area import small_area
 from .zigzag import zigzag
 from ..zones import as_zones, keep_out_on_plane
 
-__all__ = ["Plan", "PlanMetrics", "TimeModel", "plan_residue", "plan_score", "rank_plans", "PATTERNS"]
+__all__ = ["Plan", "PlanMetrics", "TimeModel", "clearance_mm", "plan_residue", "plan_score", "rank_plans", "PATTERNS"]
 
 PATTERNS = ("small_area", "zigzag", "contour_parallel", "mixed")
 
@@ -119,6 +119,9 @@ class Plan:
     forbidden_zones : tuple of ForbiddenZone
         The zones the plan was made to keep out of; :func:`toolkit.control.execute_plan`
         refuses it if a via-point is within ``tool_radius`` of one.
+    clearance_mm : list of (K,) ndarray
+        Per segment, how much higher than the executor's working height each via-point is to be
+        held [mm], where the wall model there is uncertain (:func:`clearance_mm`). Empty: none.
     """
 
     pattern: str
@@ -129,12 +132,36 @@ class Plan:
     outline: np.ndarray | None = field(repr=False, default=None)
     tool_radius: float = float("nan")
     forbidden_zones: tuple = ()
+    clearance_mm: list = field(repr=False, default_factory=list)
+
+
+# the clearance a via-point gets above the working height, by its distance to the nearest point
+# the wall model was fitted to (Surface.support_mm): none within 1 mm, 0.15 mm per mm beyond,
+# 0.3 mm at most. From the error of the model against the truth on the stored trials' clouds:
+# the 99th percentile of how far below the wall it is grows from 0.16 mm on the points to 0.5,
+# 0.8 and 1.0 mm at 1.25, 2.5 and 3.5 mm away; the tool touches the wall 0.7 mm below its
+# working height (0.5 mm lift, 0.2 mm contact tolerance), and ablates up to 1 mm above it, so
+# the clearance may not exceed what keeps a correct model's wall within reach.
+_CLEARANCE_FROM_MM = 1.0
+_CLEARANCE_PER_MM = 0.15
+_CLEARANCE_MAX_MM = 0.3
+
+
+def clearance_mm(support_mm) -> np.ndarray:
+    """The extra clearance [mm] of a via-point whose nearest wall-model point is ``support_mm``
+    away (NaN: unknown, no clearance).
+
+    >>> clearance_mm([0.5, 1.0, 2.0, 3.0, 9.0]).round(3).tolist()
+    [0.0, 0.0, 0.15, 0.3, 0.3]
+    """
+    d = np.nan_to_num(np.asarray(support_mm, float), nan=0.0)
+    return np.clip(_CLEARANCE_PER_MM * (d - _CLEARANCE_FROM_MM), 0.0, _CLEARANCE_MAX_MM)
 
 
 def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=0.5, min_circularity=0.8,
                  stepover=None, patterns=None, search_radius_mm=0.5, max_spacing_mm=1.0, time_model=None,
                  healthy_weight_s_per_mm2=None, ordered=None, forbidden_zones=(), zone_margin_mm=0.5,
-                 margin_mm=0.0) -> list[Plan]:
+                 margin_mm=0.0, wall=None) -> list[Plan]:
     """Plan the ablation of one residue: 1 to ``max_plans`` plans, best first.
 
     Parameters
@@ -184,6 +211,11 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         of tumor (0: the outline itself). The choice of pattern goes by the area before it.
         Within two tool radii and ``zone_margin_mm`` of a forbidden zone the outline is not
         grown: there the zone's margin rules.
+    wall : Surface, optional
+        The wall model (:func:`toolkit.reconstruction.fit_surface`). Its support (the distance
+        to the nearest point it was fitted to) gives each via-point its clearance
+        (``Plan.clearance_mm``, :func:`clearance_mm`): where the model only guesses the wall, the
+        tool is held higher. None: no clearance.
 
     Returns
     -------
@@ -247,6 +279,8 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     zone_margin = as_finite_float(zone_margin_mm, "zone_margin_mm")
     if zone_margin < 0:
         raise ValueError(f"zone_margin_mm must be >= 0, got {zone_margin}")
+    if wall is not None and not callable(getattr(wall, "support_mm", None)):
+        raise TypeError(f"wall must be a Surface (fit_surface) or None, got {type(wall).__name__}")
 
     plane = guidance_plane(c3, s3)
     if ordered is None:
@@ -342,7 +376,8 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         n_spots = sum(1 for p in segs3d if len(p) == 1)
         metrics = PlanMetrics(n_via, n_ret, length, model.estimate(length, n_via, n_ret, n_spots), coverage, over,
                               plane_cov, untreated)
-        plans.append(Plan(name, segs3d, metrics, segs2d, plane, outline, r, zones))
+        clear = [clearance_mm(wall.support_mm(g[:, 0], g[:, 1])) for g in segs3d] if wall is not None else []
+        plans.append(Plan(name, segs3d, metrics, segs2d, plane, outline, r, zones, clear))
     return rank_plans(plans, healthy_weight_s_per_mm2=weight)[:n_max]
 
 

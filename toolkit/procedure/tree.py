@@ -136,6 +136,11 @@ class ProcedureOptions:
         The check calls a residue clean when less tumor than this is seen where it was.
     max_replans : int
         Re-plans the surgeon may ask for per residue.
+    tumor_heights : bool
+        Where a residue lies more than 1 mm from every reconstructed point (a feature-sparse
+        patch), take the wall's height there from the consistency of the scan frames' tumor
+        masks (:func:`toolkit.reconstruction.tumor_heights`), refit the surface with it and
+        localize again. False: the surface model's guess, as the thesis had it.
     safe_position : (3,) tuple
         Where robot initialization brings the tool [mm].
     """
@@ -158,6 +163,7 @@ class ProcedureOptions:
     segmentation_options: dict | str | None = None
     clean_area_mm2: float = 0.1
     max_replans: int = 2
+    tumor_heights: bool = True
     safe_position: tuple = (0.0, 0.0, 8.0)
 
     def __post_init__(self):
@@ -209,6 +215,13 @@ class Bench:
     def from_world(cls, world) -> "Bench":
         """The simulated bench's SFE and its calibrated webcams (``world.stereo_tracker()``)."""
         return cls(world, world.stereo_tracker())
+
+
+def _wall(bb, residue) -> np.ndarray:
+    """The surface points the planner lifts a residue's via-points onto: the residue's own (on the
+    surface model), the reconstructed cloud, and the wall measured from the tumor masks."""
+    parts = [residue.interior, bb["model"].points, bb.get("wall_points", np.zeros((0, 3)))]
+    return np.vstack([np.asarray(p, float).reshape(-1, 3) for p in parts])
 
 
 def _enters(plan, zones) -> bool:
@@ -287,7 +300,20 @@ class _Steps:
 
         frames, rec = bb["frames"], bb["model"]
         segs = [segment_color(f.image) for f in frames]
-        residues = localize_residues(rec.refined_frames(frames), segs, bb["surface"])
+        frames = rec.refined_frames(frames)
+        residues = localize_residues(frames, segs, bb["surface"])
+        bb["wall_points"] = np.zeros((0, 3))
+        if self.options.tumor_heights and residues:
+            from ..reconstruction import fit_surface, poorly_supported, tumor_heights
+
+            where = poorly_supported(residues, bb["surface"])
+            found = tumor_heights(frames, segs, bb["surface"], where) if len(where) else None
+            if found is not None and found.decided.any():
+                # the wall where the cloud has no points, measured: the model takes it in, and the
+                # residues go back onto the surface it makes (their outline too moves with the height)
+                bb["wall_points"] = found.points(bb["surface"])
+                bb["surface"] = fit_surface(np.vstack([rec.points, bb["wall_points"]]), smoothing=1.0)
+                residues = localize_residues(frames, segs, bb["surface"])
         bb["residues"] = residues
         bb["queue"] = [r.id for r in residues]
         for key in ("plans", "choice", "execution"):
@@ -313,15 +339,15 @@ class _Steps:
     def _planner_options(self, bb, extra=None) -> dict:
         """The options of :func:`toolkit.planning.plan_residue`: the procedure's, the planner's,
         the surgeon's (``extra``), and the zones marked so far."""
-        return {"tool_area": self.options.tool_area, "margin_mm": self.options.margin_mm, **self.options.planner,
-                **(extra or {}), "forbidden_zones": bb.get("forbidden_zones", ())}
+        return {"tool_area": self.options.tool_area, "margin_mm": self.options.margin_mm, "wall": bb.get("surface"),
+                **self.options.planner, **(extra or {}), "forbidden_zones": bb.get("forbidden_zones", ())}
 
     def plan(self, pattern):
         def run(bb) -> bool:
             from ..planning import plan_residue
 
             residue = bb["residue"]
-            surface = np.vstack([residue.interior, bb["model"].points]) if len(residue.interior) else bb["model"].points
+            surface = _wall(bb, residue)
             options = self._planner_options(bb)
             plans = plan_residue(residue.contour, surface, patterns=[pattern], **options)
             bb["plans"] = {**bb["plans"], residue.id: bb["plans"].get(residue.id, []) + plans}
@@ -360,7 +386,7 @@ class _Steps:
                 decision = Decision.replan("the approved plan enters a forbidden zone")
             if decision.action != "replan":
                 break
-            surface = np.vstack([residue.interior, bb["model"].points])
+            surface = _wall(bb, residue)
             plans = plan_residue(residue.contour, surface, **self._planner_options(bb, decision.options))
         else:
             decision = Decision.skip(f"still no plan after {self.options.max_replans} re-plans")
