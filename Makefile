@@ -7,7 +7,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench trials setup sysdeps browser clean
+.PHONY: demo test bench trials ablations setup sysdeps browser clean
 
 demo: setup
 	$(PY) -m toolkit
@@ -26,6 +26,13 @@ trials: setup
 	$(PY) -m toolkit.trials --n $(N) --out out/trials
 	@mkdir -p data/trials
 	$(PY) -c "from toolkit.trials import load_results; load_results('out/trials').to_parquet('data/trials/trials.parquet', index=False)"
+
+# every ablation arm (toolkit.trials.ablation.ABLATIONS) on the same seeds 0..N_ABLATION-1, resumable
+N_ABLATION ?= 200
+ablations: setup
+	$(PY) -m toolkit.trials --ablations --n $(N_ABLATION) --out out/ablations
+	@mkdir -p data/trials
+	cp out/ablations/ablations.parquet data/trials/ablations.parquet
 
 setup: sysdeps $(STAMP)
 

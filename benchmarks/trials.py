@@ -25,6 +25,13 @@ Run: ``python benchmarks/trials.py [--n 100 | --stored [PARQUET]] [--scale 8] [-
    way. Then the outcomes of the stored runs by reason and by hard case: ``--stored-before``
    (the stored table before the faster bench) against ``--stored`` (``make trials``), with a
    two-sided Fisher test on the success rate. ``--only speed``.
+6. **The wall where the cloud has none.** The stored seeds whose hard case is a feature-sparse
+   patch (and trial 80, the collision of the run before), run with the thesis' wall model (the
+   spline alone: no quadratic trend, no heights from the tumor masks, no clearance) and with
+   this one: collisions, how far the deepest planned via-point lies below the true wall (the
+   ground truth, ``via_below_wall_mm``), successes, and the healthy tissue removed on the
+   feature-sparse seeds and on the rest (goal: trial 80 without a collision, and healthy tissue
+   elsewhere no more than 5 % up). ``--only wall``.
 """
 
 from __future__ import annotations
@@ -92,12 +99,15 @@ def main(argv=None):
     p.add_argument("--speed", type=int, default=6, help="specs run before and after, side by side (default 6)")
     p.add_argument("--before", default=BEFORE, help=f"the git revision to compare with (default {BEFORE})")
     p.add_argument("--stored-before", default=str(STORED_BEFORE), help="the stored run before the faster bench")
-    p.add_argument("--only", choices=("cell", "speed"), default=None, help="run one part only")
+    p.add_argument("--wall", type=int, default=100, help="seeds 0..N-1 searched for feature-sparse trials (default 100)")
+    p.add_argument("--only", choices=("cell", "speed", "wall"), default=None, help="run one part only")
     args = p.parse_args(argv)
     if args.only == "cell":
         return through_the_cell(args.cell)
     if args.only == "speed":
         return speed(args.speed, args.before, args.stored_before, args.stored or str(STORED_RESULT))
+    if args.only == "wall":
+        return wall_model(args.wall)
     tmp = Path(tempfile.mkdtemp(prefix="bench_trials_"))
 
     if args.stored:
@@ -136,6 +146,68 @@ def main(argv=None):
         show(name, ablated)
     through_the_cell(args.cell)
     speed(args.speed, args.before, args.stored_before, args.stored or str(STORED_RESULT))
+    wall_model(args.wall)
+
+
+#: the thesis' wall model: the spline alone, no heights from the tumor masks, no clearance
+THESIS_WALL = {"surface_trend": None, "tumor_heights": False, "planner": {"wall": None}}
+
+
+def _specs(seeds, options=None):
+    from toolkit.trials import TrialSpec
+
+    out = []
+    for s in seeds:
+        spec = TrialSpec.from_seed(int(s))
+        if options:
+            spec = TrialSpec.from_seed(int(s), options={**spec.options, **options})
+        out.append(spec)
+    return out
+
+
+def wall_model(n: int, *, extra=(80,)) -> pd.DataFrame:
+    """6. The thesis' wall model against this one, on the feature-sparse seeds and on the others."""
+    from toolkit.trials import TrialSpec
+    from toolkit.trials.batch import _run_safely
+    from toolkit.trials.run import run_trial
+
+    sparse = sorted({s for s in range(n) if TrialSpec.from_seed(s).hard_case == "feature-sparse"} | set(extra))
+    others = [s for s in range(n) if s not in sparse][:len(sparse)]
+    print(f"\n6. the wall where the cloud has none: the {len(sparse)} feature-sparse seeds of 0-{n - 1} "
+          f"({', '.join(map(str, sparse))}) and as many others ({others[0]}-{others[-1]}), with the thesis' wall "
+          "model (the spline alone) and with this one, on 2 workers")
+    c, client = cluster(2)
+    rows = []
+    try:
+        for arm, options in (("thesis' wall", THESIS_WALL), ("this wall", None)):
+            specs = _specs(sparse + others, options)
+            for r in client.gather(client.map(_run_safely, [run_trial] * len(specs), specs, pure=False)):
+                rows.append({"arm": arm, "seed": r.seed, "feature-sparse": r.seed in sparse, "success": r.success,
+                             "reason": r.reason, "collisions": r.collisions, "below wall mm": r.via_below_wall_mm,
+                             "healthy mm^2": r.healthy_removed_mm2})
+    finally:
+        client.close()
+        c.close()
+    df = pd.DataFrame(rows)
+    for group, part in df.groupby("feature-sparse"):
+        print(f"   {'feature-sparse' if group else 'the others'} ({part['seed'].nunique()} seeds):")
+        for arm in ("thesis' wall", "this wall"):
+            a = part[part["arm"] == arm]
+            print(f"     {arm:13s}: {int(a['success'].sum())} of {len(a)} succeeded; collisions in "
+                  f"{int((a['collisions'] > 0).sum())}; deepest planned via-point below the true wall: median "
+                  f"{a['below wall mm'].median():.2f} mm, worst {a['below wall mm'].max():.2f} mm, over 0.7 mm in "
+                  f"{int((a['below wall mm'] > 0.7).sum())}; healthy tissue removed median {a['healthy mm^2'].median():.1f} "
+                  f"mm^2, mean {a['healthy mm^2'].mean():.1f}")
+        base = part[part["arm"] == "thesis' wall"]["healthy mm^2"].mean()
+        new = part[part["arm"] == "this wall"]["healthy mm^2"].mean()
+        print(f"     healthy tissue, this wall over the thesis': {new / base:.3f}x (mean)")
+    t80 = df[df["seed"] == 80].set_index("arm")
+    if len(t80):
+        print("   trial 80: " + "; ".join(f"{arm}: {'success' if r.success else r.reason}, {r.collisions} collision "
+                                       f"samples, deepest via {r['below wall mm']:.2f} mm below the wall"
+                                       for arm, r in t80.iterrows()))
+    print("   goal: trial 80 without a collision; healthy tissue elsewhere no more than 5 % up")
+    return df
 
 
 def through_the_cell(n: int) -> pd.DataFrame:

@@ -303,3 +303,23 @@ def test_surface_distance_and_rigid_alignment_against_the_wall():
     assert np.allclose(R_fit @ R, np.eye(3), atol=1e-3) and np.allclose(R_fit @ [0.4, -0.3, 0.6] + t_fit, 0, atol=0.02)
     with pytest.raises(ValueError, match=r"points must have shape \(N, 3\)"):
         p.surface_distance(np.zeros((4, 2)))
+
+
+def test_the_outcome_measures_how_far_the_planned_via_points_lie_below_the_true_wall():
+    from types import SimpleNamespace
+
+    from toolkit.evaluation import procedure_outcome
+    from toolkit.sim.tissue import Outcome
+
+    phantom = load_phantom()
+    xy = np.array([[0.0, 0.0], [2.0, 1.0], [-3.0, 2.0]])
+    wall = phantom.height(xy[:, 0], xy[:, 1])
+    plan = SimpleNamespace(segments=[np.column_stack([xy[:2], wall[:2] + [0.1, -0.3]]),
+                                     np.column_stack([xy[2:], wall[2:] + 0.2])])
+    ids = [r.id for r in phantom.residues]
+    tissue = Outcome({i: 0.0 for i in ids}, {i: 1.0 for i in ids}, 0.0)
+    approved = {"choice": {1: SimpleNamespace(action="approve", plan=plan)}, "residues": [], "check": {}}
+    skipped = {"choice": {1: SimpleNamespace(action="skip", plan=None)}, "residues": [], "check": {}}
+    # the deepest via-point is 0.3 mm below the wall; a skipped residue's plan does not count
+    assert procedure_outcome(phantom, tissue, [approved, skipped]).via_below_wall_mm == pytest.approx(0.3)
+    assert np.isnan(procedure_outcome(phantom, tissue, [skipped]).via_below_wall_mm)

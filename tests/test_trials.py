@@ -258,3 +258,35 @@ def test_local_cluster_holds_each_worker_to_its_threads():
         assert list(client.run(probe).values()) == [("1", 1, False)]
     with pytest.raises(ValueError, match="n_workers must be an int >= 1, got 0"):
         local_cluster(0)
+
+
+def test_ablation_arms_run_the_same_seeds_and_are_compared_with_the_full_procedure(threads_client, tmp_path):
+    from toolkit.trials.ablation import ABLATIONS, ablation_table, run_ablations
+
+    arms = {"full procedure": {}, "wet cavities only": {"wet": True}, "a clumsy robot": {"error_scale": 1.5}}
+    runs = run_ablations(10, seed=20, arms=arms, client=threads_client(2), out=tmp_path, progress=False,
+                         trial=fake_trial)
+    assert sorted(set(runs["arm"])) == sorted(arms)
+    for arm in arms:  # the same seeds in every arm, each arm resumable in its own folder
+        assert sorted(runs.loc[runs["arm"] == arm, "seed"]) == list(range(20, 30))
+    assert runs.loc[runs["arm"] == "wet cavities only", "wet"].all()
+    t = ablation_table(runs)
+    assert list(t.index) == ["full procedure", "wet cavities only", "a clumsy robot"]
+    full = runs[runs["arm"] == "full procedure"]
+    assert t.loc["full procedure", "succeeded"] == int(full["success"].sum())
+    # the fake trial fails every spec with error_scale >= 1.2: the clumsy arm fails them all
+    assert t.loc["a clumsy robot", "succeeded"] == 0 and t.loc["a clumsy robot", "measurable"]
+    from scipy.stats import fisher_exact
+
+    k = int(full["success"].sum())
+    assert t.loc["a clumsy robot", "p vs full procedure"] == pytest.approx(fisher_exact([[0, 10], [k, 10 - k]])[1])
+    lo, hi = wilson_interval(k, 10)
+    assert (t.loc["full procedure", "wilson low"], t.loc["full procedure", "wilson high"]) == pytest.approx((lo, hi))
+    page = write_report(full, tmp_path / "trials.html", ablations=runs).read_text()
+    assert "<h2>Ablations</h2>" in page and "a clumsy robot" in page
+    with pytest.raises(ValueError, match="arms must be names of ABLATIONS"):
+        run_ablations(2, arms=["no such arm"], client=threads_client(1), progress=False, trial=fake_trial)
+    with pytest.raises(ValueError, match="baseline 'x' is not an arm"):
+        ablation_table(runs, baseline="x")
+    assert set(ABLATIONS) >= {"full procedure", "stereo only (no SFE correction)", "open loop (no feedback)",
+                              "the thesis' segmentation", "wet cavities only"}

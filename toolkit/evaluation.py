@@ -223,6 +223,12 @@ class ProcedureOutcome:
     success : bool
         Every residue detected and cleared, the last check clean, and no collision (tumor left
         in forbidden zones counts as left: the surgeon chose to leave it).
+    via_below_wall_mm : float
+        How far the deepest via-point of the approved plans, as planned on the wall model, lies
+        below the true wall [mm] (negative: all lie above it; NaN: no plan approved). The
+        executor holds the tool its working height (0.5 mm) above a via-point, and the tissue
+        counts a tip 0.2 mm into the wall as a collision, so past 0.7 mm the plan itself
+        collides. On a wet cavity the tissue's drift adds to it.
     """
 
     residues: list
@@ -230,6 +236,7 @@ class ProcedureOutcome:
     collisions: int
     checks: list
     success: bool
+    via_below_wall_mm: float = float("nan")
 
     @property
     def check_agreement(self) -> float:
@@ -295,5 +302,12 @@ def procedure_outcome(phantom, tissue_outcome, history, round_outcomes=(), *, cl
     checked = [rnd for rnd in history if not rnd.get("aborted")]  # an aborted round has no check to trust
     last_clean = bool(checked) and history[-1] is checked[-1] and all(c.clean for c in checked[-1]["check"].values())
     success = (all(r["cleared"] and r["detected"] for r in rows) and last_clean and not tissue_outcome.collisions)
+    vias = [np.asarray(g, float).reshape(-1, 3) for rnd in history for d in rnd.get("choice", {}).values()
+            if getattr(d, "action", None) == "approve" and getattr(d, "plan", None) is not None
+            for g in d.plan.segments]
+    below = float("nan")
+    if vias:
+        v = np.vstack(vias)
+        below = float(np.max(phantom.height(v[:, 0], v[:, 1]) - v[:, 2]))
     return ProcedureOutcome(rows, float(tissue_outcome.healthy_removed_mm2), len(tissue_outcome.collisions), checks,
-                            bool(success))
+                            bool(success), below)

@@ -136,6 +136,9 @@ class ProcedureOptions:
         The check calls a residue clean when less tumor than this is seen where it was.
     max_replans : int
         Re-plans the surgeon may ask for per residue.
+    surface_trend : {"quadratic", None}
+        The wall model's trend (``fit_surface(trend=...)``): "quadratic" follows the dome across
+        holes in the point cloud; None is the thesis' spline alone.
     tumor_heights : bool
         Where a residue lies more than 1 mm from every reconstructed point (a feature-sparse
         patch), take the wall's height there from the consistency of the scan frames' tumor
@@ -163,6 +166,7 @@ class ProcedureOptions:
     segmentation_options: dict | str | None = None
     clean_area_mm2: float = 0.1
     max_replans: int = 2
+    surface_trend: str | None = "quadratic"
     tumor_heights: bool = True
     safe_position: tuple = (0.0, 0.0, 8.0)
 
@@ -182,6 +186,8 @@ class ProcedureOptions:
         if not isinstance(self.margin_mm, (int, float)) or isinstance(self.margin_mm, bool) \
                 or not np.isfinite(self.margin_mm) or self.margin_mm < 0:
             raise ValueError(f"options.margin_mm must be a number >= 0, got {self.margin_mm!r}")
+        if self.surface_trend not in ("quadratic", None):
+            raise ValueError(f"options.surface_trend must be 'quadratic' or None, got {self.surface_trend!r}")
         if self.segmentation not in ("local", "thesis"):
             raise ValueError(f"options.segmentation must be 'local' or 'thesis', got {self.segmentation!r}")
         if self.segmentation_options is not None:
@@ -291,7 +297,7 @@ class _Steps:
         if cancel.is_set():
             return False
         bb["model"] = rec
-        bb["surface"] = fit_surface(rec.points, smoothing=1.0)
+        bb["surface"] = fit_surface(rec.points, smoothing=1.0, trend=self.options.surface_trend)
         return True
 
     def localization(self, bb) -> bool:
@@ -312,7 +318,8 @@ class _Steps:
                 # the wall where the cloud has no points, measured: the model takes it in, and the
                 # residues go back onto the surface it makes (their outline too moves with the height)
                 bb["wall_points"] = found.points(bb["surface"])
-                bb["surface"] = fit_surface(np.vstack([rec.points, bb["wall_points"]]), smoothing=1.0)
+                bb["surface"] = fit_surface(np.vstack([rec.points, bb["wall_points"]]), smoothing=1.0,
+                                            trend=self.options.surface_trend)
                 residues = localize_residues(frames, segs, bb["surface"])
         bb["residues"] = residues
         bb["queue"] = [r.id for r in residues]

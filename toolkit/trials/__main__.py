@@ -1,8 +1,10 @@
-"""``python -m toolkit.trials --n 100 [--scheduler tcp://host:8786] [--out DIR]`` (``make trials``).
+"""``python -m toolkit.trials --n 100 [--scheduler tcp://host:8786] [--out DIR] [--ablations]`` (``make trials``).
 
 Runs ``n`` randomized trials of the whole procedure on Dask (a local cluster sized to the
 machine unless ``--scheduler`` names one), writes one Parquet part per trial under ``DIR``
-(resuming a run that was interrupted), and then ``DIR/trials.html``.
+(resuming a run that was interrupted), and then ``DIR/trials.html``. With ``--ablations``, the
+same seeds for every arm of :data:`toolkit.trials.ablation.ABLATIONS`, each under ``DIR/<arm>/``,
+and ``DIR/ablations.html`` (``make ablations``).
 """
 
 from __future__ import annotations
@@ -10,6 +12,8 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+
+import pandas as pd
 
 from .batch import run_trials
 from .report import summary, write_report
@@ -22,13 +26,23 @@ def main(argv=None) -> int:
     p.add_argument("--scheduler", default=None, help="a Dask scheduler's address (default: a local cluster)")
     p.add_argument("--out", type=Path, default=Path("out/trials"), help="results folder (default out/trials)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--ablations", action="store_true", help="run every ablation arm on the same seeds")
     args = p.parse_args(argv)
     if args.n < 1:
         p.error(f"argument --n: must be >= 1, got {args.n}")
+    if args.ablations:
+        from .ablation import main_ablations
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        main_ablations(args.n, seed=args.seed, out=args.out, client=args.scheduler, progress=not args.no_progress)
+        return 0
     df = run_trials(args.n, seed=args.seed, client=args.scheduler, out=args.out, progress=not args.no_progress)
     s = summary(df)
     lo, hi = s["wilson_95"]
-    page = write_report(df, args.out / "trials.html", pictures=args.out / "pictures")
+    from .ablation import STORED_ABLATIONS
+
+    ablations = pd.read_parquet(STORED_ABLATIONS) if STORED_ABLATIONS.exists() else None
+    page = write_report(df, args.out / "trials.html", pictures=args.out / "pictures", ablations=ablations)
     print(f"{s['successes']} of {s['n']} trials succeeded ({s['rate']:.1%}, Wilson 95 % {lo:.1%} to {hi:.1%})")
     for reason, k in s["by_reason"].items():
         if k:

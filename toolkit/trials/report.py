@@ -146,10 +146,13 @@ def _accumulating(df: pd.DataFrame) -> str:
     return _png(fig)
 
 
-def write_report(df: pd.DataFrame, path, *, pictures=None, title: str = "Monte-Carlo trials") -> Path:
+def write_report(df: pd.DataFrame, path, *, pictures=None, title: str = "Monte-Carlo trials",
+                 ablations=None) -> Path:
     """Write the trials page for results ``df`` (:func:`run_trials`' table) to ``path``.
 
-    ``pictures`` is the folder of failed trials' outcome pictures (``out/pictures``), if any.
+    ``pictures`` is the folder of failed trials' outcome pictures (``out/pictures``), if any;
+    ``ablations`` the long table of :func:`toolkit.trials.ablation.run_ablations`, whose table
+    and figure the page then shows.
     """
     if not isinstance(df, pd.DataFrame) or "success" not in df:
         raise TypeError(f"df must be the results table of run_trials, got {type(df).__name__}")
@@ -177,6 +180,10 @@ def write_report(df: pd.DataFrame, path, *, pictures=None, title: str = "Monte-C
               "<h2>Time per subtask against Table 6.1</h2>", _durations(df)]
     for name, t in _by(df).items():
         parts += [f"<h2>Success {html.escape(name)}</h2>", t.to_html(float_format=lambda v: f"{v:.2f}")]
+    if ablations is not None:
+        from .ablation import ablation_html
+
+        parts.append(ablation_html(ablations))
     page = ("<!doctype html><html><head><meta charset='utf-8'><title>" + html.escape(title) +
             "</title><style>body{font-family:sans-serif;max-width:1100px;margin:auto}"
             "table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}</style>"

@@ -61,6 +61,9 @@ class TrialResult:
         Per true residue: id, shape, area, left, left %, detected, cleared.
     healthy_removed_mm2 : float
     collisions : int
+    via_below_wall_mm : float
+        How far the deepest planned via-point lies below the true wall [mm]
+        (``ProcedureOutcome.via_below_wall_mm``): the wall model's worst error where it matters.
     check_agreement : float
     patterns : tuple of str
         The plan patterns approved, in order.
@@ -93,6 +96,7 @@ class TrialResult:
     residues: tuple = ()
     healthy_removed_mm2: float = float("nan")
     collisions: int = 0
+    via_below_wall_mm: float = float("nan")
     check_agreement: float = float("nan")
     patterns: tuple = ()
     robot_s: dict = field(default_factory=dict)
@@ -246,6 +250,7 @@ def run_trial(spec) -> TrialResult:
                            status=result.status.name, rounds=len(result.rounds), residues=residues,
                            healthy_removed_mm2=round(float(result.outcome.healthy_removed_mm2), 3),
                            collisions=int(result.outcome.collisions),
+                           via_below_wall_mm=round(float(result.outcome.via_below_wall_mm), 4),
                            check_agreement=float(result.outcome.check_agreement), patterns=patterns,
                            robot_s=robot, wall_s=wall, robot_total_s=float(world.robot.time),
                            wall_total_s=time.perf_counter() - t0, peak_rss_mb=_peak_rss_mb(), cell=cell,
