@@ -524,3 +524,17 @@ def test_tumor_heights_checks_its_input():
     with pytest.raises(ValueError, match="window_mm"):
         tumor_heights(frames, segs, wall, [[0.0, 0.0]], window_mm=0.0)
     assert len(tumor_heights(frames, segs, wall, np.zeros((0, 2))).offset_mm) == 0
+
+
+def test_support_can_be_kept_to_the_measured_cloud():
+    """Less certain points (the tumor masks' heights) fill a hole in the fit, not in the support."""
+    phantom, pts = _cap_with_a_hole()
+    x, y = 12 * np.cos(np.radians(-105)), 12 * np.sin(np.radians(-105))
+    filler = np.array([[x, y, float(phantom.height(x, y))]])
+    both = fit_surface(np.vstack([pts, filler]))
+    kept = fit_surface(np.vstack([pts, filler]), support_points=pts)
+    assert float(both.support_mm(x, y)) == pytest.approx(0.0, abs=0.2)
+    assert float(kept.support_mm(x, y)) == pytest.approx(5.0, abs=0.3)
+    assert kept.height(x, y) == pytest.approx(both.height(x, y))
+    with pytest.raises(ValueError, match="support_points must be finite"):
+        fit_surface(pts, support_points=np.full((3, 3), np.nan))

@@ -318,8 +318,10 @@ class _Steps:
                 # the wall where the cloud has no points, measured: the model takes it in, and the
                 # residues go back onto the surface it makes (their outline too moves with the height)
                 bb["wall_points"] = found.points(bb["surface"])
+                # its support stays the cloud's: the tumor masks' heights are less certain (0.3-0.4
+                # mm SD on trial 80), and the clearance of the via-points over them follows that
                 bb["surface"] = fit_surface(np.vstack([rec.points, bb["wall_points"]]), smoothing=1.0,
-                                            trend=self.options.surface_trend)
+                                            trend=self.options.surface_trend, support_points=rec.points)
                 residues = localize_residues(frames, segs, bb["surface"])
         bb["residues"] = residues
         bb["queue"] = [r.id for r in residues]

@@ -17,9 +17,13 @@ height offset whose cells, within ``window_mm``, have the least spread of mask v
 the frames is the wall. A window with no edge in it (the middle of a large blob, bare tissue)
 reads the same at every height: it has no cue, and is left undecided rather than guessed.
 
-It needs the frames' poses to be right (the bundle adjustment's) and an edge within the window.
-On trial 80 it moved the model's wall 0.3-0.7 mm up towards the truth on the tendril
-(0.7-0.8 mm below it), and left alone what was already right.
+It needs the frames' poses to be right (the bundle adjustment's) and an edge within the window,
+and a frame counts for a place only if it sees it at every height tried. On trial 80 the model
+under the tendril's tip was 0.8-2.0 mm below the wall, depending on the run (the reconstruction
+differs with the number of threads its libraries use); the masks found 60-90 % of that, where
+only two to five frames see the place, and left alone what was already right. The heights it
+decides err by 0.3-0.4 mm (SD) there: they are less certain than the cloud's points, so the
+procedure keeps the surface's support to the cloud, and the planner's clearance over them.
 """
 
 from __future__ import annotations
@@ -95,7 +99,7 @@ def poorly_supported(residues, surface, *, min_support_mm: float = 1.0, spacing_
     return np.vstack(out) if out else np.zeros((0, 2))
 
 
-def tumor_heights(frames, segmentations, surface, xy, *, search_mm: float = 1.5, step_mm: float = 0.1,
+def tumor_heights(frames, segmentations, surface, xy, *, search_mm: float = 3.0, step_mm: float = 0.1,
                   window_mm: float = 1.5, grid_mm: float = 0.2, blur_px: float = 1.5, min_contrast: float = 0.4,
                   min_spread: float = 0.004, min_frames: int = 3) -> TumorHeights:
     """The wall's height at places ``xy`` from the consistency of the frames' tumor masks.
@@ -175,24 +179,31 @@ def tumor_heights(frames, segmentations, surface, xy, *, search_mm: float = 1.5,
     masks = [cv2.GaussianBlur(np.asarray(s.mask, np.float32), (0, 0), blur) if blur > 0
              else np.asarray(s.mask, np.float32) for s in segs]
     fields = [None if getattr(s, "field", None) is None else np.asarray(s.field, bool) for s in segs]
-    s1 = np.zeros((len(offsets), len(cells)))
+    K, N = len(offsets), len(cells)
+    s1 = np.zeros(K * N)
     s2 = np.zeros_like(s1)
     n = np.zeros_like(s1)
-    for k, dz in enumerate(offsets):
-        pts = np.column_stack([cells, z + dz])
-        for f, m, field in zip(frames, masks, fields):
-            uv = project_points(pts, f.world_from_camera, f.intrinsics)
-            h, w = m.shape
-            u, v = uv[:, 0], uv[:, 1]
-            idx = np.flatnonzero(np.isfinite(u) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1))
-            if field is not None and len(idx):
-                idx = idx[field[np.rint(v[idx]).astype(int), np.rint(u[idx]).astype(int)]]
-            if not len(idx):
-                continue
-            val = ndimage.map_coordinates(m, [v[idx], u[idx]], order=1)
-            s1[k, idx] += val
-            s2[k, idx] += val * val
-            n[k, idx] += 1
+    # every cell at every trial height, offset-major: index k * N + i
+    pts = np.column_stack([np.tile(cells, (K, 1)), (z[None, :] + offsets[:, None]).ravel()])
+    for f, m, field in zip(frames, masks, fields):
+        uv = project_points(pts, f.world_from_camera, f.intrinsics)
+        h, w = m.shape
+        u, v = uv[:, 0], uv[:, 1]
+        ok = np.isfinite(u) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+        idx = np.flatnonzero(ok)
+        if field is not None and len(idx):
+            ok[idx] = field[np.rint(v[idx]).astype(int), np.rint(u[idx]).astype(int)]
+        # a frame votes for a cell only if it sees the cell at every height tried: a frame that
+        # saw it at some heights only would make those heights' spread differ for want of a view
+        ok = np.broadcast_to(ok.reshape(K, N).all(axis=0), (K, N)).ravel()
+        idx = np.flatnonzero(ok)
+        if not len(idx):
+            continue
+        val = ndimage.map_coordinates(m, [v[idx], u[idx]], order=1)
+        s1[idx] += val
+        s2[idx] += val * val
+        n[idx] += 1
+    s1, s2, n = s1.reshape(K, N), s2.reshape(K, N), n.reshape(K, N)
     seen = n >= nmin
     var = np.where(seen, s2 / np.maximum(n, 1) - (s1 / np.maximum(n, 1)) ** 2, 0.0)
     weight = np.where(seen, n, 0.0)

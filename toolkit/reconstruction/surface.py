@@ -160,7 +160,7 @@ def _quadric_basis(x, y) -> np.ndarray:
 
 
 def fit_surface(points, *, smoothing: float = 1.0, spacing_mm: float = 0.25, margin_mm: float = 1.0,
-                extent=None, trend: str | None = "quadratic") -> Surface:
+                extent=None, trend: str | None = "quadratic", support_points=None) -> Surface:
     """Fit the thin-plate-spline surface z = f(x, y) of eq. 4.15 to a point cloud.
 
     Parameters
@@ -181,6 +181,10 @@ def fit_surface(points, *, smoothing: float = 1.0, spacing_mm: float = 0.25, mar
         "quadratic" (default): the spline fits the points less their least-squares quadric, so
         that holes and edges follow the dome's curvature rather than a plane (module notes).
         None: the thesis' spline alone (eq. 4.15 exactly).
+    support_points : (M, 3) or (M, 2) array_like, optional
+        The points :meth:`Surface.support_mm` measures the distance to; by default those fitted.
+        Give the measured cloud alone when ``points`` also holds less certain ones (the wall's
+        heights from the tumor masks), so that the support still says where the cloud is.
 
     Returns
     -------
@@ -259,7 +263,14 @@ def fit_surface(points, *, smoothing: float = 1.0, spacing_mm: float = 0.25, mar
         z = z + drift(X.ravel(), Y.ravel()).reshape(ny, nx)
     # the distance from each node to the nearest point: nodes of the points' cells are at 0
     occupied = np.ones((ny, nx), bool)
+    if support_points is not None:
+        sp_ = np.asarray(support_points, float)
+        if sp_.ndim != 2 or sp_.shape[1] not in (2, 3) or not np.all(np.isfinite(sp_)):
+            raise ValueError(f"support_points must be finite (M, 2) or (M, 3) points, got shape {sp_.shape}")
+        fx, fy = (sp_[:, 0] - xs[0]) / h, (sp_[:, 1] - ys[0]) / h
+        keep = (fx >= -0.5) & (fx <= nx - 0.5) & (fy >= -0.5) & (fy <= ny - 0.5)
+        fx, fy = fx[keep], fy[keep]
     occupied[np.rint(fy).astype(int).clip(0, ny - 1), np.rint(fx).astype(int).clip(0, nx - 1)] = False
-    support = ndimage.distance_transform_edt(occupied) * h
+    support = ndimage.distance_transform_edt(occupied) * h if not occupied.all() else np.full((ny, nx), np.inf)
     return Surface(x=xs, y=ys, z=z, smoothing=lam, rms_residual_mm=rms, n_points=int(len(p)), support=support,
                    trend="quadratic" if drift is not None else None)
