@@ -907,7 +907,7 @@ def test_rank_plans_first_sweeps_least_healthy_tissue(rows):
 
 def test_via_points_where_the_wall_model_only_guesses_are_held_higher():
     """A wall model fitted to the cap less a 3.5 mm hole over the residue's east side: the via-points
-    there get the clearance of their distance to the nearest fitted point, the others none; the
+    there get the clearance of the distance within which ten fitted points lie, the others none; the
     clearance survives a save and load, and the executor follows it."""
     from toolkit.planning import clearance_mm, load_plans, save_plans
     from toolkit.reconstruction import fit_surface
@@ -921,7 +921,8 @@ def test_via_points_where_the_wall_model_only_guesses_are_held_higher():
     for plan in plans:
         assert len(plan.clearance_mm) == len(plan.segments)
         vias, clear = np.vstack(plan.segments), np.concatenate(plan.clearance_mm)
-        d = np.min(np.linalg.norm(vias[:, None, :2] - cloud[None, :, :2], axis=2), axis=1)  # by brute force
+        d = np.sort(np.linalg.norm(vias[:, None, :2] - cloud[None, :, :2], axis=2), axis=1)[:, 9]  # by brute force:
+        # the distance within which ten of the cloud's points lie
         np.testing.assert_allclose(clear, clearance_mm(d), atol=0.15 * 0.25)  # the support is on a 0.25 mm grid
         assert clear[d < 0.9].max(initial=0.0) == 0.0 and (d > 2.5).any() and clear[d > 2.5].min() >= 0.2
         assert clear.max() <= 0.3

@@ -99,19 +99,40 @@ def test_the_quadratic_trend_follows_the_dome_across_a_hole_as_scipys_degree_2_s
     assert s.height(xy[:, 0], xy[:, 1]) == pytest.approx(z, abs=1e-6)
 
 
-def test_support_is_the_distance_to_the_nearest_fitted_point():
+def test_support_is_the_distance_within_which_ten_fitted_points_lie():
+    from scipy.spatial import cKDTree
+
     phantom, pts = _cap_with_a_hole()
-    s = fit_surface(pts)
+    nearest = fit_surface(pts, support_count=1)
     # by hand: a point is at 0; inside the sector, 12 mm out on its bisector (-105°), the nearest
     # points are on its edges or at 7 mm from the axis
     x, y = 12 * np.cos(np.radians(-105)), 12 * np.sin(np.radians(-105))
-    assert float(s.support_mm(x, y)) == pytest.approx(min(12 * np.sin(np.radians(45)), 5.0), abs=0.3)
-    assert float(s.support_mm(*pts[0, :2])) == pytest.approx(0.0, abs=0.2)
+    assert float(nearest.support_mm(x, y)) == pytest.approx(min(12 * np.sin(np.radians(45)), 5.0), abs=0.3)
+    assert float(nearest.support_mm(*pts[0, :2])) == pytest.approx(0.0, abs=0.2)
+    s = fit_surface(pts)
     assert np.isnan(s.support_mm(40.0, 0.0))
     q = np.random.default_rng(1).uniform(-10, 10, (200, 2))
-    from scipy.spatial import cKDTree
-    d, _ = cKDTree(pts[:, :2]).query(q)
-    assert s.support_mm(q[:, 0], q[:, 1]) == pytest.approx(d, abs=0.25)  # to within a node
+    d, _ = cKDTree(pts[:, :2]).query(q, k=[10])
+    assert s.support_mm(q[:, 0], q[:, 1]) == pytest.approx(d[:, 0], abs=0.25)  # to within a node
+    # an island of five points in the hole does not make the model there certain
+    island = np.column_stack([x + 0.1 * np.arange(5), np.full(5, y), np.full(5, -3.0)])
+    with_island = fit_surface(np.vstack([pts, island]))
+    assert float(with_island.support_mm(x, y)) > 4.0
+    assert float(fit_surface(np.vstack([pts, island]), support_count=1).support_mm(x, y)) < 0.3
+
+
+def test_support_can_be_kept_to_the_measured_cloud():
+    """Less certain points can fill a hole in the fit without filling it in the support."""
+    phantom, pts = _cap_with_a_hole()
+    x, y = 12 * np.cos(np.radians(-105)), 12 * np.sin(np.radians(-105))
+    filler = np.column_stack([x + 0.05 * np.arange(12), np.full(12, y), phantom.height(x + 0.05 * np.arange(12), y)])
+    both = fit_surface(np.vstack([pts, filler]))
+    kept = fit_surface(np.vstack([pts, filler]), support_points=pts)
+    assert float(both.support_mm(x, y)) < 0.5
+    assert float(kept.support_mm(x, y)) > 4.5
+    assert kept.height(x, y) == pytest.approx(both.height(x, y))
+    with pytest.raises(ValueError, match="support_points must be finite"):
+        fit_surface(pts, support_points=np.full((3, 3), np.nan))
 
 
 def test_surface_bad_input():
@@ -524,17 +545,3 @@ def test_tumor_heights_checks_its_input():
     with pytest.raises(ValueError, match="window_mm"):
         tumor_heights(frames, segs, wall, [[0.0, 0.0]], window_mm=0.0)
     assert len(tumor_heights(frames, segs, wall, np.zeros((0, 2))).offset_mm) == 0
-
-
-def test_support_can_be_kept_to_the_measured_cloud():
-    """Less certain points (the tumor masks' heights) fill a hole in the fit, not in the support."""
-    phantom, pts = _cap_with_a_hole()
-    x, y = 12 * np.cos(np.radians(-105)), 12 * np.sin(np.radians(-105))
-    filler = np.array([[x, y, float(phantom.height(x, y))]])
-    both = fit_surface(np.vstack([pts, filler]))
-    kept = fit_surface(np.vstack([pts, filler]), support_points=pts)
-    assert float(both.support_mm(x, y)) == pytest.approx(0.0, abs=0.2)
-    assert float(kept.support_mm(x, y)) == pytest.approx(5.0, abs=0.3)
-    assert kept.height(x, y) == pytest.approx(both.height(x, y))
-    with pytest.raises(ValueError, match="support_points must be finite"):
-        fit_surface(pts, support_points=np.full((3, 3), np.nan))

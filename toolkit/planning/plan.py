@@ -135,8 +135,9 @@ class Plan:
     clearance_mm: list = field(repr=False, default_factory=list)
 
 
-# the clearance a via-point gets above the working height, by its distance to the nearest point
-# the wall model was fitted to (Surface.support_mm): none within 1 mm, 0.15 mm per mm beyond,
+# the clearance a via-point gets above the working height, by the wall model's support there
+# (Surface.support_mm: the distance within which ten of its points lie; in holes of the cloud
+# about the distance to the nearest one): none within 1 mm, 0.15 mm per mm beyond,
 # 0.3 mm at most. From the error of the model against the truth on the stored trials' clouds:
 # the 99th percentile of how far below the wall it is grows from 0.16 mm on the points to 0.5,
 # 0.8 and 1.0 mm at 1.25, 2.5 and 3.5 mm away; the tool touches the wall 0.7 mm below its
@@ -148,8 +149,9 @@ _CLEARANCE_MAX_MM = 0.3
 
 
 def clearance_mm(support_mm) -> np.ndarray:
-    """The extra clearance [mm] of a via-point whose nearest wall-model point is ``support_mm``
-    away (NaN: unknown, no clearance).
+    """The extra clearance [mm] of a via-point where the wall model's support
+    (:meth:`~toolkit.reconstruction.Surface.support_mm`) is ``support_mm`` (NaN: unknown, no
+    clearance).
 
     >>> clearance_mm([0.5, 1.0, 2.0, 3.0, 9.0]).round(3).tolist()
     [0.0, 0.0, 0.15, 0.3, 0.3]

@@ -317,11 +317,17 @@ class _Steps:
             if found is not None and found.decided.any():
                 # the wall where the cloud has no points, measured: the model takes it in, and the
                 # residues go back onto the surface it makes (their outline too moves with the height)
+                from scipy.spatial import cKDTree
+
                 bb["wall_points"] = found.points(bb["surface"])
-                # its support stays the cloud's: the tumor masks' heights are less certain (0.3-0.4
-                # mm SD on trial 80), and the clearance of the via-points over them follows that
-                bb["surface"] = fit_surface(np.vstack([rec.points, bb["wall_points"]]), smoothing=1.0,
-                                            trend=self.options.surface_trend, support_points=rec.points)
+                # there they replace the cloud's few points (an island in a hole of it: on trial 80
+                # nine points 1.6 mm below the wall). They count as support: their error (0.3-0.4 mm
+                # SD on trial 80) is as often above the wall as below it, while the clearance is
+                # for the spline's guess, which sinks below it
+                near, _ = cKDTree(bb["wall_points"][:, :2]).query(rec.points[:, :2], distance_upper_bound=0.36)
+                cloud = rec.points[~np.isfinite(near)]
+                bb["surface"] = fit_surface(np.vstack([cloud, bb["wall_points"]]), smoothing=1.0,
+                                            trend=self.options.surface_trend)
                 residues = localize_residues(frames, segs, bb["surface"])
         bb["residues"] = residues
         bb["queue"] = [r.id for r in residues]

@@ -22,8 +22,10 @@ and a frame counts for a place only if it sees it at every height tried. On tria
 under the tendril's tip was 0.8-2.0 mm below the wall, depending on the run (the reconstruction
 differs with the number of threads its libraries use); the masks found 60-90 % of that, where
 only two to five frames see the place, and left alone what was already right. The heights it
-decides err by 0.3-0.4 mm (SD) there: they are less certain than the cloud's points, so the
-procedure keeps the surface's support to the cloud, and the planner's clearance over them.
+decides err by 0.3-0.4 mm (SD) there, as often above the wall as below it. The procedure lets
+them replace the cloud's few points there (an island of nine points 1.6 mm below the wall, in
+one run) and counts them as support: the planner's clearance is for the spline's guess, which
+sinks below the wall, and would lift the tool out of reach over a height measured too high.
 """
 
 from __future__ import annotations
@@ -78,8 +80,8 @@ class TumorHeights:
 def poorly_supported(residues, surface, *, min_support_mm: float = 1.0, spacing_mm: float = 0.5,
                      margin_mm: float = 1.0) -> np.ndarray:
     """Places (M, 2) on a ``spacing_mm`` lattice over each residue, grown by ``margin_mm``,
-    that are more than ``min_support_mm`` from every point the surface was fitted to
-    (:meth:`Surface.support_mm`): where the model only guesses the wall."""
+    where the surface's support (:meth:`Surface.support_mm`, the distance within which ten of
+    its points lie) exceeds ``min_support_mm``: where the model only guesses the wall."""
     d = as_positive_float(min_support_mm, "min_support_mm")
     s = as_positive_float(spacing_mm, "spacing_mm")
     m = as_finite_float(margin_mm, "margin_mm")

@@ -25,8 +25,8 @@ Beyond the thesis, two things for the places the points do not reach:
   as in universal kriging). Where points are dense the fit is the same; in holes it follows the
   dome's curvature: on five trials' clouds the mean error 3 mm or more from any point fell from
   0.27-1.06 mm to 0.12-0.81 mm.
-- **Support.** :meth:`Surface.support_mm` is the distance from a place to the nearest fitted
-  point. The error grows with it (mean 0.05 mm on the points, about 0.1 + 0.1 mm per mm
+- **Support.** :meth:`Surface.support_mm` is the distance from a place within which ten fitted
+  points lie (in the dense cloud about 0.3 mm). The error grows with it (mean 0.05 mm on the points, about 0.1 + 0.1 mm per mm
   further), so it is the model's local uncertainty that the planner's clearance follows.
 """
 
@@ -40,7 +40,7 @@ from scipy import ndimage
 from scipy.interpolate import RectBivariateSpline
 from scipy.sparse.linalg import splu
 
-from .._validate import as_finite_float, as_points, as_positive_float
+from .._validate import as_finite_float, as_int, as_points, as_positive_float
 
 __all__ = ["Surface", "fit_surface"]
 
@@ -62,8 +62,8 @@ class Surface:
     n_points : int
         Number of points fitted.
     support : (ny, nx) ndarray or None
-        Distance from each node to the nearest fitted point, in the XY plane [mm]
-        (:meth:`support_mm`). None: not known.
+        Distance from each node within which ``support_count`` fitted points lie, in the XY
+        plane [mm], at most 10 mm (:meth:`support_mm`). None: not known.
     trend : str or None
         "quadratic" if a least-squares quadric was taken out before the spline (see the module
         notes), else None.
@@ -98,7 +98,8 @@ class Surface:
         return np.where(self.contains(x, y), out, np.nan)
 
     def support_mm(self, x, y) -> np.ndarray:
-        """Distance from (x, y) to the nearest point the surface was fitted to [mm], vectorised
+        """Distance from (x, y) within which ten of the points the surface was fitted to lie [mm]
+        (``fit_surface(support_count=...)``), vectorised
         (bilinear between the grid's nodes, so to within about half a node); NaN outside the
         fitted rectangle, and everywhere if the support is not known.
 
@@ -153,6 +154,7 @@ def _tps_second_differences(ny: int, nx: int):
 
 
 _TRENDS = ("quadratic", None)
+_SUPPORT_CAP_MM = 10.0  # the support is not measured farther than this
 
 
 def _quadric_basis(x, y) -> np.ndarray:
@@ -160,7 +162,8 @@ def _quadric_basis(x, y) -> np.ndarray:
 
 
 def fit_surface(points, *, smoothing: float = 1.0, spacing_mm: float = 0.25, margin_mm: float = 1.0,
-                extent=None, trend: str | None = "quadratic", support_points=None) -> Surface:
+                extent=None, trend: str | None = "quadratic", support_points=None,
+                support_count: int = 10) -> Surface:
     """Fit the thin-plate-spline surface z = f(x, y) of eq. 4.15 to a point cloud.
 
     Parameters
@@ -185,6 +188,9 @@ def fit_surface(points, *, smoothing: float = 1.0, spacing_mm: float = 0.25, mar
         The points :meth:`Surface.support_mm` measures the distance to; by default those fitted.
         Give the measured cloud alone when ``points`` also holds less certain ones (the wall's
         heights from the tumor masks), so that the support still says where the cloud is.
+    support_count : int
+        The support at a place is the distance within which this many of them lie (10: in the
+        dense cloud about 0.3 mm; an island of a few points in a hole does not count).
 
     Returns
     -------
@@ -261,16 +267,23 @@ def fit_surface(points, *, smoothing: float = 1.0, spacing_mm: float = 0.25, mar
     if drift is not None:  # the bicubic spline through the nodes reproduces a quadric exactly
         X, Y = np.meshgrid(xs, ys)
         z = z + drift(X.ravel(), Y.ravel()).reshape(ny, nx)
-    # the distance from each node to the nearest point: nodes of the points' cells are at 0
-    occupied = np.ones((ny, nx), bool)
+    # the distance from each node within which ``support_count`` points lie: a few points alone in a
+    # hole of the cloud (a fusion artifact, on trial 80 nine points 1.6 mm below the wall) do not
+    # make the model there certain
+    src = p[:, :2]
     if support_points is not None:
-        sp_ = np.asarray(support_points, float)
-        if sp_.ndim != 2 or sp_.shape[1] not in (2, 3) or not np.all(np.isfinite(sp_)):
-            raise ValueError(f"support_points must be finite (M, 2) or (M, 3) points, got shape {sp_.shape}")
-        fx, fy = (sp_[:, 0] - xs[0]) / h, (sp_[:, 1] - ys[0]) / h
-        keep = (fx >= -0.5) & (fx <= nx - 0.5) & (fy >= -0.5) & (fy <= ny - 0.5)
-        fx, fy = fx[keep], fy[keep]
-    occupied[np.rint(fy).astype(int).clip(0, ny - 1), np.rint(fx).astype(int).clip(0, nx - 1)] = False
-    support = ndimage.distance_transform_edt(occupied) * h if not occupied.all() else np.full((ny, nx), np.inf)
+        src = np.asarray(support_points, float)
+        if src.ndim != 2 or src.shape[1] not in (2, 3) or not np.all(np.isfinite(src)):
+            raise ValueError(f"support_points must be finite (M, 2) or (M, 3) points, got shape {src.shape}")
+        src = src[:, :2]
+    k = as_int(support_count, "support_count", min=1)
+    support = np.full((ny, nx), _SUPPORT_CAP_MM)
+    if len(src):
+        from scipy.spatial import cKDTree
+
+        X, Y = np.meshgrid(xs, ys)
+        d, _ = cKDTree(src).query(np.column_stack([X.ravel(), Y.ravel()]), k=[min(k, len(src))],
+                                  distance_upper_bound=_SUPPORT_CAP_MM)
+        support = np.minimum(d[:, 0], _SUPPORT_CAP_MM).reshape(ny, nx)
     return Surface(x=xs, y=ys, z=z, smoothing=lam, rms_residual_mm=rms, n_points=int(len(p)), support=support,
                    trend="quadratic" if drift is not None else None)
