@@ -545,3 +545,21 @@ def test_tumor_heights_checks_its_input():
     with pytest.raises(ValueError, match="window_mm"):
         tumor_heights(frames, segs, wall, [[0.0, 0.0]], window_mm=0.0)
     assert len(tumor_heights(frames, segs, wall, np.zeros((0, 2))).offset_mm) == 0
+
+
+def test_the_masks_heights_replace_the_clouds_island_and_count_as_support():
+    from toolkit.reconstruction import TumorHeights, wall_with_heights
+
+    phantom, pts = _cap_with_a_hole()
+    x, y = 12 * np.cos(np.radians(-105)), 12 * np.sin(np.radians(-105))
+    island = np.column_stack([x + 0.1 * np.arange(5), np.full(5, y), phantom.height(x, y) - 1.5 + np.zeros(5)])
+    cloud = np.vstack([pts, island])
+    model = fit_surface(cloud)
+    assert model.height(x, y) < phantom.height(x, y) - 0.5  # the island pulls the model down
+    g = np.mgrid[-1:1.01:0.5, -1:1.01:0.5].reshape(2, -1).T + [x, y]
+    offset = phantom.height(g[:, 0], g[:, 1]) - model.height(g[:, 0], g[:, 1])  # a perfect measurement
+    found = TumorHeights(g, offset, np.ones(len(g)), np.full(len(g), 5.0))
+    wall, points = wall_with_heights(cloud, found, model)
+    assert len(points) == len(g)
+    assert float(wall.height(x, y)) == pytest.approx(float(phantom.height(x, y)), abs=0.1)
+    assert float(wall.support_mm(x, y)) < 1.0  # measured now

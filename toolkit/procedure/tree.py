@@ -310,24 +310,15 @@ class _Steps:
         residues = localize_residues(frames, segs, bb["surface"])
         bb["wall_points"] = np.zeros((0, 3))
         if self.options.tumor_heights and residues:
-            from ..reconstruction import fit_surface, poorly_supported, tumor_heights
+            from ..reconstruction import poorly_supported, tumor_heights, wall_with_heights
 
             where = poorly_supported(residues, bb["surface"])
             found = tumor_heights(frames, segs, bb["surface"], where) if len(where) else None
             if found is not None and found.decided.any():
                 # the wall where the cloud has no points, measured: the model takes it in, and the
                 # residues go back onto the surface it makes (their outline too moves with the height)
-                from scipy.spatial import cKDTree
-
-                bb["wall_points"] = found.points(bb["surface"])
-                # there they replace the cloud's few points (an island in a hole of it: on trial 80
-                # nine points 1.6 mm below the wall). They count as support: their error (0.3-0.4 mm
-                # SD on trial 80) is as often above the wall as below it, while the clearance is
-                # for the spline's guess, which sinks below it
-                near, _ = cKDTree(bb["wall_points"][:, :2]).query(rec.points[:, :2], distance_upper_bound=0.36)
-                cloud = rec.points[~np.isfinite(near)]
-                bb["surface"] = fit_surface(np.vstack([cloud, bb["wall_points"]]), smoothing=1.0,
-                                            trend=self.options.surface_trend)
+                bb["surface"], bb["wall_points"] = wall_with_heights(rec.points, found, bb["surface"],
+                                                                     trend=self.options.surface_trend)
                 residues = localize_residues(frames, segs, bb["surface"])
         bb["residues"] = residues
         bb["queue"] = [r.id for r in residues]

@@ -41,7 +41,7 @@ from .._validate import as_finite_float, as_int, as_positive_float
 from ..frames import Frame
 from ..geometry import project_points
 
-__all__ = ["TumorHeights", "tumor_heights", "poorly_supported"]
+__all__ = ["TumorHeights", "tumor_heights", "poorly_supported", "wall_with_heights"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -232,3 +232,24 @@ def tumor_heights(frames, segmentations, surface, xy, *, search_mm: float = 3.0,
         frac = 0.5 * (a - c) / den if den > 0 else 0.0
         out[i] = float(offsets[kb] + np.clip(frac, -0.5, 0.5) * step)
     return TumorHeights(q, out, contrast, nframes)
+
+
+def wall_with_heights(points, found: TumorHeights, surface, *, smoothing: float = 1.0, trend="quadratic",
+                      replace_mm: float = 0.36):
+    """The wall model refitted with the heights ``found`` on ``surface``: (Surface, wall points).
+
+    The decided places' points (:meth:`TumorHeights.points`) replace the cloud's ``points``
+    within ``replace_mm`` of them (the places' lattice cells: an island of a few points in a hole
+    of the cloud, on trial 80 nine points 1.6 mm below the wall), and count as support. Their
+    error (0.3-0.4 mm SD on trial 80) is as often above the wall as below it, while the planner's
+    clearance is for the spline's guess, which sinks below it.
+    """
+    from .surface import fit_surface
+
+    pts = np.asarray(points, float).reshape(-1, 3)
+    wall = found.points(surface)
+    if not len(wall):
+        return surface, wall
+    near, _ = cKDTree(wall[:, :2]).query(pts[:, :2], distance_upper_bound=as_positive_float(replace_mm, "replace_mm"))
+    cloud = pts[~np.isfinite(near)]
+    return fit_surface(np.vstack([cloud, wall]), smoothing=smoothing, trend=trend), wall
