@@ -38,8 +38,8 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from .._validate import as_finite_float, as_int, as_positive_float
-from ..frames import Frame
 from ..geometry import project_points
+from .localize import frames_and_masks
 
 __all__ = ["TumorHeights", "tumor_heights", "poorly_supported", "wall_with_heights"]
 
@@ -138,17 +138,7 @@ def tumor_heights(frames, segmentations, surface, xy, *, search_mm: float = 3.0,
     -------
     TumorHeights
     """
-    frames = list(frames)
-    segs = list(segmentations)
-    if len(frames) != len(segs):
-        raise ValueError(f"segmentations must have one entry per frame ({len(frames)}), got {len(segs)}")
-    for k, f in enumerate(frames):
-        if not isinstance(f, Frame):
-            raise TypeError(f"frames[{k}] must be a Frame, got {type(f).__name__}")
-        m = getattr(segs[k], "mask", None)
-        if m is None or np.shape(m) != f.image.shape[:2]:
-            raise ValueError(f"segmentations[{k}] must have a mask of shape {f.image.shape[:2]}, "
-                             f"got {None if m is None else np.shape(m)}")
+    frames, segs = frames_and_masks(frames, segmentations)
     if not hasattr(surface, "height"):
         raise TypeError(f"surface must be a Surface (fit_surface), got {type(surface).__name__}")
     q = np.asarray(xy, float).reshape(-1, 2) if np.size(xy) else np.zeros((0, 2))

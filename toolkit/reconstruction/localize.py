@@ -26,11 +26,9 @@ from .intersect import intersect_rays
 __all__ = ["localize_residues", "smallest_residue_mm2", "tumor_grid_map"]
 
 
-def tumor_grid_map(frames, segmentations, surface, *, grid_mm: float = 0.1, pixel_step: int = 2,
-                   min_share: float = 0.5):
-    """The 2D binary map of tumor on the world XY plane (thesis Fig. 4.14), steps 1-3 of
-    :func:`localize_residues`: (grid (ny, nx) uint8, extent (x0, x1, y0, y1)), row i at
-    y0 + i * grid_mm and column j at x0 + j * grid_mm."""
+def frames_and_masks(frames, segmentations) -> tuple:
+    """``(frames, segmentations)`` as lists, checked: one segmentation per frame, each a
+    ``mask`` of its frame's size."""
     frames = list(frames)
     segs = list(segmentations)
     if len(frames) != len(segs):
@@ -42,6 +40,15 @@ def tumor_grid_map(frames, segmentations, surface, *, grid_mm: float = 0.1, pixe
         if m is None or np.shape(m) != f.image.shape[:2]:
             raise ValueError(f"segmentations[{k}] must have a mask of shape {f.image.shape[:2]}, "
                              f"got {None if m is None else np.shape(m)}")
+    return frames, segs
+
+
+def tumor_grid_map(frames, segmentations, surface, *, grid_mm: float = 0.1, pixel_step: int = 2,
+                   min_share: float = 0.5):
+    """The 2D binary map of tumor on the world XY plane (thesis Fig. 4.14), steps 1-3 of
+    :func:`localize_residues`: (grid (ny, nx) uint8, extent (x0, x1, y0, y1)), row i at
+    y0 + i * grid_mm and column j at x0 + j * grid_mm."""
+    frames, segs = frames_and_masks(frames, segmentations)
     if not hasattr(surface, "height") or not hasattr(surface, "extent"):
         raise TypeError(f"surface must be a Surface (fit_surface), got {type(surface).__name__}")
     g = as_positive_float(grid_mm, "grid_mm")
