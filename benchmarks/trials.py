@@ -149,25 +149,10 @@ def main(argv=None):
     wall_model(args.wall)
 
 
-#: the thesis' wall model: the spline alone, no heights from the tumor masks, no clearance
-THESIS_WALL = {"surface_trend": None, "tumor_heights": False, "planner": {"wall": None}}
-
-
-def _specs(seeds, options=None):
-    from toolkit.trials import TrialSpec
-
-    out = []
-    for s in seeds:
-        spec = TrialSpec.from_seed(int(s))
-        if options:
-            spec = TrialSpec.from_seed(int(s), options={**spec.options, **options})
-        out.append(spec)
-    return out
-
-
 def wall_model(n: int, *, extra=(80,)) -> pd.DataFrame:
     """6. The thesis' wall model against this one, on the feature-sparse seeds and on the others."""
     from toolkit.trials import TrialSpec
+    from toolkit.trials.ablation import ABLATIONS
     from toolkit.trials.batch import _run_safely
     from toolkit.trials.run import run_trial
 
@@ -179,8 +164,8 @@ def wall_model(n: int, *, extra=(80,)) -> pd.DataFrame:
     c, client = cluster(2)
     rows = []
     try:
-        for arm, options in (("thesis' wall", THESIS_WALL), ("this wall", None)):
-            specs = _specs(sparse + others, options)
+        for arm, overrides in (("thesis' wall", ABLATIONS["the thesis' wall model"]), ("this wall", {})):
+            specs = [TrialSpec.from_seed(s, **overrides) for s in sparse + others]
             for r in client.gather(client.map(_run_safely, [run_trial] * len(specs), specs, pure=False)):
                 rows.append({"arm": arm, "seed": r.seed, "feature-sparse": r.seed in sparse, "success": r.success,
                              "reason": r.reason, "collisions": r.collisions, "below wall mm": r.via_below_wall_mm,

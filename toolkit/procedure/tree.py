@@ -140,8 +140,8 @@ class ProcedureOptions:
         The wall model's trend (``fit_surface(trend=...)``): "quadratic" follows the dome across
         holes in the point cloud; None is the thesis' spline alone.
     tumor_heights : bool
-        Where a residue lies more than 1 mm from every reconstructed point (a feature-sparse
-        patch), take the wall's height there from the consistency of the scan frames' tumor
+        Where the surface's support under a residue exceeds 1 mm (a feature-sparse patch:
+        fewer than ten reconstructed points within 1 mm), take the wall's height there from the consistency of the scan frames' tumor
         masks (:func:`toolkit.reconstruction.tumor_heights`), refit the surface with it and
         localize again. False: the surface model's guess, as the thesis had it.
     safe_position : (3,) tuple

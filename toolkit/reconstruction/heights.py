@@ -2,9 +2,9 @@
 
 Beyond the thesis. On a washed-out, feature-sparse patch (thesis trial #7) dense matching finds
 no points, and the surface model there is the spline's guess: on the stored trials its error
-grows with the distance to the nearest point (0.05 mm on the points, 0.6 mm at the 95th
-percentile 2-3 mm away), and mostly below the wall, where the tool would follow it into the
-tissue (trial 80: a tendril on the rim's steep wall, 0.8 mm below). Yet the tumor itself is a
+grows with the surface's support (0.05 mm on the points, 0.6 mm at the 95th percentile 2-3 mm
+away), and mostly below the wall, where the tool would follow it into the tissue (trial 80: a
+tendril on the rim's steep wall, 0.8-2.0 mm below). Yet the tumor itself is a
 feature: its edges and thin tendrils fluoresce, and every scan frame that sees them segments
 them.
 
@@ -174,7 +174,7 @@ def tumor_heights(frames, segmentations, surface, xy, *, search_mm: float = 3.0,
     K, N = len(offsets), len(cells)
     s1 = np.zeros(K * N)
     s2 = np.zeros_like(s1)
-    n = np.zeros_like(s1)
+    n = np.zeros(N)  # frames voting for each cell: the same at every height
     # every cell at every trial height, offset-major: index k * N + i
     pts = np.column_stack([np.tile(cells, (K, 1)), (z[None, :] + offsets[:, None]).ravel()])
     for f, m, field in zip(frames, masks, fields):
@@ -187,18 +187,17 @@ def tumor_heights(frames, segmentations, surface, xy, *, search_mm: float = 3.0,
             ok[idx] = field[np.rint(v[idx]).astype(int), np.rint(u[idx]).astype(int)]
         # a frame votes for a cell only if it sees the cell at every height tried: a frame that
         # saw it at some heights only would make those heights' spread differ for want of a view
-        ok = np.broadcast_to(ok.reshape(K, N).all(axis=0), (K, N)).ravel()
-        idx = np.flatnonzero(ok)
-        if not len(idx):
+        sees = ok.reshape(K, N).all(axis=0)
+        if not sees.any():
             continue
+        idx = np.flatnonzero(np.tile(sees, K))
         val = ndimage.map_coordinates(m, [v[idx], u[idx]], order=1)
         s1[idx] += val
         s2[idx] += val * val
-        n[idx] += 1
-    s1, s2, n = s1.reshape(K, N), s2.reshape(K, N), n.reshape(K, N)
-    seen = n >= nmin
-    var = np.where(seen, s2 / np.maximum(n, 1) - (s1 / np.maximum(n, 1)) ** 2, 0.0)
-    weight = np.where(seen, n, 0.0)
+        n += sees
+    s1, s2 = s1.reshape(K, N), s2.reshape(K, N)
+    weight = np.where(n >= nmin, n, 0.0)
+    var = np.where(weight > 0, s2 / np.maximum(n, 1) - (s1 / np.maximum(n, 1)) ** 2, 0.0)
 
     members = cKDTree(cells).query_ball_point(q, win)
     out = np.full(len(q), np.nan)
@@ -207,11 +206,11 @@ def tumor_heights(frames, segmentations, surface, xy, *, search_mm: float = 3.0,
     for i, idx in enumerate(members):
         if not idx:
             continue
-        wsum = weight[:, idx].sum(axis=1)
-        if np.any(wsum <= 0):
+        wsum = weight[idx].sum()
+        if wsum <= 0:
             continue
-        cost = (var[:, idx] * weight[:, idx]).sum(axis=1) / wsum
-        nframes[i] = float(n[:, idx].mean())
+        cost = (var[:, idx] * weight[idx]).sum(axis=1) / wsum
+        nframes[i] = float(n[idx].mean())
         kb = int(np.argmin(cost))
         med = float(np.median(cost))
         contrast[i] = 1.0 - float(cost[kb]) / med if med > 0 else 0.0

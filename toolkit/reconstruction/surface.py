@@ -19,15 +19,16 @@ Beyond the thesis, two things for the places the points do not reach:
 
 - **A quadratic trend.** The spline's null space is the plane: across a hole in the points (a
   washed-out, feature-sparse patch) and beyond their edge it tends to a plane, while the cavity
-  is a dome. On the rim's steep wall that put the model up to 1 mm below the wall, and the tool
-  into it (trial 80 of the stored trials). By default the least-squares quadric of the points is
+  is a dome, and on the rim's steep wall the plane lies below it. By default the least-squares quadric of the points is
   taken out first and the spline fits what is left (a thin-plate spline with a quadratic drift,
   as in universal kriging). Where points are dense the fit is the same; in holes it follows the
   dome's curvature: on five trials' clouds the mean error 3 mm or more from any point fell from
-  0.27-1.06 mm to 0.12-0.81 mm.
+  0.27-1.06 mm to 0.12-0.81 mm. (Trial 80's collision was not this: there the cloud had a
+  wrong island, and the tumor masks' heights fixed it, ``heights``.)
 - **Support.** :meth:`Surface.support_mm` is the distance from a place within which ten fitted
-  points lie (in the dense cloud about 0.3 mm). The error grows with it (mean 0.05 mm on the points, about 0.1 + 0.1 mm per mm
-  further), so it is the model's local uncertainty that the planner's clearance follows.
+  points lie (in the dense cloud about 0.3 mm). The error grows with it (mean 0.05 mm on the
+  points, about 0.1 + 0.1 mm per mm further), so it is the model's local uncertainty that the
+  planner's clearance follows.
 """
 
 from __future__ import annotations
@@ -186,8 +187,7 @@ def fit_surface(points, *, smoothing: float = 1.0, spacing_mm: float = 0.25, mar
         None: the thesis' spline alone (eq. 4.15 exactly).
     support_points : (M, 3) or (M, 2) array_like, optional
         The points :meth:`Surface.support_mm` measures the distance to; by default those fitted.
-        Give the measured cloud alone when ``points`` also holds less certain ones (the wall's
-        heights from the tumor masks), so that the support still says where the cloud is.
+        Give a subset when ``points`` also holds filler that should not count as measured.
     support_count : int
         The support at a place is the distance within which this many of them lie (10: in the
         dense cloud about 0.3 mm; an island of a few points in a hole does not count).
@@ -264,8 +264,8 @@ def fit_surface(points, *, smoothing: float = 1.0, spacing_mm: float = 0.25, mar
              options={"SymmetricMode": True}).solve(rhs).reshape(ny, nx)
     fitted = (A @ z.ravel())
     rms = float(np.sqrt(np.mean((fitted - zp) ** 2)))
+    X, Y = np.meshgrid(xs, ys)
     if drift is not None:  # the bicubic spline through the nodes reproduces a quadric exactly
-        X, Y = np.meshgrid(xs, ys)
         z = z + drift(X.ravel(), Y.ravel()).reshape(ny, nx)
     # the distance from each node within which ``support_count`` points lie: a few points alone in a
     # hole of the cloud (a fusion artifact, on trial 80 nine points 1.6 mm below the wall) do not
@@ -281,7 +281,6 @@ def fit_surface(points, *, smoothing: float = 1.0, spacing_mm: float = 0.25, mar
     if len(src):
         from scipy.spatial import cKDTree
 
-        X, Y = np.meshgrid(xs, ys)
         d, _ = cKDTree(src).query(np.column_stack([X.ravel(), Y.ravel()]), k=[min(k, len(src))],
                                   distance_upper_bound=_SUPPORT_CAP_MM)
         support = np.minimum(d[:, 0], _SUPPORT_CAP_MM).reshape(ny, nx)

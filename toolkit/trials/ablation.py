@@ -19,18 +19,17 @@ drop from 99 % to about 94 % at that level.
 
 from __future__ import annotations
 
-import html
 import re
 from pathlib import Path
 
 import pandas as pd
 
-from .report import _png, summary, wilson_interval
+from .report import _png, summary
 
-__all__ = ["ABLATIONS", "STORED_ABLATIONS", "ablation_table", "ablation_figure", "run_ablations", "ablation_html"]
+__all__ = ["ABLATIONS", "THESIS_WALL", "STORED_ABLATIONS", "ablation_table", "ablation_figure", "run_ablations", "ablation_html"]
 
 #: the thesis' wall model: the spline alone, no heights from the tumor masks, no clearance
-_THESIS_WALL = {"surface_trend": None, "tumor_heights": False, "planner": {"wall": None}}
+THESIS_WALL = {"surface_trend": None, "tumor_heights": False, "planner": {"wall": None}}
 
 #: arm name -> TrialSpec.from_seed overrides ("options" are merged into each spec's own)
 ABLATIONS = {
@@ -38,7 +37,7 @@ ABLATIONS = {
     "stereo only (no SFE correction)": {"options": {"correct_with_sfe": False}},
     "open loop (no feedback)": {"options": {"open_loop": True}},
     "the thesis' segmentation": {"options": {"segmentation": "thesis"}},
-    "the thesis' wall model": {"options": _THESIS_WALL},
+    "the thesis' wall model": {"options": THESIS_WALL},
     "wet cavities only": {"wet": True},
 }
 BASELINE = "full procedure"
