@@ -89,18 +89,12 @@ def detect_markers(image, *, color: str = "blue", method: str = "edge", min_domi
     dominance = ch.astype(np.int16) - rival.astype(np.int16)
     mask = (dominance > dom) & (ch > val)
     n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
-    keep = []
-    for k in range(1, n):
-        x, y, w, h, area = stats[k]
-        if not (min_area_px <= area <= max_area_px):
-            continue
-        if x == 0 or y == 0 or x + w >= img.shape[1] or y + h >= img.shape[0]:
-            continue  # cut by the border: its centroid would be biased
-        # roundness: the blob against the circle through its extent
-        radius = 0.5 * max(w, h)
-        if area < min_fill * np.pi * radius * radius:
-            continue
-        keep.append(k)
+    # the blobs' tests on all of them at once: noise makes hundreds of one-pixel blobs
+    x, y, w, h, area = stats[1:].T
+    radius = 0.5 * np.maximum(w, h)  # roundness: the blob against the circle through its extent
+    ok = (min_area_px <= area) & (area <= max_area_px) & (area >= min_fill * np.pi * radius * radius)
+    ok &= (x != 0) & (y != 0) & (x + w < img.shape[1]) & (y + h < img.shape[0])  # not cut by the border
+    keep = (np.flatnonzero(ok) + 1).tolist()
     pts = centroids[keep].reshape(-1, 2) if keep else np.zeros((0, 2))
     if method == "edge" and keep:
         dom_f = dominance.astype(np.float32)
