@@ -563,3 +563,38 @@ def test_the_masks_heights_replace_the_clouds_island_and_count_as_support():
     assert len(points) == len(g)
     assert float(wall.height(x, y)) == pytest.approx(float(phantom.height(x, y)), abs=0.1)
     assert float(wall.support_mm(x, y)) < 1.0  # measured now
+
+
+def _opencv_ratio_matches(a, b, ratio):
+    import cv2
+
+    knn = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(a, b, k=2)
+    return [[m.queryIdx, m.trainIdx] for m, *rest in knn if rest and m.distance < ratio * rest[0].distance]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_ratio_matcher_gives_opencvs_pairs(seed):
+    from toolkit.reconstruction.sfm import ratio_matches
+
+    rng = np.random.default_rng(seed)
+    b = rng.integers(0, 256, (300, 32), dtype=np.uint8)
+    # half of a are b's rows with a few bits flipped (true matches); some b rows repeated (ties)
+    b[::25] = b[1::25]
+    a = np.vstack([b[rng.permutation(300)[:150]], rng.integers(0, 256, (150, 32), dtype=np.uint8)])
+    flips = rng.integers(0, 256, a.shape, dtype=np.uint8) & (rng.random(a.shape) < 0.05).astype(np.uint8) * 255
+    a ^= flips
+    got = ratio_matches(a, b, 0.8).tolist()
+    assert got == _opencv_ratio_matches(a, b, 0.8)
+    assert 100 < len(got) < 150  # the true matches, less the tied ones
+
+
+def test_the_ratio_matcher_checks_its_descriptors():
+    from toolkit.reconstruction.sfm import ratio_matches
+
+    with pytest.raises(ValueError, match="des_i and des_j"):
+        ratio_matches(np.zeros((3, 32), np.uint8), np.zeros((3, 16), np.uint8), 0.8)
+    assert ratio_matches(np.zeros((0, 32), np.uint8), np.zeros((3, 32), np.uint8), 0.8).shape == (0, 2)
+    # descriptors that are not whole 64-bit words
+    a = np.array([[1, 2, 3]], np.uint8)
+    b = np.array([[1, 2, 3], [255, 255, 255]], np.uint8)
+    assert ratio_matches(a, b, 0.8).tolist() == [[0, 0]]
