@@ -219,6 +219,35 @@ def test_a_frame_window_is_the_whole_frame_there(world):
         right.window(h + 5, h + 9, 0, 10)
 
 
+@pytest.mark.parametrize("tip", [(0.0, 0.0, 5.0), (9.0, -8.0, 2.0), (-12.0, 10.0, 14.0)])
+def test_the_spheres_pixel_boxes_change_no_pixel(world, tip, monkeypatch):
+    """Each marker is ray-cast only in its pixel box: the frame is the one cast over every pixel."""
+    import toolkit.sim.webcam as webcam
+
+    world.robot.move_to(tip)
+    left, right = world.stereo.capture()
+    boxed = [f.image for f in (left, right)]
+    h, w = boxed[0].shape[:2]
+    monkeypatch.setattr(webcam, "_sphere_boxes", lambda s, K, w_, h_: np.tile([0, h, 0, w], (len(s), 1)))
+    for cam, img in enumerate(boxed):
+        everywhere = world.stereo._render(cam, left.index, *left._scene)
+        np.testing.assert_array_equal(img, everywhere)
+        assert (np.abs(img.astype(int) - world.stereo._background()[cam][1]).max(axis=2) > 60).sum() > 200  # markers drawn
+
+
+def test_a_spheres_box_holds_its_silhouette():
+    from toolkit.geometry import Intrinsics
+    from toolkit.sim.webcam import _sphere_boxes
+
+    K = Intrinsics(fx=500.0, fy=500.0, cx=320.0, cy=240.0, width=640, height=480)
+    # 2 mm at 100 mm on the axis: 10 px radius around (320, 240), half a pixel of coverage, a pixel of room
+    (r0, r1, c0, c1), = _sphere_boxes(np.array([[0.0, 0.0, 100.0, 2.0]]), K, 640, 480)
+    assert r0 <= 240 - 10.5 - 1 and r1 >= 240 + 10.5 + 1 and c0 <= 320 - 10.5 - 1 and c1 >= 320 + 10.5 + 1
+    assert r1 - r0 < 2 * 10.5 + 8  # and not much more
+    # a sphere reaching behind the camera: the whole frame
+    assert _sphere_boxes(np.array([[0.0, 0.0, 1.0, 2.0]]), K, 640, 480).tolist() == [[0, 480, 0, 640]]
+
+
 def test_region_of_interest_tracking_gives_the_whole_frames_poses(world):
     """The tracker searching windows sees what the whole-frame tracker sees, frame by frame,
     and falls back to the whole frame when the markers are not all in the window."""

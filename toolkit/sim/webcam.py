@@ -125,9 +125,10 @@ def _wc_noise(image, sigma, key, row0, col0, width):
 
 @numba.njit(parallel=True, cache=True)
 def _wc_objects(image, depth, cam, R, origin, spheres, sphere_rgb, p0, p1, shaft_r, shaft_rgb, light,
-                r0, r1, c0, c1, fx, row0, col0):
+                r0, r1, c0, c1, fx, row0, col0, boxes):
     """Ray-cast the shaft and the spheres over frame rows r0:r1, cols c0:c1 into ``image``
-    (float32, in place), the window of the frame at ``(row0, col0)``."""
+    (float32, in place), the window of the frame at ``(row0, col0)``. Sphere m is only tried
+    in its pixel box ``boxes[m]`` (r0, r1, c0, c1), which must hold every pixel it touches."""
     axis = p1 - p0
     length = np.sqrt(axis[0] ** 2 + axis[1] ** 2 + axis[2] ** 2)
     a_hat = axis / max(length, 1e-12)
@@ -165,6 +166,8 @@ def _wc_objects(image, depth, cam, R, origin, spheres, sphere_rgb, p0, p1, shaft
             if cr >= 0:
                 cur_r, cur_g, cur_b = cr, cg, cb
             for m in range(spheres.shape[0]):
+                if i < boxes[m, 0] or i >= boxes[m, 1] or j < boxes[m, 2] or j >= boxes[m, 3]:
+                    continue
                 # analytic anti-aliasing: the share of the pixel the ball covers follows from how far
                 # the ray passes from its silhouette, in pixels (a camera integrates over the pixel)
                 o0, o1, o2 = origin[0] - spheres[m, 0], origin[1] - spheres[m, 1], origin[2] - spheres[m, 2]
@@ -198,6 +201,26 @@ def _wc_objects(image, depth, cam, R, origin, spheres, sphere_rgb, p0, p1, shaft
                 image[ii, jj, 0] = cr
                 image[ii, jj, 1] = cg
                 image[ii, jj, 2] = cb
+
+
+def _sphere_boxes(spheres_cam: np.ndarray, K, w: int, h: int) -> np.ndarray:
+    """Per sphere (camera frame: centre, radius), the pixel box (r0, r1, c0, c1) that holds every
+    pixel it touches (:func:`_wc_objects`' coverage reaches half a pixel past the silhouette):
+    the projected corners of a cube around it, a pixel wider. The whole frame for a sphere
+    that reaches behind the camera."""
+    boxes = np.empty((len(spheres_cam), 4), np.int64)
+    signs = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], float)
+    for m, (x, y, z, rad) in enumerate(spheres_cam):
+        pad = rad + 0.5 * (z + rad) / min(K.fx, K.fy) + 1e-6  # the half-pixel of coverage, at the far side
+        corners = np.array([x, y, z]) + pad * signs
+        if corners[:, 2].min() <= 1e-3:
+            boxes[m] = (0, h, 0, w)
+            continue
+        u = K.fx * corners[:, 0] / corners[:, 2] + K.cx
+        v = K.fy * corners[:, 1] / corners[:, 2] + K.cy
+        boxes[m] = (int(np.floor(v.min())) - 1, int(np.ceil(v.max())) + 2, int(np.floor(u.min())) - 1,
+                    int(np.ceil(u.max())) + 2)
+    return boxes
 
 
 def _window(points_cam: np.ndarray, pad_mm: np.ndarray, K, w: int, h: int, margin: int):
@@ -259,7 +282,8 @@ def render_objects(background: np.ndarray, depth: np.ndarray, cam_rays: np.ndarr
     d0, d1, g0, g1 = max(r0, e0), min(r1, e1), max(c0, f0), min(c1, f1)  # the objects' window in it
     if d1 > d0 and g1 > g0:
         _wc_objects(image, depth, cam_rays, R, o, sph, np.asarray(sphere_rgb, float), p0, p1, shaft_r,
-                    np.asarray(shaft_rgb, float), np.asarray(light, float), d0, d1, g0, g1, float(K.fx), e0, f0)
+                    np.asarray(shaft_rgb, float), np.asarray(light, float), d0, d1, g0, g1, float(K.fx), e0, f0,
+                    _sphere_boxes(np.column_stack([cam_pts[:len(sph)], sph[:, 3]]), K, w, h))
         if sensor.blur_px > 0:
             win = image[d0 - e0:d1 - e0, g0 - f0:g1 - f0]
             image[d0 - e0:d1 - e0, g0 - f0:g1 - f0] = cv2.GaussianBlur(win, (0, 0), sensor.blur_px,
