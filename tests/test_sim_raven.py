@@ -134,3 +134,17 @@ def test_raster_scan_follows_table_6_1(field, tmp_path):
     for a, b in zip(frames[:5], again):
         np.testing.assert_array_equal(a.image, b.image)
         np.testing.assert_array_equal(a.world_from_camera, b.world_from_camera)
+
+
+def test_the_true_pose_follows_the_arm_and_is_the_callers_own():
+    robot = SimRaven(error_model=ErrorModel(seed=3))
+    robot.move_to([1.0, 2.0, -3.0])
+    pose = robot.true_tip_pose()
+    np.testing.assert_array_equal(pose, robot.kin.fk(robot.true_joints))
+    pose[:3, 3] = 0.0  # the caller's copy
+    np.testing.assert_array_equal(robot.true_tip_pose(), robot.kin.fk(robot.true_joints))
+    robot.wait(0.1)  # at rest: the same pose
+    np.testing.assert_array_equal(robot.true_tip_pose(), robot.kin.fk(robot.true_joints))
+    robot.move_to([-2.0, 0.0, -1.0])
+    np.testing.assert_array_equal(robot.true_tip_pose(), robot.kin.fk(robot.true_joints))
+    assert np.linalg.norm(robot.true_tip_pose()[:3, 3] - [-2.0, 0.0, -1.0]) < 3.0

@@ -83,7 +83,11 @@ class SimRaven(Robot):
 
     def true_tip_pose(self) -> np.ndarray:
         """Where the tool tip really is (simulation only)."""
-        return self.kin.fk(self._true_q)
+        key = self._true_q.tobytes()
+        cached = getattr(self, "_true_pose", None)
+        if cached is None or cached[0] != key:  # a tool at rest is asked at every step of a wait
+            cached = self._true_pose = (key, self.kin.fk(self._true_q))
+        return cached[1].copy()
 
     def sfe_pose(self) -> np.ndarray:
         """Believed ``world_from_camera`` pose of the SFE."""

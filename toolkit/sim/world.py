@@ -229,8 +229,12 @@ class World:
         self._tip_link = self._joint_ids["tip_joint"]
 
     def _sync(self) -> None:
-        """Put pybullet's arm at the true joints."""
-        for name, value in zip(JOINT_NAMES, joint_positions(self.robot.true_joints)):
+        """Put pybullet's arm at the true joints (when they moved)."""
+        q = self.robot.true_joints
+        if getattr(self, "_synced", None) == q.tobytes():
+            return
+        self._synced = q.tobytes()
+        for name, value in zip(JOINT_NAMES, joint_positions(q)):
             pb.resetJointState(self.robot_body, self._joint_ids[name], value, physicsClientId=self.client)
 
     def _on_step(self, robot) -> None:
