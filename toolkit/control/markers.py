@@ -82,13 +82,8 @@ def detect_markers(image, *, color: str = "blue", method: str = "edge", min_domi
     dom = as_finite_float(min_dominance, "min_dominance")
     val = as_finite_float(min_value, "min_value")
     c = COLORS[color]
-    others = [k for k in range(3) if k != c]
-    ch = img[..., c]
-    rival = np.maximum(img[..., others[0]], img[..., others[1]])
-    # int16 arithmetic on the whole image; the comparison is what costs
-    dominance = ch.astype(np.int16) - rival.astype(np.int16)
-    mask = (dominance > dom) & (ch > val)
-    n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
+    dom_f, mask = _mk_dominance(np.ascontiguousarray(img), c, dom, val)
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
     # the blobs' tests on all of them at once: noise makes hundreds of one-pixel blobs
     x, y, w, h, area = stats[1:].T
     radius = 0.5 * np.maximum(w, h)  # roundness: the blob against the circle through its extent
@@ -97,7 +92,6 @@ def detect_markers(image, *, color: str = "blue", method: str = "edge", min_domi
     keep = (np.flatnonzero(ok) + 1).tolist()
     pts = centroids[keep].reshape(-1, 2) if keep else np.zeros((0, 2))
     if method == "edge" and keep:
-        dom_f = dominance.astype(np.float32)
         for row, k in enumerate(keep):
             x, y, w, h, area = stats[k]
             fit = _edge_circle(dom_f, pts[row], float(np.sqrt(area / np.pi)))
@@ -106,6 +100,23 @@ def detect_markers(image, *, color: str = "blue", method: str = "edge", min_domi
     areas = stats[keep, cv2.CC_STAT_AREA].astype(float) if keep else np.zeros(0)
     order = np.argsort(pts[:, 0], kind="stable")
     return (pts[order], areas[order]) if return_areas else pts[order]
+
+
+@numba.njit(cache=True, nogil=True)
+def _mk_dominance(img, c, min_dominance, min_value):
+    """In one pass: how far channel ``c`` exceeds the larger other channel (float32), and the
+    marker mask (uint8 0/1) where that is above ``min_dominance`` and the channel above ``min_value``."""
+    h, w = img.shape[0], img.shape[1]
+    a, b = (1, 2) if c == 0 else ((0, 2) if c == 1 else (0, 1))
+    dom = np.empty((h, w), np.float32)
+    mask = np.empty((h, w), np.uint8)
+    for i in range(h):
+        for j in range(w):
+            v = np.int64(img[i, j, c])
+            d = v - max(np.int64(img[i, j, a]), np.int64(img[i, j, b]))
+            dom[i, j] = d
+            mask[i, j] = 1 if (d > min_dominance and v > min_value) else 0
+    return dom, mask
 
 
 _ANGLES = np.linspace(0.0, 2.0 * np.pi, 32, endpoint=False)

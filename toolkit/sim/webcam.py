@@ -208,19 +208,19 @@ def _sphere_boxes(spheres_cam: np.ndarray, K, w: int, h: int) -> np.ndarray:
     pixel it touches (:func:`_wc_objects`' coverage reaches half a pixel past the silhouette):
     the projected corners of a cube around it, a pixel wider. The whole frame for a sphere
     that reaches behind the camera."""
-    boxes = np.empty((len(spheres_cam), 4), np.int64)
-    signs = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], float)
-    for m, (x, y, z, rad) in enumerate(spheres_cam):
-        pad = rad + 0.5 * (z + rad) / min(K.fx, K.fy) + 1e-6  # the half-pixel of coverage, at the far side
-        corners = np.array([x, y, z]) + pad * signs
-        if corners[:, 2].min() <= 1e-3:
-            boxes[m] = (0, h, 0, w)
-            continue
-        u = K.fx * corners[:, 0] / corners[:, 2] + K.cx
-        v = K.fy * corners[:, 1] / corners[:, 2] + K.cy
-        boxes[m] = (int(np.floor(v.min())) - 1, int(np.ceil(v.max())) + 2, int(np.floor(u.min())) - 1,
-                    int(np.ceil(u.max())) + 2)
+    s = np.asarray(spheres_cam, float).reshape(-1, 4)
+    pad = s[:, 3] + 0.5 * (s[:, 2] + s[:, 3]) / min(K.fx, K.fy) + 1e-6  # the half-pixel of coverage, far side
+    corners = s[:, None, :3] + pad[:, None, None] * _CUBE[None]  # (M, 8, 3)
+    z = np.maximum(corners[..., 2], 1e-3)
+    u = K.fx * corners[..., 0] / z + K.cx
+    v = K.fy * corners[..., 1] / z + K.cy
+    boxes = np.column_stack([np.floor(v.min(1)) - 1, np.ceil(v.max(1)) + 2, np.floor(u.min(1)) - 1,
+                             np.ceil(u.max(1)) + 2]).astype(np.int64)
+    boxes[corners[..., 2].min(1) <= 1e-3] = (0, h, 0, w)
     return boxes
+
+
+_CUBE = np.array([[a, b, c] for a in (-1.0, 1.0) for b in (-1.0, 1.0) for c in (-1.0, 1.0)])
 
 
 def _window(points_cam: np.ndarray, pad_mm: np.ndarray, K, w: int, h: int, margin: int):

@@ -83,8 +83,11 @@ class StereoCameras:
 
     def _render(self, cam: int, index: int, spheres, shaft, window=None) -> np.ndarray:
         pose, img, depth = self._background()[cam]
-        K = self.rig.intrinsics
-        return render_objects(img, depth, camera_rays(K, *self.rig.size), pose, K, spheres=spheres,
+        if getattr(self, "_K", (None,))[0] is not self.rig:  # the rig is frozen: its intrinsics once
+            K = self.rig.intrinsics
+            self._K = (self.rig, K, camera_rays(K, *self.rig.size))
+        _, K, rays = self._K
+        return render_objects(img, depth, rays, pose, K, spheres=spheres,
                               sphere_rgb=MARKER_RGB, shaft=shaft, shaft_rgb=SHAFT_RGB, light=LIGHT, sensor=self.sensor,
                               camera=cam, index=index, window=window)
 
