@@ -177,6 +177,12 @@ class Phantom:
         R, rr = self.curvature_radius_mm, self.rim_radius_mm
         r2 = x * x + y * y
         inside = r2 < rr * rr
+        if x.size > 1024 and not inside.all():  # a grid around the cavity: the waves only where they count
+            out = [np.zeros_like(x), None, None] if not gradient else [np.zeros_like(x) for _ in range(3)]
+            for o, v in zip(out, self._surface(x[inside], y[inside], gradient=gradient)):
+                if o is not None:
+                    o[inside] = v
+            return tuple(out)
         root = np.sqrt(np.maximum(R * R - np.where(inside, r2, 0.0), 1e-12))
         cap = self._centre_z - root
         r = np.sqrt(r2)
