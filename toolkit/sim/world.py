@@ -20,6 +20,7 @@ import numpy as np
 import pybullet as pb
 from scipy.spatial.transform import Rotation
 
+from ..frames import Frame
 from ..geometry import look_at, rigid_transform
 from ..phantom import load_phantom
 from ..robot.kinematics import RavenKinematics
