@@ -318,8 +318,22 @@ def test_the_outcome_measures_how_far_the_planned_via_points_lie_below_the_true_
                                      np.column_stack([xy[2:], wall[2:] + 0.2])])
     ids = [r.id for r in phantom.residues]
     tissue = Outcome({i: 0.0 for i in ids}, {i: 1.0 for i in ids}, 0.0)
-    approved = {"choice": {1: SimpleNamespace(action="approve", plan=plan)}, "residues": [], "check": {}}
+    # the executor's log: each via-point (segment, index) and when it was reached
+    log = SimpleNamespace(via_points=[SimpleNamespace(segment=0, index=0, time=10.0),
+                                      SimpleNamespace(segment=0, index=1, time=20.0),
+                                      SimpleNamespace(segment=1, index=0, time=30.0)])
+    approved = {"choice": {1: SimpleNamespace(action="approve", plan=plan)}, "execution": {1: log},
+                "residues": [], "check": {}}
     skipped = {"choice": {1: SimpleNamespace(action="skip", plan=None)}, "residues": [], "check": {}}
     # the deepest via-point is 0.3 mm below the wall; a skipped residue's plan does not count
     assert procedure_outcome(phantom, tissue, [approved, skipped]).via_below_wall_mm == pytest.approx(0.3)
     assert np.isnan(procedure_outcome(phantom, tissue, [skipped]).via_below_wall_mm)
+    # a via-point the executor never reached does not count either
+    unreached = {**approved, "execution": {1: SimpleNamespace(via_points=log.via_points[:1] + log.via_points[2:])}}
+    assert procedure_outcome(phantom, tissue, [unreached]).via_below_wall_mm == pytest.approx(-0.1)
+    # a tissue that drifted: each via-point against the wall where it was at that via-point's time
+    drift = lambda t: np.array([0.1 * t, 0.0, 0.0])  # noqa: E731  1 mm at 10 s, 2 at 20, 3 at 30
+    moved = xy - np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]])
+    expected = np.max(phantom.height(moved[:, 0], moved[:, 1]) - np.r_[wall[:2] + [0.1, -0.3], wall[2:] + 0.2])
+    got = procedure_outcome(phantom, tissue, [approved], tissue_offset=drift).via_below_wall_mm
+    assert got == pytest.approx(expected) and abs(got - 0.3) > 0.05

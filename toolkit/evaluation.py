@@ -225,10 +225,12 @@ class ProcedureOutcome:
         in forbidden zones counts as left: the surgeon chose to leave it).
     via_below_wall_mm : float
         How far the deepest via-point of the approved plans, as planned on the wall model, lies
-        below the true wall [mm] (negative: all lie above it; NaN: no plan approved). The
-        executor holds the tool its working height (0.5 mm) above a via-point, and the tissue
-        counts a tip 0.2 mm into the wall as a collision, so past 0.7 mm the plan itself
-        collides. On a wet cavity the tissue's drift adds to it.
+        below the true wall where the tissue was when the executor reached it [mm] (negative: all
+        lie above it; NaN: no plan executed). The executor holds the tool its working height
+        (0.5 mm) above a via-point, and the tissue counts a tip 0.2 mm into the wall as a
+        collision, so past 0.7 mm the plan itself collides. A drifting tissue is judged in its own
+        frame at each via-point's time (``procedure_outcome(tissue_offset=...)``): on the rim's
+        slope a wall that moved 2 mm sideways is a millimetre higher or lower under a fixed point.
     """
 
     residues: list
@@ -245,7 +247,7 @@ class ProcedureOutcome:
 
 
 def procedure_outcome(phantom, tissue_outcome, history, round_outcomes=(), *, cleared_pct: float = 0.5,
-                      match_mm: float = 2.0) -> ProcedureOutcome:
+                      match_mm: float = 2.0, tissue_offset=None) -> ProcedureOutcome:
     """Judge a procedure against the phantom's truth, after the run.
 
     Parameters
@@ -259,6 +261,10 @@ def procedure_outcome(phantom, tissue_outcome, history, round_outcomes=(), *, cl
         checked one for success.
     round_outcomes : sequence of Outcome
         The tissue right after each round's check, to judge the checks by (optional).
+    tissue_offset : callable, optional
+        ``tissue_offset(t) -> (3,)``: how far the tissue had drifted at robot time ``t`` [mm]
+        (``World.tissue_offset_at``). The via-points are judged against the wall where it was
+        when each was executed (the time in the execution's log). Default: no drift.
     """
     truth = list(phantom.residues)
 
@@ -302,12 +308,24 @@ def procedure_outcome(phantom, tissue_outcome, history, round_outcomes=(), *, cl
     checked = [rnd for rnd in history if not rnd.get("aborted")]  # an aborted round has no check to trust
     last_clean = bool(checked) and history[-1] is checked[-1] and all(c.clean for c in checked[-1]["check"].values())
     success = (all(r["cleared"] and r["detected"] for r in rows) and last_clean and not tissue_outcome.collisions)
-    vias = [np.asarray(g, float).reshape(-1, 3) for rnd in history for d in rnd.get("choice", {}).values()
-            if getattr(d, "action", None) == "approve" and getattr(d, "plan", None) is not None
-            for g in d.plan.segments]
-    below = float("nan")
-    if vias:
-        v = np.vstack(vias)
-        below = float(np.max(phantom.height(v[:, 0], v[:, 1]) - v[:, 2]))
+    v = _executed_vias(history, tissue_offset)
+    below = float(np.max(phantom.height(v[:, 0], v[:, 1]) - v[:, 2])) if len(v) else float("nan")
     return ProcedureOutcome(rows, float(tissue_outcome.healthy_removed_mm2), len(tissue_outcome.collisions), checks,
                             bool(success), below)
+
+
+def _executed_vias(history, tissue_offset=None) -> np.ndarray:
+    """The approved plans' via-points (N, 3) that the executor reached, each in the tissue's own
+    frame at the time it was reached (its world position less ``tissue_offset(time)``)."""
+    out = []
+    for rnd in history:
+        executions = rnd.get("execution", {})
+        for rid, d in rnd.get("choice", {}).items():
+            if getattr(d, "action", None) != "approve" or getattr(d, "plan", None) is None:
+                continue
+            times = {(vp.segment, vp.index): vp.time for vp in getattr(executions.get(rid), "via_points", ())}
+            for s, seg in enumerate(d.plan.segments):
+                for i, p in enumerate(np.asarray(seg, float).reshape(-1, 3)):
+                    if (s, i) in times:
+                        out.append(p if tissue_offset is None else p - np.asarray(tissue_offset(times[s, i]), float))
+    return np.array(out, float).reshape(-1, 3)

@@ -157,7 +157,8 @@ def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_ti
         from ..evaluation import procedure_outcome
 
         result.tissue = tissue.outcome(bb.get("forbidden_zones", ()))
-        result.outcome = procedure_outcome(world.phantom, result.tissue, history, round_tissue)
+        result.outcome = procedure_outcome(world.phantom, result.tissue, history, round_tissue,
+                                           tissue_offset=getattr(world, "tissue_offset_at", None))
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)

@@ -252,7 +252,11 @@ class World:
 
     def tissue_offset(self) -> np.ndarray:
         """How far the tissue has drifted from where the phantom defines it, now [mm] (3,)."""
-        t = max(0.0, self.robot.time - self.drift_from_s)
+        return self.tissue_offset_at(self.robot.time)
+
+    def tissue_offset_at(self, time_s: float) -> np.ndarray:
+        """How far the tissue had drifted at robot time ``time_s`` [mm] (3,) (simulation only)."""
+        t = max(0.0, float(time_s) - self.drift_from_s)
         return np.r_[self.drift_mm_per_min * t / 60.0, 0.0]
 
     def contacts(self, *, distance_mm: float = 0.0) -> list:
