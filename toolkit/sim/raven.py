@@ -83,9 +83,9 @@ class SimRaven(Robot):
 
     def true_tip_pose(self) -> np.ndarray:
         """Where the tool tip really is (simulation only)."""
-        key = self._true_q.tobytes()
+        key = (self.kin, self._true_q.tobytes())
         cached = getattr(self, "_true_pose", None)
-        if cached is None or cached[0] != key:  # a tool at rest is asked at every step of a wait
+        if cached is None or cached[0][0] is not key[0] or cached[0][1] != key[1]:  # asked at every step of a wait
             cached = self._true_pose = (key, self.kin.fk(self._true_q))
         return cached[1].copy()
 
