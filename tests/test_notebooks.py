@@ -32,3 +32,12 @@ def test_notebook_layout(path):
         "the first cell says what the notebook teaches"
     last_code = [c for c in nb["cells"] if c["cell_type"] == "code"][-1]
     assert "assert" in "".join(last_code["source"]), "the notebook ends with assert cells"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_every_cell_has_its_own_id(path):
+    """nbformat 4.5 gives each cell an id; nbformat warns without one, and will refuse."""
+    cells = json.loads(path.read_text())["cells"]
+    missing = [i for i, c in enumerate(cells) if not c.get("id")]
+    assert not missing, f"{path.name}: cells {missing} have no id"
+    assert len({c["id"] for c in cells}) == len(cells), f"{path.name}: two cells share an id"
