@@ -105,6 +105,38 @@ def test_the_readmes_trials_table_is_the_stored_runs(tmp_path):
         update_readme(_no_block(tmp_path), two)
 
 
+def test_the_readmes_ablations_table_is_the_stored_ablations(tmp_path):
+    """The README's ablations block and figure are written by toolkit.trials.table from the stored
+    ablations (data/trials/ablations.parquet), not by hand."""
+    from pathlib import Path
+
+    from toolkit.trials.ablation import STORED_ABLATIONS, ablation_markdown
+    from toolkit.trials.table import ABLATIONS_BEGIN, ABLATIONS_END, main, update_readme
+
+    root = Path(__file__).resolve().parents[1]
+    stored = pd.read_parquet(STORED_ABLATIONS)
+    readme = (root / "README.md").read_text()
+    block = readme.split(ABLATIONS_BEGIN, 1)[1].split(ABLATIONS_END, 1)[0].strip()
+    assert block == ablation_markdown(stored)
+    assert (root / "docs" / "ablations.png").stat().st_size > 5_000
+    # every arm, each on seeds the full procedure ran too, and the full procedure's row first
+    seeds = stored.groupby("arm")["seed"].apply(set)
+    assert len(seeds) == 6 and all(s <= seeds["full procedure"] for s in seeds)
+    assert block.splitlines()[2].startswith("| full procedure | ")
+    # by hand: the command line writes the block and the figure beside the README
+    other = tmp_path / "README.md"
+    other.write_text(f"intro\n{ABLATIONS_BEGIN}\nold\n{ABLATIONS_END}\nrest\n")
+    (tmp_path / "docs").mkdir()
+    main([str(STORED_ABLATIONS), "--ablations", "--readme", str(other)])
+    assert other.read_text() == f"intro\n{ABLATIONS_BEGIN}\n{ablation_markdown(stored)}\n{ABLATIONS_END}\nrest\n"
+    assert (tmp_path / "docs" / "ablations.png").read_bytes()[:4] == b"\x89PNG"
+    assert not update_readme(other, stored, ablations=True)
+    with pytest.raises(ValueError, match="readme"):
+        update_readme(_no_block(tmp_path), stored, ablations=True)
+    with pytest.raises(SystemExit):  # a trials table is not an ablations table
+        main([str(root / "data" / "trials" / "trials.parquet"), "--ablations"])
+
+
 def _no_block(tmp_path):
     path = tmp_path / "plain.md"
     path.write_text("no table here\n")
@@ -290,3 +322,19 @@ def test_ablation_arms_run_the_same_seeds_and_are_compared_with_the_full_procedu
         ablation_table(runs, baseline="x")
     assert set(ABLATIONS) >= {"full procedure", "stereo only (no SFE correction)", "open loop (no feedback)",
                               "the thesis' segmentation", "wet cavities only"}
+
+
+def test_the_ablation_table_compares_the_healthy_tissue_seed_by_seed():
+    from toolkit.trials.ablation import ablation_markdown, ablation_table
+
+    full = pd.DataFrame({"arm": "full procedure", "seed": range(10), "success": True, "reason": "",
+                         "healthy_removed_mm2": np.arange(10.0) + 20})
+    more = full.assign(arm="stereo only", healthy_removed_mm2=full["healthy_removed_mm2"] + [5, 4, 6, 5, 3, 7, 5, 4, 6, 5])
+    same = full.assign(arm="same")
+    t = ablation_table(pd.concat([full, more, same]))
+    # every seed removed more: the exact two-sided signed-rank p is 2 / 2**10
+    assert t.loc["stereo only", "healthy p vs full procedure"] == pytest.approx(2 / 1024)
+    assert t.loc["stereo only", "healthy mm2 median"] == pytest.approx(24.5 + 5)
+    assert np.isnan(t.loc["same", "healthy p vs full procedure"])  # no difference to test
+    assert not t.loc["stereo only", "measurable"]  # the success rates are the same
+    assert "29.5 mm² (p = 0.002)" in ablation_markdown(pd.concat([full, more]))

@@ -26,7 +26,8 @@ import pandas as pd
 
 from .report import _png, summary
 
-__all__ = ["ABLATIONS", "THESIS_WALL", "STORED_ABLATIONS", "ablation_table", "ablation_figure", "run_ablations", "ablation_html"]
+__all__ = ["ABLATIONS", "THESIS_WALL", "STORED_ABLATIONS", "ablation_table", "ablation_figure", "ablation_markdown",
+           "run_ablations", "ablation_html", "save_ablation_figure"]
 
 #: the thesis' wall model: the spline alone, no heights from the tumor masks, no clearance
 THESIS_WALL = {"surface_trend": None, "tumor_heights": False, "planner": {"wall": None}}
@@ -81,7 +82,10 @@ def run_ablations(n: int, *, seed: int = 0, arms=None, client=None, out=None, pr
 def ablation_table(runs: pd.DataFrame, *, baseline: str = BASELINE, alpha: float = 0.05) -> pd.DataFrame:
     """One row per arm of the long table ``runs`` (a column ``arm``): trials, successes, rate,
     Wilson 95 % interval, failures by reason, and against ``baseline`` on the seeds both ran:
-    the difference in rate and Fisher's exact two-sided p.
+    the difference in rate and Fisher's exact two-sided p. With a ``healthy_removed_mm2`` column,
+    also the median healthy tissue removed per trial and, paired by seed, the Wilcoxon
+    signed-rank two-sided p against ``baseline`` (a step can leave the success rate alone and
+    still spare the cortex).
 
     Examples
     --------
@@ -91,13 +95,15 @@ def ablation_table(runs: pd.DataFrame, *, baseline: str = BASELINE, alpha: float
     >>> t.loc["open loop", ["succeeded", "trials"]].tolist(), round(float(t.loc["open loop", "p vs full procedure"]), 4)
     ([5, 10], 0.0325)
     """
-    from scipy.stats import fisher_exact
+    from scipy.stats import fisher_exact, wilcoxon
 
     if not isinstance(runs, pd.DataFrame) or not {"arm", "seed", "success"} <= set(runs.columns):
         raise TypeError("runs must be the long table of run_ablations (columns arm, seed, success, reason)")
     if baseline not in set(runs["arm"]):
         raise ValueError(f"baseline {baseline!r} is not an arm of runs ({sorted(set(runs['arm']))})")
     base = runs[runs["arm"] == baseline].set_index("seed")["success"].astype(bool)
+    if "healthy_removed_mm2" in runs:
+        base_healthy = runs[runs["arm"] == baseline].set_index("seed")["healthy_removed_mm2"]
     rows = []
     order = [baseline] + [a for a in dict.fromkeys(runs["arm"]) if a != baseline]
     for arm in order:
@@ -110,16 +116,69 @@ def ablation_table(runs: pd.DataFrame, *, baseline: str = BASELINE, alpha: float
         ka, kb, n = int(a.sum()), int(b.sum()), len(common)
         p = float(fisher_exact([[ka, n - ka], [kb, n - kb]])[1]) if n else float("nan")
         why = ", ".join(f"{r} {k}" for r, k in s["by_reason"].items() if k) or "none"
+        healthy, healthy_p = float("nan"), float("nan")
+        if "healthy_removed_mm2" in part:
+            healthy = float(part["healthy_removed_mm2"].median())
+            mine_h = part.set_index("seed")["healthy_removed_mm2"].loc[common]
+            base_h = base_healthy.loc[common]
+            if arm != baseline and n and (mine_h != base_h).any():
+                healthy_p = float(wilcoxon(mine_h.to_numpy(float), base_h.to_numpy(float)).pvalue)
         rows.append({"arm": arm, "trials": s["n"], "succeeded": s["successes"], "rate": s["rate"],
                      "wilson low": lo, "wilson high": hi, "failures": why,
                      f"difference vs {baseline}": (ka - kb) / n if n else float("nan"),
                      f"p vs {baseline}": p if arm != baseline else float("nan"),
-                     "measurable": bool(arm != baseline and p < alpha)})
+                     "measurable": bool(arm != baseline and p < alpha),
+                     "healthy mm2 median": healthy, f"healthy p vs {baseline}": healthy_p})
     return pd.DataFrame(rows).set_index("arm")
+
+
+def ablation_markdown(runs: pd.DataFrame) -> str:
+    """The README's table of the ablations: :func:`ablation_table` of the long table ``runs``.
+
+    Examples
+    --------
+    >>> runs = pd.DataFrame({"arm": ["full procedure"] * 10 + ["open loop"] * 10, "seed": list(range(10)) * 2,
+    ...                      "success": [True] * 10 + [True] * 5 + [False] * 5, "reason": [""] * 15 + ["collision"] * 5})
+    >>> print(ablation_markdown(runs).splitlines()[-1])
+    | open loop | 5 of 10 | 50.0 % (23.7 % to 76.3 %) | collision 5 | -50.0 %, p = 0.033: **measurable** |  |
+    """
+    t = ablation_table(runs)
+    lines = [f"| arm | succeeded | rate (Wilson 95 %) | failures | against the {BASELINE} (Fisher, two-sided) "
+             f"| healthy tissue removed, median (Wilcoxon, paired) |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for arm, r in t.iterrows():
+        vs = "" if arm == BASELINE else (f"{100 * r[f'difference vs {BASELINE}']:+.1f} %, p = {_p(r[f'p vs {BASELINE}'])}"
+                                         + (": **measurable**" if r["measurable"] else ": none measurable"))
+        hp = r[f"healthy p vs {BASELINE}"]
+        healthy = "" if pd.isna(r["healthy mm2 median"]) else f"{r['healthy mm2 median']:.1f} mm²" + (
+            "" if pd.isna(hp) else f" (p = {_p(hp)})")
+        lines.append(f"| {arm} | {int(r['succeeded'])} of {int(r['trials'])} | {100 * r['rate']:.1f} % "
+                     f"({100 * r['wilson low']:.1f} % to {100 * r['wilson high']:.1f} %) | {r['failures']} | {vs} "
+                     f"| {healthy} |")
+    return "\n".join(lines)
+
+
+def _p(p: float) -> str:
+    return f"{p:.1e}" if p < 1e-3 else f"{p:.3f}"
+
+
+def save_ablation_figure(runs: pd.DataFrame, path) -> Path:
+    """:func:`ablation_figure` of the long table ``runs``, as a PNG file (the README's)."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    fig = _figure(ablation_table(runs))
+    fig.savefig(path, format="png", dpi=80)
+    plt.close(fig)
+    return path
 
 
 def ablation_figure(table: pd.DataFrame) -> str:
     """The arms' success rates with their Wilson 95 % intervals, as an embedded PNG."""
+    return _png(_figure(table))
+
+
+def _figure(table: pd.DataFrame):
     import matplotlib.pyplot as plt
 
     t = table.iloc[::-1]
@@ -132,9 +191,9 @@ def ablation_figure(table: pd.DataFrame) -> str:
     ax.axvline(100 * table["rate"].iloc[0], color="grey", ls=":", lw=1)
     ax.set_yticks(list(y), [f"{a} ({int(k)}/{int(n)})" for a, k, n in zip(t.index, t["succeeded"], t["trials"])])
     ax.set(xlabel="trials succeeded [%], with the Wilson 95 % interval",
-           title="the same seeds with one step taken away (red: differs from the full procedure, p < 0.05)")
+           title="the same seeds with one step taken away\n(red: differs from the full procedure, p < 0.05)")
     ax.title.set_fontsize(9)
-    return _png(fig)
+    return fig
 
 
 def ablation_html(runs: pd.DataFrame) -> str:

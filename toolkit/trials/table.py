@@ -1,10 +1,13 @@
-"""The README's table of a stored trials run, written from the run's table alone.
+"""The README's tables of the stored runs, written from the runs' tables alone.
 
 ``python -m toolkit.trials.table [PARQUET] [--readme README.md]`` prints the Markdown table of
 ``PARQUET`` (default the stored run, ``data/trials/trials.parquet``), or with ``--readme``
 replaces the block between ``<!-- trials-table: begin -->`` and ``<!-- trials-table: end -->``
-in that file. Nothing in it is typed in by hand: ``tests/test_trials.py`` checks that the
-README's block is this module's output for the stored run.
+in that file. With ``--ablations`` it does the same for the stored ablations
+(``data/trials/ablations.parquet``, :func:`toolkit.trials.ablation.ablation_markdown`, the block
+``<!-- ablations-table: ... -->``) and, with ``--readme``, draws their figure into
+``docs/ablations.png`` beside it. Nothing in them is typed in by hand: ``tests/test_trials.py``
+checks that the README's blocks are this module's output for the stored runs.
 """
 
 from __future__ import annotations
@@ -18,10 +21,12 @@ import pandas as pd
 
 from .report import REASONS, summary
 
-__all__ = ["measured_table", "update_readme", "BEGIN", "END"]
+__all__ = ["measured_table", "update_readme", "BEGIN", "END", "ABLATIONS_BEGIN", "ABLATIONS_END"]
 
 BEGIN = "<!-- trials-table: begin (python -m toolkit.trials.table --readme README.md) -->"
 END = "<!-- trials-table: end -->"
+ABLATIONS_BEGIN = "<!-- ablations-table: begin (python -m toolkit.trials.table --ablations --readme README.md) -->"
+ABLATIONS_END = "<!-- ablations-table: end -->"
 _SUBTASKS = [("scanning", "scanning"), ("3D reconstruction", "reconstruction"), ("tumor localization", "localization"),
              ("planning", "planning"), ("execute", "execution"), ("check", "check")]
 
@@ -78,34 +83,49 @@ def measured_table(df: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def update_readme(readme, df: pd.DataFrame) -> bool:
-    """Replace the README's table block by :func:`measured_table`; True if it changed."""
+def update_readme(readme, df: pd.DataFrame, *, ablations: bool = False) -> bool:
+    """Replace the README's table block by :func:`measured_table` (or, ``ablations=True``, its
+    ablations block by ``ablation_markdown`` of the long table ``df``); True if it changed."""
+    from .ablation import ablation_markdown
+
+    begin, end = (ABLATIONS_BEGIN, ABLATIONS_END) if ablations else (BEGIN, END)
     path = Path(readme)
     text = path.read_text()
-    pattern = re.compile(re.escape(BEGIN) + r".*?" + re.escape(END), re.S)
+    pattern = re.compile(re.escape(begin) + r".*?" + re.escape(end), re.S)
     if not pattern.search(text):
-        raise ValueError(f"readme must hold the block {BEGIN!r} ... {END!r}; {path} does not")
-    new = pattern.sub(lambda _: f"{BEGIN}\n{measured_table(df)}\n{END}", text)
+        raise ValueError(f"readme must hold the block {begin!r} ... {end!r}; {path} does not")
+    body = ablation_markdown(df) if ablations else measured_table(df)
+    new = pattern.sub(lambda _: f"{begin}\n{body}\n{end}", text)
     if new != text:
         path.write_text(new)
     return new != text
 
 
 def main(argv=None) -> None:
+    from .ablation import STORED_ABLATIONS, ablation_markdown, save_ablation_figure
     from .batch import STORED_RESULT
 
     p = argparse.ArgumentParser(prog="python -m toolkit.trials.table", description=__doc__.splitlines()[0])
-    p.add_argument("parquet", nargs="?", default=str(STORED_RESULT))
+    p.add_argument("parquet", nargs="?", default=None,
+                   help=f"default {STORED_RESULT.name}, or {STORED_ABLATIONS.name} with --ablations")
     p.add_argument("--readme", default=None, help="replace the table block in this file")
+    p.add_argument("--ablations", action="store_true", help="the ablations' table (and figure) instead")
     args = p.parse_args(argv)
+    parquet = args.parquet or str(STORED_ABLATIONS if args.ablations else STORED_RESULT)
     try:
-        df = pd.read_parquet(args.parquet)
-        if not {"success", "residues", "hard_case"} <= set(df.columns):
-            raise ValueError(f"parquet must be a trials table (run_trials' results), got columns {list(df.columns)[:6]}")
+        df = pd.read_parquet(parquet)
+        need = {"arm", "seed", "success"} if args.ablations else {"success", "residues", "hard_case"}
+        if not need <= set(df.columns):
+            what = "an ablations table (run_ablations' results)" if args.ablations else "a trials table (run_trials' results)"
+            raise ValueError(f"parquet must be {what}, got columns {list(df.columns)[:6]}")
         if args.readme:
-            print(f"{args.readme}: {'updated' if update_readme(args.readme, df) else 'already up to date'}")
+            changed = update_readme(args.readme, df, ablations=args.ablations)
+            print(f"{args.readme}: {'updated' if changed else 'already up to date'}")
+            if args.ablations:
+                figure = Path(args.readme).resolve().parent / "docs" / "ablations.png"
+                print(f"figure: {save_ablation_figure(df, figure)}")
         else:
-            print(measured_table(df))
+            print(ablation_markdown(df) if args.ablations else measured_table(df))
     except (OSError, ValueError) as exc:
         p.exit(2, f"{p.prog}: error: {exc}\n")
 
