@@ -577,3 +577,20 @@ def test_open_loop_follows_the_plans_clearance_above_the_working_height():
         plan.clearance_mm = [np.array([0.1])]
         with pytest.raises(ValueError, match=r"clearance_mm\[0\] must have one value per via-point \(3\)"):
             execute_open_loop(w.robot, plan)
+
+
+def test_the_compiled_dominance_is_numpys():
+    """detect_markers' one compiled pass gives the dominance and the mask of the numpy expressions."""
+    from toolkit.control.markers import _mk_dominance
+
+    rng = np.random.default_rng(5)
+    img = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)
+    img[5:15, 5:15] = (20, 40, 230)  # a blue marker's pixels
+    for c in range(3):
+        others = [k for k in range(3) if k != c]
+        ch = img[..., c].astype(np.int16)
+        dominance = ch - np.maximum(img[..., others[0]], img[..., others[1]]).astype(np.int16)
+        dom, mask = _mk_dominance(img, c, 40.0, 60.0)
+        np.testing.assert_array_equal(dom, dominance.astype(np.float32))
+        np.testing.assert_array_equal(mask, ((dominance > 40.0) & (ch > 60.0)).astype(np.uint8))
+    assert mask.dtype == np.uint8 and _mk_dominance(img, 2, 40.0, 60.0)[1][5:15, 5:15].all()
