@@ -338,3 +338,12 @@ def test_the_ablation_table_compares_the_healthy_tissue_seed_by_seed():
     assert np.isnan(t.loc["same", "healthy p vs full procedure"])  # no difference to test
     assert not t.loc["stereo only", "measurable"]  # the success rates are the same
     assert "29.5 mm² (p = 0.002)" in ablation_markdown(pd.concat([full, more]))
+    # the figure: the success rates, and beside them each arm's healthy tissue less the full procedure's
+    import matplotlib.pyplot as plt
+
+    from toolkit.trials.ablation import _figure
+
+    fig = _figure(t, pd.concat([full, more, same]))
+    assert len(fig.axes) == 2 and [tk.get_text() for tk in fig.axes[0].get_yticklabels()][0] == "same (10/10)"
+    plt.close(fig)
+    assert len(_figure(t).axes) == 1

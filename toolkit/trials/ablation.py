@@ -167,32 +167,61 @@ def save_ablation_figure(runs: pd.DataFrame, path) -> Path:
     import matplotlib.pyplot as plt
 
     path = Path(path)
-    fig = _figure(ablation_table(runs))
+    fig = _figure(ablation_table(runs), runs)
     fig.savefig(path, format="png", dpi=80)
     plt.close(fig)
     return path
 
 
-def ablation_figure(table: pd.DataFrame) -> str:
-    """The arms' success rates with their Wilson 95 % intervals, as an embedded PNG."""
-    return _png(_figure(table))
+def ablation_figure(table: pd.DataFrame, runs: pd.DataFrame | None = None) -> str:
+    """The arms' success rates with their Wilson 95 % intervals, as an embedded PNG; with the
+    long table ``runs``, beside them the healthy tissue each arm removed more than the full
+    procedure on the same seed."""
+    return _png(_figure(table, runs))
 
 
-def _figure(table: pd.DataFrame):
+def _figure(table: pd.DataFrame, runs: pd.DataFrame | None = None):
     import matplotlib.pyplot as plt
 
     t = table.iloc[::-1]
-    y = range(len(t))
-    fig, ax = plt.subplots(figsize=(8, 0.45 * len(t) + 1.2), layout="constrained")
+    y = list(range(len(t)))
+    healthy = runs is not None and "healthy_removed_mm2" in runs
+    fig, axes = plt.subplots(1, 2 if healthy else 1, figsize=(12 if healthy else 8, 0.45 * len(t) + 1.4),
+                             layout="constrained", sharey=True, squeeze=False,
+                             gridspec_kw={"width_ratios": [3, 2]} if healthy else None)
+    ax = axes[0, 0]
     rate, lo, hi = 100 * t["rate"], 100 * t["wilson low"], 100 * t["wilson high"]
     colour = ["tab:red" if m else "tab:blue" for m in t["measurable"]]
     for k, (r, a, b, c) in enumerate(zip(rate, lo, hi, colour)):
-        ax.errorbar([r], [k], xerr=[[r - a], [b - r]], fmt="o", color=c, capsize=3)
+        ax.errorbar([r], [k], xerr=[[max(r - a, 0.0)], [max(b - r, 0.0)]], fmt="o", color=c, capsize=3)  # 1 - 1e-16
     ax.axvline(100 * table["rate"].iloc[0], color="grey", ls=":", lw=1)
-    ax.set_yticks(list(y), [f"{a} ({int(k)}/{int(n)})" for a, k, n in zip(t.index, t["succeeded"], t["trials"])])
+    ax.set_yticks(y, [f"{a} ({int(k)}/{int(n)})" for a, k, n in zip(t.index, t["succeeded"], t["trials"])])
     ax.set(xlabel="trials succeeded [%], with the Wilson 95 % interval",
            title="the same seeds with one step taken away\n(red: differs from the full procedure, p < 0.05)")
     ax.title.set_fontsize(9)
+    if healthy:
+        ax = axes[0, 1]
+        base = runs[runs["arm"] == BASELINE].set_index("seed")["healthy_removed_mm2"]
+        diffs = []
+        for arm in t.index:
+            mine = runs[runs["arm"] == arm].set_index("seed")["healthy_removed_mm2"]
+            common = mine.index.intersection(base.index)
+            diffs.append((mine.loc[common] - base.loc[common]).to_numpy(float))
+        p = t[f"healthy p vs {BASELINE}"]
+        box = ax.boxplot(diffs, positions=y, orientation="horizontal", widths=0.5, patch_artist=True,
+                         medianprops={"color": "black"})
+        for patch, pk in zip(box["boxes"], p):
+            patch.set_facecolor("tab:red" if pk < 0.05 else "tab:blue")
+            patch.set_alpha(0.5)
+        ax.axvline(0.0, color="grey", ls=":", lw=1)
+        ax.set_xscale("symlog", linthresh=5.0)  # linear within 5 mm² (most arms), logarithmic beyond (open loop)
+        ticks = [-50, -20, -5, 0, 5, 20, 50]
+        ax.set_xticks(ticks, [str(v) for v in ticks])
+        ax.xaxis.set_minor_locator(plt.NullLocator())
+        ax.set(xlabel="healthy tissue removed minus the full procedure's,\nseed by seed [mm², linear within ±5]",
+               title="healthy tissue (red: differs from the full procedure,\nWilcoxon signed-rank, p < 0.05)")
+        ax.title.set_fontsize(9)
+        axes[0, 0].set_yticks(y, [f"{a} ({int(k)}/{int(n)})" for a, k, n in zip(t.index, t["succeeded"], t["trials"])])
     return fig
 
 
@@ -204,7 +233,7 @@ def ablation_html(runs: pd.DataFrame) -> str:
     show = show.drop(columns=["wilson low", "wilson high"])
     return ("<h2>Ablations</h2><p>The same seeds with one step of the procedure taken away; each arm against the "
             "full procedure by Fisher's exact test (two-sided).</p>"
-            + show.to_html(float_format=lambda v: f"{v:.3f}", escape=True) + ablation_figure(t))
+            + show.to_html(float_format=lambda v: f"{v:.3f}", escape=True) + ablation_figure(t, runs))
 
 
 def main_ablations(n: int, *, seed: int, out: Path, client=None, progress: bool = True) -> pd.DataFrame:
