@@ -419,6 +419,20 @@ def test_tick_log_keeps_only_net_changes():
     assert {uid: st for uid, st in tree.log.statuses_at(3).items()} == {n.uid: S for n in tree.nodes}
 
 
+def test_a_failure_undone_within_its_tick_is_still_logged():
+    """exec fails, the recovery ends at once and main restarts, all in tick 1: the net change
+    (exec INVALID -> SUCCESS) would hide the failure that caused the recovery."""
+    tree = BehaviorTree(Recovery("r", Sequence("main", [Scripted("exec", [F, S])]),
+                                 Action("reset", lambda bb: True), max_retries=2))
+    assert tree.tick() is R and tree.tick() is S
+    exec_log = [(e.tick, e.old, e.new) for e in tree.log if e.node == "exec"]
+    assert exec_log == [(1, I, F), (1, F, S)]
+    main_log = [(e.tick, e.old, e.new) for e in tree.log if e.node == "main"]
+    assert main_log == [(1, I, F), (1, F, S)]
+    # the replay still ends each tick where the tree did
+    assert tree.log.statuses_at(1)[tree.node("exec").uid] is S
+
+
 def test_replay_reproduces_live_statuses():
     tree = BehaviorTree(Recovery("r", Sequence("main", [Scripted("scan", [R, S, S]), Scripted("exec", [F, S])]),
                                  Scripted("reset", [R, S]), max_retries=2))

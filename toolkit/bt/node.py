@@ -30,8 +30,8 @@ _NO_CHANGES: dict = {}  # never written: its ``get`` is the no-op ``note`` of a 
 class Context:
     """What the nodes of one tree share: the blackboard, the tick count, the log and the clock."""
 
-    __slots__ = ("blackboard", "tick", "log", "changes", "note", "messages", "clock", "epoch", "now", "active_tick",
-                 "active_node")
+    __slots__ = ("blackboard", "tick", "log", "changes", "note", "passed", "messages", "clock", "epoch", "now",
+                 "active_tick", "active_node")
 
     def __init__(self, blackboard: Blackboard | None = None, clock=time.monotonic):
         self.blackboard = Blackboard() if blackboard is None else blackboard
@@ -43,6 +43,9 @@ class Context:
         # nodes whose status changed during this tick: uid -> (node, status at the tick's start).
         # ``flush`` turns the net changes into log entries.
         self.changes: dict = {}
+        # uid -> the SUCCESS or FAILURE a node reached during this tick and left again in it (a
+        # node that failed and was restarted at once): the net change alone would hide them.
+        self.passed: dict = {}
         self.keep_log(None)
         self.messages: dict = {}  # uid -> error message of a node that failed by an exception
         self.clock = clock
@@ -54,25 +57,42 @@ class Context:
 
         It sets ``note(uid, (node, old))``, the one call by which the engine records that a
         node's status is about to change from ``old``; the first change of a tick counts (the log
-        keeps net changes). With a log it is the changes dict's own ``setdefault``, else an empty
+        keeps net changes, and the SUCCESS or FAILURE a node left again within the tick, see
+        :meth:`flush`). With a log it is the changes dict's own ``setdefault``, else an empty
         dict's ``get``: either way no Python frame on the hot path.
         """
         self.log = log
         self.note = self.changes.setdefault if log is not None else _NO_CHANGES.get
 
+    def leave(self, node: "Node") -> None:
+        """Note that ``node`` leaves the SUCCESS or FAILURE it reached earlier in this tick."""
+        if self.log is not None and node.uid in self.changes:
+            self.passed.setdefault(node.uid, []).append(node.status)
+
     def flush(self) -> None:
         """Log every node whose status at the end of the tick differs from the start (or that failed
-        by an exception), in the order they first changed; forget the tick's changes."""
+        by an exception), in the order they first changed; forget the tick's changes.
+
+        A node that finished and was restarted or invalidated within the tick logs each step
+        (RUNNING -> FAILURE, FAILURE -> INVALID): the failure is not lost in the net change.
+        """
         changes = self.changes
         if not changes:
             return
-        log, tick, now, messages = self.log, self.tick, self.now, self.messages
+        log, tick, now, messages, passed = self.log, self.tick, self.now, self.messages, self.passed
         for uid, (node, old) in changes.items():
             new = node.status
-            if new is not old or uid in messages:
+            if uid in passed:
+                path = [old, *passed[uid], new]
+                steps = [(a, b) for a, b in zip(path, path[1:]) if a is not b]
+                for i, (a, b) in enumerate(steps):
+                    message = messages.get(uid) if i == len(steps) - 1 else None
+                    log.append(_entry(LogEntry, (tick, uid, node.name, a, b, now, message)))
+            elif new is not old or uid in messages:
                 log.append(_entry(LogEntry, (tick, uid, node.name, old, new, now, messages.get(uid))))
         changes.clear()
         messages.clear()
+        passed.clear()
 
 
 class Node:
@@ -144,6 +164,7 @@ class Node:
                     if old is RUNNING or child.children:
                         child.stop(INVALID)
                     else:  # a finished leaf: just invalidate it
+                        ctx.leave(child)
                         ctx.note(child.uid, (child, old))
                         child.status = INVALID
             try:
@@ -164,6 +185,8 @@ class Node:
                 return self._fail_with_traceback(terminated=True)
         old = self.status
         if new is not old:
+            if old is not RUNNING and old is not INVALID:  # finished earlier in this tick, restarted
+                ctx.leave(self)
             ctx.note(self.uid, (self, old))
             self.status = new
         return new
@@ -205,6 +228,8 @@ class Node:
                 self.error = traceback.format_exc()
         if old is not new_status:
             if self._ctx is not None:
+                if old is not RUNNING and old is not INVALID:
+                    self._ctx.leave(self)
                 self._ctx.note(self.uid, (self, old))
             self.status = new_status
 
