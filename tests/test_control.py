@@ -217,6 +217,11 @@ def test_a_frame_window_is_the_whole_frame_there(world):
     np.testing.assert_array_equal(left.window(*boxes[0]), whole[100:260, 200:420])  # sliced once rendered
     with pytest.raises(ValueError, match="window"):
         right.window(h + 5, h + 9, 0, 10)
+    together = right.windows(boxes)  # the scene set up once for all the windows
+    right_whole = right.image
+    for (r0, r1, c0, c1), crop in zip(boxes, together):
+        np.testing.assert_array_equal(crop, right_whole[r0:r1, c0:c1])
+    assert [c.shape for c in right.windows(boxes)] == [c.shape for c in together]  # sliced once rendered
 
 
 @pytest.mark.parametrize("tip", [(0.0, 0.0, 5.0), (9.0, -8.0, 2.0), (-12.0, 10.0, 14.0)])

@@ -563,6 +563,17 @@ def test_the_masks_heights_replace_the_clouds_island_and_count_as_support():
     assert len(points) == len(g)
     assert float(wall.height(x, y)) == pytest.approx(float(phantom.height(x, y)), abs=0.1)
     assert float(wall.support_mm(x, y)) < 1.0  # measured now
+    # and the planner lifts via-points onto the measured wall there, not onto the island
+    from types import SimpleNamespace
+
+    from toolkit.procedure.tree import _wall
+    from toolkit.reconstruction.heights import cloud_beside
+
+    kept = cloud_beside(cloud, points)
+    assert len(kept) == len(cloud) - len(island) + (len(pts) - len(cloud_beside(pts, points)))
+    lifted = _wall({"model": SimpleNamespace(points=cloud), "wall_points": points}, SimpleNamespace(interior=np.zeros((0, 3))))
+    assert not (np.abs(lifted[:, None, :] - island[None]).max(axis=2) < 1e-9).any()
+    assert len(lifted) == len(kept) + len(points)
 
 
 def _opencv_ratio_matches(a, b, ratio):

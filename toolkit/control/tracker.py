@@ -112,15 +112,20 @@ class StereoTracker:
         :meth:`measure` searches a window around the markers last seen first (default), and
         the whole frame when they are not all found there. False: always the whole frame.
     roi_margin_px : float
-        Each marker's window reaches this far around where it was last seen [px] ...
+        Each marker's window reaches this far beyond the blob's own room (its radius and the
+        6 px its edge fit reads) around where it was last seen [px] ...
     roi_speed_px_s : float
         ... plus this much per second since they were seen (how fast their images can move).
+        The defaults hold the images' largest moves over the trials' frames with room to spare:
+        measured over trial 1 (1,367 tracked pairs), at most 5.6 px between frames 0.13 s
+        apart (the window allows 16) and 12 px at up to 0.5 s (38); after a long move
+        the whole frame finds them.
     """
 
     def __init__(self, calibration, adapter, *, world_from_stereo, cameras=None, color: str = "blue",
                  filtered: bool = True, gate_px: float = 3.0, epipolar_px: float = 2.0,
                  max_residual_mm: float = 1.0, kalman: dict | None = None, detector: dict | None = None,
-                 roi: bool = True, roi_margin_px: float = 24.0, roi_speed_px_s: float = 150.0):
+                 roi: bool = True, roi_margin_px: float = 8.0, roi_speed_px_s: float = 60.0):
         if not isinstance(calibration, StereoCalibration):
             raise TypeError(f"calibration must be a StereoCalibration, got {type(calibration).__name__}")
         model = np.asarray(getattr(adapter, "markers", None), dtype=float)
@@ -146,7 +151,9 @@ class StereoTracker:
         self.roi = bool(roi)
         self.roi_margin_px = as_positive_float(roi_margin_px, "roi_margin_px")
         self.roi_speed_px_s = as_positive_float(roi_speed_px_s, "roi_speed_px_s")
-        self._seen = None  # (left px, right px, timestamp) where the markers were last all seen
+        # (left px, right px, timestamp, left radii, right radii) where the markers were last all seen
+        self._seen = None
+        self._radii: dict = {}  # (u, v) -> blob radius [px] of this frame pair's detections
         self.roi_stats = {"window": 0, "whole frame": 0}  # how measure() found the markers (or lost them)
         self._check_layout()
         self.reset()
@@ -232,7 +239,9 @@ class StereoTracker:
         return float(_time.monotonic() if timestamp is None else timestamp)
 
     def _detect(self, image) -> np.ndarray:
-        return detect_markers(image, color=self.color, **self.detector)
+        pts, areas = detect_markers(image, color=self.color, return_areas=True, **self.detector)
+        self._radii.update(zip(map(tuple, pts.tolist()), np.sqrt(areas / np.pi).tolist()))
+        return pts
 
     def _track(self, detect, timestamp: float, window=None) -> TrackedPose | None:
         """Predict, assign the detections (``window()`` first when given, then ``detect()``), update."""
@@ -240,6 +249,7 @@ class StereoTracker:
             for f in self._filters[cam]:
                 f.predict()
         assigned = None
+        self._radii = {}
         if window is not None:
             found = window()
             assigned = None if found is None else self._assign(found[0], found[1], in_order=found[2])
@@ -253,7 +263,8 @@ class StereoTracker:
         if assigned is None:
             self.last = None
             return None
-        self._seen = (assigned[0], assigned[1], timestamp)
+        radii = [np.array([self._radii.get(tuple(p), 10.0) for p in px.tolist()]) for px in assigned]
+        self._seen = (assigned[0], assigned[1], timestamp, radii[0], radii[1])
         restarted = False
         for cam in range(2):
             for f, y in zip(self._filters[cam], assigned[cam]):
@@ -273,70 +284,86 @@ class StereoTracker:
         return self.last
 
     def _windows(self, frames, timestamp: float):
-        """Per camera, the windows (r0, r1, c0, c1) around each marker last seen (merged where
-        they overlap), or None: search the whole frames."""
+        """Per camera, the windows (r0, r1, c0, c1, h, w) around the markers last seen, each with
+        the markers it holds ([k, ...]: one each, merged where they overlap), or None: search
+        the whole frames."""
         if not self.roi or self._seen is None:
             return None
         dt = max(timestamp - self._seen[2], 0.0)
-        reach = self.roi_margin_px + self.roi_speed_px_s * dt
+        allowance = self.roi_margin_px + self.roi_speed_px_s * dt
         out = []
-        for frame, px in zip(frames, self._seen[:2]):
+        for frame, px, radii in zip(frames, self._seen[:2], self._seen[3:5]):
             shape = getattr(frame, "shape", None) or np.shape(getattr(frame, "image", frame))
             h, w = int(shape[0]), int(shape[1])
-            boxes = [[int(np.floor(v - reach)), int(np.ceil(v + reach)) + 1, int(np.floor(u - reach)),
-                      int(np.ceil(u + reach)) + 1] for u, v in px]
+            boxes = []
+            for k, ((u, v), r) in enumerate(zip(px, radii)):
+                reach = r + 6.0 + allowance
+                boxes.append([int(np.floor(v - reach)), int(np.ceil(v + reach)) + 1, int(np.floor(u - reach)),
+                              int(np.ceil(u + reach)) + 1, [k]])
             merged = True
             while merged and len(boxes) > 1:  # a marker inside another's window is found in one merged window
                 merged = False
                 for a, b in itertools.combinations(range(len(boxes)), 2):
                     A, B = boxes[a], boxes[b]
                     if A[0] < B[1] and B[0] < A[1] and A[2] < B[3] and B[2] < A[3]:
-                        boxes[a] = [min(A[0], B[0]), max(A[1], B[1]), min(A[2], B[2]), max(A[3], B[3])]
+                        boxes[a] = [min(A[0], B[0]), max(A[1], B[1]), min(A[2], B[2]), max(A[3], B[3]), A[4] + B[4]]
                         del boxes[b]
                         merged = True
                         break
             clipped = []
-            for r0, r1, c0, c1 in boxes:
+            for r0, r1, c0, c1, members in boxes:
                 r0, r1, c0, c1 = max(r0, 0), min(r1, h), max(c0, 0), min(c1, w)
                 if r1 <= r0 or c1 <= c0:
                     return None  # gone from the frame
-                clipped.append((r0, r1, c0, c1, h, w))
-            if sum((b[1] - b[0]) * (b[3] - b[2]) for b in clipped) > 0.5 * h * w:
+                clipped.append(((r0, r1, c0, c1, h, w), members))
+            if sum((b[1] - b[0]) * (b[3] - b[2]) for b, _ in clipped) > 0.5 * h * w:
                 return None  # the windows would be most of the frame
             out.append(clipped)
         return out
 
-    def _detect_windows(self, frame, boxes, seen: np.ndarray) -> tuple[np.ndarray, bool] | None:
-        """The markers found in the windows, in frame pixels, and whether they are one per
-        marker, put in the model's order by where each was last seen (``seen``); None when
-        one may be cut by a window's edge."""
-        found = []
-        for box in boxes:
-            pts = self._detect_window(frame, box)
+    def _detect_windows(self, frame, boxes, seen: np.ndarray) -> np.ndarray | None:
+        """The markers found in their windows, in frame pixels and the model's order: for marker
+        k, the blob nearest to where it was last seen (``seen[k]``) in its window. None when one
+        is missing or may be cut by its window's edge, or when two markers found the same blob
+        (one hidden beside the other): the whole frame decides then."""
+        found = np.empty((len(seen), 2))
+        many = getattr(frame, "windows", None)  # a frame that renders its windows at once (the simulator's)
+        images = many([b[:4] for b, _ in boxes]) if callable(many) else [None] * len(boxes)
+        for (box, members), img in zip(boxes, images):
+            pts = self._detect_window(frame, box, seen[members], img)
             if pts is None:
                 return None
-            found.append(pts)
-        pts = np.vstack(found)
-        if len(pts) != len(seen):
-            return pts, False
-        d = np.linalg.norm(pts[:, None, :] - seen[None, :, :], axis=2)  # found x last seen
-        order = min(itertools.permutations(range(len(pts))), key=lambda p: d[list(p), range(len(p))].sum())
-        return pts[list(order)], True
+            found[members] = pts
+        if len(found) > 1:
+            d = np.linalg.norm(found[:, None, :] - found[None, :, :], axis=2)
+            if (d[np.triu_indices(len(found), 1)] < 1.0).any():
+                return None
+        return found
 
-    def _detect_window(self, frame, box) -> np.ndarray | None:
-        """The markers found in one window, in frame pixels; None when one may be cut by its edge."""
+    def _detect_window(self, frame, box, near_px: np.ndarray, img=None) -> np.ndarray | None:
+        """In one window (its pixels ``img`` when read already), the blob nearest to each of
+        ``near_px`` (frame pixels), in frame pixels; None when there is none, or when one may be
+        cut by the window's edge."""
         r0, r1, c0, c1, h, w = box
-        window = getattr(frame, "window", None)
-        img = window(r0, r1, c0, c1) if callable(window) else np.asarray(getattr(frame, "image", frame))[r0:r1, c0:c1]
+        if img is None:
+            window = getattr(frame, "window", None)
+            img = window(r0, r1, c0, c1) if callable(window) else \
+                np.asarray(getattr(frame, "image", frame))[r0:r1, c0:c1]
         pts, areas = detect_markers(img, color=self.color, return_areas=True, **self.detector)
+        if not len(pts):
+            return None
+        offset = np.array([c0, r0], float)
+        nearest = np.argmin(np.linalg.norm(pts[None, :, :] + offset - near_px[:, None, :], axis=2), axis=1)
+        u, v = pts[nearest].T
+        room = np.sqrt(areas[nearest] / np.pi) + 6.0
         # the edge fit reads up to 4 px beyond a blob: nearer the window's edge than the frame's,
         # it would read pixels the frame has and the window has not
-        room = np.sqrt(areas / np.pi) + 6.0
-        near = ((pts[:, 0] - room < 0) & (c0 > 0)) | ((pts[:, 0] + room > c1 - c0 - 1) & (c1 < w)) | \
-               ((pts[:, 1] - room < 0) & (r0 > 0)) | ((pts[:, 1] + room > r1 - r0 - 1) & (r1 < h))
+        near = ((u - room < 0) & (c0 > 0)) | ((u + room > c1 - c0 - 1) & (c1 < w)) | \
+               ((v - room < 0) & (r0 > 0)) | ((v + room > r1 - r0 - 1) & (r1 < h))
         if near.any():
             return None
-        return pts + np.array([c0, r0], float)
+        self._radii.update(zip(map(tuple, (pts[nearest] + offset).tolist()), (room - 6.0).tolist()))
+        return pts[nearest] + offset
 
     def measure(self) -> TrackedPose | None:
         """Grab a fresh pair from ``cameras`` and track it: in the windows around the markers
@@ -354,5 +381,5 @@ class StereoTracker:
             found = [self._detect_windows(f, b, px) for f, b, px in zip((left, right), boxes, self._seen[:2])]
             if any(f is None for f in found):
                 return None
-            return found[0][0], found[1][0], found[0][1] and found[1][1]
+            return found[0], found[1], True
         return self._track(detect, timestamp, window)

@@ -225,8 +225,13 @@ class Bench:
 
 def _wall(bb, residue) -> np.ndarray:
     """The surface points the planner lifts a residue's via-points onto: the residue's own (on the
-    surface model), the reconstructed cloud, and the wall measured from the tumor masks."""
-    parts = [residue.interior, bb["model"].points, bb.get("wall_points", np.zeros((0, 3)))]
+    surface model), the reconstructed cloud, and the wall measured from the tumor masks, which
+    replaces the cloud's points where it was measured (as in the surface model's refit: on
+    trial 80 an island of nine cloud points 1.6 mm below the wall)."""
+    from ..reconstruction.heights import cloud_beside
+
+    wall = np.asarray(bb.get("wall_points", np.zeros((0, 3))), float).reshape(-1, 3)
+    parts = [residue.interior, cloud_beside(bb["model"].points, wall), wall]
     return np.vstack([np.asarray(p, float).reshape(-1, 3) for p in parts])
 
 

@@ -235,10 +235,21 @@ def wall_with_heights(points, found: TumorHeights, surface, *, smoothing: float 
     """
     from .surface import fit_surface
 
-    pts = np.asarray(points, float).reshape(-1, 3)
     wall = found.points(surface)
     if not len(wall):
         return surface, wall
-    near, _ = cKDTree(wall[:, :2]).query(pts[:, :2], distance_upper_bound=as_positive_float(replace_mm, "replace_mm"))
-    cloud = pts[~np.isfinite(near)]
+    cloud = cloud_beside(points, wall, replace_mm=replace_mm)
     return fit_surface(np.vstack([cloud, wall]), smoothing=smoothing, trend=trend), wall
+
+
+def cloud_beside(points, wall, *, replace_mm: float = 0.36) -> np.ndarray:
+    """The cloud's ``points`` farther than ``replace_mm`` (in x, y) from every measured ``wall``
+    point: what :func:`wall_with_heights` keeps of the cloud, and what the planner may lift
+    via-points onto beside the measured wall."""
+    pts = np.asarray(points, float).reshape(-1, 3)
+    wall = np.asarray(wall, float).reshape(-1, 3)
+    replace_mm = as_positive_float(replace_mm, "replace_mm")
+    if not len(wall) or not len(pts):
+        return pts
+    near, _ = cKDTree(wall[:, :2]).query(pts[:, :2], distance_upper_bound=replace_mm)
+    return pts[~np.isfinite(near)]

@@ -238,7 +238,7 @@ def _window(points_cam: np.ndarray, pad_mm: np.ndarray, K, w: int, h: int, margi
 
 def render_objects(background: np.ndarray, depth: np.ndarray, cam_rays: np.ndarray, world_from_camera, K, *,
                    spheres: np.ndarray, sphere_rgb, shaft, shaft_rgb, light, sensor: WebcamSensor,
-                   camera: int = 0, index: int = 0, window=None) -> np.ndarray:
+                   camera: int = 0, index: int = 0, window=None, windows=None):
     """One webcam frame: the objects drawn over the cached ``background``, then the sensor.
 
     Parameters
@@ -260,9 +260,11 @@ def render_objects(background: np.ndarray, depth: np.ndarray, cam_rays: np.ndarr
         reads). The pixels are the whole frame's there: the objects are drawn and blurred over
         the window grown by the blur's reach, and the noise is keyed by each pixel's place in
         the frame.
+    windows : list of (r0, r1, c0, c1), optional
+        Several windows of the same frame at once (the scene is set up once): a list of
+        images, each the same pixels as its own ``window=`` call.
     """
     h, w = background.shape[:2]
-    W0 = (0, h, 0, w) if window is None else _clip_window(window, h, w)
     T = np.asarray(world_from_camera, float)
     R, o = np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3])
     p0, p1, shaft_r = np.asarray(shaft[0], float), np.asarray(shaft[1], float), float(shaft[2])
@@ -272,7 +274,20 @@ def render_objects(background: np.ndarray, depth: np.ndarray, cam_rays: np.ndarr
     pads = np.r_[sph[:, 3], shaft_r, shaft_r]
     cam_pts = (pts - o) @ R
     margin = int(np.ceil(3 * sensor.blur_px)) + 2
-    r0, r1, c0, c1 = _window(cam_pts, pads, K, w, h, margin)
+    scene = (R, o, sph, np.asarray(sphere_rgb, float), p0, p1, shaft_r, np.asarray(shaft_rgb, float),
+             np.asarray(light, float), float(K.fx), _window(cam_pts, pads, K, w, h, margin),
+             _sphere_boxes(np.column_stack([cam_pts[:len(sph)], sph[:, 3]]), K, w, h))
+    if windows is not None:
+        return [_render_window(background, depth, cam_rays, scene, _clip_window(W, h, w), sensor, camera, index)
+                for W in windows]
+    W0 = (0, h, 0, w) if window is None else _clip_window(window, h, w)
+    return _render_window(background, depth, cam_rays, scene, W0, sensor, camera, index)
+
+
+def _render_window(background, depth, cam_rays, scene, W0, sensor, camera, index) -> np.ndarray:
+    """Rows W0[0]:W0[1], columns W0[2]:W0[3] of the frame whose objects ``scene`` describes."""
+    h, w = background.shape[:2]
+    R, o, sph, sphere_rgb, p0, p1, shaft_r, shaft_rgb, light, fx, (r0, r1, c0, c1), boxes = scene
     # what is drawn: the asked window grown by the blur kernel's reach (OpenCV's float kernel
     # reaches 4 std), so that the blur inside the asked window sees what the whole frame's does
     reach = int(np.ceil(4 * sensor.blur_px)) + 1 if sensor.blur_px > 0 else 0
@@ -281,9 +296,8 @@ def render_objects(background: np.ndarray, depth: np.ndarray, cam_rays: np.ndarr
     image = background[e0:e1, f0:f1].copy()
     d0, d1, g0, g1 = max(r0, e0), min(r1, e1), max(c0, f0), min(c1, f1)  # the objects' window in it
     if d1 > d0 and g1 > g0:
-        _wc_objects(image, depth, cam_rays, R, o, sph, np.asarray(sphere_rgb, float), p0, p1, shaft_r,
-                    np.asarray(shaft_rgb, float), np.asarray(light, float), d0, d1, g0, g1, float(K.fx), e0, f0,
-                    _sphere_boxes(np.column_stack([cam_pts[:len(sph)], sph[:, 3]]), K, w, h))
+        _wc_objects(image, depth, cam_rays, R, o, sph, sphere_rgb, p0, p1, shaft_r, shaft_rgb, light,
+                    d0, d1, g0, g1, fx, e0, f0, boxes)
         if sensor.blur_px > 0:
             win = image[d0 - e0:d1 - e0, g0 - f0:g1 - f0]
             image[d0 - e0:d1 - e0, g0 - f0:g1 - f0] = cv2.GaussianBlur(win, (0, 0), sensor.blur_px,

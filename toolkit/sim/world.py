@@ -82,7 +82,7 @@ class StereoCameras:
         spheres, shaft = self.scene()
         return self._render(0, index, spheres, shaft), self._render(1, index, spheres, shaft)
 
-    def _render(self, cam: int, index: int, spheres, shaft, window=None) -> np.ndarray:
+    def _render(self, cam: int, index: int, spheres, shaft, window=None, windows=None):
         pose, img, depth = self._background()[cam]
         if getattr(self, "_K", (None,))[0] is not self.rig:  # the rig is frozen: its intrinsics once
             K = self.rig.intrinsics
@@ -90,7 +90,7 @@ class StereoCameras:
         _, K, rays = self._K
         return render_objects(img, depth, rays, pose, K, spheres=spheres,
                               sphere_rgb=MARKER_RGB, shaft=shaft, shaft_rgb=SHAFT_RGB, light=LIGHT, sensor=self.sensor,
-                              camera=cam, index=index, window=window)
+                              camera=cam, index=index, window=window, windows=windows)
 
     def capture(self) -> tuple["RenderedFrame", "RenderedFrame"]:
         """Wait for the next frame time and return the (left, right) pair taken then.
@@ -140,6 +140,12 @@ class RenderedFrame:
         if self._image is not None:
             return self._image[max(r0, 0):r1, max(c0, 0):c1]
         return self._cameras._render(self._camera, self.index, *self._scene, window=(r0, r1, c0, c1))
+
+    def windows(self, boxes) -> list[np.ndarray]:
+        """``[self.window(*box) for box in boxes]``, the frame's scene set up once for them all."""
+        if self._image is not None:
+            return [self.window(*b) for b in boxes]
+        return self._cameras._render(self._camera, self.index, *self._scene, windows=[tuple(b) for b in boxes])
 
     def __repr__(self) -> str:
         return f"RenderedFrame(camera={self._camera}, index={self.index}, timestamp={self.timestamp:.3f})"
