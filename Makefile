@@ -7,7 +7,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench trials ablations setup sysdeps browser clean
+.PHONY: demo test bench trials ablations setup sysdeps browser constraints clean
 
 demo: setup
 	$(PY) -m toolkit
@@ -16,7 +16,7 @@ test: setup browser
 	TOOLKIT_TEST=1 MPLBACKEND=Agg $(PY) -m pytest
 
 bench: setup
-	$(PY) -m pip install -q -e '.[test,bench]'
+	$(PY) -m pip install -q -c constraints.txt -e '.[test,bench]'
 	@for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 # N randomized trials of the whole procedure (seeds 0 .. N-1) on a local Dask cluster (resumes an
@@ -60,10 +60,16 @@ browser:
 	  fi; \
 	fi
 
-$(STAMP): pyproject.toml
+# the dependencies at the versions in constraints.txt (the ones the figures were measured with)
+$(STAMP): pyproject.toml constraints.txt
 	@[ -x $(PY) ] || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -c constraints.txt -e '.[test]'
 	@touch $@
+
+# refresh constraints.txt from what .venv has now (on purpose: re-measure what changed)
+constraints: setup
+	@{ sed -n '1,2p' constraints.txt; $(PY) -m pip freeze --exclude-editable; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt
 
 clean:
 	rm -rf $(VENV) out
