@@ -103,6 +103,32 @@ def test_bad_command_line_input_gets_one_line_and_exit_code_2(tmp_path, capsys):
     assert not any("Traceback" in line for line in err)
 
 
+@pytest.mark.parametrize("content, said", [("[1, 2]", "a phantom definition is a JSON object, got a list"),
+                                           ("not json", "is not JSON"),
+                                           ('{"residues": 5}', "residues must be a list of 1 to 3 residues")])
+def test_a_phantom_file_with_the_wrong_content_gets_one_line(tmp_path, capsys, content, said):
+    (tmp_path / "mine.json").write_text(content)
+    with pytest.raises(SystemExit) as stop:
+        main(["--phantom", str(tmp_path / "mine.json"), "--out", str(tmp_path / "out")])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("python -m toolkit: error: argument --phantom: ") and said in err[-1]
+    assert not any("Traceback" in line for line in err)
+
+
+@pytest.mark.parametrize("argv, said", [(["--seed", "-5"], "argument --seed: must be an integer >= 0, got -5"),
+                                        (["--seed", "x"], "argument --seed: must be an integer >= 0, got 'x'"),
+                                        (["--out", "{file}/out"], "argument --out: cannot write to")])
+def test_a_bad_seed_or_out_gets_one_line(tmp_path, capsys, argv, said):
+    (tmp_path / "a_file").write_text("")
+    argv = [a.replace("{file}", str(tmp_path / "a_file")) for a in argv]
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert said in err[-1] and not any("Traceback" in line for line in err)
+
+
 def test_main_job_reports_a_failing_step(tmp_path, capsys):
     tree = job_tree(phantom="no-such-phantom", out=tmp_path)  # past the command line, a step fails in the tree
     assert tree.run() is Status.FAILURE

@@ -347,3 +347,27 @@ def test_the_ablation_table_compares_the_healthy_tissue_seed_by_seed():
     assert len(fig.axes) == 2 and [tk.get_text() for tk in fig.axes[0].get_yticklabels()][0] == "same (10/10)"
     plt.close(fig)
     assert len(_figure(t).axes) == 1
+
+
+@pytest.mark.parametrize("argv, said", [
+    (["--seed", "-1"], "argument --seed: must be an integer >= 0, got -1"),
+    (["--scheduler", "garbage"], "argument --scheduler: client must be a scheduler address such as 'tcp://host:8786'"),
+    (["--scheduler", "tcp://127.0.0.1:1"], "argument --scheduler: no Dask scheduler answered at 'tcp://127.0.0.1:1'"),
+    (["--out", "{file}/trials"], "argument --out: cannot write to"),
+])
+def test_the_trials_command_line_answers_bad_input_in_one_line(tmp_path, capsys, monkeypatch, argv, said):
+    """Exit code 2 and argparse's one line, before any work; an address where nothing listens
+    gives up after the timeout instead of hanging."""
+    import toolkit.trials.batch as batch
+    from toolkit.trials.__main__ import main as trials_main
+
+    monkeypatch.setattr(batch, "SCHEDULER_TIMEOUT_S", 1.0)
+    (tmp_path / "a_file").write_text("")
+    argv = [a.replace("{file}", str(tmp_path / "a_file")) for a in argv]
+    with pytest.raises(SystemExit) as stop:
+        trials_main(argv + ["--n", "1", "--no-progress"] + ([] if "--out" in argv else ["--out", str(tmp_path / "t")]))
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("python -m toolkit.trials: error: ") and said in err[-1]
+    assert not any("Traceback" in line for line in err)
+    assert not (tmp_path / "t").exists() or not any((tmp_path / "t").iterdir())  # no work was done

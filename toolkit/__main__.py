@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._cli import nonnegative_int, writable_dir
+
 __all__ = ["main", "job_tree", "summarize"]
 
 
@@ -43,8 +45,8 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m toolkit", description=__doc__.split("\n\n")[0])
     src = p.add_mutually_exclusive_group()
     src.add_argument("--phantom", default="default", help="phantom name in phantoms/ or a .json path (default: default)")
-    src.add_argument("--seed", type=int, help="use a random phantom drawn from this seed instead")
-    p.add_argument("--out", default="out", help="folder for figures and exports (default: out)")
+    src.add_argument("--seed", type=nonnegative_int, help="use a random phantom drawn from this seed instead")
+    p.add_argument("--out", type=writable_dir, default="out", help="folder for figures and exports (default: out)")
     p.add_argument("--interactive", action="store_true",
                    help="ask at the terminal which plan to execute for every residue (default: the best ranked)")
     p.add_argument("--cell", action="store_true",
@@ -492,6 +494,12 @@ def main(argv=None) -> int:
         if not (name.suffix == ".json" and name.is_file()) and args.phantom not in phantom_names():
             parser.error(f"argument --phantom: {args.phantom!r} is neither a phantom in phantoms/ "
                          f"({', '.join(phantom_names())}) nor a .json file")  # one line, exit code 2
+        from .phantom import load_phantom
+
+        try:  # a definition with the wrong content: said now, in one line (the load is cached for the job)
+            load_phantom(args.phantom)
+        except (ValueError, TypeError, KeyError) as exc:
+            parser.error(f"argument --phantom: {exc}")
     seg_options = None
     if args.segmentation_options is not None:
         from .imaging import segmentation_options

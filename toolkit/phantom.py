@@ -493,7 +493,12 @@ def load_phantom(name: str = "default") -> Phantom:
         path = PHANTOM_DIR / f"{name}.json"
     if not path.is_file():
         raise ValueError(f"name must be one of {phantom_names()} or a path to a .json definition, got {str(name)!r}")
-    spec = json.loads(path.read_text())
+    try:
+        spec = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path} is not JSON: {exc}") from None
+    if not isinstance(spec, dict):
+        raise ValueError(f"{path}: a phantom definition is a JSON object, got a {type(spec).__name__}")
     spec.setdefault("name", path.stem)
     return _cached(json.dumps(spec, sort_keys=True))
 

@@ -15,28 +15,38 @@ from pathlib import Path
 
 import pandas as pd
 
-from .batch import run_trials
+from .._cli import nonnegative_int, writable_dir
+from .batch import _client, run_trials
 from .report import summary, write_report
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m toolkit.trials", description=__doc__.split("\n\n")[0])
     p.add_argument("--n", type=int, default=100, help="trials (default 100)")
-    p.add_argument("--seed", type=int, default=0, help="the first trial's seed (default 0)")
-    p.add_argument("--scheduler", default=None, help="a Dask scheduler's address (default: a local cluster)")
-    p.add_argument("--out", type=Path, default=Path("out/trials"), help="results folder (default out/trials)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="the first trial's seed (default 0)")
+    p.add_argument("--scheduler", default=None,
+                   help="a Dask scheduler's address, such as tcp://host:8786 (default: a local cluster)")
+    p.add_argument("--out", type=writable_dir, default=Path("out/trials"), help="results folder (default out/trials)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--ablations", action="store_true", help="run every ablation arm on the same seeds")
     args = p.parse_args(argv)
     if args.n < 1:
         p.error(f"argument --n: must be >= 1, got {args.n}")
-    if args.ablations:
-        from .ablation import main_ablations
+    client, close = None, lambda: None
+    if args.scheduler is not None:  # connect before any work: a bad or silent address is one line
+        try:
+            client, close = _client(args.scheduler)
+        except (ValueError, OSError) as exc:
+            p.error(f"argument --scheduler: {exc}")
+    try:
+        if args.ablations:
+            from .ablation import main_ablations
 
-        args.out.mkdir(parents=True, exist_ok=True)
-        main_ablations(args.n, seed=args.seed, out=args.out, client=args.scheduler, progress=not args.no_progress)
-        return 0
-    df = run_trials(args.n, seed=args.seed, client=args.scheduler, out=args.out, progress=not args.no_progress)
+            main_ablations(args.n, seed=args.seed, out=args.out, client=client, progress=not args.no_progress)
+            return 0
+        df = run_trials(args.n, seed=args.seed, client=client, out=args.out, progress=not args.no_progress)
+    finally:
+        close()
     s = summary(df)
     lo, hi = s["wilson_95"]
     from .ablation import STORED_ABLATIONS

@@ -124,6 +124,10 @@ def local_cluster(n_workers: int | None = None, *, threads_per_worker: int = 1, 
                         env=env, **kwargs)
 
 
+#: how long a scheduler address may take to answer before the run gives up [s]
+SCHEDULER_TIMEOUT_S = 10.0
+
+
 def _client(client):
     """(client, close) for ``client``: None starts a LocalCluster; a string is a scheduler address."""
     from distributed import Client
@@ -138,7 +142,13 @@ def _client(client):
 
         return c, close
     if isinstance(client, str):
-        c = Client(client)
+        try:
+            c = Client(client, timeout=SCHEDULER_TIMEOUT_S)
+        except ValueError as exc:  # not an address at all
+            raise ValueError(f"client must be a scheduler address such as 'tcp://host:8786', got {client!r}: "
+                             f"{exc}") from None
+        except (OSError, TimeoutError):
+            raise OSError(f"no Dask scheduler answered at {client!r} within {SCHEDULER_TIMEOUT_S:g} s") from None
         return c, c.close
     if not hasattr(client, "map") or not hasattr(client, "submit"):
         raise TypeError(f"client must be a distributed.Client, a scheduler address or None, got {type(client).__name__}")
