@@ -3,7 +3,7 @@ specular removal, fluorescence correction, Chan-Vese segmentation and T/B ratios
 seeded generator of fluorescence images with ground truth.
 """
 
-from .calibration import calibrate_camera
+from .calibration import calibrate_camera, find_chessboard
 from .chan_vese import ChanVeseResult, chan_vese, initial_level_set
 from .fluorescence import correct_crosstalk, correct_crosstalk_channels, snr_db
 from .options import save_segmentation_options, segmentation_options
@@ -17,5 +17,5 @@ from .synthetic import FluorescenceModel, SyntheticFluorescence, dice, fluoresce
 
 __all__ = ["ChanVeseResult", "FluorescenceModel", "Region", "Segmentation", "SfeCalibration", "SyntheticFluorescence",
            "calibrate_camera", "chan_vese", "correct_crosstalk", "correct_crosstalk_channels", "dice", "field_of_view",
-           "fluorescence_rgb", "initial_level_set", "make_fluorescence_image", "preprocess_frame", "remove_specular",
+           "find_chessboard", "fluorescence_rgb", "initial_level_set", "make_fluorescence_image", "preprocess_frame", "remove_specular",
            "save_segmentation_options", "segment_color", "segmentation_options", "segment_fluorescence", "snr_db", "specular_mask", "tb_ratio"]
