@@ -6,7 +6,8 @@ apt when it is missing. The notebook runs with ``TOOLKIT_TEST=browser``: its lon
 short, but it does not click the plan chooser itself. This test does: it marks a forbidden
 zone, asks for a re-plan, picks the second plan and approves it, approves the best plan of the
 next residue, and then reads the saved notebook: no cell shows an error, and the procedure went
-on with the plan that was clicked.
+on with the plan that was clicked. A second person marks no zone and picks the first plan and
+then the third: the notebook's closing checks hold for any choice.
 """
 
 import json
@@ -130,40 +131,48 @@ def _set(page, label: str, value: str) -> None:
     box.press("Enter")
 
 
-def test_a_person_picks_a_plan_in_jupyterlab(lab):
+@pytest.mark.parametrize("path", ["zone, re-plan, rank 2, then rank 1", "no zone, rank 1, then rank 3"])
+def test_a_person_picks_a_plan_in_jupyterlab(lab, path):
+    """Two people, two ways through the chooser: the notebook's closing checks hold for both."""
     from playwright.sync_api import sync_playwright
 
     url, token, root = lab
+    name = f"07_{'zone' if path.startswith('zone') else 'plain'}.ipynb"  # a notebook (and a kernel) per person
+    shutil.copy(root / NOTEBOOK, root / name)
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=FLAGS)
         page = browser.new_page(viewport={"width": 1400, "height": 1000})
         page.set_default_timeout(120_000)
-        page.goto(f"{url}/lab/tree/{NOTEBOOK}?token={token}")
+        # a workspace of its own: only this notebook open, so the page's cells are its cells
+        page.goto(f"{url}/lab/workspaces/{Path(name).stem}/tree/{name}?token={token}")
         page.locator(".jp-Notebook .jp-Cell").first.wait_for()
         _run_all(page)
 
         try:
-            _click_through(page)
+            (_click_through if path.startswith("zone") else _click_plainly)(page)
         except Exception:
-            page.screenshot(path=str(root / "failed.png"), full_page=False)
-            (root / "failed.html").write_text(page.content())
+            page.screenshot(path=str(root / f"failed_{name}.png"), full_page=False)
+            (root / f"failed_{name}.html").write_text(page.content())
             raise
-        page.screenshot(path=str(root / "notebook_07.png"), full_page=False)
+        page.screenshot(path=str(root / f"{name}.png"), full_page=False)
         errors_in_page = page.locator(".jp-OutputArea-output[data-mime-type='application/vnd.jupyter.stderr']",
                                       has_text="Traceback").count()
         page.keyboard.press("Control+s")
         page.wait_for_timeout(2000)
         browser.close()
 
-    nb = json.loads((root / NOTEBOOK).read_text())
+    nb = json.loads((root / name).read_text())
     code = [c for c in nb["cells"] if c["cell_type"] == "code"]
     errors = [o for c in code for o in c.get("outputs", []) if o.get("output_type") == "error"]
     assert not errors and not errors_in_page, errors[:1]
     assert all(c.get("execution_count") for c in code), "not every cell ran"
     text = "".join("".join(o.get("text", "")) for c in code for o in c.get("outputs", [])
                    if o.get("output_type") == "stream")  # a saved stream's text is a string or a list of lines
-    assert "(rank 2), coverage" in text  # the procedure went on with the plan that was clicked
-    assert "SUCCESS after" in text
+    if path.startswith("zone"):
+        assert "(rank 2), coverage" in text  # the procedure went on with the plan that was clicked
+        assert "SUCCESS after" in text
+    else:
+        assert "(rank 1), coverage" in text and "(rank 3), coverage" in text
 
 
 def _click_through(page) -> None:
@@ -183,3 +192,21 @@ def _click_through(page) -> None:
     assert "attempt 2" in header
     header = _approve_when_shown(page, header, rank=1, timeout_s=240)
     _wait_all_ran(page, 900)
+
+
+def _click_plainly(page) -> None:
+    """Another person: no zone, the best plan for the first residue and the third for the
+    second; then the best of whatever a later round shows, until every cell has run."""
+    header = _approve_when_shown(page, "", rank=1, timeout_s=600)
+    header = _approve_when_shown(page, header, rank=3, timeout_s=240)
+    t0 = time.time()
+    prompts = page.locator(".jp-CodeCell .jp-InputArea-prompt")
+    while time.time() - t0 < 900:
+        texts = prompts.all_inner_texts()
+        if texts and all(t.strip("[]: ").isdigit() for t in texts):
+            return
+        try:
+            header = _approve_when_shown(page, header, rank=1, timeout_s=5)
+        except AssertionError:  # no new residue shown: the run goes on
+            pass
+    raise AssertionError(f"the notebook had not run within 900 s: prompts {prompts.all_inner_texts()}")
