@@ -28,7 +28,7 @@ from toolkit.sim import World
 THESIS_TABLE_6_1 = {"scanning": 196, "3D reconstruction": 2, "tumor localization": 3, "planning": 1, "execute": 136,
                     "check": 2}
 COMPUTE = ("3D reconstruction", "tumor localization", "contour smoothing", "small area planning", "zigzag planning",
-           "contour-parallel planning", "spiral planning", "select")
+           "contour-parallel planning", "mixed planning", "select")
 
 
 def perfect_robot(phantom, plans):

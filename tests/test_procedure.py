@@ -33,7 +33,7 @@ def test_the_tree_is_fig_2_4():
     by_area = tree.node("plan by area")
     assert isinstance(by_area, Selector) and isinstance(tree.node("big residue"), Parallel)
     assert [c.name for c in tree.node("big residue").children] == ["zigzag planning", "contour-parallel planning",
-                                                                   "spiral planning"]
+                                                                   "mixed planning"]
     for name in ("scanning", "3D reconstruction", "execute", "check", "robot initialization"):
         assert isinstance(tree.node(name), WorkerAction)  # long actions stay RUNNING across ticks
     assert isinstance(tree.node("treat next residue"), Sequence)
@@ -81,7 +81,7 @@ def test_every_action_writes_its_documented_keys(run):
     contract = {"scanning": {"round", "frames", "progress"}, "3D reconstruction": {"model", "surface"},
                 "tumor localization": {"residues", "queue", "plans", "choice", "execution"},
                 "contour smoothing": {"queue", "residue", "outline", "plans"},
-                "zigzag planning": {"plans"}, "contour-parallel planning": {"plans"}, "spiral planning": {"plans"},
+                "zigzag planning": {"plans"}, "contour-parallel planning": {"plans"}, "mixed planning": {"plans"},
                 "select": {"plans", "choice"}, "execute": {"execution", "progress"},
                 "check": {"check", "tumor_left", "history", "progress"}}
     for node, keys in contract.items():

@@ -21,7 +21,7 @@ The tree::
                                 => big residue  Parallel
                                     () zigzag planning
                                     () contour-parallel planning
-                                    () spiral planning
+                                    () mixed planning
                             () select           worker: the Surgeon decides
                             () execute          worker: execute_plan, stereo + SFE
                 () check                        worker: fluorescence re-imaging
@@ -84,9 +84,11 @@ from .worker import WorkerAction
 
 __all__ = ["ProcedureOptions", "Bench", "procedure_tree", "ACTIONS"]
 
-#: the 13 actions of Fig. 2.4, in the order the tree lists them
+#: the 13 actions of Fig. 2.4, in the order the tree lists them. Fig. 2.4 calls the third
+#: pattern's node "spiral planning"; chapter 3 (Algorithm 5) and this package call the pattern
+#: "mixed", so its node is "mixed planning"
 ACTIONS = ("scanning", "3D reconstruction", "tumor localization", "contour smoothing", "small area planning",
-           "zigzag planning", "contour-parallel planning", "spiral planning", "select", "execute", "check",
+           "zigzag planning", "contour-parallel planning", "mixed planning", "select", "execute", "check",
            "blackboard cleaning", "robot initialization")
 
 
@@ -526,7 +528,7 @@ def procedure_tree(robot, sensors, surgeon=None, *, options=None) -> BehaviorTre
         Sequence("small residue", [Condition("area <= A_t", s.small), action("small area planning", s.plan("small_area"))]),
         Parallel("big residue", [action("zigzag planning", s.plan("zigzag")),
                                  action("contour-parallel planning", s.plan("contour_parallel")),
-                                 action("spiral planning", s.plan("mixed"))], success_fraction=0.3),
+                                 action("mixed planning", s.plan("mixed"))], success_fraction=0.3),
     ])
     treat = Sequence("treat next residue", [action("contour smoothing", s.smoothing), planning,
                                             WorkerAction("select", s.timed("select", s.select)),
