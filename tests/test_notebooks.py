@@ -41,3 +41,43 @@ def test_every_cell_has_its_own_id(path):
     missing = [i for i, c in enumerate(cells) if not c.get("id")]
     assert not missing, f"{path.name}: cells {missing} have no id"
     assert len({c["id"] for c in cells}) == len(cells), f"{path.name}: two cells share an id"
+
+
+@pytest.mark.parametrize("person", ["halts", "skips"])
+def test_notebook_07_holds_for_a_person_who_halts_or_skips(person, tmp_path, monkeypatch):
+    """Notebook 07's cells after the run, and its closing asserts, on a real run in which the
+    surgeon halts at the first choice, or skips every residue: only what is true of every run
+    is asserted there, and no cell assumes a plan was approved or a residue checked."""
+    from toolkit.procedure import Decision, ProcedureOptions, run_procedure
+
+    class Person:  # the chooser's decisions, without the widget
+        def __init__(self):
+            self.decisions = []
+
+        def choose(self, residue, plans, context):
+            d = Decision.halt("halted in the plan chooser") if person == "halts" else \
+                Decision.skip("skipped in the plan chooser")
+            self.decisions.append(d)
+            return d
+
+        def close(self):
+            pass
+
+    monkeypatch.setenv("TOOLKIT_TEST", "browser")  # a person's run: the notebook does not click for itself
+    monkeypatch.setenv("TMPDIR", str(tmp_path))  # where cell 13 would save an approval
+    code = ["".join(c["source"]) for c in json.loads((NOTEBOOKS[0].parent / "07_full_procedure.ipynb").read_text())
+            ["cells"] if c["cell_type"] == "code"]
+    run = next(i for i, src in enumerate(code) if "run_procedure(" in src)
+    ns = {}
+    exec(code[0], ns)  # the imports and the world
+    assert ns["CLICK_FROM_CODE"] is False
+    ns["display"] = lambda *args, **kwargs: None
+    chooser = ns["chooser"] = Person()
+    ns["out"] = tmp_path
+    try:
+        ns["result"] = run_procedure(ns["world"], surgeon=chooser, options=ProcedureOptions(), out=tmp_path)
+        assert [d.action for d in chooser.decisions] == (["halt"] if person == "halts" else ["skip", "skip"])
+        for src in code[run + 1:]:
+            exec(src, ns)
+    finally:
+        ns["world"].close()
