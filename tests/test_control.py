@@ -9,7 +9,7 @@ import pytest
 
 from toolkit.control import (KalmanFilter, StereoCalibration, StereoTracker, calibrate_stereo, correct_target,
                              detect_markers, execute_open_loop, execute_plan, fit_rigid, move_check_correct)
-from toolkit.control.sfe_view import inside_distance_mm, look_position, plan_insets_mm, warp_mask
+from toolkit.control.sfe_view import inside_distance_mm, look_position, plan_insets_mm, register_outline, warp_mask
 from toolkit.frames import Frame
 from toolkit.geometry import Intrinsics, Plane, invert_transform, look_at, project_points, rigid_transform, rotation_about
 from toolkit.sim import World
@@ -599,3 +599,100 @@ def test_the_compiled_dominance_is_numpys():
         np.testing.assert_array_equal(dom, dominance.astype(np.float32))
         np.testing.assert_array_equal(mask, ((dominance > 40.0) & (ch > 60.0)).astype(np.uint8))
     assert mask.dtype == np.uint8 and _mk_dominance(img, 2, 40.0, 60.0)[1][5:15, 5:15].all()
+
+
+# ---------------------------------------------------------------- following the tissue
+
+
+def _square(shape=(80, 80), rows=(30, 50), cols=(30, 50)):
+    m = np.zeros(shape, bool)
+    m[rows[0]:rows[1], cols[0]:cols[1]] = True
+    return m
+
+
+SQUARE = [[30, 30], [49, 30], [49, 49], [30, 49]]  # the outline of _square() as planned
+
+
+def test_register_outline_finds_the_shift_and_the_size_by_hand():
+    # the tumor seen 5 px right and 3 px down, and 2 px larger on every side
+    seen = _square(rows=(31, 55), cols=(33, 57))
+    fit = register_outline(seen, SQUARE, max_shift_px=10)
+    assert fit.shift_px.tolist() == [5.0, 3.0]
+    assert fit.offset_px == pytest.approx(2.0, abs=1.0) and fit.coverage == 1.0 and fit.rms_px < 1.0
+    # without the size, as known, the shift alone would be biased; given, it is found again
+    fit = register_outline(seen, SQUARE, max_shift_px=10, offset_px=2.0)
+    assert fit.shift_px.tolist() == [5.0, 3.0]
+
+
+def test_register_outline_ignores_the_burn_another_residue_and_the_field_rim():
+    seen = _square(rows=(30, 50), cols=(34, 54))  # 4 px right
+    # the left half was ablated: its edge is the burn's, excluded; the right edge alone, with
+    # the size known, still gives the shift
+    seen_left = seen.copy()
+    seen_left[:, :44] = False  # its edge at column 44 is the burn's, inside the old outline
+    burnt = np.zeros_like(seen)
+    burnt[:, :47] = True  # where the tool was, a little wider
+    biased = register_outline(seen_left, SQUARE, max_shift_px=10, offset_px=0.0)  # the burn's edge counted
+    assert abs(biased.shift_px[0] - 4.0) >= 1.0 or biased.rms_px > 3.0
+    fit = register_outline(seen_left, SQUARE, max_shift_px=10, exclude=burnt, offset_px=0.0)
+    assert fit.shift_px[0] == pytest.approx(4.0, abs=1.0) and fit.coverage < 0.6
+    # another residue far outside the reach is not this outline's edge
+    other = seen.copy()
+    other[0:10, 0:60] = True
+    assert register_outline(other, SQUARE, max_shift_px=10).shift_px.tolist() == [4.0, 0.0]
+    # the field of view's rim is not an edge: a tumor cut by it gives no pull
+    field = np.zeros_like(seen)
+    field[:, :52] = True
+    fit = register_outline(seen & field, SQUARE, max_shift_px=10, field=field, offset_px=0.0)
+    assert fit.shift_px.tolist() == [4.0, 0.0]
+
+
+def test_register_outline_says_nothing_from_too_little_edge_and_refuses_bad_input():
+    seen = np.zeros((80, 80), bool)
+    seen[30:33, 30:33] = True
+    assert register_outline(seen, SQUARE, max_shift_px=10) is None  # 12 edge pixels of a 76 px outline
+    assert register_outline(np.zeros((80, 80), bool), SQUARE, max_shift_px=10) is None
+    with pytest.raises(ValueError, match="seen must be an"):
+        register_outline(np.zeros(80, bool), SQUARE, max_shift_px=10)
+    with pytest.raises(ValueError, match="outline_uv must be three or more finite"):
+        register_outline(_square(), [[0, 0], [1, 1]], max_shift_px=10)
+
+
+def _ring_plan(world, centre, radius_mm, tumor_radius_mm):
+    """A contour ring ``radius_mm`` around ``centre`` on the wall, planned for a round tumor."""
+    ph = world.phantom
+    a = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    xy = np.asarray(centre, float) + radius_mm * np.column_stack([np.cos(a), np.sin(a)])
+    ring = np.column_stack([xy, ph.height(xy[:, 0], xy[:, 1])])
+    plan = _Plan([ring, np.array([[centre[0], centre[1], float(ph.height(*centre))]])])
+    plan.plane = Plane.from_point_normal([centre[0], centre[1], float(ph.height(*centre))], [0.0, 0.0, 1.0])
+    b = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    plan.outline = tumor_radius_mm * np.column_stack([np.cos(b), np.sin(b)])
+    plan.tool_radius = 1.5
+    return plan
+
+
+@pytest.mark.parametrize("follow", [True, False])
+def test_a_ring_follows_a_drifted_tumor_and_clears_it_only_when_it_follows(follow):
+    # the default dot (centre (-4, -2), radius 3.175 mm) has drifted 0.6 mm along +x since the
+    # plan, and keeps drifting at 0.3 mm/min; the ring (and a spot at the centre) reaches 0.4 mm
+    # past its planned edge with the 1.5 mm tool, so the 0.6 mm the tumor moved leaves a sliver
+    # on the +x side unless the whole ring follows the tissue
+    with World(seed=0, tissue_drift_mm_per_min=(0.3, 0.0)) as world:
+        world.drift_from_s = world.robot.time - 120.0
+        tracker = world.stereo_tracker()
+        plan = _ring_plan(world, (-4.0, -2.0), 3.175 + 0.4 - 1.5, 3.175)
+        ex = execute_plan(world.robot, tracker, plan, sfe=world, follow_tissue=follow,
+                          truth=lambda: world.robot.true_tip_pose()[:3, 3])
+        assert ex.completed
+        left = world.tissue.outcome().residual_tumor_mm2[1]
+        shift = np.median(np.array([v.target for v in ex.via_points]) - [v.planned for v in ex.via_points], axis=0)
+        if follow:
+            look = ex.looks[0]
+            drift = world.tissue_offset_at(look["frame"].timestamp)
+            np.testing.assert_allclose(look["shift_mm"][:2], drift[:2], atol=0.15)  # measured, from the SFE alone
+            assert ex.followed == 1 and shift[0] == pytest.approx(drift[0], abs=0.15)
+            assert left < 0.05
+        else:
+            assert "shift_mm" not in ex.looks[0] and ex.followed == 0 and abs(shift[0]) < 0.1
+            assert left > 0.3

@@ -26,13 +26,17 @@ from scipy import ndimage
 
 from .._validate import as_finite_float, as_int, as_positive_float
 from ..geometry import project_points
+from ..imaging.field import field_of_view
 from ..robot.interface import MotionRefused
 from ..zones import as_zones, zone_clearance
 from .motion import move_check_correct
 from .sfe_correction import correct_target
-from .sfe_view import inside_distance_mm, look_position, plan_insets_mm, warp_mask
+from .sfe_view import inside_distance_mm, look_position, plan_insets_mm, register_outline, warp_mask
 
 __all__ = ["Execution", "ViaPoint", "PlanExecution", "execute_open_loop", "execute_plan"]
+
+
+FOLLOW_STEP_MM = 0.3  # the most the tissue is taken to move between two looks at one residue
 
 
 @dataclass(frozen=True)
@@ -76,11 +80,16 @@ class Execution:
     rejected : int
         SFE corrections not made because they would have moved a via-point farther than
         ``max_correction_mm``.
+    followed, unfollowed : int
+        Look frames whose measured shift of the tissue the plan followed (``follow_tissue``),
+        and look frames whose fit was not believed (it fitted badly, needed more than
+        ``max_correction_mm``, or moved the tissue more than ``FOLLOW_STEP_MM`` since the last).
     looks : tuple of dict
         The SFE look frames (one per segment with ``correct_with_sfe``): ``frame`` (with the
         tracked SFE pose), ``seen`` (its tumor mask), ``mask`` (seen and remembered tumor),
         ``inside_mm`` (how far each pixel lies inside ``mask``), ``distance_mm`` (from the SFE
-        to the plan's centre).
+        to the plan's centre), and with ``follow_tissue`` ``shift_mm`` (the tissue's shift from
+        the plan, in use after this look [mm]).
     """
 
     via_points: tuple
@@ -92,6 +101,8 @@ class Execution:
     looks: tuple = ()
     plan_deviation_mm: float = float("nan")
     rejected: int = 0
+    followed: int = 0
+    unfollowed: int = 0
 
     @property
     def completed(self) -> bool:
@@ -108,7 +119,8 @@ class PlanExecution:
                  speed_mm_s: float = 2.0, lift_mm: float = 0.5, retract_mm: float = 3.0, frames_per_check: int = 6,
                  max_corrections: int = 10, segment_fluorescence=None, truth=None, on_via_point=None,
                  sfe_margin_mm: float = 0.0, offset_gain: float = 1.0, forbidden_zones=(), zone_margin_mm: float = 0.5,
-                 max_correction_mm: float = 1.5, spot_tol_mm: float = 0.2, aim_mm: float | None = 0.25):
+                 max_correction_mm: float = 1.5, spot_tol_mm: float = 0.2, aim_mm: float | None = 0.25,
+                 follow_tissue: bool = True):
         segs = getattr(plan, "segments", None)
         if segs is None or not len(segs):
             raise ValueError("plan must have at least one tool-down segment (plan.segments)")
@@ -155,6 +167,17 @@ class PlanExecution:
         self._intrinsics = None
         self._memory = None
         self._looks = []
+        # following the tissue: its shift from the plan as the last look measured it [mm], the
+        # size difference of the two segmentations [mm], and the wall points ablated so far
+        self.follow_tissue = bool(follow_tissue) and self.correct_with_sfe
+        self._outline = None
+        if self.follow_tissue and getattr(plan, "outline", None) is not None and self.plan_plane is not None:
+            self._outline = np.asarray(plan.outline, float).reshape(-1, 2)
+        self._shift = np.zeros(3)
+        self._size_mm = None
+        self._ablated = []
+        self.followed = 0  # looks whose fit moved the plan with the tissue
+        self.unfollowed = 0  # looks whose fit was not believed
         self._stop = threading.Event()
 
     def stop(self) -> None:
@@ -198,18 +221,99 @@ class PlanExecution:
         depth = float((self._surface_points.mean(axis=0) - pose[:3, 3]) @ pose[:3, 2])
         look = {"frame": frame, "seen": seen, "mask": mask, "inside_mm": inside_distance_mm(mask, depth, K),
                 "distance_mm": depth}
+        if self._outline is not None:
+            look["shift_mm"] = self._follow(look)
         self._looks.append(look)
         return look, res
 
-    def _discs(self, points, look) -> np.ndarray:
-        """The tool's discs at ``points`` (on the wall), drawn in the look frame."""
+    def _outline_on_wall(self) -> np.ndarray:
+        """The plan's outline on the wall its via-points sample, as planned [mm] (N, 3).
+
+        The outline lies beyond the outer via-points, so the wall is extrapolated there: a
+        quadratic in the plane's coordinates fitted to every via-point (a cavity wall curves;
+        the nearest via-points' height alone misplaces a sloped outline by a tenth of a
+        millimetre in the look frame, measured on the dot), or the nearest via-points' height
+        when there are too few to fit one."""
+        plane = self.plan_plane
+        uv = plane.plane_from_world(self._surface_points)
+        w = (self._surface_points - plane.origin) @ plane.normal
+
+        def basis(q):
+            return np.column_stack([np.ones(len(q)), q, q ** 2, q[:, 0] * q[:, 1]])
+
+        A = basis(uv)
+        if len(uv) >= 6 and np.linalg.matrix_rank(A) == 6:
+            heights = basis(self._outline) @ np.linalg.lstsq(A, w, rcond=None)[0]
+        else:
+            flat = plane.world_from_plane(self._outline)
+            heights = np.array([self._wall_height(p, planned=True) for p in flat])
+        return plane.world_from_plane(self._outline) + heights[:, None] * plane.normal
+
+    def _follow(self, look) -> np.ndarray:
+        """Measure where the tissue has moved since the plan, from the tumor edge ``look`` sees
+        (:func:`register_outline`), and keep it as the shift every later via-point follows.
+
+        The tumor's edge is the seen mask's boundary away from where the tool has ablated (there
+        the edge is the burn's). The size difference of the two segmentations is fitted while
+        most of the edge is seen (the first look of a residue) and kept after, when only part of
+        it is. A fit that needs more than ``max_correction_mm``, or fits badly, leaves the last
+        shift as it was (counted in ``unfollowed``). Returns the shift in use [mm] (3,)."""
+        frame = look["frame"]
+        K, pose, depth = frame.intrinsics, frame.world_from_camera, look["distance_mm"]
+        px_per_mm = K.fx / depth
+        wall = self._outline_on_wall()
+        uv = project_points(wall, pose, K, distort=False)
+        # the burn reaches the tool's radius around where the tool truly was: the tracking error wider
+        done = self._discs(np.asarray(self._ablated).reshape(-1, 3), look, grow_mm=0.5)
+        known = self._size_mm is not None
+        # once a fit is made, a later one needs more of the edge: what the burns leave of it is
+        # short and often the burn's own
+        fit = register_outline(look["seen"], uv, max_shift_px=self.max_correction_mm * px_per_mm,
+                               field=field_of_view(frame.image), exclude=done,
+                               offset_px=self._size_mm * px_per_mm if known else None,
+                               cap_px=max(3.0, 0.3 * px_per_mm), min_coverage=0.4 if self.followed else 0.2)
+        if fit is None:
+            return self._shift.copy()
+        if not known and fit.coverage < 0.6:  # too little edge to tell a size from a shift
+            fit = register_outline(look["seen"], uv, max_shift_px=self.max_correction_mm * px_per_mm,
+                                   field=field_of_view(frame.image), exclude=done, offset_px=0.0,
+                                   cap_px=max(3.0, 0.3 * px_per_mm))
+            if fit is None:
+                return self._shift.copy()
+        if fit.rms_px > 0.2 * px_per_mm:  # the edge is not the outline's shape: something else is seen
+            self.unfollowed += 1
+            return self._shift.copy()
+        if not known and fit.coverage >= 0.6:
+            self._size_mm = fit.offset_px / px_per_mm
+        # the outline's centre, shifted in the image, back onto the guidance plane through it
+        c = wall.mean(axis=0)
+        u, v = project_points(c[None], pose, K, distort=False)[0] + fit.shift_px
+        ray = pose[:3, :3] @ np.array([(u - K.cx) / K.fx, (v - K.cy) / K.fy, 1.0])
+        n = self.plan_plane.normal
+        if abs(ray @ n) < 1e-6:
+            return self._shift.copy()
+        q = pose[:3, 3] + ((c - pose[:3, 3]) @ n) / (ray @ n) * ray
+        shift = q - c
+        shift -= (shift @ n) * n
+        # the tissue moves slowly: past the first look of a residue, a fit that would move it
+        # more than FOLLOW_STEP_MM since the last is an edge the burn left, not the tumor's
+        step = np.linalg.norm(shift - self._shift) if self.followed else 0.0
+        if np.linalg.norm(shift) > self.max_correction_mm or step > FOLLOW_STEP_MM:
+            self.unfollowed += 1
+            return self._shift.copy()
+        self._shift = shift
+        self.followed += 1
+        return self._shift.copy()
+
+    def _discs(self, points, look, grow_mm: float = 0.0) -> np.ndarray:
+        """The tool's discs at ``points`` (on the wall), ``grow_mm`` wider, drawn in the look frame."""
         frame = look["frame"]
         h, w = look["mask"].shape
         out = np.zeros((h, w), np.uint8)
         if not len(points):
             return out.astype(bool)
         uv = project_points(points, frame.world_from_camera, frame.intrinsics, distort=False)
-        r = int(round(self.tool_radius * frame.intrinsics.fx / look["distance_mm"]))
+        r = int(round((self.tool_radius + grow_mm) * frame.intrinsics.fx / look["distance_mm"]))
         for u, v in uv:
             if -r <= u < w + r and -r <= v < h + r:
                 cv2.circle(out, (int(round(u)), int(round(v))), r, 1, -1)
@@ -223,7 +327,7 @@ class PlanExecution:
         that the plan as it stands covered and the corrected plan no longer does: the correction
         never uncovers tumor the SFE sees.
         """
-        planned = np.asarray(self.plan.segments[s], float).reshape(-1, 3)
+        planned = np.asarray(self.plan.segments[s], float).reshape(-1, 3) + self._shift  # following the tissue
         insets = self.insets_mm[self._first[s]:self._first[s + 1]]
         moved = planned.copy()
         for i, p in enumerate(planned):
@@ -239,7 +343,8 @@ class PlanExecution:
                 moved[i] = self._onto_wall(q, look["frame"].world_from_camera[:3, 3])
         changed = np.flatnonzero(np.linalg.norm(moved - planned, axis=1) > 1e-9)
         if len(changed):
-            others = np.vstack([self._wall[j] for j in range(len(self._wall)) if j != s] or [np.zeros((0, 3))])
+            others = np.vstack([self._wall[j] if j < s else self._wall[j] + self._shift
+                                for j in range(len(self._wall)) if j != s] or [np.zeros((0, 3))])
             before = look["seen"] & (self._discs(others, look) | self._discs(planned, look))
             rest = look["seen"] & self._discs(others, look)
             for _ in range(len(changed)):
@@ -256,9 +361,12 @@ class PlanExecution:
         self._wall[s] = moved
         return moved
 
-    def _wall_height(self, point: np.ndarray) -> float:
+    def _wall_height(self, point: np.ndarray, planned: bool = False) -> float:
         """Height of the wall above the guidance plane under ``point``, from the plan's own via-points
-        (inverse-distance weights of the four nearest, in the plane)."""
+        (inverse-distance weights of the four nearest, in the plane), moved with the tissue
+        (``planned``: where the plan had it)."""
+        if not planned:
+            point = point - self._shift
         if self._plane_uvw is None:
             uv = self.plan_plane.plane_from_world(self._surface_points)
             w = (self._surface_points - self.plan_plane.origin) @ self.plan_plane.normal
@@ -322,8 +430,8 @@ class PlanExecution:
             reason = self._run(log, counts)
         except MotionRefused as exc:  # the robot refused a motion (its safety gate): stop, report why
             reason = f"refused: {exc}"
-        return _summary(log, self.truth is not None, self._clock() - t0, reason, counts[0], tuple(self._looks),
-                        self.rejected)
+        return replace(_summary(log, self.truth is not None, self._clock() - t0, reason, counts[0],
+                                tuple(self._looks), self.rejected), followed=self.followed, unfollowed=self.unfollowed)
 
     def _run(self, log: list, counts: list) -> str:
         reason = "done"
@@ -345,7 +453,8 @@ class PlanExecution:
                 targets = self._correct_segment(s, look) + lifts * self.normal
             # above the segment's start, checked there: what the tracker sees of the robot's error on
             # the way down is subtracted in advance from every move after it (feed-forward)
-            above = move_check_correct(self.robot, self.tracker, path[0] + self.retract_mm * self.normal,
+            start, end = (targets[0], targets[-1]) if look is not None else (path[0], path[-1])
+            above = move_check_correct(self.robot, self.tracker, start + self.retract_mm * self.normal,
                                        tol_mm=self.tol_mm, max_corrections=self.max_corrections,
                                        frames_per_check=self.frames_per_check, feedforward=offset,
                                        should_stop=lambda: self.stopped, aim_mm=self.aim_mm)
@@ -385,9 +494,11 @@ class PlanExecution:
                 if res.reason in ("markers lost", "stopped"):
                     reason = res.reason
                     break
+            if look is not None:
+                self._ablated.extend(self._wall[s])
             if reason != "done":
                 break
-            retract = path[-1] + self.retract_mm * self.normal
+            retract = end + self.retract_mm * self.normal
             self.robot.move_to(retract + (offset if offset is not None else 0.0))  # retract
         return reason
 
@@ -504,7 +615,11 @@ def execute_plan(robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = Tru
         with neighbouring discs, and a small residue's spot has only a few tenths of a
         millimetre of slack inside the tool radius), ``aim_mm`` (0.25: a tip found inside the
         sphere but farther than this is corrected once more, ``move_check_correct(aim_mm=)``;
-        None keeps the thesis' sphere alone).
+        None keeps the thesis' sphere alone), ``follow_tissue`` (True: each look frame measures
+        how far the tissue has moved since the plan, from the tumor's own edge against the
+        plan's outline, :func:`~toolkit.control.sfe_view.register_outline`, and every later
+        via-point follows it before its own correction; the thesis' correction only pulls a
+        via-point in, so where the tumor moved outwards nothing followed it).
 
     Raises
     ------

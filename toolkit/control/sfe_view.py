@@ -25,16 +25,28 @@ never shows it. Three things make the correction work anyway, and stay true to ย
   sees, shrunk by that via-point's own planned distance inside the outline
   (:func:`plan_insets_mm`, :func:`inside_distance_mm`): it keeps from the seen edge the
   clearance the planner gave it from the outline.
+- **Following the tissue.** The thesis' correction pulls a via-point in when it has come off
+  the tumor, never out: where the tissue moved (it drifts between the scan and the ablation,
+  and the reconstruction has its own error), the tumor on the side it moved towards goes past
+  the outer ring and keeps a sliver there, too thin for the check to see. Each look frame
+  therefore also measures the tissue's shift from the plan: the tumor's own edge (away from
+  what the tool has burnt and from the field's rim) against the plan's outline
+  (:func:`register_outline`), and the rest of the plan moves with it before each via-point's
+  own correction. After the first look at a residue, what the burns leave of the edge is short
+  and partly the burn's own, so a later fit needs more of it, and may move the tissue only a
+  little from the last (``execute.FOLLOW_STEP_MM``).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from ..geometry import project_points
 
-__all__ = ["look_position", "warp_mask", "plan_insets_mm", "inside_distance_mm"]
+__all__ = ["look_position", "warp_mask", "plan_insets_mm", "inside_distance_mm", "register_outline", "OutlineFit"]
 
 
 def look_position(points, world_from_tool, tool_from_sfe, intrinsics, *, margin_mm: float = 2.0,
@@ -113,3 +125,128 @@ def inside_distance_mm(mask, distance_mm: float, intrinsics) -> np.ndarray:
     m = np.asarray(mask).astype(np.uint8)
     px = cv2.distanceTransform(np.pad(m, 1), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
     return px * (distance_mm / intrinsics.fx)
+
+
+@dataclass(frozen=True)
+class OutlineFit:
+    """How the plan's outline lies on the tumor a look frame sees (:func:`register_outline`).
+
+    Attributes
+    ----------
+    shift_px : (2,) ndarray
+        The image shift (u, v) that lays the projected outline on the seen edge [px].
+    offset_px : float
+        How far the seen edge lies outside the shifted outline, along its normal [px] (the
+        segmentations of the scan and of the look differ in size, not in place).
+    edge_px : int
+        Seen edge pixels the fit used.
+    coverage : float
+        ``edge_px`` over the outline's perimeter (1: the whole edge was seen).
+    rms_px : float
+        RMS of the edge's distance from the shifted, offset outline (each capped at ``cap_px``) [px].
+    """
+
+    shift_px: np.ndarray
+    offset_px: float
+    edge_px: int
+    coverage: float
+    rms_px: float
+
+
+def register_outline(seen, outline_uv, *, max_shift_px: float, field=None, exclude=None, offset_px=None,
+                     cap_px: float = 8.0, min_coverage: float = 0.2) -> OutlineFit | None:
+    """The image shift that lays a planned outline on the edge of the tumor a frame sees.
+
+    The tissue moves between the scan and the ablation (it drifts, and the reconstruction has
+    its own error), and the thesis' per-target correction (ยง5.3.2) only pulls a via-point in
+    when it has come off the tumor: where the tumor moved outwards, past the outline, nothing
+    follows it. This finds the translation of the whole outline, so that every via-point can
+    follow the tissue, on both sides.
+
+    Only the *tumor's own edge* counts: the boundary pixels of ``seen`` away from the field of
+    view's rim, outside ``exclude`` (where the tool has ablated, so the edge there is the
+    burn's, not the tumor's) and within reach of the outline (another residue's edge is not). The fit minimises the mean squared signed distance of those pixels
+    from the shifted outline, less an ``offset_px`` that absorbs a uniform difference in size
+    (fitted when not given: give it when only part of the edge is seen, since a partial edge
+    cannot tell a shift from a size), each capped at ``cap_px`` so stray edges (glare, another
+    residue's rim) do not pull. A search on a 3 px grid within ``max_shift_px``, refined to 1 px.
+
+    Parameters
+    ----------
+    seen : (H, W) bool array_like
+        The tumor the frame sees (holes filled).
+    outline_uv : (N, 2) array_like
+        The plan's outline projected into the frame [px].
+    max_shift_px : float
+        The largest shift searched [px].
+    field, exclude : (H, W) bool array_like, optional
+        Pixels in the field of view (None: all); pixels whose edge does not count.
+    offset_px : float, optional
+        The size difference to assume [px] (None: fitted).
+    cap_px : float
+        The most one edge pixel adds to the cost [px].
+    min_coverage : float
+        The least share of the outline's perimeter that must be seen as edge.
+
+    Returns
+    -------
+    OutlineFit or None
+        None when too little of the tumor's edge is seen to say.
+
+    Examples
+    --------
+    >>> seen = np.zeros((80, 80), bool); seen[30:50, 34:54] = True   # the tumor, 4 px right
+    >>> square = [[30, 30], [49, 30], [49, 49], [30, 49]]
+    >>> fit = register_outline(seen, square, max_shift_px=10)
+    >>> fit.shift_px.tolist(), round(fit.rms_px, 2)
+    ([4.0, 0.0], 0.0)
+    """
+    s = np.asarray(seen).astype(bool)
+    if s.ndim != 2:
+        raise ValueError(f"seen must be an (H, W) mask, got shape {s.shape}")
+    uv = np.asarray(outline_uv, float).reshape(-1, 2)
+    if len(uv) < 3 or not np.all(np.isfinite(uv)):
+        raise ValueError(f"outline_uv must be three or more finite (u, v) points, got {len(uv)}")
+    h, w = s.shape
+    poly = np.round(uv).astype(np.int32).reshape(-1, 1, 2)
+    inside = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(inside, [poly], 1)
+    if not inside.any():
+        return None
+    # signed distance from the outline [px], positive outside
+    sdf = (cv2.distanceTransform(1 - inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+           - cv2.distanceTransform(inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE))
+    edge = s & ~cv2.erode(s.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                          borderValue=0).astype(bool)
+    if field is not None:
+        edge &= cv2.erode(np.asarray(field).astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+    if exclude is not None:
+        edge &= ~np.asarray(exclude).astype(bool)
+    edge &= np.abs(sdf) <= max_shift_px + cap_px + abs(offset_px or 0.0)  # farther, it is not this outline's edge
+    ey, ex = np.nonzero(edge)
+    perimeter = float(cv2.arcLength(uv.astype(np.float32).reshape(-1, 1, 2), True))
+    coverage = min(1.0, len(ey) / max(perimeter, 1.0))
+    if len(ey) < 12 or coverage < min_coverage:
+        return None
+    cap2 = float(cap_px) ** 2
+
+    def costs(shifts):
+        # the outline shifted by t: an edge pixel e lies sdf(e - t) from it
+        yy = ey[None, :] - shifts[:, 1:2]
+        xx = ex[None, :] - shifts[:, 0:1]
+        ok = (yy >= 0) & (yy < h) & (xx >= 0) & (xx < w)
+        d = np.where(ok, sdf[np.clip(yy, 0, h - 1), np.clip(xx, 0, w - 1)], cap_px + abs(offset_px or 0.0))
+        off = np.median(d, axis=1, keepdims=True) if offset_px is None else np.full((len(shifts), 1), offset_px)
+        return np.mean(np.minimum((d - off) ** 2, cap2), axis=1), off[:, 0]
+
+    reach = int(np.ceil(max_shift_px))
+    grid = np.arange(-reach, reach + 1, 3)
+    shifts = np.array(np.meshgrid(grid, grid)).reshape(2, -1).T
+    shifts = shifts[np.hypot(shifts[:, 0], shifts[:, 1]) <= max_shift_px + 1e-9]
+    c, _ = costs(shifts)
+    best = shifts[int(np.argmin(c))]
+    fine = best + np.array(np.meshgrid(np.arange(-2, 3), np.arange(-2, 3))).reshape(2, -1).T
+    fine = fine[np.hypot(fine[:, 0], fine[:, 1]) <= max_shift_px + 1e-9]
+    c, off = costs(fine)
+    k = int(np.argmin(c))
+    return OutlineFit(fine[k].astype(float), float(off[k]), int(len(ey)), coverage, float(np.sqrt(c[k])))

@@ -117,6 +117,12 @@ class ProcedureOptions:
         More options for :func:`toolkit.planning.plan_residue`.
     tol_mm, speed_mm_s, correct_with_sfe : float, float, bool
         For :func:`toolkit.control.execute_plan`.
+    follow_tissue : bool
+        Each SFE look frame measures how far the tissue has moved since the scan, from the
+        tumor's edge against the plan's outline, and the rest of the plan follows it
+        (``execute_plan(follow_tissue=...)``). False: the thesis' per-via-point correction alone,
+        which pulls a via-point in but never out, so a tumor that drifted outwards keeps a
+        sliver at its edge (8 of the 9 failures in seeds 100-277 of the 1000-trial run).
     spot_tol_mm : float
         The move-check-correct threshold at a spot (``execute_plan(spot_tol_mm=...)``), when
         below ``tol_mm``. 0.2 mm: in 100 trials at the thesis' 0.5 mm everywhere, a 2.8 mm²
@@ -163,6 +169,7 @@ class ProcedureOptions:
     spot_tol_mm: float = 0.2
     speed_mm_s: float = 2.0
     correct_with_sfe: bool = True
+    follow_tissue: bool = True
     open_loop: bool = False
     segmentation: str = "local"
     segmentation_options: dict | str | None = None
@@ -421,7 +428,7 @@ class _Steps:
         report = self._progress(bb, "execute")
         truth = getattr(self.robot, "true_tip_pose", None)  # the simulator's, for the log only
         kwargs = dict(sfe=self.bench.sfe if self.options.correct_with_sfe else None, tol_mm=self.options.tol_mm,
-                      spot_tol_mm=self.options.spot_tol_mm,
+                      spot_tol_mm=self.options.spot_tol_mm, follow_tissue=self.options.follow_tissue,
                       speed_mm_s=self.options.speed_mm_s, cancel=cancel, forbidden_zones=bb.get("forbidden_zones", ()),
                       truth=None if truth is None else (lambda: truth()[:3, 3]),
                       segment_fluorescence=self._segment,
