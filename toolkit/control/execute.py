@@ -257,7 +257,9 @@ class PlanExecution:
         the edge is the burn's). The size difference of the two segmentations is fitted while
         most of the edge is seen (the first look of a residue) and kept after, when only part of
         it is. A fit that needs more than ``max_correction_mm``, or fits badly, leaves the last
-        shift as it was (counted in ``unfollowed``). Returns the shift in use [mm] (3,)."""
+        shift as it was (counted in ``unfollowed``). The shift is measured at the outline's centre
+        and taken in the rim plane, lifted where the guidance plane would lift it (below).
+        Returns the shift in use [mm] (3,)."""
         frame = look["frame"]
         K, pose, depth = frame.intrinsics, frame.world_from_camera, look["distance_mm"]
         px_per_mm = K.fx / depth
@@ -292,9 +294,20 @@ class PlanExecution:
         n = self.plan_plane.normal
         if abs(ray @ n) < 1e-6:
             return self._shift.copy()
-        q = pose[:3, 3] + ((c - pose[:3, 3]) @ n) / (ray @ n) * ray
-        shift = q - c
-        shift -= (shift @ n) * n
+        # The frame shows the shift across the view, not along it. Two ways of moving fit it: the
+        # tissue sliding along the wall (the guidance plane) or in the rim plane, where the head
+        # is clamped. Across, both agree within a few hundredths of a millimetre; their heights
+        # differ by the shift times the wall's slope (0.5 mm on trial 129's sloped dot, the
+        # plane's way down, which ran the tool into a wall its model already had 0.55 mm low).
+        # The via-points take the rim plane's shift and the higher of the two heights: following
+        # never costs clearance (the tool clears up to 1 mm above the wall, and works 0.5 mm above it).
+        o = pose[:3, 3]
+        along = o + ((c - o) @ n) / (ray @ n) * ray - c
+        along -= (along @ n) * n
+        if abs(ray[2]) < 1e-6:
+            return self._shift.copy()
+        across = o + (c[2] - o[2]) / ray[2] * ray - c
+        shift = np.array([across[0], across[1], max(along[2], 0.0)])
         # the tissue moves slowly: past the first look of a residue, a fit that would move it
         # more than FOLLOW_STEP_MM since the last is an edge the burn left, not the tumor's
         step = np.linalg.norm(shift - self._shift) if self.followed else 0.0
@@ -365,8 +378,9 @@ class PlanExecution:
         """Height of the wall above the guidance plane under ``point``, from the plan's own via-points
         (inverse-distance weights of the four nearest, in the plane), moved with the tissue
         (``planned``: where the plan had it)."""
-        if not planned:
-            point = point - self._shift
+        lift = 0.0
+        if not planned:  # the wall moved with the tissue
+            point, lift = point - self._shift, float(self._shift @ self.plan_plane.normal)
         if self._plane_uvw is None:
             uv = self.plan_plane.plane_from_world(self._surface_points)
             w = (self._surface_points - self.plan_plane.origin) @ self.plan_plane.normal
@@ -376,7 +390,7 @@ class PlanExecution:
         d = np.linalg.norm(uv - q, axis=1)
         k = np.argsort(d)[:4]
         wt = 1.0 / np.maximum(d[k], 1e-6)
-        return float(np.sum(wt * w[k]) / wt.sum())
+        return float(np.sum(wt * w[k]) / wt.sum()) + lift
 
     def _onto_wall(self, point: np.ndarray, eye: np.ndarray) -> np.ndarray:
         """``point`` slid along the SFE's line of sight (from ``eye``) onto the wall the plan's
