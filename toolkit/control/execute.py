@@ -170,7 +170,7 @@ class PlanExecution:
         # following the tissue: its shift from the plan as the last look measured it [mm], the
         # size difference of the two segmentations [mm], and the wall points ablated so far
         self.follow_tissue = bool(follow_tissue) and self.correct_with_sfe
-        self._outline = None
+        self._outline = self._outline_wall = None
         if self.follow_tissue and getattr(plan, "outline", None) is not None and self.plan_plane is not None:
             self._outline = np.asarray(plan.outline, float).reshape(-1, 2)
         self._shift = np.zeros(3)
@@ -263,23 +263,23 @@ class PlanExecution:
         frame = look["frame"]
         K, pose, depth = frame.intrinsics, frame.world_from_camera, look["distance_mm"]
         px_per_mm = K.fx / depth
-        wall = self._outline_on_wall()
+        if self._outline_wall is None:  # the plan's, fixed for the run
+            self._outline_wall = self._outline_on_wall()
+        wall = self._outline_wall
         uv = project_points(wall, pose, K, distort=False)
         # the burn reaches the tool's radius around where the tool truly was: the tracking error wider
         done = self._discs(np.asarray(self._ablated).reshape(-1, 3), look, grow_mm=0.5)
         known = self._size_mm is not None
+        common = dict(max_shift_px=self.max_correction_mm * px_per_mm, field=field_of_view(frame.image),
+                      exclude=done, cap_px=max(3.0, 0.3 * px_per_mm))
         # once a fit is made, a later one needs more of the edge: what the burns leave of it is
         # short and often the burn's own
-        fit = register_outline(look["seen"], uv, max_shift_px=self.max_correction_mm * px_per_mm,
-                               field=field_of_view(frame.image), exclude=done,
-                               offset_px=self._size_mm * px_per_mm if known else None,
-                               cap_px=max(3.0, 0.3 * px_per_mm), min_coverage=0.4 if self.followed else 0.2)
+        fit = register_outline(look["seen"], uv, offset_px=self._size_mm * px_per_mm if known else None,
+                               min_coverage=0.4 if self.followed else 0.2, **common)
         if fit is None:
             return self._shift.copy()
         if not known and fit.coverage < 0.6:  # too little edge to tell a size from a shift
-            fit = register_outline(look["seen"], uv, max_shift_px=self.max_correction_mm * px_per_mm,
-                                   field=field_of_view(frame.image), exclude=done, offset_px=0.0,
-                                   cap_px=max(3.0, 0.3 * px_per_mm))
+            fit = register_outline(look["seen"], uv, offset_px=0.0, **common)
             if fit is None:
                 return self._shift.copy()
         if fit.rms_px > 0.2 * px_per_mm:  # the edge is not the outline's shape: something else is seen
@@ -287,7 +287,8 @@ class PlanExecution:
             return self._shift.copy()
         if not known and fit.coverage >= 0.6:
             self._size_mm = fit.offset_px / px_per_mm
-        # the outline's centre, shifted in the image, back onto the guidance plane through it
+        # the outline's centre, shifted in the image: the ray to it, met with the guidance plane
+        # and with the rim plane through the centre (below)
         c = wall.mean(axis=0)
         u, v = project_points(c[None], pose, K, distort=False)[0] + fit.shift_px
         ray = pose[:3, :3] @ np.array([(u - K.cx) / K.fx, (v - K.cy) / K.fy, 1.0])
