@@ -488,9 +488,11 @@ def test_reject_outliers_drops_planted_outliers():
         reject_outliers(np.zeros((5, 2)))
 
 
-def _disc_views(radius_mm=2.0, height_mm=10.0, size=200, f=200.0):
-    """Nine straight-down pinhole views of a flat wall at z = 0 with a tumor disc at the origin,
-    masks drawn by hand: each pixel's ray meets the wall, inside the disc or not."""
+def _disc_views(radius_mm=2.0, height_mm=10.0, size=200, f=200.0, centres=None, misregistered_mm=0.0):
+    """Straight-down pinhole views (nine on a 3 mm grid, or at ``centres``) of a flat wall at
+    z = 0 with a tumor disc at the origin, masks drawn by hand: each pixel's ray meets the wall,
+    inside the disc or not (the disc moved ``misregistered_mm`` in a direction of its own in each
+    frame's mask: pose and segmentation errors)."""
     from types import SimpleNamespace
 
     from toolkit.frames import Frame
@@ -498,16 +500,19 @@ def _disc_views(radius_mm=2.0, height_mm=10.0, size=200, f=200.0):
 
     K = Intrinsics(f, f, (size - 1) / 2, (size - 1) / 2)
     v, u = np.mgrid[0:size, 0:size].astype(float)
+    if centres is None:
+        centres = [(cx, cy) for cx in (-3.0, 0.0, 3.0) for cy in (-3.0, 0.0, 3.0)]
     frames, segs = [], []
-    for cx in (-3.0, 0.0, 3.0):
-        for cy in (-3.0, 0.0, 3.0):
-            pose = np.diag([1.0, -1.0, -1.0, 1.0])  # camera z (forward) is world -z
-            pose[:3, 3] = (cx, cy, height_mm)
-            # a ray (x, y, 1) in the camera is (x, -y, -1) in the world: it meets z = 0 at t = height
-            wx = cx + height_mm * (u - K.cx) / f
-            wy = cy - height_mm * (v - K.cy) / f
-            frames.append(Frame(np.zeros((size, size, 3), np.uint8), pose, K))
-            segs.append(SimpleNamespace(mask=np.hypot(wx, wy) <= radius_mm))
+    for k, (cx, cy) in enumerate(centres):
+        pose = np.diag([1.0, -1.0, -1.0, 1.0])  # camera z (forward) is world -z
+        pose[:3, 3] = (cx, cy, height_mm)
+        # a ray (x, y, 1) in the camera is (x, -y, -1) in the world: it meets z = 0 at t = height
+        wx = cx + height_mm * (u - K.cx) / f
+        wy = cy - height_mm * (v - K.cy) / f
+        a = 2 * np.pi * k / len(centres)
+        dx, dy = misregistered_mm * np.cos(a), misregistered_mm * np.sin(a)
+        frames.append(Frame(np.zeros((size, size, 3), np.uint8), pose, K))
+        segs.append(SimpleNamespace(mask=np.hypot(wx - dx, wy - dy) <= radius_mm))
     return frames, segs
 
 
@@ -528,6 +533,29 @@ def test_tumor_heights_finds_the_wall_at_the_tumors_edge_and_decides_nothing_wit
     # a right model is left where it is
     right = fit_surface(np.column_stack([g, np.zeros(len(g))]))
     assert tumor_heights(frames, segs, right, q[:3], window_mm=1.0).offset_mm == pytest.approx([0, 0, 0], abs=0.05)
+
+
+def test_tumor_heights_decides_nothing_where_the_frames_agree_only_on_bare_tissue():
+    """Seed 238: a small residue at the rim, seen by a few frames all from one side. Beside it,
+    at a height 2 mm off, every frame's rays leave the tumor and read bare tissue: they agree
+    perfectly, while at the true height the frames' masks (a little misregistered, as real ones
+    are) disagree a little. That agreement is no cue; the place is left undecided."""
+    from toolkit.reconstruction import tumor_heights
+
+    centres = [(2.0, -1.5), (2.0, 0.0), (2.0, 1.5), (3.5, -1.0), (3.5, 1.0)]  # all on the +x side
+    frames, segs = _disc_views(radius_mm=0.5, height_mm=8.0, size=300, centres=centres, misregistered_mm=0.1)
+    g = np.mgrid[-8:8.1:0.5, -8:8.1:0.5].reshape(2, -1).T
+    right = fit_surface(np.column_stack([g, np.zeros(len(g))]))  # the model is right: the wall at z = 0
+    q = np.array([[0.5, 0.0], [0.0, 0.5], [0.0, -0.5], [-1.0, 0.0]])  # on the edge; beside it, away from the views
+    blind = tumor_heights(frames, segs, right, q, window_mm=1.0, min_tumor=0.0)
+    assert blind.offset_mm[3] > 1.5  # agreeing on bare tissue 2 mm above the wall
+    found = tumor_heights(frames, segs, right, q, window_mm=1.0)
+    assert not found.decided[3]
+    # on the edge the tumor stays in view: the same heights, the wall within 0.1 mm
+    assert found.offset_mm[:3] == pytest.approx(blind.offset_mm[:3], abs=1e-12)
+    assert np.abs(found.offset_mm[:3]).max() < 0.1
+    with pytest.raises(ValueError, match="min_tumor must be in"):
+        tumor_heights(frames, segs, right, q, min_tumor=1.0)
 
 
 def test_tumor_heights_checks_its_input():

@@ -15,7 +15,12 @@ height all frames read the same thing, tumor or not. Off it, the rays of differe
 land on different parts of the wall, and near an edge they disagree. So for each query the
 height offset whose cells, within ``window_mm``, have the least spread of mask values across
 the frames is the wall. A window with no edge in it (the middle of a large blob, bare tissue)
-reads the same at every height: it has no cue, and is left undecided rather than guessed.
+reads the same at every height: it has no cue, and is left undecided rather than guessed. So is
+a height where the frames read (almost) no tumor at all: beside a small tumor seen from one side
+only, a height off the wall sends every frame's rays past it onto bare tissue, where they agree
+better than at the true height, where real masks are a little misregistered (seed 238: a 2.5 mm²
+residue at the rim, "decided" 1.2 mm below a model that was right within 0.1 mm, and the tool
+followed it into the wall).
 
 It needs the frames' poses to be right (the bundle adjustment's) and an edge within the window,
 and a frame counts for a place only if it sees it at every height tried. On trial 80 the model
@@ -103,7 +108,7 @@ def poorly_supported(residues, surface, *, min_support_mm: float = 1.0, spacing_
 
 def tumor_heights(frames, segmentations, surface, xy, *, search_mm: float = 3.0, step_mm: float = 0.1,
                   window_mm: float = 1.5, grid_mm: float = 0.2, blur_px: float = 1.5, min_contrast: float = 0.4,
-                  min_spread: float = 0.004, min_frames: int = 3) -> TumorHeights:
+                  min_spread: float = 0.004, min_frames: int = 3, min_tumor: float = 0.03) -> TumorHeights:
     """The wall's height at places ``xy`` from the consistency of the frames' tumor masks.
 
     Parameters
@@ -133,6 +138,10 @@ def tumor_heights(frames, segmentations, surface, xy, *, search_mm: float = 3.0,
         ... and if the median spread reaches this: a window with no edge in it has no cue.
     min_frames : int
         A cell counts where at least this many frames see it.
+    min_tumor : float
+        ... and if, at that height, the frames read at least this share of the tumor they read
+        in the window at the height where they read the most: a small tumor whose rays all leave
+        the window reads "no tumor" in every frame, agreeing without any cue.
 
     Returns
     -------
@@ -152,6 +161,9 @@ def tumor_heights(frames, segmentations, surface, xy, *, search_mm: float = 3.0,
     cmin = as_finite_float(min_contrast, "min_contrast")
     smin = as_finite_float(min_spread, "min_spread")
     nmin = as_int(min_frames, "min_frames", min=2)
+    tmin = as_finite_float(min_tumor, "min_tumor")
+    if not 0.0 <= tmin < 1.0:
+        raise ValueError(f"min_tumor must be in [0, 1), got {min_tumor!r}")
     empty = TumorHeights(q, np.full(len(q), np.nan), np.zeros(len(q)), np.zeros(len(q)))
     if not len(q) or not frames:
         return empty
@@ -215,6 +227,12 @@ def tumor_heights(frames, segmentations, surface, xy, *, search_mm: float = 3.0,
         med = float(np.median(cost))
         contrast[i] = 1.0 - float(cost[kb]) / med if med > 0 else 0.0
         if med < smin or contrast[i] < cmin or kb in (0, len(offsets) - 1):
+            continue
+        # the share of the window the frames read as tumor at each height: where the rays of a
+        # small tumor all leave the window, every frame reads bare tissue, consistent without a cue
+        # (seed 238: a 2.5 mm² residue at the rim, "decided" 1.2 mm below the wall)
+        share = (s1[:, idx] / np.maximum(n[idx], 1) * weight[idx]).sum(axis=1)
+        if share[kb] < tmin * share.max():
             continue
         a, b, c = cost[kb - 1], cost[kb], cost[kb + 1]  # the minimum to a fraction of a step
         den = a - 2 * b + c
