@@ -656,6 +656,14 @@ def test_register_outline_says_nothing_from_too_little_edge_and_refuses_bad_inpu
         register_outline(np.zeros(80, bool), SQUARE, max_shift_px=10)
     with pytest.raises(ValueError, match="outline_uv must be three or more finite"):
         register_outline(_square(), [[0, 0], [1, 1]], max_shift_px=10)
+    with pytest.raises(ValueError, match="max_shift_px must be >= 0"):
+        register_outline(_square(), SQUARE, max_shift_px=-1)
+    with pytest.raises(ValueError, match="cap_px"):
+        register_outline(_square(), SQUARE, max_shift_px=10, cap_px=0)
+    with pytest.raises(ValueError, match="min_coverage must be in"):
+        register_outline(_square(), SQUARE, max_shift_px=10, min_coverage=1.5)
+    with pytest.raises(ValueError, match="offset_px"):
+        register_outline(_square(), SQUARE, max_shift_px=10, offset_px=float("nan"))
 
 
 def _ring_plan(world, centre, radius_mm, tumor_radius_mm):

@@ -274,8 +274,8 @@ class PlanExecution:
                       exclude=done, cap_px=max(3.0, 0.3 * px_per_mm))
         # once a fit is made, a later one needs more of the edge: what the burns leave of it is
         # short and often the burn's own
-        fit = register_outline(look["seen"], uv, offset_px=self._size_mm * px_per_mm if known else None,
-                               min_coverage=0.4 if self.followed else 0.2, **common)
+        common["min_coverage"] = 0.4 if self.followed else 0.2
+        fit = register_outline(look["seen"], uv, offset_px=self._size_mm * px_per_mm if known else None, **common)
         if fit is None:
             return self._shift.copy()
         if not known and fit.coverage < 0.6:  # too little edge to tell a size from a shift

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from .._validate import as_finite_float, as_positive_float
 from ..geometry import project_points
 
 __all__ = ["look_position", "warp_mask", "plan_insets_mm", "inside_distance_mm", "register_outline", "OutlineFit"]
@@ -207,6 +208,14 @@ def register_outline(seen, outline_uv, *, max_shift_px: float, field=None, exclu
     uv = np.asarray(outline_uv, float).reshape(-1, 2)
     if len(uv) < 3 or not np.all(np.isfinite(uv)):
         raise ValueError(f"outline_uv must be three or more finite (u, v) points, got {len(uv)}")
+    max_shift_px = as_finite_float(max_shift_px, "max_shift_px")
+    if max_shift_px < 0:
+        raise ValueError(f"max_shift_px must be >= 0, got {max_shift_px!r}")
+    cap_px = as_positive_float(cap_px, "cap_px")
+    offset_px = None if offset_px is None else as_finite_float(offset_px, "offset_px")
+    min_coverage = as_finite_float(min_coverage, "min_coverage")
+    if not 0.0 <= min_coverage <= 1.0:
+        raise ValueError(f"min_coverage must be in [0, 1], got {min_coverage!r}")
     h, w = s.shape
     poly = np.round(uv).astype(np.int32).reshape(-1, 1, 2)
     inside = np.zeros((h, w), np.uint8)
