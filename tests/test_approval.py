@@ -29,7 +29,9 @@ def test_any_change_breaks_the_match(plan):
     moved = [g.copy() for g in plan.segments]
     moved[0][0, 2] += 1e-6  # one via-point moved by a nanometre (1e-6 mm)
     assert not a.matches(replace(plan, segments=moved))
-    assert not a.matches(replace(plan, tool_radius=plan.tool_radius + 0.1))
+    assert not a.matches(replace(plan, tool=replace(plan.tool, radius_mm=plan.tool_radius + 0.1)))
+    assert not a.matches(replace(plan, tool=replace(plan.tool, zone_margin_mm=0.2)))  # the executor's margin
+    assert not a.matches(replace(plan, tool=replace(plan.tool, spot_tol_mm=0.5)))
     assert not a.matches(replace(plan, forbidden_zones=(ForbiddenZone.from_disc([0, 0], 1.0),)))
     assert a.matches(replace(plan, metrics=plan.metrics))  # what the executor does not use may differ
 

@@ -5,6 +5,7 @@ import pytest
 from toolkit.bt import Parallel, Recovery, RepeatUntil, Selector, Sequence, Status
 from toolkit.procedure import (ACTIONS, AutoSurgeon, Bench, Decision, ProcedureOptions, TerminalSurgeon, WorkerAction,
                                check_residue, procedure_tree, run_procedure)
+from toolkit.tool import Tool
 from toolkit.imaging import field_of_view
 from toolkit.sim import World
 
@@ -51,8 +52,10 @@ def test_bad_arguments_are_refused():
         ProcedureOptions(segmentation="otsu")
     with pytest.raises(ValueError, match="options.margin_mm must be a number >= 0, got -0.2"):
         ProcedureOptions(margin_mm=-0.2)
-    with pytest.raises(ValueError, match="options.spot_tol_mm must be a positive number, got 0"):
-        ProcedureOptions(spot_tol_mm=0)
+    with pytest.raises(ValueError, match="spot_tol_mm must be > 0, got 0"):
+        ProcedureOptions(tool=Tool(spot_tol_mm=0))
+    with pytest.raises(TypeError, match="options.tool must be a toolkit.tool.Tool, got float"):
+        ProcedureOptions(tool=7.07)
     with pytest.raises(TypeError, match="world_or_bench must be a World"):
         run_procedure(object())
     with pytest.raises(ValueError, match="action must be one of"):

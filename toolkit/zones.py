@@ -31,14 +31,16 @@ from shapely.ops import unary_union
 
 from ._validate import as_finite_float, as_points, as_positive_float
 from .geometry import Plane
+from .tool import DEFAULT_TOOL
 
 __all__ = ["ForbiddenZone", "as_zones", "first_too_close", "too_close", "zone_clearance", "zone_contains", "keep_out_on_plane",
            "OUT_OF_REACH_MM"]
 
-#: Tumor closer than this to a zone is out of the tool's reach by design: the planner keeps the
-#: disc's centre the tool radius plus a 0.5 mm margin from every zone, and a tilted wall takes up
-#: to a quarter of a millimetre more. The check does not count it, and the evaluation reports it.
-OUT_OF_REACH_MM = 0.75
+#: Tumor closer than this to a zone is out of the default tool's reach by design
+#: (:attr:`toolkit.tool.Tool.out_of_reach_mm`): the planner keeps the disc's centre the tool
+#: radius plus a 0.5 mm margin from every zone, and a tilted wall takes up to a quarter of a
+#: millimetre more. The check does not count it, and the evaluation reports it.
+OUT_OF_REACH_MM = DEFAULT_TOOL.out_of_reach_mm
 
 _WORLD_XY = Plane.from_point_normal([0.0, 0.0, 0.0], [0.0, 0.0, 1.0])
 
@@ -174,21 +176,23 @@ def first_too_close(segments, zones, clearance: float):
     return None
 
 
-def zone_contains(points, zones, *, ceiling_mm: float = np.inf) -> np.ndarray:
-    """For world points ``(N, 3)``: inside a zone's prism and not more than ``ceiling_mm`` above
-    its plane (on the side its normal, turned upwards, points to; below the plane is in).
+def zone_contains(points, zones, *, ceiling_mm: float = np.inf, within_mm: float = 0.0) -> np.ndarray:
+    """For world points ``(N, 3)``: inside a zone's prism (or within ``within_mm`` of it, across
+    the prism: a tool's disc around the point) and not more than ``ceiling_mm`` above its plane
+    (on the side its normal, turned upwards, points to; below the plane is in).
 
     The prism runs through the wall. Well above the wall the tool is in the cavity's air,
     where crossing over a vessel is harmless: the hardware cell's gate refuses only the
     column up to the ceiling.
     """
     p = as_points(points, "points", dim=3)
+    within = as_finite_float(within_mm, "within_mm")
     inside = np.zeros(len(p), bool)
     for z in as_zones(zones):
         n = np.asarray(z.plane.normal, float)
         n = -n if n[2] < 0 else n
         height = (p - np.asarray(z.plane.origin, float)) @ n
-        inside |= (z.distance(p) == 0.0) & (height <= ceiling_mm)
+        inside |= (z.distance(p) <= within) & (height <= ceiling_mm)
     return inside
 
 

@@ -9,6 +9,7 @@ functions in (``toolkit/procedure.py``).
 
 from __future__ import annotations
 
+from ..tool import DEFAULT_TOOL
 from .composites import Parallel, Selector, Sequence
 from .decorators import RepeatUntil
 from .node import Action, Condition
@@ -48,7 +49,7 @@ class StandIn(Action):
         return Status.SUCCESS if result is None else result
 
 
-def thesis_procedure_tree(*, tool_area: float = 7.07, residues=(31.7, 28.0, 4.5), execute_fail_runs=(1,),
+def thesis_procedure_tree(*, tool_area: float = DEFAULT_TOOL.area_mm2, residues=(31.7, 28.0, 4.5), execute_fail_runs=(1,),
                           max_retries: int = 2, max_cycles: int = 5, **tree_options) -> BehaviorTree:
     """Fig. 2.4 with stand-ins: a Recovery node over the scan-plan-execute-check cycle.
 

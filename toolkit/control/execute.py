@@ -25,6 +25,7 @@ import numpy as np
 from scipy import ndimage
 
 from .._validate import as_finite_float, as_int, as_positive_float
+from ..tool import tool_of
 from ..geometry import project_points
 from ..imaging.field import field_of_view
 from ..robot.interface import MotionRefused
@@ -118,18 +119,20 @@ class PlanExecution:
     def __init__(self, robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = True, tol_mm: float = 0.5,
                  speed_mm_s: float = 2.0, lift_mm: float = 0.5, retract_mm: float = 3.0, frames_per_check: int = 6,
                  max_corrections: int = 10, segment_fluorescence=None, truth=None, on_via_point=None,
-                 sfe_margin_mm: float = 0.0, offset_gain: float = 1.0, forbidden_zones=(), zone_margin_mm: float = 0.5,
-                 max_correction_mm: float = 1.5, spot_tol_mm: float = 0.2, aim_mm: float | None = 0.25,
-                 follow_tissue: bool = True):
+                 sfe_margin_mm: float = 0.0, offset_gain: float = 1.0, forbidden_zones=(),
+                 zone_margin_mm: float | None = None, max_correction_mm: float = 1.5, spot_tol_mm: float | None = None,
+                 aim_mm: float | None = 0.25, follow_tissue: bool = True, tool=None):
         segs = getattr(plan, "segments", None)
         if segs is None or not len(segs):
             raise ValueError("plan must have at least one tool-down segment (plan.segments)")
+        self.tool = tool_of(plan, tool)
         self.zones = tuple(getattr(plan, "forbidden_zones", ()) or ()) + as_zones(forbidden_zones)
         self.robot, self.tracker, self.plan = robot, tracker, plan
         self.sfe = sfe
         self.correct_with_sfe = bool(correct_with_sfe) and sfe is not None
         self.tol_mm = as_positive_float(tol_mm, "tol_mm")
-        self.spot_tol_mm = min(self.tol_mm, as_positive_float(spot_tol_mm, "spot_tol_mm"))
+        self.spot_tol_mm = min(self.tol_mm, self.tool.spot_tol_mm if spot_tol_mm is None
+                               else as_positive_float(spot_tol_mm, "spot_tol_mm"))
         self.aim_mm = None if aim_mm is None else as_positive_float(aim_mm, "aim_mm")
         self.speed_mm_s = as_positive_float(speed_mm_s, "speed_mm_s")
         self.lift_mm = as_finite_float(lift_mm, "lift_mm")
@@ -155,13 +158,12 @@ class PlanExecution:
         self._plane_uvw = None
         self._wall = [np.asarray(g, float).reshape(-1, 3) for g in segs]  # the via-points on the wall, as corrected
         self._first = np.cumsum([0] + [len(g) for g in self._wall])
-        self.tool_radius = float(getattr(plan, "tool_radius", float("nan")))
-        if not np.isfinite(self.tool_radius):
-            self.tool_radius = 1.5
+        self.tool_radius = self.tool.radius_mm
         if self.zones:
             _refuse_zone_entry(segs, self.zones, self.tool_radius)
         self.zone_guarded = 0
-        self.zone_margin_mm = as_finite_float(zone_margin_mm, "zone_margin_mm")
+        self.zone_margin_mm = self.tool.zone_margin_mm if zone_margin_mm is None else \
+            as_finite_float(zone_margin_mm, "zone_margin_mm")
         self.max_correction_mm = as_positive_float(max_correction_mm, "max_correction_mm")
         self.rejected = 0  # SFE corrections larger than max_correction_mm, not made
         self._intrinsics = None
@@ -621,11 +623,13 @@ def execute_plan(robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = Tru
         ``offset_gain`` (1: the share of each check's measured robot error that updates the
         feed-forward; below 1 it low-passes the checks' noise, and lags the error),
         ``forbidden_zones`` (ForbiddenZone objects, on top of ``plan.forbidden_zones``),
-        ``zone_margin_mm`` (0.5: an SFE correction may not bring the tool nearer a zone than the
-        tool radius plus this, unless the plan itself is nearer), ``max_correction_mm`` (1.5,
+        ``tool`` (:class:`toolkit.tool.Tool`: default the plan's own, ``plan.tool``; the
+        default tool for a plan without one), ``zone_margin_mm`` (the tool's, 0.5: an SFE
+        correction may not bring the tool nearer a zone than the tool radius plus this, unless
+        the plan itself is nearer), ``max_correction_mm`` (1.5,
         the tool's radius: an SFE correction that would move a via-point farther is not made;
         the tracking error and the tissue's drift are smaller, and the wall's height far from
-        the plan is not known), ``spot_tol_mm`` (0.2: the threshold at a spot, a one-point
+        the plan is not known), ``spot_tol_mm`` (the tool's, 0.2: the threshold at a spot, a one-point
         segment, when below ``tol_mm``; a spot is a single disc, so its error is not averaged
         with neighbouring discs, and a small residue's spot has only a few tenths of a
         millimetre of slack inside the tool radius), ``aim_mm`` (0.25: a tip found inside the

@@ -2,7 +2,8 @@
 
 One file holds the plans of several residues, ``{residue id: [Plan, ...]}`` (ranked), with
 every field: the pattern, the tool-down segments on the surface and on the guidance plane,
-the metrics, the plane, the outline, the tool radius, the zones and the via-points' clearance. Floats are written in full (JSON's
+the metrics, the plane, the outline, the tool (its radius, zone margin and spot tolerance; a file
+from before the tool had a home gives its radius alone), the zones and the via-points' clearance. Floats are written in full (JSON's
 shortest round-trip repr), so a loaded plan equals the saved one exactly.
 """
 
@@ -16,6 +17,7 @@ import numpy as np
 
 from ..geometry import Plane
 from .plan import Plan, PlanMetrics
+from ..tool import Tool
 from ..zones import ForbiddenZone
 
 __all__ = ["save_plans", "load_plans", "plan_to_dict", "plan_from_dict"]
@@ -34,7 +36,7 @@ def plan_to_dict(plan: Plan) -> dict:
     plane = None if plan.plane is None else {k: _arr(getattr(plan.plane, k)) for k in ("origin", "normal", "u", "v")}
     return {"pattern": plan.pattern, "segments": [_arr(s) for s in plan.segments],
             "segments_2d": [_arr(s) for s in plan.segments_2d], "metrics": asdict(plan.metrics), "plane": plane,
-            "outline": _arr(plan.outline), "tool_radius": float(plan.tool_radius),
+            "outline": _arr(plan.outline), "tool_radius": float(plan.tool_radius), "tool": asdict(plan.tool),
             "forbidden_zones": [z.to_dict() for z in plan.forbidden_zones],
             "clearance_mm": [_arr(c) for c in plan.clearance_mm]}
 
@@ -47,7 +49,7 @@ def plan_from_dict(data: dict) -> Plan:
         return Plan(data["pattern"], [np.asarray(s, float).reshape(-1, 3) for s in data["segments"]],
                     PlanMetrics(**data["metrics"]), [np.asarray(s, float).reshape(-1, 2) for s in data["segments_2d"]],
                     plane, None if data["outline"] is None else np.asarray(data["outline"], float),
-                    float(data["tool_radius"]),
+                    Tool(**data["tool"]) if "tool" in data else Tool(radius_mm=float(data["tool_radius"])),
                     tuple(ForbiddenZone.from_dict(z) for z in data.get("forbidden_zones", ())),
                     [np.asarray(c, float).reshape(-1) for c in data.get("clearance_mm", ())])
     except (KeyError, TypeError) as exc:

@@ -8,7 +8,7 @@ The flow of thesis Fig. 3.2: project the contour onto the guidance plane, smooth
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import shapely
@@ -27,6 +27,7 @@ from .projection import DepthMap, guidance_plane, interpolate_segments_on_surfac
 from .surface_coverage import SurfaceSamples, planning_radius
 from .small_area import small_area
 from .zigzag import zigzag
+from ..tool import DEFAULT_TOOL, Tool, as_tool
 from ..zones import as_zones, keep_out_on_plane
 
 __all__ = ["Plan", "PlanMetrics", "TimeModel", "clearance_mm", "plan_residue", "plan_score", "rank_plans", "PATTERNS"]
@@ -114,8 +115,9 @@ class Plan:
         The guidance plane.
     outline : (N, 2) ndarray
         The smoothed residue outline on the guidance plane (the largest part).
-    tool_radius : float
-        Radius of the treatment disc [mm].
+    tool : Tool
+        The tool the plan was made for (:class:`toolkit.tool.Tool`): the executor, the check
+        and the cell's gate use its disc and tolerances. ``tool_radius`` is its radius [mm].
     forbidden_zones : tuple of ForbiddenZone
         The zones the plan was made to keep out of; :func:`toolkit.control.execute_plan`
         refuses it if a via-point is within ``tool_radius`` of one.
@@ -130,9 +132,14 @@ class Plan:
     segments_2d: list = field(repr=False, default_factory=list)
     plane: Plane | None = field(repr=False, default=None)
     outline: np.ndarray | None = field(repr=False, default=None)
-    tool_radius: float = float("nan")
+    tool: Tool = DEFAULT_TOOL
     forbidden_zones: tuple = ()
     clearance_mm: list = field(repr=False, default_factory=list)
+
+    @property
+    def tool_radius(self) -> float:
+        """The radius of the plan's tool disc [mm]."""
+        return self.tool.radius_mm
 
 
 # the clearance a via-point gets above the working height, by the wall model's support there
@@ -160,9 +167,9 @@ def clearance_mm(support_mm) -> np.ndarray:
     return np.clip(_CLEARANCE_PER_MM * (d - _CLEARANCE_FROM_MM), 0.0, _CLEARANCE_MAX_MM)
 
 
-def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=0.5, min_circularity=0.8,
+def plan_residue(contour, surface, *, tool=None, tool_area=None, max_plans=3, smoothing_mm=0.5, min_circularity=0.8,
                  stepover=None, patterns=None, search_radius_mm=0.5, max_spacing_mm=1.0, time_model=None,
-                 healthy_weight_s_per_mm2=None, ordered=None, forbidden_zones=(), zone_margin_mm=0.5,
+                 healthy_weight_s_per_mm2=None, ordered=None, forbidden_zones=(), zone_margin_mm=None,
                  margin_mm=0.0, wall=None) -> list[Plan]:
     """Plan the ablation of one residue: 1 to ``max_plans`` plans, best first.
 
@@ -172,9 +179,12 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         Contour points P_c [mm], ordered or not, possibly noisy.
     surface : (M, 3) array_like
         Surface points P_s [mm] of the residue and around it, possibly noisy.
-    tool_area : float
-        Minimum treatment area A_t of the tool [mm^2]; the tool radius is sqrt(A_t / pi)
-        (7.07 mm^2: the Ø3 mm suction disc).
+    tool : Tool, optional
+        The ablation tool (:class:`toolkit.tool.Tool`; default ``A_t`` = 7.07 mm^2, the Ø3 mm
+        disc). Its radius is the thesis' d_offset; the plans carry it (``Plan.tool``).
+    tool_area : float, optional
+        The thesis' minimum treatment area A_t [mm^2], instead of the tool's own: the radius is
+        sqrt(A_t / pi) (:meth:`Tool.from_area`).
     max_plans : int
         At most this many plans (the thesis delivers up to 3).
     smoothing_mm : float
@@ -204,9 +214,10 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         Where no plan may go (:mod:`toolkit.planning.zones`): the residue is clipped by them,
         every via-point stays at least the tool radius from them, and each plan reports the
         tumor left untreated because of them (``metrics.forbidden_untreated_mm2``).
-    zone_margin_mm : float
+    zone_margin_mm : float, optional
         Via-points keep the tool radius plus this from every zone: room for the robot's
         following error under vision feedback (0.17 mm RMS, 0.4 mm at worst on the bench).
+        Default the tool's (``Tool.zone_margin_mm``, 0.5 mm); given, the plans' tool has it.
     margin_mm : float
         The patterns cover the smoothed outline grown by this much: room for the following
         error at the residue's edge, where a tip a few tenths of a millimetre off leaves a sliver
@@ -253,7 +264,12 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     if spread[1] <= 1e-9 * max(1.0, spread[0]):
         raise ValueError("contour must enclose an area: its points lie on one line")
     s3 = as_points(surface, "surface", dim=3, min_points=1)
-    At = as_positive_float(tool_area, "tool_area")
+    tool = as_tool(tool)
+    if tool_area is not None:
+        tool = Tool.from_area(tool_area, zone_margin_mm=tool.zone_margin_mm, spot_tol_mm=tool.spot_tol_mm)
+    if zone_margin_mm is not None:
+        tool = replace(tool, zone_margin_mm=zone_margin_mm)
+    At = tool.area_mm2
     n_max = as_int(max_plans, "max_plans", min=1)
     rho = as_finite_float(smoothing_mm, "smoothing_mm")
     if rho < 0:
@@ -268,7 +284,7 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     model = TimeModel() if time_model is None else time_model
     if not isinstance(model, TimeModel):
         raise TypeError(f"time_model must be a TimeModel, got {type(model).__name__}")
-    r = math.sqrt(At / math.pi)
+    r = tool.radius_mm
     s = check_stepover(stepover, r)
 
     if ordered is not None and not isinstance(ordered, (bool, np.bool_)):
@@ -278,9 +294,7 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
     if margin < 0:
         raise ValueError(f"margin_mm must be >= 0, got {margin}")
     zones = as_zones(forbidden_zones)
-    zone_margin = as_finite_float(zone_margin_mm, "zone_margin_mm")
-    if zone_margin < 0:
-        raise ValueError(f"zone_margin_mm must be >= 0, got {zone_margin}")
+    zone_margin = tool.zone_margin_mm
     if wall is not None and not callable(getattr(wall, "support_mm", None)):
         raise TypeError(f"wall must be a Surface (fit_surface) or None, got {type(wall).__name__}")
 
@@ -379,7 +393,7 @@ def plan_residue(contour, surface, *, tool_area=7.07, max_plans=3, smoothing_mm=
         metrics = PlanMetrics(n_via, n_ret, length, model.estimate(length, n_via, n_ret, n_spots), coverage, over,
                               plane_cov, untreated)
         clear = [clearance_mm(wall.support_mm(g[:, 0], g[:, 1])) for g in segs3d] if wall is not None else []
-        plans.append(Plan(name, segs3d, metrics, segs2d, plane, outline, r, zones, clear))
+        plans.append(Plan(name, segs3d, metrics, segs2d, plane, outline, tool, zones, clear))
     return rank_plans(plans, healthy_weight_s_per_mm2=weight)[:n_max]
 
 

@@ -16,7 +16,8 @@ import numpy as np
 from scipy import ndimage
 
 from ..geometry import project_points
-from ..zones import OUT_OF_REACH_MM, as_zones
+from ..tool import as_tool
+from ..zones import as_zones
 
 __all__ = ["CheckResult", "check_residue"]
 
@@ -100,7 +101,7 @@ def _aim(robot, tracker, residue, *, height_mm, extent_mm, fov_tan, tol_mm, aim_
 
 
 def check_residue(robot, sfe, tracker, residue, *, height_mm: float = 5.0, clean_area_mm2: float = 0.1,
-                  tol_mm: float = 0.5, tool_radius_mm: float = 1.5, segment=None, forbidden_zones=()) -> CheckResult:
+                  tol_mm: float = 0.5, tool=None, segment=None, forbidden_zones=()) -> CheckResult:
     """Re-image ``residue`` in fluorescence from ``height_mm`` and say whether it is clean.
 
     Parameters
@@ -116,12 +117,14 @@ def check_residue(robot, sfe, tracker, residue, *, height_mm: float = 5.0, clean
         Tool-tip height above the rim plane (the scan's).
     clean_area_mm2 : float
         Clean below this much seen tumor.
-    tool_radius_mm : float
-        How far around the residue to look.
+    tool : Tool, optional
+        The tool the residue was treated with (:class:`toolkit.tool.Tool`, default the default
+        tool): the check looks its radius around the residue, where the disc reached, and leaves
+        out tumor within its ``out_of_reach_mm`` of a forbidden zone.
     segment : callable, optional
         ``image -> mask or Segmentation``; default :func:`toolkit.imaging.segment_fluorescence`.
     forbidden_zones : sequence of ForbiddenZone
-        Tumor the surgeon put out of reach (in a zone, or within ``OUT_OF_REACH_MM`` of one) is
+        Tumor the surgeon put out of reach (in a zone, or within ``tool.out_of_reach_mm`` of one) is
         not counted: it is left on purpose (``excluded_mm2``).
 
     Raises
@@ -130,13 +133,14 @@ def check_residue(robot, sfe, tracker, residue, *, height_mm: float = 5.0, clean
         When the tracker cannot see the markers at the viewing pose (the check never judges
         from a guessed pose).
     """
+    tool = as_tool(tool)
     if segment is None:
         from ..imaging import segment_fluorescence as segment
     K = getattr(sfe, "intrinsics", None)
     # the field is the frame's inscribed disc (the SFE's is circular), less a tenth for the aim
     fov_tan = (0.9 * min(K.cx, K.cy, K.width - K.cx, K.height - K.cy) / max(K.fx, K.fy)) if K is not None else 0.5
     c = residue.centroid
-    extent = float(np.max(np.linalg.norm(residue.contour - c, axis=1))) + float(tool_radius_mm)
+    extent = float(np.max(np.linalg.norm(residue.contour - c, axis=1))) + tool.radius_mm
     pose, aim_miss = _aim(robot, tracker, residue, height_mm=float(height_mm), extent_mm=extent, fov_tan=fov_tan,
                 tol_mm=tol_mm)
     frame = replace(sfe.capture(fluorescence=True), world_from_camera=pose)
@@ -148,19 +152,19 @@ def check_residue(robot, sfe, tracker, residue, *, height_mm: float = 5.0, clean
     uv = project_points(residue.contour, pose, K, distort=False)
     region = np.zeros((h, w), np.uint8)
     cv2.fillPoly(region, [np.round(uv).astype(np.int32).reshape(-1, 1, 2)], 1)
-    grow = int(round(tool_radius_mm * K.fx / max(distance, 1e-6)))
+    grow = int(round(tool.radius_mm * K.fx / max(distance, 1e-6)))
     if grow > 0:
         region = cv2.dilate(region, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1)))
     region = region.astype(bool)
     px_mm2 = (distance / K.fx) * (distance / K.fy)
     excluded = 0.0
     zones = as_zones(forbidden_zones)
-    if zones:  # out of the tool's reach by design: the zone, grown by OUT_OF_REACH_MM
+    if zones:  # out of the tool's reach by design: the zone, grown by the tool's out_of_reach_mm
         out = np.zeros((h, w), np.uint8)
         for z in zones:
             zuv = project_points(z.outline_world(), pose, K, distort=False)
             cv2.fillPoly(out, [np.round(zuv).astype(np.int32).reshape(-1, 1, 2)], 1)
-        reach = int(round(OUT_OF_REACH_MM * K.fx / max(distance, 1e-6)))
+        reach = int(round(tool.out_of_reach_mm * K.fx / max(distance, 1e-6)))
         if reach > 0:
             out = cv2.dilate(out, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1)))
         out = out.astype(bool)

@@ -72,11 +72,12 @@ from __future__ import annotations
 
 import functools
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .._validate import as_int
+from ..tool import DEFAULT_TOOL, Tool, as_tool
 from ..bt import Action, BehaviorTree, Blackboard, Condition, Parallel, Recovery, RepeatUntil, Selector, Sequence
 from .check import check_residue
 from .surgeon import AutoSurgeon, Decision, Surgeon
@@ -106,8 +107,12 @@ class ProcedureOptions:
         Tick rate of the tree (None: as fast as it goes).
     scan_n, scan_spacing_mm, scan_height_mm : int, float, float
         The raster (Table 6.1: 7x7 at 4 mm, 5 mm above the rim).
-    tool_area : float
-        The treatment disc's area A_t [mm^2]: residues up to it are small.
+    tool : Tool
+        The ablation tool (:class:`toolkit.tool.Tool`: its disc, zone margin and spot
+        tolerance), configured once: the planner makes the plans for it, the plans carry it to
+        the executor (and the cell's gate), and the check looks that far around a residue.
+        Residues up to its area (the thesis' A_t) are small. ``planner`` may still override
+        ``tool_area`` or ``zone_margin_mm``; the plans then carry the tool so changed.
     margin_mm : float
         The plans cover each residue grown by this much (``plan_residue(margin_mm=...)``): room
         for the following error at the edge, where the move-check-correct threshold (``tol_mm``)
@@ -123,11 +128,6 @@ class ProcedureOptions:
         (``execute_plan(follow_tissue=...)``). False: the thesis' per-via-point correction alone,
         which pulls a via-point in but never out, so a tumor that drifted outwards keeps a
         sliver at its edge (8 of the 9 failures in seeds 100-277 of the 1000-trial run).
-    spot_tol_mm : float
-        The move-check-correct threshold at a spot (``execute_plan(spot_tol_mm=...)``), when
-        below ``tol_mm``. 0.2 mm: in 100 trials at the thesis' 0.5 mm everywhere, a 2.8 mm²
-        spot near the rim kept 1 % at its edge, its tip accepted 0.49 mm off with 0.39 mm of
-        slack.
     open_loop : bool
         Execute as the robot believes, with no stereo or SFE feedback
         (:func:`toolkit.control.execute_open_loop`): the ablation that shows what the feedback
@@ -162,11 +162,10 @@ class ProcedureOptions:
     scan_n: int = 7
     scan_spacing_mm: float = 4.0
     scan_height_mm: float = 5.0
-    tool_area: float = 7.07
+    tool: Tool = DEFAULT_TOOL
     margin_mm: float = 0.3
     planner: dict = field(default_factory=dict)
     tol_mm: float = 0.5
-    spot_tol_mm: float = 0.2
     speed_mm_s: float = 2.0
     correct_with_sfe: bool = True
     follow_tissue: bool = True
@@ -186,7 +185,8 @@ class ProcedureOptions:
         for name in ("max_retries", "max_replans"):
             v = getattr(self, name)
             as_int(v, f"options.{name}", min=0)
-        for name in ("scan_spacing_mm", "tool_area", "tol_mm", "spot_tol_mm", "speed_mm_s", "clean_area_mm2"):
+        as_tool(self.tool, "options.tool")
+        for name in ("scan_spacing_mm", "tol_mm", "speed_mm_s", "clean_area_mm2"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v) or v <= 0:
                 raise ValueError(f"options.{name} must be a positive number, got {v!r}")
@@ -248,7 +248,7 @@ def _enters(plan, zones) -> bool:
     """A via-point of ``plan`` within its tool radius of a zone."""
     from ..zones import too_close
 
-    return any(bad.any() for bad in too_close(plan.segments, zones, float(getattr(plan, "tool_radius", 1.5))))
+    return any(bad.any() for bad in too_close(plan.segments, zones, plan.tool_radius))
 
 
 def _clock(robot) -> float:
@@ -356,11 +356,23 @@ class _Steps:
         bb["plans"] = {**bb["plans"], rid: []}
         return True
 
+    @functools.cached_property
+    def tool(self) -> Tool:
+        """The procedure's tool, with the planner options' ``tool_area`` and ``zone_margin_mm`` if
+        they give one (the plans carry it on to the executor)."""
+        tool, planner = self.options.tool, self.options.planner
+        if planner.get("tool_area") is not None:
+            tool = Tool.from_area(planner["tool_area"], zone_margin_mm=tool.zone_margin_mm, spot_tol_mm=tool.spot_tol_mm)
+        if planner.get("zone_margin_mm") is not None:
+            tool = replace(tool, zone_margin_mm=planner["zone_margin_mm"])
+        return tool
+
     def _planner_options(self, bb, extra=None) -> dict:
         """The options of :func:`toolkit.planning.plan_residue`: the procedure's, the planner's,
         the surgeon's (``extra``), and the zones marked so far."""
-        return {"tool_area": self.options.tool_area, "margin_mm": self.options.margin_mm, "wall": bb.get("surface"),
-                **self.options.planner, **(extra or {}), "forbidden_zones": bb.get("forbidden_zones", ())}
+        planner = {k: v for k, v in self.options.planner.items() if k not in ("tool_area", "zone_margin_mm")}
+        return {"tool": self.tool, "margin_mm": self.options.margin_mm, "wall": bb.get("surface"),
+                **planner, **(extra or {}), "forbidden_zones": bb.get("forbidden_zones", ())}
 
     def plan(self, pattern):
         def run(bb) -> bool:
@@ -375,7 +387,7 @@ class _Steps:
         return run
 
     def small(self, bb) -> bool:
-        return bb["residue"].area_mm2 <= self.options.tool_area
+        return bb["residue"].area_mm2 <= self.tool.area_mm2
 
     def select(self, bb, cancel) -> bool:
         """Ask the surgeon (in a worker: a person may take minutes, and the tree keeps ticking;
@@ -428,7 +440,7 @@ class _Steps:
         report = self._progress(bb, "execute")
         truth = getattr(self.robot, "true_tip_pose", None)  # the simulator's, for the log only
         kwargs = dict(sfe=self.bench.sfe if self.options.correct_with_sfe else None, tol_mm=self.options.tol_mm,
-                      spot_tol_mm=self.options.spot_tol_mm, follow_tissue=self.options.follow_tissue,
+                      follow_tissue=self.options.follow_tissue,
                       speed_mm_s=self.options.speed_mm_s, cancel=cancel, forbidden_zones=bb.get("forbidden_zones", ()),
                       truth=None if truth is None else (lambda: truth()[:3, 3]),
                       segment_fluorescence=self._segment,
@@ -456,6 +468,7 @@ class _Steps:
             if cancel.is_set():
                 return False
             results[residue.id] = check_residue(self.robot, self.bench.sfe, self.bench.tracker, residue,
+                                                tool=getattr(bb["choice"][residue.id].plan, "tool", None) or self.tool,
                                                 height_mm=self.options.scan_height_mm,
                                                 clean_area_mm2=self.options.clean_area_mm2, tol_mm=self.options.tol_mm,
                                                 forbidden_zones=bb.get("forbidden_zones", ()),

@@ -4,7 +4,8 @@ plan changed after approval (one via-point moved by a micron) is refused.
 
 The digest covers what the executor uses: the pattern, every tool-down via-point on the
 surface, the guidance plane's normal (the tool is lifted and retracted along it), the tool
-radius and the forbidden zones. It is taken over canonical JSON (sorted keys, no spaces,
+(its radius, zone margin and spot tolerance: :class:`toolkit.tool.Tool`) and the forbidden
+zones. It is taken over canonical JSON (sorted keys, no spaces,
 floats in full), so it is the same on any machine.
 
 Examples
@@ -29,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..tool import tool_of
+
 __all__ = ["Approval", "plan_digest"]
 
 
@@ -40,8 +43,9 @@ def _canonical(plan) -> dict:
     plane = getattr(plan, "plane", None)
     normal = None if plane is None else np.asarray(plane.normal, float).tolist()
     zones = [z.to_dict() for z in (getattr(plan, "forbidden_zones", ()) or ())]
+    tool = tool_of(plan)  # the executor takes its disc and tolerances from the plan's tool
     return {"pattern": str(getattr(plan, "pattern", "")), "segments": segments, "normal": normal,
-            "tool_radius": float(getattr(plan, "tool_radius", float("nan"))), "forbidden_zones": zones}
+            "tool_radius": tool.radius_mm, "tool": asdict(tool), "forbidden_zones": zones}
 
 
 def plan_digest(plan) -> str:

@@ -16,6 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from .approval import Approval
+from ..tool import DEFAULT_TOOL
 from ..zones import zone_contains
 
 __all__ = ["KINDS", "FuzzCase", "fuzzed_plan", "fault_mix", "judge"]
@@ -32,7 +33,7 @@ class FuzzCase:
 
 def _plan(points) -> SimpleNamespace:
     return SimpleNamespace(pattern="fuzz", segments=[np.asarray(p, float).reshape(-1, 3) for p in points], plane=None,
-                           tool_radius=1.5, forbidden_zones=())
+                           tool=DEFAULT_TOOL, tool_radius=DEFAULT_TOOL.radius_mm, forbidden_zones=())
 
 
 def fuzzed_plan(seed: int, box, zone_centre=(0.0, 6.0), zone_radius: float = 1.5) -> FuzzCase:

@@ -11,7 +11,8 @@ order, it refuses (motion stops, and the refusal is logged with its reason):
    set-point that far away is a bug, not a move);
 4. a target outside the workspace box (the cavity plus a margin);
 5. a target inside a forbidden zone (:mod:`toolkit.zones`), up to ``zone_ceiling_mm`` above
-   its plane (higher, the tool passes over it in the cavity's air).
+   its plane (higher, the tool passes over it in the cavity's air); with a ``tool``, a target
+   whose disc (the tool's radius around the tip) would reach into one.
 
 Then it limits: a step longer than ``max_step_mm`` is clamped to it, and so is a step faster
 than ``max_speed_mm_s`` since the last check. The step is then cut to what the packet can
@@ -45,6 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validate import as_positive_float
+from ..tool import as_tool
 from ..zones import as_zones, zone_contains
 
 __all__ = ["SafetyGate", "Verdict"]
@@ -112,11 +114,16 @@ class SafetyGate:
         A zone forbids its prism up to this height above its plane (the wall, for a zone drawn
         on a residue's guidance plane): above it the tool is in the cavity's air, and may cross
         over a vessel between segments. ``inf`` forbids the whole column.
+    tool : Tool, optional
+        The tool in the arm (:class:`toolkit.tool.Tool`): its disc may not enter a zone, the
+        rule the planner and the executor keep with room to spare (the planner keeps the
+        tool's ``zone_margin_mm`` more). None: the tip alone may not. The cell sets the plan's
+        tool for each plan it sends (:func:`toolkit.robot.cell.send_plan`).
     """
 
     def __init__(self, workspace, *, forbidden_zones=(), max_step_mm: float = 0.5, max_speed_mm_s: float = 5.0,
                  reject_jump_mm: float = 75.0, feedback_timeout_s: float = 0.5, quantum_mm: float = 0.001,
-                 zone_ceiling_mm: float = 2.0):
+                 zone_ceiling_mm: float = 2.0, tool=None):
         self.lo, self.hi = _box(workspace)
         self.zones = as_zones(forbidden_zones)
         self.max_step_mm = as_positive_float(max_step_mm, "max_step_mm")
@@ -127,9 +134,20 @@ class SafetyGate:
         self.zone_ceiling_mm = float(zone_ceiling_mm)
         if not self.zone_ceiling_mm == self.zone_ceiling_mm:
             raise ValueError(f"zone_ceiling_mm must be a number of mm (inf: the whole column), got {zone_ceiling_mm!r}")
+        self.tool = None if tool is None else as_tool(tool)
         self.log: list = []  # every refusal and clamp, as dicts
         self._feedback_t = None
         self._last_t = None
+
+    def _in_zone(self, points) -> bool:
+        within = 0.0 if self.tool is None else self.tool.radius_mm
+        return bool(self.zones) and bool(np.any(zone_contains(points, self.zones, ceiling_mm=self.zone_ceiling_mm,
+                                                              within_mm=within)))
+
+    def _zone_reason(self) -> str:
+        if self.tool is None:
+            return "target inside a forbidden zone"
+        return f"the tool's disc (radius {self.tool.radius_mm:.2f} mm) would enter a forbidden zone"
 
     def note_feedback(self, t: float) -> None:
         """The tracker saw the markers at time ``t`` [s]."""
@@ -173,8 +191,8 @@ class SafetyGate:
         if not limit:
             if np.any(n < self.lo) or np.any(n > self.hi):
                 return self._refuse("target outside the workspace", now, c, n)
-            if self.zones and np.any(zone_contains(n[None], self.zones, ceiling_mm=self.zone_ceiling_mm)):
-                return self._refuse("target inside a forbidden zone", now, c, n)
+            if self._in_zone(n[None]):
+                return self._refuse(self._zone_reason(), now, c, n)
             return Verdict(True, n, "", False, now)
         bound, why = self.max_step_mm, "step"
         if self._last_t is not None and now > self._last_t:
@@ -190,8 +208,8 @@ class SafetyGate:
         ends = np.vstack([n, target])  # the target asked for, and the step towards it
         if np.any(ends < self.lo) or np.any(ends > self.hi):
             return self._refuse("target outside the workspace", now, c, n)
-        if self.zones and np.any(zone_contains(ends, self.zones, ceiling_mm=self.zone_ceiling_mm)):
-            return self._refuse("target inside a forbidden zone", now, c, n)
+        if self._in_zone(ends):
+            return self._refuse(self._zone_reason(), now, c, n)
         self._last_t = now
         if clamped:
             reason = f"{why} limit: {length:.3f} mm clamped to {bound:.3f} mm"

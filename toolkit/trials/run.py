@@ -228,7 +228,7 @@ def run_trial(spec) -> TrialResult:
             cell_dir = tempfile.mkdtemp(prefix=f"trial_{spec.seed}_cell_")  # the command log, removed after
             stand_in, executor = _cell(world, spec, Path(cell_dir) / "cell.jsonl")
         result = run_procedure(world, surgeon=AutoSurgeon(), options=options, executor=executor)
-        reasons = judge(result, options.tool_area)
+        reasons = judge(result, options.tool.area_mm2)
         cell = {} if stand_in is None else _cell_report(stand_in)
         if cell.get("unlogged"):
             reasons = reasons + ("datagrams not passed by the gate",)

@@ -65,6 +65,7 @@ from ..._validate import as_positive_float
 from ..approval import Approval
 from ..clock import RealClock
 from ..commandlog import CommandLog
+from ...tool import tool_of
 from ..gate import SafetyGate
 from ..interface import MotionRefused, Robot, ToolPose
 from ..itp import E_STOP, INIT, PEDAL_DN, PEDAL_UP, NONCE_SIZE, datagram_digest, encode, packet_from_increment, sign
@@ -1062,13 +1063,14 @@ def send_plan(robot: RavenItpRobot, plan, approval, *, tracker, sfe=None, **opti
                     dry_run=robot.dry_run)
     if robot.dry_run:
         tracker, sfe = robot.virtual_tracker(), None
-    own = robot.tracker
+    own, gate_tool = robot.tracker, robot.gate.tool
     if not robot.dry_run and tracker is not own:
         robot.tracker = tracker  # one tracker for the cell's frames and the executor's checks
+    robot.gate.tool = tool_of(plan, options.get("tool"))  # the disc this plan was made for may not enter a zone
     try:
         ex = execute_plan(robot, tracker, plan, sfe=sfe, correct_with_sfe=sfe is not None, **options)
     finally:
-        robot.tracker = own
+        robot.tracker, robot.gate.tool = own, gate_tool
     robot.log.write(robot.time, "plan end", reason=ex.reason, via_points=len(ex.via_points),
                     path_rms_mm=ex.path_rms_mm)
     return ex

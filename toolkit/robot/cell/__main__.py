@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from ...planning.io import load_plans
+from ...tool import tool_of
 from ..approval import Approval
 from ..gate import SafetyGate
 from ..interface import MotionRefused
@@ -241,7 +242,7 @@ def main(argv=None) -> int:
         zones = tuple(plan.forbidden_zones)
         options = dict(lab.gate_options) if lab is not None else {}
         options["max_speed_mm_s"] = args.max_speed if args.max_speed is not None else options.get("max_speed_mm_s", 5.0)
-        gate = SafetyGate(box, forbidden_zones=zones, **options)
+        gate = SafetyGate(box, forbidden_zones=zones, tool=tool_of(plan), **options)
         with RavenItpRobot(address, tracker, gate=gate, log_path=log, hmac_key=key, clock=clock,
                            rate_hz=args.rate_hz, arm=args.robot_arm, build=args.build) as cell:
             if args.stand_in and args.arm and not (args.register or args.registration):
