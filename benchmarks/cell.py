@@ -294,7 +294,8 @@ def _full_run(job) -> dict:
     """One whole procedure through the cell (or directly), on its own process."""
     import tempfile as _t
 
-    from toolkit.procedure import ProcedureOptions, run_procedure
+    from toolkit.evaluation import judged_procedure
+    from toolkit.procedure import ProcedureOptions
     from toolkit.robot.cell import cell_executor
 
     name, seed, through_cell = job
@@ -308,7 +309,7 @@ def _full_run(job) -> dict:
             bench.cell.arm()
             executor = cell_executor(bench.cell)
         t0 = world.robot.time
-        result = run_procedure(world, options=ProcedureOptions(tick_hz=None), executor=executor)
+        result = judged_procedure(world, options=ProcedureOptions(tick_hz=None), executor=executor)
         robot_s = world.robot.time - t0
         faults = []
         if bench is not None:

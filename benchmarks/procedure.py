@@ -22,7 +22,8 @@ import time
 import numpy as np
 
 from toolkit.control import execute_open_loop
-from toolkit.procedure import ProcedureOptions, run_procedure
+from toolkit.evaluation import judged_procedure
+from toolkit.procedure import ProcedureOptions
 from toolkit.sim import World
 
 THESIS_TABLE_6_1 = {"scanning": 196, "3D reconstruction": 2, "tumor localization": 3, "planning": 1, "execute": 136,
@@ -42,7 +43,7 @@ def perfect_robot(phantom, plans):
 def main():
     t0 = time.perf_counter()
     with World(seed=0) as world:
-        result = run_procedure(world, options=ProcedureOptions(tick_hz=10.0))
+        result = judged_procedure(world, options=ProcedureOptions(tick_hz=10.0))
         robot_s = world.robot.time
         phantom = world.phantom
     wall = time.perf_counter() - t0
@@ -102,7 +103,7 @@ def forbidden_zone():
 
     surgeon = _MarksAVessel()
     with World(seed=0) as world:
-        result = run_procedure(world, surgeon=surgeon, options=ProcedureOptions(tick_hz=10.0))
+        result = judged_procedure(world, surgeon=surgeon, options=ProcedureOptions(tick_hz=10.0))
         zone, t = surgeon.zone, world.tissue
         x0, _, _, y1 = world.phantom.texture_extent
         rows, cols = np.mgrid[0:t.labels.shape[0], 0:t.labels.shape[1]]

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from toolkit.bt import Status
-from toolkit.procedure import Bench, PlanChooser, ProcedureOptions, procedure_tree, run_procedure
+from toolkit.evaluation import judged_procedure
+from toolkit.procedure import Bench, ProcedureOptions, procedure_tree, run_procedure
+from toolkit.viz import PlanChooser
 from toolkit.sim import World
 
 FAST = ProcedureOptions(tick_hz=200.0)
@@ -51,7 +53,7 @@ def test_the_procedure_goes_on_with_the_plan_the_person_picked():
     hand.start()
     try:
         with World(seed=0) as world, chooser.ui_ticks() as on_tick:
-            result = run_procedure(world, surgeon=chooser, options=FAST, on_tick=on_tick)
+            result = judged_procedure(world, surgeon=chooser, options=FAST, on_tick=on_tick)
             tissue, phantom = world.tissue, world.phantom
     finally:
         chooser.close()

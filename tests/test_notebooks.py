@@ -48,7 +48,8 @@ def test_notebook_07_holds_for_a_person_who_halts_or_skips(person, tmp_path, mon
     """Notebook 07's cells after the run, and its closing asserts, on a real run in which the
     surgeon halts at the first choice, or skips every residue: only what is true of every run
     is asserted there, and no cell assumes a plan was approved or a residue checked."""
-    from toolkit.procedure import Decision, ProcedureOptions, run_procedure
+    from toolkit.evaluation import judged_procedure
+    from toolkit.procedure import Decision, ProcedureOptions
 
     class Person:  # the chooser's decisions, without the widget
         def __init__(self):
@@ -67,7 +68,7 @@ def test_notebook_07_holds_for_a_person_who_halts_or_skips(person, tmp_path, mon
     monkeypatch.setenv("TMPDIR", str(tmp_path))  # where cell 13 would save an approval
     code = ["".join(c["source"]) for c in json.loads((NOTEBOOKS[0].parent / "07_full_procedure.ipynb").read_text())
             ["cells"] if c["cell_type"] == "code"]
-    run = next(i for i, src in enumerate(code) if "run_procedure(" in src)
+    run = next(i for i, src in enumerate(code) if "judged_procedure(" in src)
     ns = {}
     exec(code[0], ns)  # the imports and the world
     assert ns["CLICK_FROM_CODE"] is False
@@ -75,7 +76,7 @@ def test_notebook_07_holds_for_a_person_who_halts_or_skips(person, tmp_path, mon
     chooser = ns["chooser"] = Person()
     ns["out"] = tmp_path
     try:
-        ns["result"] = run_procedure(ns["world"], surgeon=chooser, options=ProcedureOptions(), out=tmp_path)
+        ns["result"] = judged_procedure(ns["world"], surgeon=chooser, options=ProcedureOptions(), out=tmp_path)
         assert [d.action for d in chooser.decisions] == (["halt"] if person == "halts" else ["skip", "skip"])
         for src in code[run + 1:]:
             exec(src, ns)

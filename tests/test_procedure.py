@@ -5,6 +5,7 @@ import pytest
 from toolkit.bt import Parallel, Recovery, RepeatUntil, Selector, Sequence, Status
 from toolkit.procedure import (ACTIONS, AutoSurgeon, Bench, Decision, ProcedureOptions, TerminalSurgeon, WorkerAction,
                                check_residue, procedure_tree, run_procedure)
+from toolkit.evaluation import judged_procedure
 from toolkit.tool import Tool
 from toolkit.imaging import field_of_view
 from toolkit.sim import World
@@ -135,7 +136,7 @@ def test_an_e_stop_during_execution_is_recovered(tmp_path):
                 fired.append(robot.time)
 
         world.robot.listeners.append(e_stop)
-        result = run_procedure(world, options=FAST, on_tick=on_tick, out=tmp_path)
+        result = judged_procedure(world, options=FAST, on_tick=on_tick, out=tmp_path)
         assert fired and result.status is Status.SUCCESS
         tree = result.tree
         assert tree.root.counter == 1  # one recovery

@@ -87,7 +87,8 @@ def _report_residues(bb) -> bool:
 
 def _run_procedure(bb) -> bool:
     """The whole procedure of Fig. 2.4 on the simulated bench (default error model)."""
-    from .procedure import AutoSurgeon, ProcedureOptions, TerminalSurgeon, run_procedure
+    from .evaluation import judged_procedure
+    from .procedure import AutoSurgeon, ProcedureOptions, TerminalSurgeon
     from .sim import World
 
     t0 = time.perf_counter()
@@ -112,7 +113,7 @@ def _run_procedure(bb) -> bool:
         executor = cell_executor(stand_in.cell)
     t_robot = world.robot.time
     options = ProcedureOptions(tick_hz=None, segmentation_options=bb.get("segmentation_options"))
-    result = run_procedure(world, surgeon=surgeon, options=options, out=bb["out"],
+    result = judged_procedure(world, surgeon=surgeon, options=options, out=bb["out"],
                            progress=not bb.get("interactive"), executor=executor)  # bars would garble the prompt
     bb["result"] = result
     if bb.get("cell"):

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 from ._validate import as_int, as_points, as_positive_float, as_probability
 from .geometry import split_edges
 
-__all__ = ["PlannerCase", "ProcedureOutcome", "align_to_surface", "planner_case", "procedure_outcome",
-           "residue_surface_points", "surface_coverage"]
+__all__ = ["PlannerCase", "ProcedureOutcome", "align_to_surface", "judged_procedure", "planner_case",
+           "procedure_outcome", "residue_surface_points", "surface_coverage"]
 
 
 def align_to_surface(points, phantom, *, iterations: int = 15, trim: float = 0.98):
@@ -312,6 +312,40 @@ def procedure_outcome(phantom, tissue_outcome, history, round_outcomes=(), *, cl
     below = float(np.max(phantom.height(v[:, 0], v[:, 1]) - v[:, 2])) if len(v) else float("nan")
     return ProcedureOutcome(rows, float(tissue_outcome.healthy_removed_mm2), len(tissue_outcome.collisions), checks,
                             bool(success), below)
+
+
+def judged_procedure(world, **options):
+    """Run the procedure on the simulated ``world`` (:func:`toolkit.procedure.run_procedure`,
+    with ``options``) and judge it against the world's ground truth after the run.
+
+    Returns the :class:`toolkit.procedure.ProcedureResult` with the judge's fields filled:
+    ``outcome`` (:func:`procedure_outcome`), ``tissue`` (the simulator's tissue at the end) and
+    ``round_tissue`` (the tissue right after each round's check, to judge the checks by). The
+    procedure itself is never given the truth: the tissue is read from beside it, after each
+    tick, and the outcome only once the run has ended.
+    """
+    from .procedure import run_procedure
+
+    tissue = getattr(world, "tissue", None)
+    if tissue is None or getattr(world, "phantom", None) is None:
+        raise TypeError(f"world must be a simulated World (with its tissue and phantom), got {type(world).__name__}")
+    round_tissue = []
+    on_tick = options.pop("on_tick", None)
+
+    def watch(tree):
+        bb = tree.blackboard
+        if len(bb.get("history", [])) > len(round_tissue):  # a round's check just ended: the truth then
+            round_tissue.append(tissue.outcome(bb.get("forbidden_zones", ())))
+        if on_tick is not None:
+            on_tick(tree)
+
+    result = run_procedure(world, on_tick=watch, **options)
+    bb = result.tree.blackboard
+    result.round_tissue = round_tissue
+    result.tissue = tissue.outcome(bb.get("forbidden_zones", ()))
+    result.outcome = procedure_outcome(world.phantom, result.tissue, result.rounds, round_tissue,
+                                       tissue_offset=getattr(world, "tissue_offset_at", None))
+    return result
 
 
 def _executed_vias(history, tissue_offset=None) -> np.ndarray:

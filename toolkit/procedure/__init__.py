@@ -4,8 +4,10 @@
 :class:`Bench` (the SFE and the stereo tracker); :func:`run_procedure` builds it on a
 simulated ``World`` (or a bench), runs it to the end and returns a :class:`ProcedureResult`.
 The surgeon decides at the select action (:class:`Surgeon`: :class:`AutoSurgeon`,
-:class:`TerminalSurgeon`, and the widget :class:`PlanChooser`). Nothing here imports the simulator; ground truth is read after the
-run, by :mod:`toolkit.evaluation`.
+:class:`TerminalSurgeon`, and the widget :class:`toolkit.viz.PlanChooser`, which lives above
+this package: it imports :mod:`toolkit.decision`, not the procedure). Nothing here imports the
+simulator or the ground truth: :func:`toolkit.evaluation.judged_procedure` runs the procedure on a
+simulated world and judges it after the run.
 """
 
 from .check import CheckResult, check_residue
@@ -16,18 +18,8 @@ from .worker import WorkerAction
 
 
 
-def __getattr__(name):
-    # the plan chooser is a widget: it lives in toolkit.viz, and loads only when asked for
-    if name == "PlanChooser":
-        from ..viz.chooser import PlanChooser
-
-        return PlanChooser
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 __all__ = [
     "ACTIONS",
-    "PlanChooser",
     "AutoSurgeon",
     "Bench",
     "CheckResult",

@@ -29,9 +29,13 @@ class ProcedureResult:
     halted : str or None
         Why the surgeon halted, if they did.
     outcome : toolkit.evaluation.ProcedureOutcome or None
-        In the simulator, the ground truth, judged after the run.
+        In the simulator, the ground truth, judged after the run by
+        :func:`toolkit.evaluation.judged_procedure` (None from :func:`run_procedure`: the
+        procedure never reads the ground truth).
     tissue : toolkit.sim.Outcome or None
-        The simulator's tissue at the end.
+        The simulator's tissue at the end (the same).
+    round_tissue : list of toolkit.sim.Outcome
+        The simulator's tissue right after each round's check (the same).
     """
 
     tree: object
@@ -91,7 +95,9 @@ class _Bars:
 
 def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_tick=None,
                   progress: bool = False, executor=None) -> ProcedureResult:
-    """Run the whole procedure and return its :class:`ProcedureResult`.
+    """Run the whole procedure and return its :class:`ProcedureResult`: what ran, never judged
+    here (the ground truth stays out of the procedure: :func:`toolkit.evaluation.judged_procedure`
+    runs this on a simulated world and judges it against the world's truth after the run).
 
     Parameters
     ----------
@@ -125,9 +131,6 @@ def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_ti
                             f"{type(world).__name__} lacks {', '.join(missing)}")
         robot, bench = world.robot, Bench(world.sfe, world.tracker, executor)
     tree = procedure_tree(robot, bench, surgeon, options=options)
-    options = tree.blackboard["options"]
-    tissue = getattr(world, "tissue", None)  # the simulator's truth, only read, never given to the tree
-    round_tissue = []
     # even "as fast as it goes" leaves the workers the interpreter: a loop that never sleeps holds the
     # GIL against every numpy and OpenCV call of the worker threads (measured: 20x slower); 100 Hz
     # answers a finished step within 10 ms and takes the workers 1 % of the interpreter
@@ -139,8 +142,6 @@ def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_ti
     def watch(t):
         if bars is not None:
             bars.update(t)
-        if tissue is not None and len(t.blackboard.get("history", [])) > len(round_tissue):
-            round_tissue.append(tissue.outcome(t.blackboard.get("forbidden_zones", ())))  # the truth at each check
         if on_tick is not None:
             on_tick(t)
 
@@ -152,13 +153,7 @@ def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_ti
     bb = tree.blackboard
     history = list(bb.get("history", []))
     timings = pd.DataFrame(bb.get("timings", []), columns=["round", "action", "wall_s", "robot_s"])
-    result = ProcedureResult(tree, status, history, timings, bb.get("halted"), round_tissue=round_tissue)
-    if tissue is not None:
-        from ..evaluation import procedure_outcome
-
-        result.tissue = tissue.outcome(bb.get("forbidden_zones", ()))
-        result.outcome = procedure_outcome(world.phantom, result.tissue, history, round_tissue,
-                                           tissue_offset=getattr(world, "tissue_offset_at", None))
+    result = ProcedureResult(tree, status, history, timings, bb.get("halted"))
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)

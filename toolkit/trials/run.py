@@ -211,7 +211,8 @@ def run_trial(spec) -> TrialResult:
     Never raises for a failure of the procedure: an exception becomes a "procedure error"
     result with its traceback. (A ``spec`` that is not a :class:`TrialSpec` is a TypeError.)
     """
-    from ..procedure import AutoSurgeon, run_procedure
+    from ..evaluation import judged_procedure
+    from ..procedure import AutoSurgeon
     from .spec import TrialSpec
 
     if not isinstance(spec, TrialSpec):
@@ -227,7 +228,7 @@ def run_trial(spec) -> TrialResult:
         if spec.link is not None:  # through the hardware cell, over the spec's damaged link
             cell_dir = tempfile.mkdtemp(prefix=f"trial_{spec.seed}_cell_")  # the command log, removed after
             stand_in, executor = _cell(world, spec, Path(cell_dir) / "cell.jsonl")
-        result = run_procedure(world, surgeon=AutoSurgeon(), options=options, executor=executor)
+        result = judged_procedure(world, surgeon=AutoSurgeon(), options=options, executor=executor)
         reasons = judge(result, options.tool.area_mm2)
         cell = {} if stand_in is None else _cell_report(stand_in)
         if cell.get("unlogged"):

@@ -31,7 +31,7 @@ import ipywidgets as W
 import numpy as np
 
 from ..planning.outline import read_outline
-from ..procedure.surgeon import Decision
+from ..decision import Decision
 from ..zones import ForbiddenZone
 
 __all__ = ["PlanChooser"]
