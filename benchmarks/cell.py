@@ -43,7 +43,8 @@ from concurrent.futures import ProcessPoolExecutor
 from toolkit.control import execute_plan
 from toolkit.phantom import load_phantom, make_phantom
 from toolkit.planning import plan_residue
-from toolkit.robot import Approval, MotionRefused, send_plan
+from toolkit.cell import send_plan
+from toolkit.robot import Approval, MotionRefused
 from toolkit.robot.commandlog import read_log
 from toolkit.robot.faults import FrozenTracker, Spoofer, replay
 from toolkit.robot.standin import StandIn
@@ -296,7 +297,7 @@ def _full_run(job) -> dict:
 
     from toolkit.evaluation import judged_procedure
     from toolkit.procedure import ProcedureOptions
-    from toolkit.robot.cell import cell_executor
+    from toolkit.cell import cell_executor
 
     name, seed, through_cell = job
     phantom = load_phantom() if name == "default" else make_phantom(int(name.split()[-1]))

@@ -10,8 +10,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from toolkit.robot import (Approval, ItpServer, MotionRefused, NotApproved, RavenItpRobot, SafetyGate,
-                           SimClock, send_plan)
+from toolkit.cell import NotApproved, send_plan
+from toolkit.robot import Approval, ItpServer, MotionRefused, RavenItpRobot, SafetyGate, SimClock
 from toolkit.robot.commandlog import read_log
 from toolkit.robot.faults import FrozenTracker, Spoofer, UdpFaultProxy, replay, silence
 from toolkit.robot.itp import encode, packet_from_increment
@@ -461,7 +461,7 @@ def test_a_slow_link_does_not_carry_the_tip_into_a_zone(bench):
 
 
 def test_cell_executor_needs_the_approval_and_stops_on_cancel(bench):
-    from toolkit.robot.cell import cell_executor
+    from toolkit.cell import cell_executor
 
     b = bench()
     b.cell.arm()
@@ -496,7 +496,7 @@ def test_the_command_line_dry_runs_an_approved_plan_on_the_stand_in(tmp_path):
                         patterns=["zigzag"])[0]
     save_plans({1: [plan]}, tmp_path / "plans.json")
     Approval.of(plan, "Dr. CLI").save(tmp_path / "approval.json")
-    run = [sys.executable, "-m", "toolkit.robot.cell", "--host", "127.0.0.1", "--port", "0", "--plan",
+    run = [sys.executable, "-m", "toolkit.cell", "--host", "127.0.0.1", "--port", "0", "--plan",
            str(tmp_path / "plans.json"), "--stand-in", "--log", str(tmp_path / "cell.jsonl")]
     done = subprocess.run(run + ["--approval", str(tmp_path / "approval.json")], capture_output=True, text=True,
                           timeout=300)
@@ -546,7 +546,7 @@ def cli_inputs(tmp_path_factory):
     (["--stand-in", "--workspace", "1,2,x"], "--workspace must be six numbers"),
 ])
 def test_every_bad_input_of_the_command_line_is_one_line_and_exit_2(cli_inputs, capsys, monkeypatch, extra, says):
-    from toolkit.robot.cell.__main__ import main
+    from toolkit.cell.__main__ import main
 
     monkeypatch.syspath_prepend(str(cli_inputs))
     extra = [str(cli_inputs / "garbage.json") if x == "GARBAGE" else x for x in extra]
@@ -558,7 +558,7 @@ def test_every_bad_input_of_the_command_line_is_one_line_and_exit_2(cli_inputs, 
 
 
 def test_a_bad_plans_file_is_named(cli_inputs, capsys):
-    from toolkit.robot.cell.__main__ import main
+    from toolkit.cell.__main__ import main
 
     code = main(["--host", "127.0.0.1", "--plan", str(cli_inputs / "garbage.json"), "--approval",
                  str(cli_inputs / "approval.json"), "--stand-in"])

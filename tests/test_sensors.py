@@ -458,7 +458,7 @@ def test_a_lab_file_keeps_everything_and_builds_the_parts(lab_inputs):
 
 
 def test_the_cell_command_line_runs_from_a_lab_file(lab_inputs, capsys):
-    from toolkit.robot.cell.__main__ import main
+    from toolkit.cell.__main__ import main
 
     d, lab = lab_inputs
     args = ["--plan", str(d / "plans.json"), "--approval", str(d / "approval.json"), "--log", str(d / "cell.jsonl")]

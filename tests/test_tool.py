@@ -107,7 +107,8 @@ def test_the_gate_keeps_the_plans_disc_out_of_a_zone(tmp_path):
     within 1.6 mm of it: the tip never enters the zone, a 1.5 mm disc never does, a 2 mm disc
     would. Sent through the cell, the 2 mm plan stops at the gate; the arm's own path says
     where it went."""
-    from toolkit.robot import Approval, send_plan
+    from toolkit.cell import send_plan
+    from toolkit.robot import Approval
     from toolkit.sim import PointBench
     from toolkit.robot.standin import BENCH_WORLD_FROM_BASE
     from toolkit.zones import ForbiddenZone

@@ -98,7 +98,7 @@ def _run_procedure(bb) -> bool:
     executor = None
     if bb.get("cell"):
         from .robot import ItpRegistration
-        from .robot.cell import cell_executor
+        from .cell import cell_executor
         from .robot.standin import StandIn
 
         stand_in = bb["stand_in"] = StandIn(world, log_path=bb["out"] / "cell.jsonl")

@@ -40,7 +40,7 @@ class Decision:
         for every residue. Approving a plan that enters a new zone re-plans with it and asks again.
     approval : toolkit.robot.Approval or None
         For "approve": the digest of the plan approved, who approved it and when. The hardware
-        cell (:func:`toolkit.robot.send_plan`) executes the plan only with it.
+        cell (:func:`toolkit.cell.send_plan`) executes the plan only with it.
     """
 
     action: str

@@ -116,7 +116,7 @@ def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_ti
         ipywidgets bar in a notebook.
     executor : callable, optional
         Executes each approved plan instead of :func:`toolkit.control.execute_plan` (see
-        :class:`Bench`): :func:`toolkit.robot.cell.cell_executor` sends it through the hardware cell.
+        :class:`Bench`): :func:`toolkit.cell.cell_executor` sends it through the hardware cell.
     """
     import pandas as pd
 

@@ -219,7 +219,7 @@ class Bench:
     real SFE's driver would); ``tracker`` is a calibrated :class:`toolkit.control.StereoTracker`.
     ``executor``, when given, executes each approved plan instead of
     :func:`toolkit.control.execute_plan`: ``executor(plan, approval, tracker=..., sfe=..., **options)
-    -> Execution``, for example the hardware cell's (:func:`toolkit.robot.cell.cell_executor`).
+    -> Execution``, for example the hardware cell's (:func:`toolkit.cell.cell_executor`).
     """
 
     sfe: object

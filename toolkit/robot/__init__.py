@@ -4,20 +4,20 @@
 ``toolkit.robot.server.ItpServer`` listens on loopback the way a RAVEN II does. The simulated
 RAVEN (``toolkit.sim``) implements :class:`Robot`, and so does the hardware cell,
 :class:`RavenItpRobot`, whose every increment passes the :class:`SafetyGate` first;
-:func:`send_plan` executes a plan on it only with a matching :class:`Approval`. A RAVEN applies
+:func:`toolkit.cell.send_plan` executes a plan on it only with a matching :class:`Approval`. A RAVEN applies
 increments in each arm's own ITP frame (:mod:`toolkit.robot.mapping`); the cell converts with an
 :class:`ItpRegistration`, which :func:`register_itp` measures.
 """
 
 from . import itp, mapping
 from .approval import Approval, plan_digest
-from .cell import NotApproved, RavenItpRobot, cavity_workspace, send_plan
+from .itp_robot import RavenItpRobot, cavity_workspace
 from .clock import RealClock, SimClock
 from .gate import SafetyGate, Verdict
 from .interface import MotionRefused, Robot, ToolPose
 from .registration import ItpRegistration, NotRegistered, RegistrationFailed, fit_registration, register_itp
 from .server import ItpServer, ServerStats
 
-__all__ = ["Approval", "ItpRegistration", "ItpServer", "MotionRefused", "NotApproved", "NotRegistered", "RavenItpRobot",
+__all__ = ["Approval", "ItpRegistration", "ItpServer", "MotionRefused", "NotRegistered", "RavenItpRobot",
            "RealClock", "RegistrationFailed", "Robot", "SafetyGate", "ServerStats", "SimClock", "ToolPose", "Verdict",
-           "cavity_workspace", "fit_registration", "itp", "mapping", "plan_digest", "register_itp", "send_plan"]
+           "cavity_workspace", "fit_registration", "itp", "mapping", "plan_digest", "register_itp"]

@@ -118,7 +118,7 @@ class SafetyGate:
         The tool in the arm (:class:`toolkit.tool.Tool`): its disc may not enter a zone, the
         rule the planner and the executor keep with room to spare (the planner keeps the
         tool's ``zone_margin_mm`` more). None: the tip alone may not. The cell sets the plan's
-        tool for each plan it sends (:func:`toolkit.robot.cell.send_plan`).
+        tool for each plan it sends (:func:`toolkit.cell.send_plan`).
     """
 
     def __init__(self, workspace, *, forbidden_zones=(), max_step_mm: float = 0.5, max_speed_mm_s: float = 5.0,

@@ -284,7 +284,7 @@ def register_itp(cell, tracker, *, probe_mm: float = 2.0, preload_mm: float = 0.
         the markers, the tip left the ball, or the fit is unusable (mirrored, an axis that
         did not move, too large a residual).
     """
-    from .cell import RavenItpRobot
+    from .itp_robot import RavenItpRobot
 
     if not isinstance(cell, RavenItpRobot):
         raise TypeError(f"cell must be a RavenItpRobot, got {type(cell).__name__}")

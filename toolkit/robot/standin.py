@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry import rigid_transform, rotation_about
-from .cell import RavenItpRobot, cavity_workspace
+from .itp_robot import RavenItpRobot, cavity_workspace
 from .clock import SimClock
 from .faults import UdpFaultProxy
 from .gate import SafetyGate

@@ -13,7 +13,7 @@ From a lab file the cell's parts are built, not written by hand::
     sfe = lab.sfe_camera()         # VideoSfe (a device or a video) or SfeSource (a folder)
     gate = lab.gate()              # SafetyGate(lab.workspace, **lab.gate_options)
 
-``python -m toolkit.robot.cell --lab lab.json --plan ... --approval ...`` does the same.
+``python -m toolkit.cell --lab lab.json --plan ... --approval ...`` does the same.
 """
 
 from __future__ import annotations

@@ -234,7 +234,8 @@ def fuzz_trial(seed: int, log_dir, *, start=(0.0, 0.0, 8.0)) -> dict:
     """
     from pathlib import Path
 
-    from ..robot import MotionRefused, NotApproved, send_plan
+    from ..cell import NotApproved, send_plan
+    from ..robot import MotionRefused
     from ..robot.fuzz import fault_mix, fuzzed_plan, judge
     from ..zones import ForbiddenZone
 

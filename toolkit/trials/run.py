@@ -270,7 +270,7 @@ def run_trial(spec) -> TrialResult:
 def _cell(world, spec, log: Path):
     """The stand-in RAVEN and its cell for ``world``, over ``spec.link``, registered by its own
     probes and armed, as a lab brings one up; and the procedure's executor through it."""
-    from ..robot.cell import cell_executor
+    from ..cell import cell_executor
     from ..robot.standin import StandIn
 
     stand_in = StandIn(world, log_path=log, proxy=dict(spec.link) or None)

@@ -1,6 +1,6 @@
-"""``python -m toolkit.robot.cell``: send one approved plan to a RAVEN II.
+"""``python -m toolkit.cell``: send one approved plan to a RAVEN II.
 
-    python -m toolkit.robot.cell --host H --port P --plan plans.json --approval approval.json [--arm]
+    python -m toolkit.cell --host H --port P --plan plans.json --approval approval.json [--arm]
 
 Without ``--arm`` it is a dry run: every packet is encoded, checked by the gate and logged,
 and nothing is sent. The plan file is one :func:`toolkit.planning.save_plans` wrote (the
@@ -39,15 +39,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ...planning.io import load_plans
-from ...tool import tool_of
-from ..approval import Approval
-from ..gate import SafetyGate
-from ..interface import MotionRefused
-from ..mapping import BUILDS
-from ...sensors.video import CameraError
-from ..registration import ItpRegistration, NotRegistered, RegistrationFailed, register_itp
-from . import NotApproved, RavenItpRobot, cavity_workspace, send_plan
+from ..planning.io import load_plans
+from ..robot.approval import Approval
+from ..robot.gate import SafetyGate
+from ..robot.interface import MotionRefused
+from ..robot.itp_robot import RavenItpRobot, cavity_workspace
+from ..robot.mapping import BUILDS
+from ..robot.registration import ItpRegistration, NotRegistered, RegistrationFailed, register_itp
+from ..sensors.video import CameraError
+from ..tool import tool_of
+from . import NotApproved, send_plan
 
 
 class UsageError(ValueError):
@@ -55,7 +56,7 @@ class UsageError(ValueError):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m toolkit.robot.cell", description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog="python -m toolkit.cell", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--lab", type=Path, default=None,
                    help="the lab file (toolkit.sensors.Lab): cameras, calibrations, adapter, SFE, robot, gate")
@@ -179,7 +180,7 @@ def main(argv=None) -> int:
         return 2
     lab = None
     if args.lab is not None:
-        from ...sensors import Lab
+        from ..sensors import Lab
 
         try:
             lab = Lab.load(args.lab)
@@ -199,11 +200,11 @@ def main(argv=None) -> int:
                              or (lab is not None and lab.registration is not None)):
             raise UsageError("--arm needs the arm's ITP registration: --registration FILE, or --register to measure it")
         if args.stand_in:
-            from ...phantom import load_phantom
-            from ...sim import World
-            from ..clock import SimClock
-            from ..server import ItpServer
-            from ..standin import BENCH_WORLD_FROM_BASE
+            from ..phantom import load_phantom
+            from ..sim import World
+            from ..robot.clock import SimClock
+            from ..robot.server import ItpServer
+            from ..robot.standin import BENCH_WORLD_FROM_BASE
 
             world = World(load_phantom(args.phantom))
             clock = SimClock(world.robot)
