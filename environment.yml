@@ -28,6 +28,7 @@ dependencies:
   - pytest>=8.0
   - hypothesis>=6.100
   - nbval>=0.11
+  - import-linter>=2.16
   - pip:
       # not on conda-forge, or only as other builds than the wheels the figures were measured with
       - opencv-python-headless>=4.8
