@@ -7,13 +7,18 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench trials ablations setup sysdeps browser constraints clean
+.PHONY: demo test docs bench trials ablations setup sysdeps browser constraints clean
 
 demo: setup
 	$(PY) -m toolkit
 
 test: setup browser
 	TOOLKIT_TEST=1 MPLBACKEND=Agg $(PY) -m pytest
+
+# the documentation site into site/ (docs/ pages and the API reference from the docstrings); strict:
+# a warning (a broken link, a docstring that names a parameter the signature lacks) fails it
+docs: setup
+	$(PY) -m mkdocs build --strict
 
 bench: setup
 	$(PY) -m pip install -q -c constraints.txt -e '.[test,bench]'

@@ -29,6 +29,10 @@ dependencies:
   - hypothesis>=6.100
   - nbval>=0.11
   - import-linter>=2.16
+  - mkdocs>=1.6
+  - mkdocs-material>=9.5
+  - mkdocstrings[python]>=0.26
+  - mdx-truly-sane-lists>=1.3
   - pip:
       # not on conda-forge, or only as other builds than the wheels the figures were measured with
       - opencv-python-headless>=4.8

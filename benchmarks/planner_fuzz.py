@@ -148,7 +148,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=None, help="default: drawn and printed")
-    ap.add_argument("--figure", default="out/planner_fuzz.png", help="where to save the figure (the README's is docs/planner_fuzz.png)")
+    ap.add_argument("--figure", default="out/planner_fuzz.png", help="where to save the figure (the planning page's is docs/planner_fuzz.png)")
     args = ap.parse_args()
     seed = args.seed if args.seed is not None else int(np.random.SeedSequence().entropy % 2**32)
     print(f"seed {seed} (rerun with --seed {seed})")

@@ -81,14 +81,14 @@ def test_wilson_interval():
 
 
 def test_the_readmes_trials_table_is_the_stored_runs(tmp_path):
-    """The README's measured table is written by toolkit.trials.table from the stored run, not by hand."""
+    """The trials page's measured table is written by toolkit.trials.table from the stored run, not by hand."""
     from pathlib import Path
 
     from toolkit.trials.batch import STORED_RESULT
     from toolkit.trials.table import BEGIN, END, measured_table, update_readme
 
     stored = pd.read_parquet(STORED_RESULT)
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    readme = (Path(__file__).resolve().parents[1] / "docs" / "trials.md").read_text()
     block = readme.split(BEGIN, 1)[1].split(END, 1)[0].strip()
     assert block == measured_table(stored)
     ok = int(stored["success"].sum())
@@ -106,7 +106,7 @@ def test_the_readmes_trials_table_is_the_stored_runs(tmp_path):
 
 
 def test_the_readmes_ablations_table_is_the_stored_ablations(tmp_path):
-    """The README's ablations block and figure are written by toolkit.trials.table from the stored
+    """The trials page's ablations block and figure are written by toolkit.trials.table from the stored
     ablations (data/trials/ablations.parquet), not by hand."""
     from pathlib import Path
 
@@ -115,7 +115,7 @@ def test_the_readmes_ablations_table_is_the_stored_ablations(tmp_path):
 
     root = Path(__file__).resolve().parents[1]
     stored = pd.read_parquet(STORED_ABLATIONS)
-    readme = (root / "README.md").read_text()
+    readme = (root / "docs" / "trials.md").read_text()
     block = readme.split(ABLATIONS_BEGIN, 1)[1].split(ABLATIONS_END, 1)[0].strip()
     assert block == ablation_markdown(stored)
     assert (root / "docs" / "ablations.png").stat().st_size > 5_000
@@ -123,11 +123,11 @@ def test_the_readmes_ablations_table_is_the_stored_ablations(tmp_path):
     seeds = stored.groupby("arm")["seed"].apply(set)
     assert len(seeds) == 6 and all(s <= seeds["full procedure"] for s in seeds)
     assert block.splitlines()[2].startswith("| full procedure | ")
-    # by hand: the command line writes the block and the figure beside the README
-    other = tmp_path / "README.md"
-    other.write_text(f"intro\n{ABLATIONS_BEGIN}\nold\n{ABLATIONS_END}\nrest\n")
+    # by hand: the command line writes the block and the figure beside the page
     (tmp_path / "docs").mkdir()
-    main([str(STORED_ABLATIONS), "--ablations", "--readme", str(other)])
+    other = tmp_path / "docs" / "trials.md"
+    other.write_text(f"intro\n{ABLATIONS_BEGIN}\nold\n{ABLATIONS_END}\nrest\n")
+    main([str(STORED_ABLATIONS), "--ablations", "--page", str(other)])
     assert other.read_text() == f"intro\n{ABLATIONS_BEGIN}\n{ablation_markdown(stored)}\n{ABLATIONS_END}\nrest\n"
     assert (tmp_path / "docs" / "ablations.png").read_bytes()[:4] == b"\x89PNG"
     assert not update_readme(other, stored, ablations=True)

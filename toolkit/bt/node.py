@@ -108,6 +108,8 @@ class Node:
     severity : float, optional
         How bad such a failure is (any non-negative scale).
 
+    Notes
+    -----
     Subclasses override ``update`` (and optionally ``initialise`` and ``terminate``).
     """
 

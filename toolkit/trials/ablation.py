@@ -14,7 +14,7 @@ drop from 99 % to about 94 % at that level.
 ``python -m toolkit.trials --ablations --n 200`` (``make ablations``) runs the arms into
 ``DIR/<arm>/``, resumably, and writes ``DIR/ablations.html`` and the long table (one row per arm and seed) as
 ``DIR/ablations.parquet``; ``make ablations`` stores that in ``data/trials/ablations.parquet``, which
-``trials.html`` and the README then show.
+``trials.html`` and the trials page (``docs/trials.md``) then show.
 """
 
 from __future__ import annotations
@@ -133,7 +133,7 @@ def ablation_table(runs: pd.DataFrame, *, baseline: str = BASELINE, alpha: float
 
 
 def ablation_markdown(runs: pd.DataFrame) -> str:
-    """The README's table of the ablations: :func:`ablation_table` of the long table ``runs``.
+    """The trials page's table of the ablations: :func:`ablation_table` of the long table ``runs``.
 
     Examples
     --------
@@ -163,7 +163,7 @@ def _p(p: float) -> str:
 
 
 def save_ablation_figure(runs: pd.DataFrame, path) -> Path:
-    """:func:`ablation_figure` of the long table ``runs``, as a PNG file (the README's)."""
+    """:func:`ablation_figure` of the long table ``runs``, as a PNG file (the trials page's)."""
     import matplotlib.pyplot as plt
 
     path = Path(path)

@@ -1,13 +1,13 @@
-"""The README's tables of the stored runs, written from the runs' tables alone.
+"""The documentation's tables of the stored runs, written from the runs' tables alone.
 
-``python -m toolkit.trials.table [PARQUET] [--readme README.md]`` prints the Markdown table of
-``PARQUET`` (default the stored run, ``data/trials/trials.parquet``), or with ``--readme``
+``python -m toolkit.trials.table [PARQUET] [--page docs/trials.md]`` prints the Markdown table of
+``PARQUET`` (default the stored run, ``data/trials/trials.parquet``), or with ``--page``
 replaces the block between ``<!-- trials-table: begin -->`` and ``<!-- trials-table: end -->``
 in that file. With ``--ablations`` it does the same for the stored ablations
 (``data/trials/ablations.parquet``, :func:`toolkit.trials.ablation.ablation_markdown`, the block
-``<!-- ablations-table: ... -->``) and, with ``--readme``, draws their figure into
-``docs/ablations.png`` beside it. Nothing in them is typed in by hand: ``tests/test_trials.py``
-checks that the README's blocks are this module's output for the stored runs.
+``<!-- ablations-table: ... -->``) and, with ``--page``, draws their figure into
+``ablations.png`` beside the page. Nothing in them is typed in by hand: ``tests/test_trials.py``
+checks that the trials page's blocks are this module's output for the stored runs.
 """
 
 from __future__ import annotations
@@ -23,9 +23,9 @@ from .report import REASONS, summary
 
 __all__ = ["measured_table", "update_readme", "BEGIN", "END", "ABLATIONS_BEGIN", "ABLATIONS_END"]
 
-BEGIN = "<!-- trials-table: begin (python -m toolkit.trials.table --readme README.md) -->"
+BEGIN = "<!-- trials-table: begin (python -m toolkit.trials.table --page docs/trials.md) -->"
 END = "<!-- trials-table: end -->"
-ABLATIONS_BEGIN = "<!-- ablations-table: begin (python -m toolkit.trials.table --ablations --readme README.md) -->"
+ABLATIONS_BEGIN = "<!-- ablations-table: begin (python -m toolkit.trials.table --ablations --page docs/trials.md) -->"
 ABLATIONS_END = "<!-- ablations-table: end -->"
 _SUBTASKS = [("scanning", "scanning"), ("3D reconstruction", "reconstruction"), ("tumor localization", "localization"),
              ("planning", "planning"), ("execute", "execution"), ("check", "check")]
@@ -84,7 +84,7 @@ def measured_table(df: pd.DataFrame) -> str:
 
 
 def update_readme(readme, df: pd.DataFrame, *, ablations: bool = False) -> bool:
-    """Replace the README's table block by :func:`measured_table` (or, ``ablations=True``, its
+    """Replace the page's table block by :func:`measured_table` (or, ``ablations=True``, its
     ablations block by ``ablation_markdown`` of the long table ``df``); True if it changed."""
     from .ablation import ablation_markdown
 
@@ -108,7 +108,8 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(prog="python -m toolkit.trials.table", description=__doc__.splitlines()[0])
     p.add_argument("parquet", nargs="?", default=None,
                    help=f"default {STORED_RESULT.name}, or {STORED_ABLATIONS.name} with --ablations")
-    p.add_argument("--readme", default=None, help="replace the table block in this file")
+    p.add_argument("--page", "--readme", dest="page", default=None,
+                   help="replace the table block in this file (the docs' trials page, docs/trials.md)")
     p.add_argument("--ablations", action="store_true", help="the ablations' table (and figure) instead")
     args = p.parse_args(argv)
     parquet = args.parquet or str(STORED_ABLATIONS if args.ablations else STORED_RESULT)
@@ -118,11 +119,11 @@ def main(argv=None) -> None:
         if not need <= set(df.columns):
             what = "an ablations table (run_ablations' results)" if args.ablations else "a trials table (run_trials' results)"
             raise ValueError(f"parquet must be {what}, got columns {list(df.columns)[:6]}")
-        if args.readme:
-            changed = update_readme(args.readme, df, ablations=args.ablations)
-            print(f"{args.readme}: {'updated' if changed else 'already up to date'}")
+        if args.page:
+            changed = update_readme(args.page, df, ablations=args.ablations)
+            print(f"{args.page}: {'updated' if changed else 'already up to date'}")
             if args.ablations:
-                figure = Path(args.readme).resolve().parent / "docs" / "ablations.png"
+                figure = Path(args.page).resolve().parent / "ablations.png"
                 print(f"figure: {save_ablation_figure(df, figure)}")
         else:
             print(ablation_markdown(df) if args.ablations else measured_table(df))
