@@ -7,7 +7,7 @@ a real RAVEN II with real webcams.
 
 from ..geometry import fit_rigid
 from .calibration import StereoCalibration, calibrate_stereo, register_to_world
-from .execute import Execution, PlanExecution, ViaPoint, execute_open_loop, execute_plan
+from .execute import ExecuteOptions, Execution, PlanExecution, ViaPoint, execute_open_loop, execute_plan
 from .kalman import KalmanFilter
 from .markers import detect_markers
 from .motion import MoveResult, move_check_correct, settle
@@ -16,6 +16,7 @@ from .sfe_correction import correct_target
 from .tracker import StereoTracker, TrackedPose
 
 __all__ = [
+    "ExecuteOptions",
     "Execution",
     "KalmanFilter",
     "MoveResult",

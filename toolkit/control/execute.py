@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import threading
 import time as _time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import cv2
 import numpy as np
@@ -34,7 +34,7 @@ from .motion import move_check_correct
 from .sfe_correction import correct_target
 from .sfe_view import inside_distance_mm, look_position, plan_insets_mm, register_outline, warp_mask
 
-__all__ = ["Execution", "ViaPoint", "PlanExecution", "execute_open_loop", "execute_plan"]
+__all__ = ["Execution", "ExecuteOptions", "ViaPoint", "PlanExecution", "execute_open_loop", "execute_plan"]
 
 
 FOLLOW_STEP_MM = 0.3  # the most the tissue is taken to move between two looks at one residue
@@ -110,18 +110,129 @@ class Execution:
         return self.reason == "done"
 
 
+@dataclass(frozen=True)
+class ExecuteOptions:
+    """How :func:`execute_plan` executes a plan: the tuning knobs, validated when made (a wrong
+    type is a ``TypeError``, a value out of range a ``ValueError``, each naming the field), as
+    the reconstruction's options are. ``execute_plan``'s keywords of the same names override
+    the fields of the ``options`` it is given.
+
+    Attributes
+    ----------
+    correct_with_sfe : bool
+        Correct each via-point with the fluorescence frame (§5.3.2), when an SFE is given.
+    tol_mm : float
+        Spherical threshold of move-check-correct [mm].
+    speed_mm_s : float
+        Speed limit of the tool-down moves [mm/s].
+    lift_mm : float
+        How far above the wall the tool works, along the guidance plane's normal [mm] (plus the
+        plan's ``clearance_mm`` where it has one).
+    retract_mm : float
+        How far the tool rises above a segment's ends before and after it [mm].
+    frames_per_check : int
+        Tracker frames averaged per check of move-check-correct.
+    max_corrections : int
+        Corrections at most per move.
+    sfe_margin_mm : float
+        How much of each via-point's planned clearance inside the tumor the SFE correction may
+        give up [mm].
+    offset_gain : float
+        The share of each check's measured robot error that updates the feed-forward, in
+        (0, 1]; below 1 it low-passes the checks' noise, and lags the error.
+    max_correction_mm : float
+        An SFE correction that would move a via-point farther is not made [mm] (1.5, the tool's
+        radius: the tracking error and the tissue's drift are smaller, and the wall's height far
+        from the plan is not known).
+    aim_mm : float or None
+        A tip found inside the sphere but farther than this is corrected once more
+        (``move_check_correct(aim_mm=)``); None keeps the thesis' sphere alone.
+    follow_tissue : bool
+        Each look frame measures how far the tissue has moved since the plan, from the tumor's
+        own edge against the plan's outline (:func:`~toolkit.control.sfe_view.register_outline`),
+        and every later via-point follows it before its own correction; the thesis' correction
+        only pulls a via-point in, so where the tumor moved outwards nothing followed it.
+    zone_margin_mm : float or None
+        An SFE correction may not bring the tool nearer a zone than the tool radius plus this,
+        unless the plan itself is nearer [mm]. None: the plan's tool's (``Tool.zone_margin_mm``).
+    spot_tol_mm : float or None
+        The threshold at a spot, a one-point segment, when below ``tol_mm`` [mm]: a spot is a
+        single disc, so its error is not averaged with neighbouring discs. None: the plan's
+        tool's (``Tool.spot_tol_mm``).
+
+    Examples
+    --------
+    >>> ExecuteOptions(tol_mm=0.3).tol_mm
+    0.3
+    >>> ExecuteOptions.of(None, lift_mm=0.0).lift_mm
+    0.0
+    >>> ExecuteOptions(offset_gain=2.0)
+    Traceback (most recent call last):
+    ...
+    ValueError: offset_gain must be in (0, 1], got 2.0
+    """
+
+    correct_with_sfe: bool = True
+    tol_mm: float = 0.5
+    speed_mm_s: float = 2.0
+    lift_mm: float = 0.5
+    retract_mm: float = 3.0
+    frames_per_check: int = 6
+    max_corrections: int = 10
+    sfe_margin_mm: float = 0.0
+    offset_gain: float = 1.0
+    max_correction_mm: float = 1.5
+    aim_mm: float | None = 0.25
+    follow_tissue: bool = True
+    zone_margin_mm: float | None = None
+    spot_tol_mm: float | None = None
+
+    def __post_init__(self):
+        def put(name, value):
+            object.__setattr__(self, name, value)  # frozen: the checked value replaces the given one
+
+        put("correct_with_sfe", bool(self.correct_with_sfe))
+        put("follow_tissue", bool(self.follow_tissue))
+        for name in ("tol_mm", "speed_mm_s", "retract_mm", "max_correction_mm"):
+            put(name, as_positive_float(getattr(self, name), name))
+        for name in ("lift_mm", "sfe_margin_mm", "offset_gain"):
+            put(name, as_finite_float(getattr(self, name), name))
+        if not 0.0 < self.offset_gain <= 1.0:
+            raise ValueError(f"offset_gain must be in (0, 1], got {self.offset_gain!r}")
+        put("frames_per_check", as_int(self.frames_per_check, "frames_per_check", min=1))
+        put("max_corrections", as_int(self.max_corrections, "max_corrections", min=0))
+        for name in ("aim_mm", "spot_tol_mm"):
+            if getattr(self, name) is not None:
+                put(name, as_positive_float(getattr(self, name), name))
+        if self.zone_margin_mm is not None:
+            put("zone_margin_mm", as_finite_float(self.zone_margin_mm, "zone_margin_mm"))
+
+    @classmethod
+    def of(cls, options=None, **overrides) -> "ExecuteOptions":
+        """``options`` (default the defaults) with ``overrides`` of its fields; an unknown
+        keyword is a ``TypeError`` that names it and the fields there are."""
+        if options is None:
+            options = cls()
+        elif not isinstance(options, cls):
+            raise TypeError(f"options must be an ExecuteOptions, got {type(options).__name__}")
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(overrides) - names)
+        if unknown:
+            raise TypeError(f"execute_plan got unknown option(s) {unknown}; its options are {sorted(names)}")
+        return replace(options, **overrides) if overrides else options
+
+
 class PlanExecution:
     """A plan being executed; ``run()`` does it, ``stop()`` (any thread) ends it within a cycle.
 
     Parameters are those of :func:`execute_plan`.
     """
 
-    def __init__(self, robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = True, tol_mm: float = 0.5,
-                 speed_mm_s: float = 2.0, lift_mm: float = 0.5, retract_mm: float = 3.0, frames_per_check: int = 6,
-                 max_corrections: int = 10, segment_fluorescence=None, truth=None, on_via_point=None,
-                 sfe_margin_mm: float = 0.0, offset_gain: float = 1.0, forbidden_zones=(),
-                 zone_margin_mm: float | None = None, max_correction_mm: float = 1.5, spot_tol_mm: float | None = None,
-                 aim_mm: float | None = 0.25, follow_tissue: bool = True, tool=None):
+    def __init__(self, robot, tracker, plan, *, sfe=None, options: "ExecuteOptions | None" = None,
+                 segment_fluorescence=None, truth=None, on_via_point=None, forbidden_zones=(), tool=None,
+                 **overrides):
+        o = ExecuteOptions.of(options, **overrides)
+        self.options = o
         segs = getattr(plan, "segments", None)
         if segs is None or not len(segs):
             raise ValueError("plan must have at least one tool-down segment (plan.segments)")
@@ -129,16 +240,15 @@ class PlanExecution:
         self.zones = tuple(getattr(plan, "forbidden_zones", ()) or ()) + as_zones(forbidden_zones)
         self.robot, self.tracker, self.plan = robot, tracker, plan
         self.sfe = sfe
-        self.correct_with_sfe = bool(correct_with_sfe) and sfe is not None
-        self.tol_mm = as_positive_float(tol_mm, "tol_mm")
-        self.spot_tol_mm = min(self.tol_mm, self.tool.spot_tol_mm if spot_tol_mm is None
-                               else as_positive_float(spot_tol_mm, "spot_tol_mm"))
-        self.aim_mm = None if aim_mm is None else as_positive_float(aim_mm, "aim_mm")
-        self.speed_mm_s = as_positive_float(speed_mm_s, "speed_mm_s")
-        self.lift_mm = as_finite_float(lift_mm, "lift_mm")
-        self.retract_mm = as_positive_float(retract_mm, "retract_mm")
-        self.frames_per_check = as_int(frames_per_check, "frames_per_check", min=1)
-        self.max_corrections = as_int(max_corrections, "max_corrections", min=0)
+        self.correct_with_sfe = o.correct_with_sfe and sfe is not None
+        self.tol_mm = o.tol_mm
+        self.spot_tol_mm = min(self.tol_mm, self.tool.spot_tol_mm if o.spot_tol_mm is None else o.spot_tol_mm)
+        self.aim_mm = o.aim_mm
+        self.speed_mm_s = o.speed_mm_s
+        self.lift_mm = o.lift_mm
+        self.retract_mm = o.retract_mm
+        self.frames_per_check = o.frames_per_check
+        self.max_corrections = o.max_corrections
         self.truth = truth
         self.on_via_point = on_via_point
         if segment_fluorescence is None:
@@ -150,10 +260,8 @@ class PlanExecution:
             self.normal = -self.normal  # away from the wall, into the cavity
         self.plan_plane = getattr(plan, "plane", None)
         self._surface_points = np.vstack([np.asarray(g, float).reshape(-1, 3) for g in segs])
-        self.sfe_margin_mm = as_finite_float(sfe_margin_mm, "sfe_margin_mm")
-        self.offset_gain = as_finite_float(offset_gain, "offset_gain")
-        if not 0.0 < self.offset_gain <= 1.0:
-            raise ValueError(f"offset_gain must be in (0, 1], got {offset_gain!r}")
+        self.sfe_margin_mm = o.sfe_margin_mm
+        self.offset_gain = o.offset_gain
         self.insets_mm = np.maximum(plan_insets_mm(plan) - self.sfe_margin_mm, 0.0)
         self._plane_uvw = None
         self._wall = [np.asarray(g, float).reshape(-1, 3) for g in segs]  # the via-points on the wall, as corrected
@@ -162,16 +270,15 @@ class PlanExecution:
         if self.zones:
             _refuse_zone_entry(segs, self.zones, self.tool_radius)
         self.zone_guarded = 0
-        self.zone_margin_mm = self.tool.zone_margin_mm if zone_margin_mm is None else \
-            as_finite_float(zone_margin_mm, "zone_margin_mm")
-        self.max_correction_mm = as_positive_float(max_correction_mm, "max_correction_mm")
+        self.zone_margin_mm = self.tool.zone_margin_mm if o.zone_margin_mm is None else o.zone_margin_mm
+        self.max_correction_mm = o.max_correction_mm
         self.rejected = 0  # SFE corrections larger than max_correction_mm, not made
         self._intrinsics = None
         self._memory = None
         self._looks = []
         # following the tissue: its shift from the plan as the last look measured it [mm], the
         # size difference of the two segmentations [mm], and the wall points ablated so far
-        self.follow_tissue = bool(follow_tissue) and self.correct_with_sfe
+        self.follow_tissue = o.follow_tissue and self.correct_with_sfe
         self._outline = self._outline_wall = None
         if self.follow_tissue and getattr(plan, "outline", None) is not None and self.plan_plane is not None:
             self._outline = np.asarray(plan.outline, float).reshape(-1, 2)
@@ -594,8 +701,7 @@ def execute_open_loop(robot, plan, *, lift_mm: float = 0.5, retract_mm: float = 
     return _summary(log, truth is not None, clock() - t0, "done")
 
 
-def execute_plan(robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = True, tol_mm: float = 0.5,
-                 speed_mm_s: float = 2.0, **options) -> Execution:
+def execute_plan(robot, tracker, plan, *, sfe=None, options: ExecuteOptions | None = None, **overrides) -> Execution:
     """Execute ``plan`` with stereo feedback (and SFE correction when ``sfe`` is given).
 
     Parameters
@@ -608,37 +714,18 @@ def execute_plan(robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = Tru
         one (where its wall model is uncertain, :func:`toolkit.planning.clearance_mm`).
     sfe : object, optional
         With ``capture(fluorescence=True) -> Frame`` (e.g. ``toolkit.sim.World``).
-    correct_with_sfe : bool
-        Correct each via-point with the fluorescence frame (§5.3.2).
-    tol_mm : float
-        Spherical threshold of move-check-correct.
-    speed_mm_s : float
-        Speed limit of the tool-down moves.
-    **options
-        ``lift_mm`` (0.5), ``retract_mm`` (3), ``frames_per_check`` (6), ``max_corrections`` (10),
-        ``segment_fluorescence`` (callable: image -> mask or Segmentation), ``truth`` (callable
-        returning the true tip, simulator only, for the log), ``on_via_point`` (callback),
-        ``cancel`` (a ``threading.Event`` that stops the run when set), ``sfe_margin_mm`` (0:
-        how much of each via-point's planned clearance the SFE correction may give up),
-        ``offset_gain`` (1: the share of each check's measured robot error that updates the
-        feed-forward; below 1 it low-passes the checks' noise, and lags the error),
+    options : ExecuteOptions, optional
+        The tuning knobs (:class:`ExecuteOptions`: ``correct_with_sfe``, ``tol_mm``,
+        ``speed_mm_s``, ``lift_mm``, ``retract_mm``, ``frames_per_check``, ``max_corrections``,
+        ``sfe_margin_mm``, ``offset_gain``, ``max_correction_mm``, ``aim_mm``, ``follow_tissue``,
+        ``zone_margin_mm``, ``spot_tol_mm``); a keyword of the same name overrides its field.
+    **overrides
+        Those fields, and what the run needs besides them: ``tool`` (:class:`toolkit.tool.Tool`:
+        default the plan's own, ``plan.tool``; the default tool for a plan without one),
         ``forbidden_zones`` (ForbiddenZone objects, on top of ``plan.forbidden_zones``),
-        ``tool`` (:class:`toolkit.tool.Tool`: default the plan's own, ``plan.tool``; the
-        default tool for a plan without one), ``zone_margin_mm`` (the tool's, 0.5: an SFE
-        correction may not bring the tool nearer a zone than the tool radius plus this, unless
-        the plan itself is nearer), ``max_correction_mm`` (1.5,
-        the tool's radius: an SFE correction that would move a via-point farther is not made;
-        the tracking error and the tissue's drift are smaller, and the wall's height far from
-        the plan is not known), ``spot_tol_mm`` (the tool's, 0.2: the threshold at a spot, a one-point
-        segment, when below ``tol_mm``; a spot is a single disc, so its error is not averaged
-        with neighbouring discs, and a small residue's spot has only a few tenths of a
-        millimetre of slack inside the tool radius), ``aim_mm`` (0.25: a tip found inside the
-        sphere but farther than this is corrected once more, ``move_check_correct(aim_mm=)``;
-        None keeps the thesis' sphere alone), ``follow_tissue`` (True: each look frame measures
-        how far the tissue has moved since the plan, from the tumor's own edge against the
-        plan's outline, :func:`~toolkit.control.sfe_view.register_outline`, and every later
-        via-point follows it before its own correction; the thesis' correction only pulls a
-        via-point in, so where the tumor moved outwards nothing followed it).
+        ``segment_fluorescence`` (callable: image -> mask or Segmentation), ``truth`` (callable
+        returning the true tip, simulator only, for the log), ``on_via_point`` (callback) and
+        ``cancel`` (a ``threading.Event`` that stops the run when set).
 
     Raises
     ------
@@ -647,9 +734,8 @@ def execute_plan(robot, tracker, plan, *, sfe=None, correct_with_sfe: bool = Tru
         one: the plan is refused before the robot moves. An SFE correction that would take a
         target there is dropped (the planned via-point is used).
     """
-    cancel = options.pop("cancel", None)
-    run = PlanExecution(robot, tracker, plan, sfe=sfe, correct_with_sfe=correct_with_sfe, tol_mm=tol_mm,
-                        speed_mm_s=speed_mm_s, **options)
+    cancel = overrides.pop("cancel", None)
+    run = PlanExecution(robot, tracker, plan, sfe=sfe, options=options, **overrides)
     if cancel is not None:
         run._stop = cancel
     return run.run()
