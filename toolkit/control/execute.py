@@ -25,7 +25,7 @@ import numpy as np
 from scipy import ndimage
 
 from .._validate import as_finite_float, as_int, as_positive_float
-from ..tool import tool_of
+from ..executable import executable
 from ..geometry import project_points
 from ..imaging.field import field_of_view
 from ..robot.interface import MotionRefused
@@ -233,11 +233,10 @@ class PlanExecution:
                  **overrides):
         o = ExecuteOptions.of(options, **overrides)
         self.options = o
-        segs = getattr(plan, "segments", None)
-        if segs is None or not len(segs):
-            raise ValueError("plan must have at least one tool-down segment (plan.segments)")
-        self.tool = tool_of(plan, tool)
-        self.zones = tuple(getattr(plan, "forbidden_zones", ()) or ()) + as_zones(forbidden_zones)
+        plan = executable(plan, tool)  # what it lacks filled in, in one place
+        segs = plan.segments
+        self.tool = plan.tool
+        self.zones = tuple(plan.forbidden_zones) + as_zones(forbidden_zones)
         self.robot, self.tracker, self.plan = robot, tracker, plan
         self.sfe = sfe
         self.correct_with_sfe = o.correct_with_sfe and sfe is not None
@@ -254,11 +253,8 @@ class PlanExecution:
         if segment_fluorescence is None:
             from ..imaging.segmentation import segment_fluorescence as segment_fluorescence
         self.segment = segment_fluorescence
-        normal = getattr(getattr(plan, "plane", None), "normal", None)
-        self.normal = np.array([0.0, 0.0, 1.0]) if normal is None else np.asarray(normal, float)
-        if self.normal[2] < 0:
-            self.normal = -self.normal  # away from the wall, into the cavity
-        self.plan_plane = getattr(plan, "plane", None)
+        self.normal = _lift_direction(plan)
+        self.plan_plane = plan.plane
         self._surface_points = np.vstack([np.asarray(g, float).reshape(-1, 3) for g in segs])
         self.sfe_margin_mm = o.sfe_margin_mm
         self.offset_gain = o.offset_gain
@@ -280,7 +276,7 @@ class PlanExecution:
         # size difference of the two segmentations [mm], and the wall points ablated so far
         self.follow_tissue = o.follow_tissue and self.correct_with_sfe
         self._outline = self._outline_wall = None
-        if self.follow_tissue and getattr(plan, "outline", None) is not None and self.plan_plane is not None:
+        if self.follow_tissue and plan.outline is not None and self.plan_plane is not None:
             self._outline = np.asarray(plan.outline, float).reshape(-1, 2)
         self._shift = np.zeros(3)
         self._size_mm = None
@@ -630,13 +626,21 @@ class PlanExecution:
 def _lifts(plan, s: int, n: int, lift: float) -> np.ndarray:
     """How high above the wall segment ``s``'s ``n`` via-points are followed [mm]: ``lift`` plus
     the plan's clearance where its wall model is uncertain (``Plan.clearance_mm``)."""
-    clear = getattr(plan, "clearance_mm", None) or ()
+    clear = plan.clearance_mm
     extra = np.asarray(clear[s], float).reshape(-1) if s < len(clear) else np.zeros(0)
     if len(extra) != n:
         if len(extra):
             raise ValueError(f"plan.clearance_mm[{s}] must have one value per via-point ({n}), got {len(extra)}")
         extra = np.zeros(n)
     return lift + extra
+
+
+def _lift_direction(plan) -> np.ndarray:
+    """The guidance plane's normal, turned away from the wall into the cavity (world z without a plane)."""
+    if plan.plane is None:
+        return np.array([0.0, 0.0, 1.0])
+    normal = np.asarray(plan.plane.normal, float)
+    return -normal if normal[2] < 0 else normal
 
 
 def _refuse_zone_entry(segments, zones, tool_radius: float) -> None:
@@ -677,15 +681,12 @@ def execute_open_loop(robot, plan, *, lift_mm: float = 0.5, retract_mm: float = 
     ``speed_mm_s``, so the tissue is sampled along the path. On a perfect robot this is the
     plan as planned. ``truth()`` (simulator only) logs the true tip.
     """
-    segs = getattr(plan, "segments", None)
-    if segs is None or not len(segs):
-        raise ValueError("plan must have at least one tool-down segment (plan.segments)")
+    plan = executable(plan)
+    segs = plan.segments
     lift = as_finite_float(lift_mm, "lift_mm")
     retract = as_positive_float(retract_mm, "retract_mm")
     speed = as_positive_float(speed_mm_s, "speed_mm_s")
-    normal = getattr(getattr(plan, "plane", None), "normal", None)
-    normal = np.array([0.0, 0.0, 1.0]) if normal is None else np.asarray(normal, float)
-    normal = -normal if normal[2] < 0 else normal
+    normal = _lift_direction(plan)
     clock = lambda: float(getattr(robot, "time", None) if getattr(robot, "time", None) is not None  # noqa: E731
                           else _time.monotonic())
     t0, log = clock(), []

@@ -45,6 +45,7 @@ import cv2
 import numpy as np
 
 from .._validate import as_finite_float, as_positive_float
+from ..executable import executable
 from ..geometry import project_points
 
 __all__ = ["look_position", "warp_mask", "plan_insets_mm", "inside_distance_mm", "register_outline", "OutlineFit"]
@@ -108,10 +109,10 @@ def plan_insets_mm(plan) -> np.ndarray:
     Via-points on or outside the outline get 0. A plan without ``outline`` and ``plane`` gives
     zeros, so nothing is held back from the edge.
     """
+    plan = executable(plan)
     segs = [np.asarray(s, float).reshape(-1, 3) for s in plan.segments]
     n = sum(len(s) for s in segs)
-    outline = getattr(plan, "outline", None)
-    plane = getattr(plan, "plane", None)
+    outline, plane = plan.outline, plan.plane
     if outline is None or plane is None or n == 0:
         return np.zeros(n)
     pts = plane.plane_from_world(np.vstack(segs))

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..tool import tool_of
+from ..executable import executable
 
 __all__ = ["Approval", "plan_digest"]
 
@@ -40,11 +40,11 @@ def _canonical(plan) -> dict:
         segments = [np.asarray(g, float).reshape(-1, 3).tolist() for g in plan.segments]
     except (AttributeError, TypeError, ValueError):
         raise TypeError(f"plan must have segments of (K, 3) via-points, got {type(plan).__name__}") from None
-    plane = getattr(plan, "plane", None)
-    normal = None if plane is None else np.asarray(plane.normal, float).tolist()
-    zones = [z.to_dict() for z in (getattr(plan, "forbidden_zones", ()) or ())]
-    tool = tool_of(plan)  # the executor takes its disc and tolerances from the plan's tool
-    return {"pattern": str(getattr(plan, "pattern", "")), "segments": segments, "normal": normal,
+    plan = executable(plan)  # what the executor reads of it
+    normal = None if plan.plane is None else np.asarray(plan.plane.normal, float).tolist()
+    zones = [z.to_dict() for z in plan.forbidden_zones]
+    tool = plan.tool  # the executor takes its disc and tolerances from the plan's tool
+    return {"pattern": str(plan.pattern), "segments": segments, "normal": normal,
             "tool_radius": tool.radius_mm, "tool": asdict(tool), "forbidden_zones": zones}
 
 

@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from .approval import Approval
-from ..tool import DEFAULT_TOOL
+from ..executable import executable
 from ..zones import zone_contains
 
 __all__ = ["KINDS", "FuzzCase", "fuzzed_plan", "fault_mix", "judge"]
@@ -31,9 +31,9 @@ class FuzzCase:
     approval: Approval
 
 
-def _plan(points) -> SimpleNamespace:
-    return SimpleNamespace(pattern="fuzz", segments=[np.asarray(p, float).reshape(-1, 3) for p in points], plane=None,
-                           tool=DEFAULT_TOOL, tool_radius=DEFAULT_TOOL.radius_mm, forbidden_zones=())
+def _plan(points):
+    """A fuzzed plan as the executors read one (:class:`toolkit.executable.ExecutablePlan`)."""
+    return executable(SimpleNamespace(pattern="fuzz", segments=[np.asarray(p, float).reshape(-1, 3) for p in points]))
 
 
 def fuzzed_plan(seed: int, box, zone_centre=(0.0, 6.0), zone_radius: float = 1.5) -> FuzzCase:
