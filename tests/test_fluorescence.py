@@ -6,7 +6,7 @@ import pytest
 from toolkit.geometry import look_at
 from toolkit.phantom import load_phantom
 from toolkit.sim import HeightField, render_view
-from toolkit.sim.render import Fluorescence
+from toolkit.imaging import FluorescenceModel as Fluorescence
 from toolkit.sim.sfe import SfeOptics
 
 

@@ -14,7 +14,7 @@ from toolkit.imaging import (
     specular_mask,
 )
 from toolkit.sim import Chessboard, World, render_chessboard, render_view
-from toolkit.sim.render import Fluorescence
+from toolkit.imaging import FluorescenceModel as Fluorescence
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ from toolkit.imaging import (
     tb_ratio,
 )
 from toolkit.sim import World, render_view
-from toolkit.sim.render import Fluorescence
+from toolkit.imaging import FluorescenceModel as Fluorescence
 
 
 def far_from(mask, px):

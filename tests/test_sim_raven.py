@@ -9,7 +9,8 @@ from toolkit.phantom import load_phantom
 from toolkit.robot import ItpServer, Robot
 from toolkit.robot.itp import E_STOP, encode, packet_from_increment
 from toolkit.sim import ErrorModel
-from toolkit.sim.camera import SfeCamera, raster_scan, scan_positions
+from toolkit.control import raster_scan, scan_positions
+from toolkit.sim.camera import SfeCamera
 from toolkit.sim.raven import SimRaven, ToolAdapter
 from toolkit.sim.render import HeightField
 

@@ -5,7 +5,6 @@ images and to anything with ``capture()``, so the same functions drive the simul
 a real RAVEN II with real webcams.
 """
 
-from ..geometry import fit_rigid
 from .calibration import StereoCalibration, calibrate_stereo, register_to_world
 from .execute import ExecuteOptions, Execution, PlanExecution, ViaPoint, execute_open_loop, execute_plan
 from .kalman import KalmanFilter
@@ -30,7 +29,6 @@ __all__ = [
     "detect_markers",
     "execute_open_loop",
     "execute_plan",
-    "fit_rigid",
     "move_check_correct",
     "raster_scan",
     "register_to_world",

@@ -8,12 +8,12 @@ sensor model ``WebcamSensor``). ``World`` puts them
 together in a pybullet DIRECT world with the phantom mesh and our own RAVEN II URDF.
 """
 
-from .camera import SfeCamera, raster_scan, scan_positions
+from .camera import SfeCamera
 from .chessboard import Chessboard, render_chessboard
 from .error_model import CableState, ErrorModel
 from .point import PointArm, PointBench, PointTracker
 from .raven import SimRaven, ToolAdapter
-from .render import Fluorescence, HeightField, render_view
+from .render import HeightField, render_view
 from .sfe import SfeOptics
 from .stereo import StereoRig
 from .tissue import Collision, Outcome, Tissue
@@ -28,7 +28,6 @@ __all__ = [
     "Chessboard",
     "Collision",
     "ErrorModel",
-    "Fluorescence",
     "HeightField",
     "Outcome",
     "SfeCamera",
@@ -40,8 +39,6 @@ __all__ = [
     "ToolAdapter",
     "WebcamSensor",
     "World",
-    "raster_scan",
     "render_chessboard",
     "render_view",
-    "scan_positions",
 ]

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from ..control.scan import raster_scan, scan_positions
 from ..frames import Frame
-from .render import Fluorescence, HeightField, render_view
+from ..imaging.synthetic import FluorescenceModel
+from .render import HeightField, render_view
 from .sfe import SfeOptics
 
-__all__ = ["SfeCamera", "raster_scan", "scan_positions"]
+__all__ = ["SfeCamera"]
 
 
 class SfeCamera:
@@ -18,7 +18,7 @@ class SfeCamera:
     """
 
     def __init__(self, field: HeightField, robot, *, optics: SfeOptics | None = None, wet: bool = False,
-                 fluorescence: Fluorescence | None = None):
+                 fluorescence: FluorescenceModel | None = None):
         self.field = field
         self.robot = robot
         self.optics = optics or SfeOptics()
@@ -29,7 +29,7 @@ class SfeCamera:
     def _render(self, raw: bool, fluorescence: bool):
         rays = self.optics.raw_rays if raw else None
         fov = None if raw else self.optics.fov_radius_px
-        fl = (self.fluorescence or Fluorescence()) if fluorescence else None
+        fl = (self.fluorescence or FluorescenceModel()) if fluorescence else None
         if fl is not None:  # fresh impulse noise in every frame
             from dataclasses import replace
 

@@ -21,11 +21,11 @@ import numpy as np
 
 from .._validate import as_transform
 from ..geometry import Intrinsics
-from ..imaging.synthetic import FluorescenceModel as Fluorescence
+from ..imaging.synthetic import FluorescenceModel
 from ..imaging.synthetic import fluorescence_rgb
 from .raycast import cast_and_shade
 
-__all__ = ["HeightField", "Fluorescence", "RenderResult", "render_view", "camera_rays"]
+__all__ = ["HeightField", "RenderResult", "render_view", "camera_rays"]
 
 
 def _remap(src, mx: np.ndarray, my: np.ndarray, border: int, value) -> np.ndarray:
@@ -157,7 +157,7 @@ def render_view(field: HeightField, world_from_camera, intrinsics: Intrinsics, *
                 height: int | None = None, fov_radius_px: float | None = None, wet: bool = False,
                 shininess: float = 1500.0, ambient: float = 0.3, reference_mm: float = 12.0,
                 iterations: int = 5, rays: np.ndarray | None = None,
-                fluorescence: Fluorescence | None = None) -> RenderResult:
+                fluorescence: FluorescenceModel | None = None) -> RenderResult:
     """Render what a camera at ``world_from_camera`` sees of the phantom's cavity.
 
     Parameters
@@ -181,7 +181,7 @@ def render_view(field: HeightField, world_from_camera, intrinsics: Intrinsics, *
     rays : (H, W, 3) ndarray, optional
         Camera-frame ray per pixel (z = 1), for cameras that are not ideal pinholes (the SFE's
         raw, distorted and rotated VGA frame). Default: the ideal pinhole rays of ``intrinsics``.
-    fluorescence : Fluorescence, optional
+    fluorescence : FluorescenceModel, optional
         Render the mmSFE's fluorescence image instead of the colour one (implies wet glare).
     """
     T = as_transform(world_from_camera, "world_from_camera")

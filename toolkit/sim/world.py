@@ -24,7 +24,8 @@ from ..frames import Frame
 from ..geometry import look_at, rigid_transform
 from ..phantom import load_phantom
 from ..robot.kinematics import RavenKinematics
-from .camera import SfeCamera, raster_scan
+from ..control.scan import raster_scan
+from .camera import SfeCamera
 from .chessboard import Chessboard, render_chessboard
 from .error_model import ErrorModel
 from .raven import SimRaven, ToolAdapter
@@ -296,7 +297,7 @@ class World:
         """Raster the SFE over the cavity (thesis Table 6.1) and return the frames with their poses.
 
         The poses are the robot's belief, or with ``tracker`` (``world.stereo_tracker()``) the
-        SFE poses the webcams measure (see :func:`toolkit.sim.camera.raster_scan`).
+        SFE poses the webcams measure (see :func:`toolkit.control.raster_scan`).
         """
         self._refresh_tissue()
         return raster_scan(self.robot, self.sfe, n=n, spacing_mm=spacing_mm, height_mm=height_mm, raw=raw,
