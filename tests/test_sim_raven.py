@@ -149,3 +149,41 @@ def test_the_true_pose_follows_the_arm_and_is_the_callers_own():
     robot.move_to([-2.0, 0.0, -1.0])
     np.testing.assert_array_equal(robot.true_tip_pose(), robot.kin.fk(robot.true_joints))
     assert np.linalg.norm(robot.true_tip_pose()[:3, 3] - [-2.0, 0.0, -1.0]) < 3.0
+
+
+def test_every_robot_has_a_clock_the_simulated_one_its_own():
+    """One clock per robot (Robot.time): the wall's by default, the simulator's on the bench;
+    the links' clocks meet the Clock protocol."""
+    import time as _time
+
+    from toolkit.robot import Clock, RealClock, Robot, SimClock
+
+    class Still(Robot):  # the interface's least: a robot that never moves
+        runlevel = 0
+
+        def tip_pose(self):
+            return np.eye(4)
+
+        def move_to(self, point, **options):
+            pass
+
+        def follow_path(self, points, *, speed_mm_s, **options):
+            pass
+
+        def stop(self):
+            pass
+
+        def increment(self, arm, delta_mm):
+            pass
+
+        def hold(self):
+            pass
+
+    t0 = _time.monotonic()
+    assert t0 <= Still().time <= _time.monotonic()
+    sim = SimRaven()
+    assert sim.time == 0.0
+    sim.wait(2.5)
+    assert sim.time == pytest.approx(2.5)
+    assert isinstance(RealClock(), Clock) and isinstance(SimClock(sim), Clock)
+    assert SimClock(sim).now() == pytest.approx(2.5)

@@ -17,7 +17,6 @@ control cycle.
 from __future__ import annotations
 
 import threading
-import time as _time
 from dataclasses import dataclass, fields, replace
 
 import cv2
@@ -298,8 +297,7 @@ class PlanExecution:
         return self._stop.is_set()
 
     def _clock(self) -> float:
-        t = getattr(self.robot, "time", None)
-        return float(_time.monotonic() if t is None else t)
+        return float(self.robot.time)  # the robot's clock (Robot.time)
 
     def _look(self, offset):
         """Rise to the look position, take a fluorescence frame there with the tracked SFE pose,
@@ -687,8 +685,7 @@ def execute_open_loop(robot, plan, *, lift_mm: float = 0.5, retract_mm: float = 
     retract = as_positive_float(retract_mm, "retract_mm")
     speed = as_positive_float(speed_mm_s, "speed_mm_s")
     normal = _lift_direction(plan)
-    clock = lambda: float(getattr(robot, "time", None) if getattr(robot, "time", None) is not None  # noqa: E731
-                          else _time.monotonic())
+    clock = lambda: float(robot.time)  # noqa: E731 - the robot's clock (Robot.time)
     t0, log = clock(), []
     for s, seg in enumerate(segs):
         seg = np.asarray(seg, float).reshape(-1, 3)

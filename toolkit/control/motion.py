@@ -158,7 +158,7 @@ def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corre
         err = p - pose.tip
         e = float(np.linalg.norm(err))
         iterations.append(MoveIteration(tuple(command), tuple(robot.tip_position()), tuple(pose.tip), e,
-                                        float(getattr(robot, "time", pose.timestamp))))
+                                        float(robot.time)))
         offset = robot.tip_position() - pose.tip
         if e <= aim or (e <= tol and (refined >= refinements or corrections >= max_corrections)):
             return MoveResult(True, corrections, e, pose.tip, "reached", tuple(iterations), offset)

@@ -252,8 +252,7 @@ def _enters(plan, zones) -> bool:
 
 
 def _clock(robot) -> float:
-    t = getattr(robot, "time", None)
-    return float(time.monotonic() if t is None else t)
+    return float(robot.time)  # the robot's clock (Robot.time): simulated on the bench, the wall's on hardware
 
 
 class _Steps:

@@ -12,12 +12,12 @@ increments in each arm's own ITP frame (:mod:`toolkit.robot.mapping`); the cell 
 from . import itp, mapping
 from .approval import Approval, plan_digest
 from .itp_robot import RavenItpRobot, cavity_workspace
-from .clock import RealClock, SimClock
+from .clock import Clock, RealClock, SimClock
 from .gate import SafetyGate, Verdict
 from .interface import MotionRefused, Robot, ToolPose
 from .registration import ItpRegistration, NotRegistered, RegistrationFailed, fit_registration, register_itp
 from .server import ItpServer, ServerStats
 
-__all__ = ["Approval", "ItpRegistration", "ItpServer", "MotionRefused", "NotRegistered", "RavenItpRobot",
+__all__ = ["Approval", "Clock", "ItpRegistration", "ItpServer", "MotionRefused", "NotRegistered", "RavenItpRobot",
            "RealClock", "RegistrationFailed", "Robot", "SafetyGate", "ServerStats", "SimClock", "ToolPose", "Verdict",
            "cavity_workspace", "fit_registration", "itp", "mapping", "plan_digest", "register_itp"]

@@ -12,8 +12,20 @@ from __future__ import annotations
 
 import threading
 import time
+from typing import Protocol, runtime_checkable
 
-__all__ = ["RealClock", "SimClock"]
+__all__ = ["Clock", "RealClock", "SimClock"]
+
+
+@runtime_checkable
+class Clock(Protocol):
+    """What the cell, the fault proxy and the stand-in server wait on: ``now()`` [s] and
+    ``sleep_until(t)``. A robot's own clock is its ``time`` (:attr:`toolkit.robot.Robot.time`);
+    a clock for its links counts the same seconds."""
+
+    def now(self) -> float: ...
+
+    def sleep_until(self, t: float) -> None: ...
 
 
 class RealClock:

@@ -7,6 +7,7 @@ reports what it *believes*: the simulator knows the truth too, a real robot does
 from __future__ import annotations
 
 import abc
+import time as _time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,6 +43,16 @@ class MotionRefused(RuntimeError):
 
 class Robot(abc.ABC):
     """Operations the procedure needs from a robot arm carrying the SFE and the suction tool."""
+
+    @property
+    def time(self) -> float:
+        """The robot's clock [s], which every executor, check and timing reads: the wall clock
+        (``time.monotonic``) on a real robot; a simulated robot's own time on the bench
+        (``toolkit.sim.SimRaven`` keeps it as an attribute, advanced as it moves and waits).
+        The cell's links wait on a :class:`toolkit.robot.clock.Clock` that counts the same
+        seconds (:class:`~toolkit.robot.SimClock` on the bench, :class:`~toolkit.robot.RealClock`
+        on hardware)."""
+        return _time.monotonic()
 
     @property
     @abc.abstractmethod

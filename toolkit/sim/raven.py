@@ -39,6 +39,10 @@ class SimRaven(Robot):
         Time step [s] of motion sampling (for contact and ablation callbacks).
     """
 
+    #: the simulated clock [s] (:attr:`toolkit.robot.Robot.time`), advanced as the arm moves and
+    #: waits; an attribute here, where the interface's default is the wall clock
+    time: float = 0.0
+
     def __init__(self, kinematics: RavenKinematics | None = None, *, error_model: ErrorModel | None = None,
                  adapter: ToolAdapter | None = None, joint_speed=(0.6, 0.6, 20.0, 2.0, 2.0), dt: float = 0.02,
                  home=(0.0, 0.0, 8.0)):
