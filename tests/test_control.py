@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 from toolkit.control import (KalmanFilter, StereoCalibration, StereoTracker, calibrate_stereo, correct_target,
-                             detect_markers, execute_open_loop, execute_plan, fit_rigid, move_check_correct)
+                             detect_markers, execute_open_loop, execute_plan, move_check_correct)
 from toolkit.control.sfe_view import inside_distance_mm, look_position, plan_insets_mm, register_outline, warp_mask
 from toolkit.frames import Frame
-from toolkit.geometry import Intrinsics, Plane, invert_transform, look_at, project_points, rigid_transform, rotation_about
+from toolkit.geometry import (Intrinsics, Plane, fit_rigid, invert_transform, look_at, project_points, rigid_transform,
+                              rotation_about)
 from toolkit.sim import World
 
 
