@@ -27,7 +27,7 @@ ValueError: radius_mm must be > 0, got 0.0
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from ._validate import as_finite_float, as_positive_float
 
@@ -84,7 +84,17 @@ class Tool:
     @classmethod
     def from_area(cls, area_mm2: float, **kwargs) -> "Tool":
         """The tool whose disc has the area ``area_mm2`` (the thesis' ``A_t``) [mm²]."""
-        return cls(radius_mm=math.sqrt(as_positive_float(area_mm2, "tool_area") / math.pi), **kwargs)
+        return cls(**kwargs).with_options(tool_area=area_mm2)
+
+    def with_options(self, *, tool_area=None, zone_margin_mm=None) -> "Tool":
+        """This tool with a planner's options in the thesis' notation: the disc of area
+        ``tool_area`` (A_t) [mm²] and the zone margin ``zone_margin_mm`` [mm]; None keeps each."""
+        tool = self
+        if tool_area is not None:
+            tool = replace(tool, radius_mm=math.sqrt(as_positive_float(tool_area, "tool_area") / math.pi))
+        if zone_margin_mm is not None:
+            tool = replace(tool, zone_margin_mm=zone_margin_mm)
+        return tool
 
 
 DEFAULT_TOOL = Tool()

@@ -8,7 +8,7 @@ The flow of thesis Fig. 3.2: project the contour onto the guidance plane, smooth
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
@@ -264,11 +264,7 @@ def plan_residue(contour, surface, *, tool=None, tool_area=None, max_plans=3, sm
     if spread[1] <= 1e-9 * max(1.0, spread[0]):
         raise ValueError("contour must enclose an area: its points lie on one line")
     s3 = as_points(surface, "surface", dim=3, min_points=1)
-    tool = as_tool(tool)
-    if tool_area is not None:
-        tool = Tool.from_area(tool_area, zone_margin_mm=tool.zone_margin_mm, spot_tol_mm=tool.spot_tol_mm)
-    if zone_margin_mm is not None:
-        tool = replace(tool, zone_margin_mm=zone_margin_mm)
+    tool = as_tool(tool).with_options(tool_area=tool_area, zone_margin_mm=zone_margin_mm)
     At = tool.area_mm2
     n_max = as_int(max_plans, "max_plans", min=1)
     rho = as_finite_float(smoothing_mm, "smoothing_mm")

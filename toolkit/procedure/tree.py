@@ -72,7 +72,7 @@ from __future__ import annotations
 
 import functools
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -359,12 +359,9 @@ class _Steps:
     def tool(self) -> Tool:
         """The procedure's tool, with the planner options' ``tool_area`` and ``zone_margin_mm`` if
         they give one (the plans carry it on to the executor)."""
-        tool, planner = self.options.tool, self.options.planner
-        if planner.get("tool_area") is not None:
-            tool = Tool.from_area(planner["tool_area"], zone_margin_mm=tool.zone_margin_mm, spot_tol_mm=tool.spot_tol_mm)
-        if planner.get("zone_margin_mm") is not None:
-            tool = replace(tool, zone_margin_mm=planner["zone_margin_mm"])
-        return tool
+        planner = self.options.planner
+        return self.options.tool.with_options(tool_area=planner.get("tool_area"),
+                                              zone_margin_mm=planner.get("zone_margin_mm"))
 
     def _planner_options(self, bb, extra=None) -> dict:
         """The options of :func:`toolkit.planning.plan_residue`: the procedure's, the planner's,
