@@ -609,6 +609,38 @@ def test_plan_residue_rejects_bad_input(kwargs, error, message):
         plan_residue(args.pop("contour"), args.pop("surface"), **args)
 
 
+@pytest.mark.parametrize(
+    "kwargs, error, message",
+    [
+        ({"spacing_mm": 1.0}, TypeError, r"plan_residue got unknown option\(s\) \['spacing_mm'\]"),
+        ({"options": {"max_plans": 2}}, TypeError, "options must be a PlannerOptions, got dict"),
+        ({"stepover": 5.0}, ValueError, "stepover must be <= 2 \\* tool_radius"),
+        ({"ordered": "yes"}, TypeError, "ordered must be True, False or None, got str"),
+        ({"patterns": "zigzag"}, TypeError, "patterns must be a sequence of pattern names"),
+        ({"min_circularity": 0.0}, ValueError, r"min_circularity must be in \(0, 1\]"),
+    ],
+)
+def test_planner_options_are_checked_by_name(kwargs, error, message):
+    contour, surface = residue_on_cap(shapes.dot(5.0))
+    with pytest.raises(error, match=message):
+        plan_residue(contour, surface, **kwargs)
+
+
+def test_planner_options_object_plans_as_its_keywords():
+    from toolkit.planning import PlannerOptions
+    from toolkit.robot.approval import plan_digest
+
+    contour, surface = residue_on_cap(shapes.ellipse(9.0, 5.0))
+    by_keyword = plan_residue(contour, surface, max_plans=2, margin_mm=0.2, tool_area=5.0)
+    options = PlannerOptions(max_plans=2, margin_mm=0.2, tool_area=5.0)
+    by_object = plan_residue(contour, surface, options=options)
+    assert [plan_digest(p) for p in by_object] == [plan_digest(p) for p in by_keyword]
+    assert len(by_object) == 2 and by_object[0].tool_radius == pytest.approx(np.sqrt(5.0 / np.pi))
+    # a keyword overrides the options' field, checked again: the default radius comes back
+    default = plan_residue(contour, surface, options=options, tool_area=None, max_plans=1)
+    assert len(default) == 1 and default[0].tool_radius == pytest.approx(np.sqrt(7.07 / np.pi))
+
+
 def test_plan_residue_rejects_collinear_contour():
     line = np.column_stack([np.linspace(0, 5, 20), np.zeros(20), np.zeros(20)])
     with pytest.raises(ValueError, match="contour"):

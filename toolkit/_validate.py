@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     import numpy as np
 
 __all__ = ["as_points", "as_array", "as_positive_float", "as_finite_float", "as_nonnegative_float", "as_int",
-           "as_probability", "as_vector3", "as_transform"]
+           "as_probability", "as_vector3", "as_transform", "options_with"]
 
 
 def _shape_text(shape) -> str:
@@ -169,3 +169,23 @@ def as_transform(value, name: str) -> np.ndarray:
     if not np.allclose(arr[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
         raise ValueError(f"{name} must have last row [0, 0, 0, 1], got {arr[3].tolist()}")
     return arr
+
+
+def options_with(cls, options, overrides: dict, caller: str):
+    """``options`` (an instance of the frozen dataclass ``cls``; None: its defaults) with the
+    fields in ``overrides`` replaced, for a function ``caller(..., options=None, **overrides)``.
+
+    A wrong ``options`` is a ``TypeError``; so is an unknown keyword, naming it and the fields
+    there are. The replaced object is validated again by its own ``__post_init__``.
+    """
+    from dataclasses import fields, replace
+
+    if options is None:
+        options = cls()
+    elif not isinstance(options, cls):
+        raise TypeError(f"options must be a {cls.__name__}, got {type(options).__name__}")
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise TypeError(f"{caller} got unknown option(s) {unknown}; its options are {sorted(names)}")
+    return replace(options, **overrides) if overrides else options

@@ -17,13 +17,13 @@ control cycle.
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 from scipy import ndimage
 
-from .._validate import as_finite_float, as_int, as_positive_float
+from .._validate import as_finite_float, as_int, as_positive_float, options_with
 from ..executable import executable
 from ..geometry import project_points
 from ..imaging.field import field_of_view
@@ -210,15 +210,7 @@ class ExecuteOptions:
     def of(cls, options=None, **overrides) -> "ExecuteOptions":
         """``options`` (default the defaults) with ``overrides`` of its fields; an unknown
         keyword is a ``TypeError`` that names it and the fields there are."""
-        if options is None:
-            options = cls()
-        elif not isinstance(options, cls):
-            raise TypeError(f"options must be an ExecuteOptions, got {type(options).__name__}")
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(overrides) - names)
-        if unknown:
-            raise TypeError(f"execute_plan got unknown option(s) {unknown}; its options are {sorted(names)}")
-        return replace(options, **overrides) if overrides else options
+        return options_with(cls, options, overrides, "execute_plan")
 
 
 class PlanExecution:

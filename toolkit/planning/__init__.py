@@ -13,7 +13,7 @@ from .contour_parallel import contour_parallel
 from .mixed import mixed
 from .outline import is_ordered_contour, outline_region, read_outline, smooth_outline
 from .io import load_plans, save_plans
-from .plan import PATTERNS, Plan, PlanMetrics, TimeModel, clearance_mm, plan_residue, plan_score, rank_plans
+from .plan import PATTERNS, Plan, PlanMetrics, PlannerOptions, TimeModel, clearance_mm, plan_residue, plan_score, rank_plans
 from .small_area import centroid_coverage, small_area
 from .zigzag import zigzag
 from ..zones import ForbiddenZone, zone_clearance
@@ -23,6 +23,7 @@ __all__ = [
     "ForbiddenZone",
     "Plan",
     "PlanMetrics",
+    "PlannerOptions",
     "TimeModel",
     "centroid_coverage",
     "contour_parallel",

@@ -16,10 +16,11 @@ from scipy.spatial import cKDTree
 from shapely.geometry import LineString, Point
 from shapely.ops import nearest_points, unary_union
 
-from .._validate import as_finite_float, as_int, as_points, as_positive_float
+from .._validate import as_finite_float, as_points
 from ..geometry import Plane, split_edges
 from .coverage import CoverageContext, greedy_discs, plane_figures
-from .targets import as_target, check_stepover, parts
+from .options import PATTERNS, PlannerOptions, TimeModel
+from .targets import as_target, parts
 from .contour_parallel import contour_parallel
 from .mixed import mixed
 from .outline import is_ordered_contour, read_outline, smooth_outline
@@ -27,38 +28,11 @@ from .projection import DepthMap, guidance_plane, interpolate_segments_on_surfac
 from .surface_coverage import SurfaceSamples, planning_radius
 from .small_area import small_area
 from .zigzag import zigzag
-from ..tool import DEFAULT_TOOL, Tool, as_tool
+from ..tool import DEFAULT_TOOL, Tool
 from ..zones import as_zones, keep_out_on_plane
 
-__all__ = ["Plan", "PlanMetrics", "TimeModel", "clearance_mm", "plan_residue", "plan_score", "rank_plans", "PATTERNS"]
-
-PATTERNS = ("small_area", "zigzag", "contour_parallel", "mixed")
-
-
-@dataclass(frozen=True)
-class TimeModel:
-    """Execution-time estimate of a plan [s].
-
-    ``est_time_s = approach_s + length_mm / speed_mm_s + n_via * via_dwell_s
-    + n_retractions * retraction_s + n_spots * spot_dwell_s``
-
-    The thesis keeps ablation slow on purpose (thorough suction, small contact forces, time for
-    the surgeon to halt, section 6.2.3), stops at every via-point for vision feedback, and
-    reports 136 s for a contour-parallel plan on the Ø6.35 mm dot (Table 6.1). With these
-    defaults that plan (51 via-points, 15 mm) comes out at about 170 s: the same order, a
-    little slower because our interpolation puts a via-point at least every millimetre.
-    """
-
-    speed_mm_s: float = 0.25  # tool-down speed
-    via_dwell_s: float = 2.0  # settle and correct at each via-point
-    retraction_s: float = 6.0  # lift, move to the next segment, descend
-    spot_dwell_s: float = 3.0  # suction at a spot (a one-point segment)
-    approach_s: float = 10.0  # reach the first via-point and leave after the last
-
-    def estimate(self, length_mm: float, n_via: int, n_retractions: int, n_spots: int) -> float:
-        return (self.approach_s + length_mm / self.speed_mm_s + n_via * self.via_dwell_s
-                + n_retractions * self.retraction_s + n_spots * self.spot_dwell_s)
-
+__all__ = ["Plan", "PlanMetrics", "PlannerOptions", "TimeModel", "clearance_mm", "plan_residue", "plan_score",
+           "rank_plans", "PATTERNS"]
 
 @dataclass(frozen=True)
 class PlanMetrics:
@@ -167,11 +141,13 @@ def clearance_mm(support_mm) -> np.ndarray:
     return np.clip(_CLEARANCE_PER_MM * (d - _CLEARANCE_FROM_MM), 0.0, _CLEARANCE_MAX_MM)
 
 
-def plan_residue(contour, surface, *, tool=None, tool_area=None, max_plans=3, smoothing_mm=0.5, min_circularity=0.8,
-                 stepover=None, patterns=None, search_radius_mm=0.5, max_spacing_mm=1.0, time_model=None,
-                 healthy_weight_s_per_mm2=None, ordered=None, forbidden_zones=(), zone_margin_mm=None,
-                 margin_mm=0.0, wall=None) -> list[Plan]:
+def plan_residue(contour, surface, *, options: PlannerOptions | None = None, forbidden_zones=(), wall=None,
+                 **overrides) -> list[Plan]:
     """Plan the ablation of one residue: 1 to ``max_plans`` plans, best first.
+
+    The stages of thesis Fig. 3.2: the target (the residue on its guidance plane, smoothed,
+    grown by the margin and clipped by the zones), the 2D patterns, each lifted onto the
+    surface and completed with rest spots, and each measured; then ranked.
 
     Parameters
     ----------
@@ -179,56 +155,22 @@ def plan_residue(contour, surface, *, tool=None, tool_area=None, max_plans=3, sm
         Contour points P_c [mm], ordered or not, possibly noisy.
     surface : (M, 3) array_like
         Surface points P_s [mm] of the residue and around it, possibly noisy.
-    tool : Tool, optional
-        The ablation tool (:class:`toolkit.tool.Tool`; default ``A_t`` = 7.07 mm^2, the Ø3 mm
-        disc). Its radius is the thesis' d_offset; the plans carry it (``Plan.tool``).
-    tool_area : float, optional
-        The thesis' minimum treatment area A_t [mm^2], instead of the tool's own: the radius is
-        sqrt(A_t / pi) (:meth:`Tool.from_area`).
-    max_plans : int
-        At most this many plans (the thesis delivers up to 3).
-    smoothing_mm : float
-        Radius of the morphological closing that smooths the outline without eroding it.
-    min_circularity : float
-        f_circmin of the mixed pattern.
-    stepover : float, optional
-        Distance between passes [mm]; default the tool radius (the thesis' d_offset).
-    patterns : sequence of str, optional
-        Patterns to consider; default by area: small-area when A <= A_t, otherwise zigzag,
-        contour-parallel and mixed.
-    search_radius_mm : float
-        Reverse projection averages the surface points within this radius (0.5 mm).
-    max_spacing_mm : float
-        Via-points are at most this far apart on the surface (1 mm).
-    time_model : TimeModel, optional
-    healthy_weight_s_per_mm2 : float, optional
-        How the plans are ranked (:func:`rank_plans`). ``None`` (default): healthy tissue first,
-        time as the tie-break. A number: by ``est_time_s + weight * over_cover_mm2``, the cost
-        of each mm^2 of healthy tissue swept in seconds of execution (:func:`plan_score`).
-    ordered : bool or None
-        ``True``: the contour points trace the outline in the order given (a valid polygon is
-        used as that polygon, however uneven its vertex spacing). ``False``: an unordered cloud,
-        closed with the guarantee of :func:`~toolkit.planning.outline.read_outline`. ``None``
-        (default): decided by :func:`~toolkit.planning.outline.is_ordered_contour`.
+    options : PlannerOptions, optional
+        How to plan (:class:`~toolkit.planning.PlannerOptions`: the tool, ``tool_area``,
+        ``max_plans``, ``smoothing_mm``, ``min_circularity``, ``stepover``, ``patterns``,
+        ``search_radius_mm``, ``max_spacing_mm``, ``time_model``, ``healthy_weight_s_per_mm2``,
+        ``ordered``, ``zone_margin_mm``, ``margin_mm``); default the defaults.
     forbidden_zones : sequence of ForbiddenZone
-        Where no plan may go (:mod:`toolkit.planning.zones`): the residue is clipped by them,
-        every via-point stays at least the tool radius from them, and each plan reports the
-        tumor left untreated because of them (``metrics.forbidden_untreated_mm2``).
-    zone_margin_mm : float, optional
-        Via-points keep the tool radius plus this from every zone: room for the robot's
-        following error under vision feedback (0.17 mm RMS, 0.4 mm at worst on the bench).
-        Default the tool's (``Tool.zone_margin_mm``, 0.5 mm); given, the plans' tool has it.
-    margin_mm : float
-        The patterns cover the smoothed outline grown by this much: room for the following
-        error at the residue's edge, where a tip a few tenths of a millimetre off leaves a sliver
-        of tumor (0: the outline itself). The choice of pattern goes by the area before it.
-        Within two tool radii and ``zone_margin_mm`` of a forbidden zone the outline is not
-        grown: there the zone's margin rules.
+        Where no plan may go (:mod:`toolkit.zones`): the residue is clipped by them, every
+        via-point stays at least the tool radius and the zone margin from them, and each plan
+        reports the tumor left untreated because of them (``metrics.forbidden_untreated_mm2``).
     wall : Surface, optional
         The wall model (:func:`toolkit.reconstruction.fit_surface`). Its support (the distance
         to the nearest point it was fitted to) gives each via-point its clearance
         (``Plan.clearance_mm``, :func:`clearance_mm`): where the model only guesses the wall, the
         tool is held higher. None: no clearance.
+    **overrides
+        Fields of ``options`` by name (``plan_residue(c, s, max_plans=2)``).
 
     Returns
     -------
@@ -242,6 +184,8 @@ def plan_residue(contour, surface, *, tool=None, tool_area=None, max_plans=3, sm
     ------
     ValueError
         For a contour that does not enclose an area, and for bad parameters (named).
+    TypeError
+        For an unknown keyword, or a parameter of the wrong type (named).
 
     Notes
     -----
@@ -256,6 +200,55 @@ def plan_residue(contour, surface, *, tool=None, tool_area=None, max_plans=3, sm
     ----------
     Thesis sections 3.2.1-3.2.6 (eq. 3.1, Fig. 3.2, Algorithms 2-5).
     """
+    opts = PlannerOptions.of(options, **overrides)
+    c3, s3 = _checked_points(contour, surface)
+    zones = as_zones(forbidden_zones)
+    if wall is not None and not callable(getattr(wall, "support_mm", None)):
+        raise TypeError(f"wall must be a Surface (fit_surface) or None, got {type(wall).__name__}")
+    site = _target(c3, s3, opts, zones)
+    if site is None:
+        return []
+    lifted = _on_surface(site, s3, opts, zones)
+    plans, seen = [], []
+    for name in _chosen_patterns(opts, site.area):
+        segs2d = _pattern(name, site.target, lifted.r_plan, lifted.stepover, opts.min_circularity, lifted.context)
+        key = [np.round(g, 9).tobytes() for g in segs2d]
+        if key in seen:
+            continue
+        seen.append(key)
+        done = _lift_and_complete(segs2d, site, lifted, opts, zones)
+        if done is not None:
+            plans.append(_measured(name, *done, site, lifted, opts, zones, wall))
+    return rank_plans(plans, healthy_weight_s_per_mm2=opts.healthy_weight_s_per_mm2)[:opts.max_plans]
+
+
+@dataclass(frozen=True)
+class _Target:
+    """What the patterns cover, on the guidance plane (the first stage of :func:`plan_residue`)."""
+
+    plane: Plane
+    region: object  # the residue as given: what coverage is judged on
+    target: object  # the smoothed outline, grown by the margin, less the zones
+    smoothed: object  # the residue's outline that the plan reports (Plan.outline), less the zones
+    area: float  # the smoothed outline's area, by which the patterns are chosen
+    keep_out: object  # the zones on the plane (None without zones)
+
+
+@dataclass(frozen=True)
+class _Lifted:
+    """How the plane maps onto the surface near the residue, and the radius planned with."""
+
+    project: DepthMap
+    samples: SurfaceSamples
+    r_plan: float  # the planar radius whose disc stays within the tool radius on the tilted wall
+    stepover: float
+    context: CoverageContext
+    outline: np.ndarray
+    tilt_margin: float  # how far a zone's prism shifts off the plane over the residue's depth
+
+
+def _checked_points(contour, surface):
+    """The contour (at least three distinct points, not on one line) and the surface points."""
     c3 = as_points(contour, "contour", dim=3, min_points=3)
     other = np.flatnonzero(np.any(c3 != c3[0], axis=1))  # three distinct points, without sorting them
     if len(other) == 0 or not np.any(np.any(c3[other] != c3[other[0]], axis=1)):
@@ -263,47 +256,24 @@ def plan_residue(contour, surface, *, tool=None, tool_area=None, max_plans=3, sm
     spread = np.linalg.svd(c3 - c3.mean(axis=0), compute_uv=False)
     if spread[1] <= 1e-9 * max(1.0, spread[0]):
         raise ValueError("contour must enclose an area: its points lie on one line")
-    s3 = as_points(surface, "surface", dim=3, min_points=1)
-    tool = as_tool(tool).with_options(tool_area=tool_area, zone_margin_mm=zone_margin_mm)
-    At = tool.area_mm2
-    n_max = as_int(max_plans, "max_plans", min=1)
-    rho = as_finite_float(smoothing_mm, "smoothing_mm")
-    if rho < 0:
-        raise ValueError(f"smoothing_mm must be >= 0, got {rho}")
-    fmin = as_finite_float(min_circularity, "min_circularity")
-    if not 0 < fmin <= 1:
-        raise ValueError(f"min_circularity must be in (0, 1], got {fmin}")
-    radius = as_positive_float(search_radius_mm, "search_radius_mm")
-    spacing = as_positive_float(max_spacing_mm, "max_spacing_mm")
-    weight = None if healthy_weight_s_per_mm2 is None else \
-        as_finite_float(healthy_weight_s_per_mm2, "healthy_weight_s_per_mm2")
-    model = TimeModel() if time_model is None else time_model
-    if not isinstance(model, TimeModel):
-        raise TypeError(f"time_model must be a TimeModel, got {type(model).__name__}")
-    r = tool.radius_mm
-    s = check_stepover(stepover, r)
+    return c3, as_points(surface, "surface", dim=3, min_points=1)
 
-    if ordered is not None and not isinstance(ordered, (bool, np.bool_)):
-        raise TypeError(f"ordered must be True, False or None, got {type(ordered).__name__}")
 
-    margin = as_finite_float(margin_mm, "margin_mm")
-    if margin < 0:
-        raise ValueError(f"margin_mm must be >= 0, got {margin}")
-    zones = as_zones(forbidden_zones)
-    zone_margin = tool.zone_margin_mm
-    if wall is not None and not callable(getattr(wall, "support_mm", None)):
-        raise TypeError(f"wall must be a Surface (fit_surface) or None, got {type(wall).__name__}")
-
+def _target(c3, s3, opts: PlannerOptions, zones) -> _Target | None:
+    """Stage 1: the residue on its guidance plane, smoothed, grown by the margin, less the zones
+    (None when the zones leave nothing of it)."""
+    tool = opts.planning_tool
+    r, zone_margin, margin = tool.radius_mm, tool.zone_margin_mm, opts.margin_mm
     plane = guidance_plane(c3, s3)
+    ordered = opts.ordered
     if ordered is None:
         ordered = is_ordered_contour(plane.plane_from_world(c3))
     if ordered:
         c3 = _pl_densify_contour(c3, s3, _CONTOUR_STEP_MM)
-    c2 = plane.plane_from_world(c3)
-    region = read_outline(c2, ordered=bool(ordered))  # the residue as given: what coverage is judged on
-    target = as_target(smooth_outline(region, rho), "contour")  # what the patterns cover
+    region = read_outline(plane.plane_from_world(c3), ordered=bool(ordered))
+    target = as_target(smooth_outline(region, opts.smoothing_mm), "contour")
     area = target.area
-    smoothed = target  # the residue's outline that the plan reports (Plan.outline)
+    smoothed = target
     keep_out = keep_out_on_plane(zones, plane)
     if margin > 0:
         grown = target.buffer(margin, quad_segs=16)
@@ -314,83 +284,94 @@ def plan_residue(contour, surface, *, tool=None, tool_area=None, max_plans=3, sm
         target = target.difference(keep_out)  # the tumor the zones leave to treat
         target = unary_union([g for g in parts(target) if g.area > 1e-3]) if not target.is_empty else target
         if target.is_empty:
-            return []
+            return None
         target = as_target(target, "contour")
         smoothed = smoothed.difference(keep_out)
-    if patterns is None:
-        chosen = ["small_area"] if area <= At else ["zigzag", "contour_parallel", "mixed"]
-    else:
-        chosen = list(patterns)
-        for p in chosen:
-            if p not in PATTERNS:
-                raise ValueError(f"patterns must be drawn from {PATTERNS}, got {p!r}")
+    return _Target(plane, region, target, smoothed, area, keep_out)
 
+
+def _chosen_patterns(opts: PlannerOptions, area: float) -> list[str]:
+    if opts.patterns is not None:
+        return list(opts.patterns)
+    return ["small_area"] if area <= opts.planning_tool.area_mm2 else ["zigzag", "contour_parallel", "mixed"]
+
+
+def _on_surface(site: _Target, s3, opts: PlannerOptions, zones) -> _Lifted:
+    """Stage 2's ground: the depth map of the surface near the residue, its coverage samples, and
+    the radius the patterns are planned with."""
+    r = opts.planning_tool.radius_mm
+    plane, target = site.plane, site.target
     # only surface points near the residue can matter to its via-points (which stay within two
     # tool radii of the outline); a smaller tree is faster to build and to search
     s2 = plane.plane_from_world(s3)
     xmin, ymin, xmax, ymax = target.bounds
-    pad = 2 * r + radius + 1.0
+    pad = 2 * r + opts.search_radius_mm + 1.0
     near = (s2[:, 0] > xmin - pad) & (s2[:, 0] < xmax + pad) & (s2[:, 1] > ymin - pad) & (s2[:, 1] < ymax + pad)
     if near.sum() >= 1:
         s2, s3 = s2[near], s3[near]
-    depth = plane.signed_distance(s3)
     reach = 2 * r + 0.5
-    project = DepthMap(s2, depth, plane, (xmin - reach, ymin - reach, xmax + reach, ymax + reach), radius=radius)
-    depth_at = project.depth_at
-
-    # plan with the radius whose planar disc stays within the tool radius on the tilted wall
-    r_plan, _ = planning_radius(target, r, depth_at)
-    s_plan = min(s, 2 * r_plan)
-    ctx = CoverageContext(target, r_plan)
-    samples = SurfaceSamples(region, project, plane)
-
+    project = DepthMap(s2, plane.signed_distance(s3), plane, (xmin - reach, ymin - reach, xmax + reach, ymax + reach),
+                       radius=opts.search_radius_mm)
+    r_plan, _ = planning_radius(target, r, project.depth_at)
+    samples = SurfaceSamples(site.region, project, plane)
     # the plan reports the smoothed outline less the zones (not the margin the patterns cover)
+    smoothed = site.smoothed
     outline = np.asarray(parts(smoothed if not smoothed.is_empty else target)[0].exterior.coords)[:-1]
     tilt_margin = 0.0
     if zones:  # a zone is a prism along its own normal: off the plane, by depth d, it shifts d tan(tilt)
         d = float(np.max(np.abs(plane.signed_distance(samples.points)))) if len(samples.points) else 0.0
         cos = min(abs(float(z.plane.normal @ plane.normal)) for z in zones)
         tilt_margin = d * math.sqrt(max(0.0, 1 - cos * cos)) / max(cos, 0.1)
-    plans, seen = [], []
-    for name in chosen:
-        segs2d = _pattern(name, target, r_plan, s_plan, fmin, ctx)
-        key = [np.round(g, 9).tobytes() for g in segs2d]
-        if key in seen:
-            continue
-        seen.append(key)
-        # drop vertices within 0.01 mm of the path (Clipper's arcs are flattened to 5 um) so that
-        # via-points are where the path bends, then interpolate to max_spacing on the surface
-        segs2d = _simplify_all(segs2d, 0.01)
-        no_go = None
-        if keep_out is not None:  # the disc's centre stays a tool radius (and a hair) from every zone
-            no_go = keep_out.buffer(r * (1 + 1e-3) + zone_margin + 0.02 + tilt_margin, quad_segs=32)
-            segs2d = _clip_segments(segs2d, no_go) + _around(no_go, target.buffer(0.999 * r))
-            if not segs2d:
-                continue
-        segs2d, segs3d, coverage = _pl_cover_surface(segs2d, samples, project, spacing, r, r_plan, no_go)
-        if zones:  # the rule the executor enforces, on the via-points themselves (off the plane, on the wall)
-            kept = _keep_clear(segs3d, zones, r * (1 + 1e-3) + zone_margin)
-            if kept is not segs3d:
-                segs3d = kept
-                segs2d = [plane.plane_from_world(g) for g in segs3d]
-                coverage, _ = samples.coverage(segs3d, r)
-            if not segs3d:
-                continue
-        plane_cov, over = plane_figures(segs2d, region, r)
-        untreated = 0.0
-        if keep_out is not None:
-            swept = unary_union([LineString(g).buffer(r, quad_segs=16) if len(g) > 1 else Point(g[0]).buffer(r, quad_segs=16)
-                                 for g in segs2d])
-            untreated = float(region.intersection(keep_out.buffer(2 * r + zone_margin)).difference(swept).area)
-        length = float(sum(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)) for p in segs3d))
-        n_via = int(sum(len(p) for p in segs3d))
-        n_ret = max(0, len(segs3d) - 1)
-        n_spots = sum(1 for p in segs3d if len(p) == 1)
-        metrics = PlanMetrics(n_via, n_ret, length, model.estimate(length, n_via, n_ret, n_spots), coverage, over,
-                              plane_cov, untreated)
-        clear = [clearance_mm(wall.support_mm(g[:, 0], g[:, 1])) for g in segs3d] if wall is not None else []
-        plans.append(Plan(name, segs3d, metrics, segs2d, plane, outline, tool, zones, clear))
-    return rank_plans(plans, healthy_weight_s_per_mm2=weight)[:n_max]
+    return _Lifted(project, samples, r_plan, min(opts.stepover_mm, 2 * r_plan), CoverageContext(target, r_plan),
+                   outline, tilt_margin)
+
+
+def _lift_and_complete(segs2d, site: _Target, lifted: _Lifted, opts: PlannerOptions, zones):
+    """Stage 3: a pattern's segments clear of the zones, on the surface, completed with rest
+    spots: ``(segs2d, segs3d, coverage)``, or None when the zones leave none of it."""
+    tool = opts.planning_tool
+    r, zone_margin = tool.radius_mm, tool.zone_margin_mm
+    # drop vertices within 0.01 mm of the path (Clipper's arcs are flattened to 5 um) so that
+    # via-points are where the path bends, then interpolate to max_spacing on the surface
+    segs2d = _simplify_all(segs2d, 0.01)
+    no_go = None
+    if site.keep_out is not None:  # the disc's centre stays a tool radius (and a hair) from every zone
+        no_go = site.keep_out.buffer(r * (1 + 1e-3) + zone_margin + 0.02 + lifted.tilt_margin, quad_segs=32)
+        segs2d = _clip_segments(segs2d, no_go) + _around(no_go, site.target.buffer(0.999 * r))
+        if not segs2d:
+            return None
+    segs2d, segs3d, coverage = _pl_cover_surface(segs2d, lifted.samples, lifted.project, opts.max_spacing_mm, r,
+                                                 lifted.r_plan, no_go)
+    if zones:  # the rule the executor enforces, on the via-points themselves (off the plane, on the wall)
+        kept = _keep_clear(segs3d, zones, r * (1 + 1e-3) + zone_margin)
+        if kept is not segs3d:
+            segs3d = kept
+            segs2d = [site.plane.plane_from_world(g) for g in segs3d]
+            coverage, _ = lifted.samples.coverage(segs3d, r)
+        if not segs3d:
+            return None
+    return segs2d, segs3d, coverage
+
+
+def _measured(name, segs2d, segs3d, coverage, site: _Target, lifted: _Lifted, opts: PlannerOptions, zones,
+              wall) -> Plan:
+    """Stage 4: the plan with its metrics (thesis section 3.2.6) and its clearances."""
+    tool = opts.planning_tool
+    r = tool.radius_mm
+    plane_cov, over = plane_figures(segs2d, site.region, r)
+    untreated = 0.0
+    if site.keep_out is not None:
+        swept = unary_union([LineString(g).buffer(r, quad_segs=16) if len(g) > 1 else Point(g[0]).buffer(r, quad_segs=16)
+                             for g in segs2d])
+        untreated = float(site.region.intersection(site.keep_out.buffer(2 * r + tool.zone_margin_mm)).difference(swept).area)
+    length = float(sum(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)) for p in segs3d))
+    n_via = int(sum(len(p) for p in segs3d))
+    n_ret = max(0, len(segs3d) - 1)
+    n_spots = sum(1 for p in segs3d if len(p) == 1)
+    metrics = PlanMetrics(n_via, n_ret, length, opts.time_model.estimate(length, n_via, n_ret, n_spots), coverage,
+                          over, plane_cov, untreated)
+    clear = [clearance_mm(wall.support_mm(g[:, 0], g[:, 1])) for g in segs3d] if wall is not None else []
+    return Plan(name, segs3d, metrics, segs2d, site.plane, lifted.outline, tool, zones, clear)
 
 
 def plan_score(plan: Plan, *, healthy_weight_s_per_mm2: float = 2.0) -> float:
