@@ -74,5 +74,6 @@ nav:
       - toolkit.cell: api/cell.md
       - toolkit.evaluation: api/evaluation.md
       - toolkit.sim: api/sim.md
+      - toolkit.bench: api/bench.md
       - toolkit.trials: api/trials.md
       - toolkit.viz: api/viz.md

@@ -46,10 +46,11 @@ from toolkit.planning import plan_residue
 from toolkit.cell import send_plan
 from toolkit.robot import Approval, MotionRefused
 from toolkit.robot.commandlog import read_log
-from toolkit.robot.faults import FrozenTracker, Spoofer, replay
-from toolkit.robot.standin import StandIn
-from toolkit.sim import PointBench, World
-from toolkit.sim.point import fuzz_trial
+from toolkit.bench.faults import FrozenTracker, Spoofer, replay
+from toolkit.bench.standin import StandIn
+from toolkit.bench import PointBench
+from toolkit.sim import World
+from toolkit.bench.point import fuzz_trial
 
 KEY = b"benchmark key: thirty-two bytes!"
 

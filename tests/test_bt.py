@@ -23,6 +23,7 @@ from toolkit.bt import (
     Status,
     TickLog,
     Timeout,
+    UndeclaredKey,
 )
 
 S, F, R, I = Status.SUCCESS, Status.FAILURE, Status.RUNNING, Status.INVALID
@@ -675,3 +676,51 @@ def test_blackboard_is_attributed_to_a_writer_with_the_two_attributes():
     bb.attribute_to(None)
     bb["after"] = 2
     assert [(a.tick, a.node, a.key) for a in bb.activity] == [(7, "scan", "frames"), (None, None, "after")]
+
+
+# ---------------------------------------------------------------- declared blackboard keys
+
+
+def test_a_node_sees_only_the_keys_it_declares():
+    reads_other = Action("plan", lambda bb: bb["model"] is not None, reads=["frames"], writes=["plans"])
+    tree = BehaviorTree(reads_other, blackboard=Blackboard(frames=[1], model=2))
+    assert tree.tick() is Status.FAILURE
+    assert "UndeclaredKey: node 'plan' reads 'model', which it does not declare (reads: ['frames', 'plans'])" \
+        in reads_other.error
+    writes_read_only = Action("plan", lambda bb: bb.update(frames=[]) or True, reads=["frames"])
+    tree = BehaviorTree(writes_read_only, blackboard=Blackboard(frames=[1]))
+    assert tree.tick() is Status.FAILURE and "writes 'frames', which it does not declare (writes: none)" \
+        in writes_read_only.error
+    assert tree.blackboard["frames"] == [1]  # nothing written
+    # a fallback lookup does not swallow the mistake: UndeclaredKey is no KeyError
+    sneaky = Action("plan", lambda bb: bb.get("model", None) is None, reads=["frames"])
+    assert BehaviorTree(sneaky, blackboard=Blackboard(frames=[1])).tick() is Status.FAILURE
+    assert not issubclass(UndeclaredKey, KeyError)
+    # what it declares, it may use: read, write, delete, and see as a mapping
+    ok = Action("plan", lambda bb: (bb.update(plans=len(bb["frames"])), bb.pop("frames"), sorted(bb)) and True,
+                reads=["frames"], writes=["plans", "frames"])
+    tree = BehaviorTree(ok, blackboard=Blackboard(frames=[1, 2], model=3))
+    assert tree.tick() is Status.SUCCESS and dict(tree.blackboard) == {"model": 3, "plans": 2}
+
+
+def test_a_tree_checks_its_declared_keys_when_built():
+    scan = Action("scan", lambda bb: True, writes=["frames"])
+    with pytest.raises(ValueError, match=r"node 'plan' reads 'frame', which no node of the tree writes .*written: frames"):
+        BehaviorTree(Sequence("s", [scan, Action("plan", lambda bb: True, reads=["frame"])]))
+    plan = Action("plan", lambda bb: True, reads=["frames", "options"])
+    with pytest.raises(ValueError, match="reads 'options'"):
+        BehaviorTree(Sequence("s", [Action("scan", lambda bb: True, writes=["frames"]), plan]))
+    tree = BehaviorTree(Sequence("s", [Action("scan", lambda bb: True, writes=["frames"]),
+                                       Action("plan", lambda bb: True, reads=["frames", "options"])]),
+                        inputs=["options"])
+    assert tree.keys() == {"frames": {"writers": ["scan"], "readers": ["plan"]},
+                           "options": {"writers": [], "readers": ["plan"]}}
+    # held by the blackboard from the start counts too; nodes that declare nothing are not checked
+    BehaviorTree(Sequence("s", [Action("free", lambda bb: True), Action("plan", lambda bb: True, reads=["options"])]),
+                 blackboard=Blackboard(options=1))
+    with pytest.raises(TypeError, match="reads must be a sequence of key names"):
+        Action("plan", lambda bb: True, reads="frames")
+    until = RepeatUntil("until", Action("count", lambda bb: bb.update(n=bb.get("n", 0) + 1) or True,
+                                        reads=["n"], writes=["n"]), lambda bb: bb["n"] >= 3, reads=["n"])
+    tree = BehaviorTree(until)
+    assert tree.run() is Status.SUCCESS and tree.blackboard["n"] == 3

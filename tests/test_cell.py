@@ -10,13 +10,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from toolkit.bench import BENCH_WORLD_FROM_BASE, ItpServer, PointArm, PointBench, PointTracker
+from toolkit.bench.faults import FrozenTracker, Spoofer, UdpFaultProxy, replay, silence
 from toolkit.cell import NotApproved, send_plan
-from toolkit.robot import Approval, ItpServer, MotionRefused, RavenItpRobot, SafetyGate, SimClock
+from toolkit.control import ExecutionReason
+from toolkit.robot import Approval, MotionRefused, RavenItpRobot, SafetyGate, SimClock
 from toolkit.robot.commandlog import read_log
-from toolkit.robot.faults import FrozenTracker, Spoofer, UdpFaultProxy, replay, silence
 from toolkit.robot.itp import encode, packet_from_increment
-from toolkit.robot.standin import BENCH_WORLD_FROM_BASE
-from toolkit.sim import PointArm, PointBench, PointTracker
 from toolkit.zones import ForbiddenZone
 
 BOX = ((-20.0, -20.0, -10.0), (20.0, 20.0, 20.0))
@@ -380,7 +380,7 @@ def test_a_hostile_plan_stops_at_the_gate(bench, points, reason):
     plan = plan_of(points)
     ex = send_plan(b.cell, plan, Approval.of(plan, "Dr. Test"), tracker=b.tracker, lift_mm=0.0)
     b.settle_network()
-    assert ex.reason.startswith("refused:") and reason in ex.reason
+    assert ex.reason == ExecutionReason.REFUSED and reason in ex.detail and ex.why == f"refused: {ex.detail}"
     assert inside(b.arm.path)
 
 
@@ -406,8 +406,8 @@ def test_configuration_errors_name_the_parameter(tmp_path):
 
 
 def test_fuzzed_plans_under_random_faults_never_move_the_arm_outside_the_gate(tmp_path):
-    from toolkit.robot.fuzz import KINDS
-    from toolkit.sim.point import fuzz_trial
+    from toolkit.bench.fuzz import KINDS
+    from toolkit.bench.point import fuzz_trial
 
     rows = [fuzz_trial(seed, tmp_path) for seed in (0, 1, 5, 11, 16, 18)]  # one of each kind
     assert {r["kind"] for r in rows} == set(KINDS)
@@ -439,7 +439,7 @@ def test_the_status_panel_shows_the_cell_and_its_estop_button_stops_it(bench):
 
     ex = panel.run(send_plan, b.cell, plan, Approval.of(plan, "Dr. Test"), tracker=b.tracker, lift_mm=0.0,
                    on_via_point=press)
-    assert ex.reason.startswith("refused: E-stop") and len(ex.via_points) == 2
+    assert ex.reason == ExecutionReason.REFUSED and ex.detail.startswith("E-stop") and len(ex.via_points) == 2
     assert "E_STOP" in panel.status.value and "E-stop button" in panel.status.value
     with pytest.raises(TypeError, match="cell"):
         CellPanel(object())
@@ -479,7 +479,7 @@ def test_cell_executor_needs_the_approval_and_stops_on_cancel(bench):
 
     ex = execute(plan, Approval.of(plan, "Dr. Test"), tracker=b.tracker, lift_mm=0.0, cancel=cancel,
                  on_via_point=halt_after_two)
-    assert ex.reason == "stopped" and len(ex.via_points) == 2
+    assert ex.reason == ExecutionReason.STOPPED and ex.detail == "" and len(ex.via_points) == 2
 
 
 def test_the_command_line_dry_runs_an_approved_plan_on_the_stand_in(tmp_path):

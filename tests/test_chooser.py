@@ -8,7 +8,7 @@ import pytest
 
 from toolkit.bt import Status
 from toolkit.evaluation import judged_procedure
-from toolkit.procedure import Bench, ProcedureOptions, procedure_tree, run_procedure
+from toolkit.procedure import Instruments, ProcedureOptions, procedure_tree, run_procedure
 from toolkit.viz import PlanChooser
 from toolkit.sim import World
 
@@ -103,7 +103,7 @@ def test_halt_in_the_chooser_ends_the_procedure():
 def test_a_halt_of_the_tree_releases_a_waiting_chooser():
     chooser = PlanChooser(meshcat=False)
     with World(seed=0) as world:
-        tree = procedure_tree(world.robot, Bench.from_world(world), chooser, options=FAST)
+        tree = procedure_tree(world.robot, Instruments.from_world(world), chooser, options=FAST)
         for _ in range(200_000):
             tree.tick()
             if chooser.pending:

@@ -7,8 +7,8 @@ import cv2
 import numpy as np
 import pytest
 
-from toolkit.control import (KalmanFilter, StereoCalibration, StereoTracker, calibrate_stereo, correct_target,
-                             detect_markers, execute_open_loop, execute_plan, move_check_correct)
+from toolkit.control import (ExecutionReason, KalmanFilter, StereoCalibration, StereoTracker, calibrate_stereo,
+                             correct_target, detect_markers, execute_open_loop, execute_plan, move_check_correct)
 from toolkit.control.sfe_view import inside_distance_mm, look_position, plan_insets_mm, register_outline, warp_mask
 from toolkit.frames import Frame
 from toolkit.geometry import (Intrinsics, Plane, fit_rigid, invert_transform, look_at, project_points, rigid_transform,
@@ -459,7 +459,8 @@ def test_execute_plan_logs_every_via_point_and_can_be_cancelled(world, tracker):
 
     ex = execute_plan(world.robot, tracker, plan, lift_mm=0.0, truth=lambda: world.robot.true_tip_pose()[:3, 3],
                       on_via_point=on_via_point, cancel=stopper)
-    assert ex.reason == "stopped" and len(ex.via_points) == 2
+    assert ex.reason is ExecutionReason.STOPPED and ex.reason == "stopped" and len(ex.via_points) == 2
+    assert ex.detail == "" and ex.why == "stopped"
     assert ex.via_points[0].reached and ex.via_points[0].true is not None
     assert ex.true_path_rms_mm < 0.6 and ex.path_rms_mm < 0.6
     full = execute_plan(world.robot, tracker, _Plan([seg[:2] + [0, 0, 3.0]]), lift_mm=0.0,

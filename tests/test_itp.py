@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from toolkit.robot import ItpServer
+from toolkit.bench import ItpServer
 from toolkit.robot.itp import (
     E_STOP,
     PACKET_SIZE,

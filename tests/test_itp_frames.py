@@ -14,12 +14,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from toolkit.robot import (ItpRegistration, ItpServer, MotionRefused, NotRegistered, RegistrationFailed,
+from toolkit.robot import (ItpRegistration, MotionRefused, NotRegistered, RegistrationFailed,
                            fit_registration, register_itp)
 from toolkit.robot.itp import ItpPacket, encode
 from toolkit.robot.mapping import base_from_itp, itp_to_base
-from toolkit.robot.standin import BENCH_WORLD_FROM_BASE
-from toolkit.sim import PointArm, PointBench
+from toolkit.bench.standin import BENCH_WORLD_FROM_BASE
+from toolkit.bench import ItpServer, PointArm, PointBench
 
 # mapping.cpp, rows as written in tf::Matrix3x3(r11, r12, r13, r21, ...)
 GOLD = np.array([[0, 0, -1], [-1, 0, 0], [0, 1, 0]], float)

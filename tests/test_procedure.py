@@ -3,7 +3,7 @@
 import pytest
 
 from toolkit.bt import Parallel, Recovery, RepeatUntil, Selector, Sequence, Status
-from toolkit.procedure import (ACTIONS, AutoSurgeon, Bench, Decision, ProcedureOptions, TerminalSurgeon, WorkerAction,
+from toolkit.procedure import (ACTIONS, AutoSurgeon, Instruments, Decision, ProcedureOptions, TerminalSurgeon, WorkerAction,
                                check_residue, procedure_tree, run_procedure)
 from toolkit.evaluation import judged_procedure
 from toolkit.tool import Tool
@@ -22,7 +22,7 @@ def run(main_job):
 
 def test_the_tree_is_fig_2_4():
     with World(seed=0, error_model=None) as world:
-        tree = procedure_tree(world.robot, Bench(world, tracker=object()))
+        tree = procedure_tree(world.robot, Instruments(world, tracker=object()))
     leaves = [n.name for n in tree.nodes if not n.children and n.kind == "action" and not n.name.startswith(("none",
                                                                                                             "area"))]
     assert sorted(leaves) == sorted(ACTIONS) and len(leaves) == 13  # the 13 actions, each once
@@ -39,6 +39,21 @@ def test_the_tree_is_fig_2_4():
     for name in ("scanning", "3D reconstruction", "execute", "check", "robot initialization"):
         assert isinstance(tree.node(name), WorkerAction)  # long actions stay RUNNING across ticks
     assert isinstance(tree.node("treat next residue"), Sequence)
+    # every action declares the blackboard keys it reads and writes, and the tree checked them
+    assert all(tree.node(name).declared for name in ACTIONS)
+    keys = tree.keys()
+    assert keys["frames"]["writers"] == ["scanning", "blackboard cleaning"]
+    assert keys["model"]["readers"][0] == "tumor localization" and "select" in keys["model"]["readers"]
+
+
+def test_a_misspelt_blackboard_key_stops_the_tree_being_built(monkeypatch):
+    from toolkit.procedure import tree as module
+
+    reads, writes = module.KEYS["execute"]
+    monkeypatch.setitem(module.KEYS, "execute", (reads + ("choices",), writes))
+    with World(seed=0, error_model=None) as world:
+        with pytest.raises(ValueError, match="node 'execute' reads 'choices', which no node of the tree writes"):
+            procedure_tree(world.robot, Instruments(world, tracker=object()))
 
 
 def test_bad_arguments_are_refused():
@@ -46,7 +61,7 @@ def test_bad_arguments_are_refused():
         with pytest.raises(TypeError, match="sensors must give .sfe and .tracker"):
             procedure_tree(world.robot, object())
         with pytest.raises(TypeError, match="surgeon must have choose"):
-            procedure_tree(world.robot, Bench(world, object()), surgeon=object())
+            procedure_tree(world.robot, Instruments(world, object()), surgeon=object())
     with pytest.raises(ValueError, match="options.max_rounds"):
         ProcedureOptions(max_rounds=0)
     with pytest.raises(ValueError, match="options.segmentation must be 'local' or 'thesis', got 'otsu'"):
@@ -156,7 +171,7 @@ def test_an_e_stop_during_execution_is_recovered(tmp_path):
 
 def test_halting_mid_execution_stops_the_robot_within_a_tick():
     with World(seed=0) as world:
-        tree = procedure_tree(world.robot, Bench.from_world(world), options=FAST)
+        tree = procedure_tree(world.robot, Instruments.from_world(world), options=FAST)
         import time
 
         for _ in range(100_000):

@@ -6,7 +6,8 @@ import pytest
 from toolkit.frames import load_frames, save_frames
 from toolkit.geometry import project_points
 from toolkit.phantom import load_phantom
-from toolkit.robot import ItpServer, Robot
+from toolkit.bench import ItpServer
+from toolkit.robot import Robot
 from toolkit.robot.itp import E_STOP, encode, packet_from_increment
 from toolkit.sim import ErrorModel
 from toolkit.control import raster_scan, scan_positions

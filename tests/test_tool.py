@@ -109,8 +109,8 @@ def test_the_gate_keeps_the_plans_disc_out_of_a_zone(tmp_path):
     where it went."""
     from toolkit.cell import send_plan
     from toolkit.robot import Approval
-    from toolkit.sim import PointBench
-    from toolkit.robot.standin import BENCH_WORLD_FROM_BASE
+    from toolkit.bench import PointBench
+    from toolkit.bench.standin import BENCH_WORLD_FROM_BASE
     from toolkit.zones import ForbiddenZone
 
     zone = ForbiddenZone.from_disc((0.0, 2.6), 1.0)  # a prism along z, forbidden up to 2 mm above z = 0
@@ -132,7 +132,6 @@ def test_the_gate_keeps_the_plans_disc_out_of_a_zone(tmp_path):
             if passes:
                 assert zone.distance(low).min() < 2.0  # it went by within 2 mm: the 2 mm disc would have entered
             else:
-                assert ex.reason.startswith("refused:") and "disc (radius 2.00 mm) would enter a forbidden zone" \
-                    in ex.reason
+                assert ex.reason == "refused" and "disc (radius 2.00 mm) would enter a forbidden zone" in ex.detail
                 assert zone.distance(low).min() >= 2.0 - 0.05  # stopped at the disc's edge (tracking noise)
             assert b.cell.gate.tool is None  # the plan's tool was the gate's for that plan only

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 from shapely.geometry import Polygon
 
-from toolkit.trials import (HARD_CASES, REASONS, TrialResult, TrialSpec, load_results, run_trial, run_trials,
+from toolkit.trials import (HARD_CASES, REASONS, TrialReason, TrialResult, TrialSpec, load_results, run_trial, run_trials,
                             summary, wilson_interval, write_report)
 
 
@@ -221,9 +221,34 @@ def test_the_report_of_a_tiny_run(threads_client, tmp_path):
 def test_a_broken_trial_is_a_procedure_error_with_its_traceback():
     spec = TrialSpec.from_seed(2, phantom={"residues": []})
     r = run_trial(spec)
-    assert not r.success and r.reason == "procedure error" and "residues must be a list" in r.traceback
+    assert not r.success and r.reason is TrialReason.PROCEDURE_ERROR and "residues must be a list" in r.traceback
+    assert "residues must be a list" in r.detail and "Traceback" not in r.detail  # the exception's own line
     with pytest.raises(TypeError, match="TrialSpec"):
         run_trial({"seed": 1})
+
+
+def test_the_judge_names_each_failure_and_its_residue():
+    from types import SimpleNamespace
+
+    from toolkit.trials.run import judge
+
+    def outcome(residues, collisions=0, success=False):
+        rows = [{"id": i, "label": label, "area_mm2": area, "left_pct": left, "detected": detected,
+                 "cleared": left < 0.5} for i, (label, area, left, detected) in residues.items()]
+        return SimpleNamespace(outcome=SimpleNamespace(collisions=collisions, via_below_wall_mm=0.4, success=success,
+                                                       residues=rows))
+
+    found = judge(outcome({1: ("dot", 30.0, 8.0, True), 2: ("spot", 3.0, 100.0, False), 3: ("spot", 5.0, 40.0, True)},
+                          collisions=12), tool_area=7.07)
+    assert [r for r, _ in found] == [TrialReason.COLLISION, TrialReason.RESIDUE_MISSED,
+                                     TrialReason.SMALL_RESIDUE_UNCLEANED, TrialReason.RESIDUE_PARTIALLY_UNCLEANED]
+    assert found[0][1] == "12 collision samples; the deepest via-point 0.40 mm below the wall"
+    assert found[1][1] == "residue 2 (spot, 3.0 mm²)" and found[2][1] == "residue 3 (spot, 5.0 mm²): 40.0 % left"
+    assert found[3][1] == "residue 1 (dot, 30.0 mm²): 8.0 % left"
+    assert judge(outcome({1: ("dot", 30.0, 0.1, True)}, success=True), tool_area=7.07) == ()
+    (disagreed,) = judge(outcome({1: ("dot", 30.0, 0.1, True)}), tool_area=7.07)
+    assert disagreed[0] is TrialReason.CHECK_DISAGREED and disagreed[0] == "check disagreed with truth"
+    assert list(TrialReason) == list(REASONS)  # the stored text is the enum's
 
 
 def test_a_real_trial_is_judged_by_the_tissue():

@@ -99,7 +99,7 @@ def _run_procedure(bb) -> bool:
     if bb.get("cell"):
         from .robot import ItpRegistration
         from .cell import cell_executor
-        from .robot.standin import StandIn
+        from .bench.standin import StandIn
 
         stand_in = bb["stand_in"] = StandIn(world, log_path=bb["out"] / "cell.jsonl")
         t_reg = world.robot.time
@@ -364,7 +364,7 @@ def _execute_plans(bb) -> bool:
             check = rnd["check"].get(rid)
             rows.append({"round": rnd["round"], "residue": rid, "pattern": plan.pattern, "via-points": len(ex.via_points),
                          "moved by SFE": ex.corrected, "path RMS tracked": ex.path_rms_mm,
-                         "path RMS true": ex.true_path_rms_mm, "robot s": ex.time_s, "stopped": ex.reason,
+                         "path RMS true": ex.true_path_rms_mm, "robot s": ex.time_s, "stopped": ex.why,
                          "check": "-" if check is None else ("clean" if check.clean else f"{check.residual_mm2:.2f} mm2 seen")})
     with pd.option_context("display.width", 160, "display.float_format", "{:.3f}".format):
         print("Execution of the top-ranked plans with stereo + SFE feedback (execute_plan, §5.3), and the check:")

@@ -14,9 +14,10 @@ from typing import Protocol, runtime_checkable
 from .robot.approval import Approval
 from .zones import as_zones
 
-__all__ = ["ACTIONS", "Decision", "Surgeon"]
+__all__ = ["DECISIONS", "Decision", "Surgeon"]
 
-ACTIONS = ("approve", "replan", "skip", "halt")
+#: what a surgeon may decide for a residue (``Decision.action``)
+DECISIONS = ("approve", "replan", "skip", "halt")
 
 
 @dataclass(frozen=True)
@@ -51,8 +52,8 @@ class Decision:
     approval: object = None
 
     def __post_init__(self):
-        if self.action not in ACTIONS:
-            raise ValueError(f"action must be one of {ACTIONS}, got {self.action!r}")
+        if self.action not in DECISIONS:
+            raise ValueError(f"action must be one of {DECISIONS}, got {self.action!r}")
         if self.action == "approve" and self.plan is None:
             raise ValueError("an 'approve' decision needs the plan it approves")
         if self.approval is not None and not isinstance(self.approval, Approval):

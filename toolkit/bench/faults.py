@@ -22,8 +22,8 @@ import time
 
 import numpy as np
 
-from .clock import RealClock
-from .itp import NONCE_SIZE, datagram_digest, encode, packet_from_increment, sign
+from ..robot.clock import RealClock
+from ..robot.itp import NONCE_SIZE, datagram_digest, encode, packet_from_increment, sign
 
 __all__ = ["UdpFaultProxy", "Spoofer", "replay", "silence", "FrozenTracker"]
 
@@ -75,7 +75,7 @@ class UdpFaultProxy:
 
     Examples
     --------
-    >>> from toolkit.robot import ItpServer
+    >>> from toolkit.bench import ItpServer
     >>> class Arm:
     ...     def increment(self, arm, delta_mm): pass
     ...     def hold(self): pass
@@ -292,7 +292,7 @@ def replay(datagrams, address, *, gap_s: float = 0.0) -> int:
 
 
 def silence(server, silent: bool = True) -> None:
-    """Make a stand-in :class:`toolkit.robot.ItpServer` stop (or resume) taking datagrams in:
+    """Make a stand-in :class:`toolkit.bench.ItpServer` stop (or resume) taking datagrams in:
     a RAVEN whose network layer hung."""
     if not hasattr(server, "silent"):
         raise TypeError(f"server must be an ItpServer, got {type(server).__name__}")

@@ -15,7 +15,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .approval import Approval
+from ..robot.approval import Approval
 from ..executable import executable
 from ..zones import zone_contains
 
@@ -72,7 +72,7 @@ def fuzzed_plan(seed: int, box, zone_centre=(0.0, 6.0), zone_radius: float = 1.5
 
 
 def fault_mix(seed: int) -> dict:
-    """Random :class:`~toolkit.robot.faults.UdpFaultProxy` options: up to 30 % loss, 30 ms of
+    """Random :class:`~toolkit.bench.faults.UdpFaultProxy` options: up to 30 % loss, 30 ms of
     jitter, 20 ms of delay, 10 % duplicates and 10 % reordering, each present half the time."""
     rng = np.random.default_rng([seed, 41])
 

@@ -13,9 +13,9 @@ import threading
 import numpy as np
 
 from ..robot.interface import ToolPose
-from ..robot.standin import BENCH_WORLD_FROM_BASE
+from .standin import BENCH_WORLD_FROM_BASE
 
-__all__ = ["PointArm", "PointTracker", "PointPose", "PointBench", "fuzz_trial", "FUZZ_BOX"]
+__all__ = ["PointArm", "PointTracker", "PointBench", "fuzz_trial", "FUZZ_BOX"]
 
 
 class PointArm:
@@ -64,9 +64,6 @@ class PointArm:
     def true_tip(self) -> np.ndarray:
         with self._lock:
             return self.position.copy()
-
-
-PointPose = ToolPose  # what the point tracker measures (the name older code used)
 
 
 class PointTracker:
@@ -123,7 +120,7 @@ class PointBench:
     log_path : path
         The cell's command log.
     proxy : dict, optional
-        :class:`toolkit.robot.faults.UdpFaultProxy` options.
+        :class:`toolkit.bench.faults.UdpFaultProxy` options.
     hmac_key : bytes, optional
         For the cell; the server gets ``server_key`` ("same": the cell's; None: a stock server).
     zones : sequence of ForbiddenZone
@@ -134,7 +131,7 @@ class PointBench:
         Stream on the wall clock (default: the arm's simulated time).
     tracker : callable, optional
         ``tracker(point_tracker, clock) -> tracker`` wraps the tracker (a
-        :class:`~toolkit.robot.faults.FrozenTracker`, say).
+        :class:`~toolkit.bench.faults.FrozenTracker`, say).
     gate : dict, optional
         :class:`~toolkit.robot.SafetyGate` options (default 5 mm/s, 0.5 s feedback timeout).
     build : str
@@ -157,8 +154,9 @@ class PointBench:
                  gain=1.0, fps=30.0, real_time=False, start=(0.0, 0.0, 8.0), box=FUZZ_BOX, tracker=None,
                  gate=None, build: str = "default", world_from_base=None, registration=None, arm: int = 0,
                  driven_arm: int | None = None, **cell):
-        from ..robot import ItpServer, RavenItpRobot, RealClock, SafetyGate, SimClock
-        from ..robot.faults import UdpFaultProxy
+        from ..robot import RavenItpRobot, RealClock, SafetyGate, SimClock
+        from .server import ItpServer
+        from .faults import UdpFaultProxy
 
         self.build, self.world_from_base = build, world_from_base
         self.arm = PointArm(start, gain=gain, arm=arm)
@@ -224,10 +222,10 @@ class PointBench:
 
 
 def fuzz_trial(seed: int, log_dir, *, start=(0.0, 0.0, 8.0)) -> dict:
-    """One fuzzed plan (:func:`toolkit.robot.fuzz.fuzzed_plan`) sent through an armed cell to a
-    point arm, over a proxy with a random fault mix (:func:`toolkit.robot.fuzz.fault_mix`).
+    """One fuzzed plan (:func:`toolkit.bench.fuzz.fuzzed_plan`) sent through an armed cell to a
+    point arm, over a proxy with a random fault mix (:func:`toolkit.bench.fuzz.fault_mix`).
 
-    Returns the :func:`toolkit.robot.fuzz.judge` verdict on the server's receive log, with
+    Returns the :func:`toolkit.bench.fuzz.judge` verdict on the server's receive log, with
     ``kind``, ``outcome`` (how ``send_plan`` ended) and the fault mix. The arm is exact (gain 1,
     no tracker noise), so the positions the judge integrates from the server's log are the
     arm's own path.
@@ -236,7 +234,7 @@ def fuzz_trial(seed: int, log_dir, *, start=(0.0, 0.0, 8.0)) -> dict:
 
     from ..cell import NotApproved, send_plan
     from ..robot import MotionRefused
-    from ..robot.fuzz import fault_mix, fuzzed_plan, judge
+    from .fuzz import fault_mix, fuzzed_plan, judge
     from ..zones import ForbiddenZone
 
     case = fuzzed_plan(seed, FUZZ_BOX)
@@ -248,7 +246,7 @@ def fuzz_trial(seed: int, log_dir, *, start=(0.0, 0.0, 8.0)) -> dict:
         bench.cell.arm(bench.exact_registration())
         try:
             outcome = send_plan(bench.cell, case.plan, case.approval, tracker=bench.tracker, lift_mm=0.0,
-                                retract_mm=1.0).reason
+                                retract_mm=1.0).why
         except NotApproved:
             outcome = "not approved"
         except (ValueError, MotionRefused) as exc:

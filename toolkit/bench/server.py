@@ -53,7 +53,7 @@ implements both. The server converts the packets' microns to millimetres.
 count: :meth:`drain` takes in, in the caller's thread, every datagram already waiting, so a
 :class:`toolkit.robot.SimClock` the server is attached to hands each increment to the arm
 before simulated time moves on (a loopback link has no latency to speak of; a
-:class:`~toolkit.robot.faults.UdpFaultProxy` adds the latency it is told, in simulated time).
+:class:`~toolkit.bench.faults.UdpFaultProxy` adds the latency it is told, in simulated time).
 Without it, the server thread lagged behind the simulation whenever the processor was busy,
 the tracker saw increments land late, and the cell took the tool for a robot that does not
 respond.
@@ -69,7 +69,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .itp import (
+from ..robot.itp import (
     AUTH_SIZE,
     E_STOP,
     INIT,
@@ -84,7 +84,7 @@ from .itp import (
     increment_mm,
     verify,
 )
-from .mapping import BUILDS, base_from_itp
+from ..robot.mapping import BUILDS, base_from_itp
 
 __all__ = ["ItpServer", "ServerStats"]
 

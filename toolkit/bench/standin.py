@@ -1,9 +1,9 @@
 """The hardware cell on the simulated bench: a stand-in RAVEN II, and the cell pointed at it.
 
 :class:`StandIn` starts, around a simulated ``World`` (``toolkit.sim.World``), what a lab
-has around a real robot: an :class:`~toolkit.robot.ItpServer` on loopback moving the
+has around a real robot: an :class:`~toolkit.bench.ItpServer` on loopback moving the
 simulated arm by what it receives (exactly as RAVEN's network layer would), optionally a
-:class:`~toolkit.robot.faults.UdpFaultProxy` on the link, the calibrated webcam tracker, and
+:class:`~toolkit.bench.faults.UdpFaultProxy` on the link, the calibrated webcam tracker, and
 a :class:`~toolkit.robot.RavenItpRobot` with its :class:`~toolkit.robot.SafetyGate`. All of
 them count the simulator's seconds (:class:`~toolkit.robot.SimClock`), so the cell's 5 s
 disengagement, its feedback timeout and the tracker's frame times agree.
@@ -28,11 +28,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry import rigid_transform, rotation_about
-from .itp_robot import RavenItpRobot, cavity_workspace
-from .clock import SimClock
+from ..robot.itp_robot import RavenItpRobot, cavity_workspace
+from ..robot.clock import SimClock
 from .faults import UdpFaultProxy
-from .gate import SafetyGate
-from .registration import register_itp
+from ..robot.gate import SafetyGate
+from ..robot.registration import register_itp
 from .server import ItpServer
 
 __all__ = ["StandIn", "BENCH_WORLD_FROM_BASE", "BENCH_MAX_SPEED_MM_S"]

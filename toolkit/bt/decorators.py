@@ -80,7 +80,7 @@ class RepeatUntil(_Decorator):
         if status is not SUCCESS:
             return status
         self.iterations += 1
-        if self.condition(self._ctx.blackboard):
+        if self.condition(self.board()):
             return SUCCESS
         if self.max_iterations is not None and self.iterations >= self.max_iterations:
             return FAILURE

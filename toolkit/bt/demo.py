@@ -1,10 +1,10 @@
-"""The thesis' procedure tree (Fig. 2.4) with scripted TEACHING STAND-INS for its actions.
+"""The thesis' procedure tree (Fig. 2.4) with scripted actions, for teaching the tree alone.
 
-The actions here do not scan, plan or move anything: each one reads and writes the blackboard
-the way the real step will, takes a scripted number of ticks, and can be told to fail, so the
-tree's logic (sequencing, planning by area, the Recovery node, the repeat-until-clean loop)
-can be taught and tested before the real steps exist. A later issue wires the toolkit's real
-functions in (``toolkit/procedure.py``).
+The actions here (:class:`ScriptedAction`) do not scan, plan or move anything: each one reads
+and writes the blackboard the way the real step does, takes a scripted number of ticks, and can
+be told to fail, so the tree's logic (sequencing, planning by area, the Recovery node, the
+repeat-until-clean loop) can be taught and tested on its own. The tree on the toolkit's real
+steps is :func:`toolkit.procedure.procedure_tree`.
 """
 
 from __future__ import annotations
@@ -17,14 +17,14 @@ from .recovery import Recovery
 from .status import Status
 from .tree import BehaviorTree
 
-__all__ = ["thesis_procedure_tree", "StandIn"]
+__all__ = ["thesis_procedure_tree", "ScriptedAction"]
 
 
-class StandIn(Action):
-    """A teaching stand-in action: RUNNING for ``ticks - 1`` ticks, then ``effect(bb)``.
+class ScriptedAction(Action):
+    """A scripted action: RUNNING for ``ticks - 1`` ticks, then ``effect(bb)``.
 
     ``effect`` returns a Status or bool (None counts as SUCCESS). ``fail_runs`` lists the runs
-    (1-based) in which the stand-in fails instead, to rehearse recovery.
+    (1-based) in which the action fails instead, to rehearse recovery.
     """
 
     def __init__(self, name: str, effect=None, *, ticks: int = 1, fail_runs=(), **kwargs):
@@ -51,7 +51,7 @@ class StandIn(Action):
 
 def thesis_procedure_tree(*, tool_area: float = DEFAULT_TOOL.area_mm2, residues=(31.7, 28.0, 4.5), execute_fail_runs=(1,),
                           max_retries: int = 2, max_cycles: int = 5, **tree_options) -> BehaviorTree:
-    """Fig. 2.4 with stand-ins: a Recovery node over the scan-plan-execute-check cycle.
+    """Fig. 2.4 with scripted actions: a Recovery node over the scan-plan-execute-check cycle.
 
     The scripted scenario: the cavity holds ``residues`` (their areas, mm^2). Each cycle
     ablates the largest remaining one. The first execution fails (as trial #9's tool contact
@@ -91,35 +91,35 @@ def thesis_procedure_tree(*, tool_area: float = DEFAULT_TOOL.area_mm2, residues=
                 del bb[key]
 
     planning = Sequence("plan generation", [
-        StandIn("contour smoothing", smoothing),
+        ScriptedAction("contour smoothing", smoothing),
         Selector("plan by area", [
             Sequence("small residue", [
                 Condition("area <= A_t", lambda bb: bb["residue_area"] <= tool_area),
-                StandIn("small area planning", plan("small_area")),
+                ScriptedAction("small area planning", plan("small_area")),
             ]),
             Parallel("big residue", [
-                StandIn("zigzag planning", plan("zigzag")),
-                StandIn("contour-parallel planning", plan("contour_parallel"), ticks=2),
-                StandIn("mixed planning", plan("mixed"), ticks=2),
+                ScriptedAction("zigzag planning", plan("zigzag")),
+                ScriptedAction("contour-parallel planning", plan("contour_parallel"), ticks=2),
+                ScriptedAction("mixed planning", plan("mixed"), ticks=2),
             ], success_fraction=0.6),
         ]),
     ])
     cycle = Sequence("treatment cycle", [
-        StandIn("scanning", scanning, ticks=3),
+        ScriptedAction("scanning", scanning, ticks=3),
         Sequence("model creation", [
-            StandIn("3D reconstruction", reconstruction, ticks=2),
-            StandIn("tumor localization", localization),
+            ScriptedAction("3D reconstruction", reconstruction, ticks=2),
+            ScriptedAction("tumor localization", localization),
         ]),
         planning,
-        StandIn("select", select),
-        StandIn("execute", execute, ticks=3, fail_runs=execute_fail_runs),
-        StandIn("check", check),
+        ScriptedAction("select", select),
+        ScriptedAction("execute", execute, ticks=3, fail_runs=execute_fail_runs),
+        ScriptedAction("check", check),
     ])
     main = RepeatUntil("until no tumor is left", cycle, lambda bb: bb["tumor_left"] == 0, max_iterations=max_cycles,
                        expected_iterations=max(1, len(residues)))  # one cycle per residue
     recovery = Sequence("recovery", [
-        StandIn("blackboard cleaning", clean),
-        StandIn("robot initialisation", ticks=2),
+        ScriptedAction("blackboard cleaning", clean),
+        ScriptedAction("robot initialisation", ticks=2),
     ])
     tree = BehaviorTree(Recovery("ablation procedure", main, recovery, max_retries=max_retries), **tree_options)
     tree.blackboard["cavity"] = list(residues)

@@ -17,6 +17,7 @@ import traceback
 
 from .._validate import as_nonnegative_float, as_probability
 from .blackboard import Blackboard
+from .keys import BlackboardClient, as_keys
 from .log import LogEntry
 from .status import Status, as_status
 
@@ -116,12 +117,20 @@ class Node:
     kind = "action"  # "action" for leaves, "logic" for composites and decorators (Fig. 2.4)
     symbol = "()"
 
-    __slots__ = ("name", "status", "children", "failure_probability", "severity", "error", "uid", "_ctx")
+    __slots__ = ("name", "status", "children", "failure_probability", "severity", "error", "uid", "_ctx", "reads",
+                 "writes", "_client")
 
-    def __init__(self, name: str, *, failure_probability: float | None = None, severity: float | None = None):
+    def __init__(self, name: str, *, failure_probability: float | None = None, severity: float | None = None,
+                 reads=None, writes=None):
         if not isinstance(name, str) or not name:
             raise TypeError(f"name must be a non-empty str, got {name!r}")
         self.name = name
+        # the blackboard keys the node reads and writes (toolkit.bt.keys); None for both: undeclared
+        self.reads = as_keys(reads, "reads")
+        self.writes = as_keys(writes, "writes")
+        if (self.reads is None) != (self.writes is None):
+            self.reads, self.writes = self.reads or frozenset(), self.writes or frozenset()
+        self._client = None
         self.status = INVALID
         self.children: list[Node] = []
         self.failure_probability = (None if failure_probability is None
@@ -144,6 +153,22 @@ class Node:
         """Called when the node finishes or is abandoned (``new_status`` INVALID): clean up, cancel."""
 
     # ---------------------------------------------------------------- machinery
+
+    @property
+    def declared(self) -> bool:
+        """Whether the node declares the blackboard keys it reads and writes."""
+        return self.reads is not None
+
+    def board(self):
+        """The blackboard as this node may use it: the tree's, or for a node that declares its
+        keys, a :class:`~toolkit.bt.keys.BlackboardClient` limited to them."""
+        bb = self._ctx.blackboard
+        if self.reads is None:
+            return bb
+        client = self._client
+        if client is None or client._bb is not bb:
+            client = self._client = BlackboardClient(bb, self.name, self.reads, self.writes)
+        return client
 
     @property
     def blackboard(self) -> Blackboard:
@@ -282,17 +307,17 @@ class Action(Node):
 
     def initialise(self) -> None:
         if self._on_initialise is not None:
-            self._on_initialise(self._ctx.blackboard)
+            self._on_initialise(self.board())
 
     def update(self) -> Status:
-        result = self.fn(self._ctx.blackboard)
+        result = self.fn(self._ctx.blackboard if self.reads is None else self.board())
         if result.__class__ is Status:
             return result
         return as_status(result, f"Action {self.name!r}")
 
     def terminate(self, new_status: Status) -> None:
         if self._on_terminate is not None:
-            self._on_terminate(self._ctx.blackboard, new_status)
+            self._on_terminate(self.board(), new_status)
 
 
 class Condition(Node):
@@ -308,4 +333,4 @@ class Condition(Node):
         self.predicate = predicate
 
     def update(self) -> Status:
-        return SUCCESS if self.predicate(self._ctx.blackboard) else FAILURE
+        return SUCCESS if self.predicate(self._ctx.blackboard if self.reads is None else self.board()) else FAILURE

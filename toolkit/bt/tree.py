@@ -6,6 +6,7 @@ import time
 
 from .._validate import as_int
 from .blackboard import Blackboard
+from .keys import as_keys
 from .log import LogEntry, TickLog
 from .node import RUNNING, Context, Node
 from .status import Status
@@ -26,6 +27,11 @@ class BehaviorTree:
         frequency"); None ticks as fast as possible.
     clock : callable
         Monotonic clock in seconds, for Timeout nodes (injectable for tests).
+    inputs : sequence of str
+        Keys the caller puts on the blackboard before running (besides what ``blackboard``
+        holds): nodes that declare their keys (``reads=``, ``writes=``) may read them, though no
+        node writes them. Every key a declaring node reads must be written by a node, held by
+        the blackboard, or one of these; else the tree is not built (``ValueError``).
     log : bool
         Keep the tick log (default): at the end of every tick, each node whose status differs
         from the end of the previous tick, once, with the two statuses. A node that ran again
@@ -46,7 +52,7 @@ class BehaviorTree:
     """
 
     def __init__(self, root: Node, *, blackboard: Blackboard | None = None, tick_hz: float | None = None,
-                 clock=time.monotonic, log: bool = True):
+                 clock=time.monotonic, log: bool = True, inputs=()):
         if not isinstance(root, Node):
             raise TypeError(f"root must be a Node, got {type(root).__name__}")
         if blackboard is not None and not isinstance(blackboard, Blackboard):
@@ -67,6 +73,33 @@ class BehaviorTree:
             node.uid = uid
             node._ctx = self._ctx
             self.nodes.append(node)
+        self._check_keys(as_keys(inputs, "inputs"))
+
+    def _check_keys(self, inputs: frozenset) -> None:
+        """Every key a declaring node reads is written by a node, or there from the start."""
+        declared = [n for n in self.nodes if n.declared]
+        written = set().union(*(n.writes for n in declared)) if declared else set()
+        held = set(self._ctx.blackboard.keys()) | set(inputs)
+        for node in declared:
+            missing = sorted(node.reads - written - held)
+            if missing:
+                raise ValueError(f"node {node.name!r} reads {', '.join(map(repr, missing))}, which no node of the tree "
+                                 f"writes and the blackboard does not hold at the start "
+                                 f"(written: {', '.join(sorted(written)) or 'none'})")
+
+    def keys(self) -> dict:
+        """The declared blackboard keys: ``{key: {"writers": [...], "readers": [...]}}`` by node
+        name, in tree order; ``readers`` are the nodes that only read it (nodes that declare
+        nothing are not in it)."""
+        table: dict = {}
+        for node in self.nodes:
+            if not node.declared:
+                continue
+            for key in sorted(node.writes):
+                table.setdefault(key, {"writers": [], "readers": []})["writers"].append(node.name)
+            for key in sorted(node.reads - node.writes):
+                table.setdefault(key, {"writers": [], "readers": []})["readers"].append(node.name)
+        return dict(sorted(table.items()))
 
     @property
     def blackboard(self) -> Blackboard:

@@ -69,7 +69,7 @@ def send_plan(robot: RavenItpRobot, plan, approval, *, tracker, sfe=None, **opti
         ex = execute_plan(robot, tracker, plan, sfe=sfe, correct_with_sfe=sfe is not None, **options)
     finally:
         robot.tracker, robot.gate.tool = own, gate_tool
-    robot.log.write(robot.time, "plan end", reason=ex.reason, via_points=len(ex.via_points),
+    robot.log.write(robot.time, "plan end", reason=ex.reason, detail=ex.detail, via_points=len(ex.via_points),
                     path_rms_mm=ex.path_rms_mm)
     return ex
 

@@ -203,8 +203,8 @@ def main(argv=None) -> int:
             from ..phantom import load_phantom
             from ..sim import World
             from ..robot.clock import SimClock
-            from ..robot.server import ItpServer
-            from ..robot.standin import BENCH_WORLD_FROM_BASE
+            from ..bench.server import ItpServer
+            from ..bench.standin import BENCH_WORLD_FROM_BASE
 
             world = World(load_phantom(args.phantom))
             clock = SimClock(world.robot)
@@ -261,7 +261,7 @@ def main(argv=None) -> int:
             truth = (lambda: world.robot.true_tip_pose()[:3, 3]) if world is not None and args.arm else None
             ex = send_plan(cell, plan, approval, tracker=tracker, sfe=sfe, truth=truth)
             status = cell.status()
-        print(f"result: {ex.reason}; {len(ex.via_points)} via-points, tracked path RMS {ex.path_rms_mm:.3f} mm"
+        print(f"result: {ex.why}; {len(ex.via_points)} via-points, tracked path RMS {ex.path_rms_mm:.3f} mm"
               + (f", true {ex.true_path_rms_mm:.3f} mm" if np.isfinite(ex.true_path_rms_mm) else "")
               + f", {ex.time_s:.1f} s {'robot' if args.arm else 'of dry-run'} time")
         print(f"packets: {status['sent']} sent, {status['dry_run']} dry-run, {status['refused']} refused, "

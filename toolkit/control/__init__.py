@@ -10,6 +10,7 @@ from .execute import ExecuteOptions, Execution, PlanExecution, ViaPoint, execute
 from .kalman import KalmanFilter
 from .markers import detect_markers
 from .motion import MoveResult, move_check_correct, settle
+from .reasons import ExecutionReason, MoveReason
 from .scan import raster_scan, scan_positions
 from .sfe_correction import correct_target
 from .tracker import StereoTracker, TrackedPose
@@ -17,7 +18,9 @@ from .tracker import StereoTracker, TrackedPose
 __all__ = [
     "ExecuteOptions",
     "Execution",
+    "ExecutionReason",
     "KalmanFilter",
+    "MoveReason",
     "MoveResult",
     "PlanExecution",
     "StereoCalibration",

@@ -30,6 +30,7 @@ from ..imaging.field import field_of_view
 from ..robot.interface import MotionRefused
 from ..zones import as_zones, zone_clearance
 from .motion import move_check_correct
+from .reasons import ExecutionReason
 from .sfe_correction import correct_target
 from .sfe_view import inside_distance_mm, look_position, plan_insets_mm, register_outline, warp_mask
 
@@ -72,9 +73,10 @@ class Execution:
         the SFE correction changed, on top of the following error.
     time_s : float
         Robot time taken [s] (wall time for robots without a clock).
-    reason : str
-        "done", "stopped", "markers lost", or "refused: ..." when the robot refused a motion
-        (:class:`toolkit.robot.MotionRefused`: its safety gate, an E-stop, stale tracking).
+    reason : ExecutionReason
+        ``DONE``, ``STOPPED``, ``MARKERS_LOST``, or ``REFUSED`` when the robot refused a motion
+        (:class:`toolkit.robot.MotionRefused`: its safety gate, an E-stop, stale tracking); equal
+        to their text ("done", "stopped", "markers lost", "refused").
     corrected : int
         Via-points the SFE moved.
     rejected : int
@@ -90,23 +92,32 @@ class Execution:
         ``inside_mm`` (how far each pixel lies inside ``mask``), ``distance_mm`` (from the SFE
         to the plan's centre), and with ``follow_tissue`` ``shift_mm`` (the tissue's shift from
         the plan, in use after this look [mm]).
+    detail : str
+        What the reason alone does not say: the robot's refusal (the gate's words), or where the
+        markers were lost ("" when done).
     """
 
     via_points: tuple
     path_rms_mm: float
     true_path_rms_mm: float
     time_s: float
-    reason: str
+    reason: ExecutionReason
     corrected: int = 0
     looks: tuple = ()
     plan_deviation_mm: float = float("nan")
     rejected: int = 0
     followed: int = 0
     unfollowed: int = 0
+    detail: str = ""
 
     @property
     def completed(self) -> bool:
-        return self.reason == "done"
+        return self.reason == ExecutionReason.DONE
+
+    @property
+    def why(self) -> str:
+        """The reason with its detail, for people: "refused: E-stop pressed", "done"."""
+        return f"{self.reason}: {self.detail}" if self.detail else str(self.reason)
 
 
 @dataclass(frozen=True)
@@ -537,27 +548,31 @@ class PlanExecution:
         t0 = self._clock()
         log, counts = [], [0]
         try:
-            reason = self._run(log, counts)
+            reason, detail = self._run(log, counts)
         except MotionRefused as exc:  # the robot refused a motion (its safety gate): stop, report why
-            reason = f"refused: {exc}"
+            reason, detail = ExecutionReason.REFUSED, str(exc)
         return replace(_summary(log, self.truth is not None, self._clock() - t0, reason, counts[0],
-                                tuple(self._looks), self.rejected), followed=self.followed, unfollowed=self.unfollowed)
+                                tuple(self._looks), self.rejected), followed=self.followed, unfollowed=self.unfollowed,
+                       detail=detail)
 
-    def _run(self, log: list, counts: list) -> str:
-        reason = "done"
+    def _run(self, log: list, counts: list) -> tuple:
+        """Every segment in turn: ``(reason, detail)``, why it ended and where."""
+        reason, detail = ExecutionReason.DONE, ""
         offset = None
         for s, seg in enumerate(self.plan.segments):
             seg = np.asarray(seg, float).reshape(-1, 3)
             lifts = _lifts(self.plan, s, len(seg), self.lift_mm)[:, None]
             path = seg + lifts * self.normal
             if self.stopped:
-                reason = "stopped"
+                reason = ExecutionReason.STOPPED
                 break
             look = None
             if self.correct_with_sfe:
                 look, res = self._look(offset)
                 if look is None:
-                    reason = res.reason if res.reason in ("markers lost", "stopped") else "markers lost"
+                    reason = ExecutionReason.of_move(res.reason) if res.reason.ends_execution \
+                        else ExecutionReason.MARKERS_LOST
+                    detail = f"at the look frame of segment {s}"
                     break
                 offset = res.offset if res.offset is not None else offset
                 targets = self._correct_segment(s, look) + lifts * self.normal
@@ -568,13 +583,13 @@ class PlanExecution:
                                        tol_mm=self.tol_mm, max_corrections=self.max_corrections,
                                        frames_per_check=self.frames_per_check, feedforward=offset,
                                        should_stop=lambda: self.stopped, aim_mm=self.aim_mm)
-            if above.reason in ("markers lost", "stopped"):
-                reason = above.reason
+            if above.reason.ends_execution:
+                reason, detail = ExecutionReason.of_move(above.reason), f"above the start of segment {s}"
                 break
             offset = above.offset
             for i, planned in enumerate(path):
                 if self.stopped:
-                    reason = "stopped"
+                    reason = ExecutionReason.STOPPED
                     break
                 target = planned
                 if look is not None:  # the via-point kept on the tumor the SFE saw
@@ -601,16 +616,16 @@ class PlanExecution:
                 log.append(vp)
                 if self.on_via_point is not None:
                     self.on_via_point(vp)
-                if res.reason in ("markers lost", "stopped"):
-                    reason = res.reason
+                if res.reason.ends_execution:
+                    reason, detail = ExecutionReason.of_move(res.reason), f"at via-point {i} of segment {s}"
                     break
             if look is not None:
                 self._ablated.extend(self._wall[s])
-            if reason != "done":
+            if reason != ExecutionReason.DONE:
                 break
             retract = end + self.retract_mm * self.normal
             self.robot.move_to(retract + (offset if offset is not None else 0.0))  # retract
-        return reason
+        return reason, (detail if reason == ExecutionReason.MARKERS_LOST else "")
 
 
 def _lifts(plan, s: int, n: int, lift: float) -> np.ndarray:
@@ -646,7 +661,7 @@ def _refuse_zone_entry(segments, zones, tool_radius: float) -> None:
                          f"within the tool radius {tool_radius:.2f} mm (plan again with the zone)")
 
 
-def _summary(log, with_truth: bool, time_s: float, reason: str, corrected: int = 0, looks=(),
+def _summary(log, with_truth: bool, time_s: float, reason: ExecutionReason, corrected: int = 0, looks=(),
              rejected: int = 0) -> Execution:
     """The :class:`Execution` of a via-point log: the RMS figures computed one way for every executor."""
     def rms(a, b):
@@ -688,7 +703,7 @@ def execute_open_loop(robot, plan, *, lift_mm: float = 0.5, retract_mm: float = 
             true = tuple(np.asarray(truth(), float)) if truth is not None else None
             log.append(ViaPoint(s, i, tuple(p), tuple(p), tuple(robot.tip_position()), None, true, 0, True, clock()))
         robot.move_to(path[-1] + retract * normal)
-    return _summary(log, truth is not None, clock() - t0, "done")
+    return _summary(log, truth is not None, clock() - t0, ExecutionReason.DONE)
 
 
 def execute_plan(robot, tracker, plan, *, sfe=None, options: ExecuteOptions | None = None, **overrides) -> Execution:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._validate import as_finite_float, as_int, as_points, as_positive_float, as_vector3
+from .reasons import MoveReason
 
 __all__ = ["MoveResult", "move_check_correct", "settle"]
 
@@ -44,8 +45,9 @@ class MoveResult:
         Final tracked distance to the target (NaN when the markers were lost).
     tracked : (3,) ndarray or None
         Final tracked tip.
-    reason : str
-        "reached", "max corrections", "markers lost" or "stopped".
+    reason : MoveReason
+        ``REACHED``, ``MAX_CORRECTIONS``, ``MARKERS_LOST`` or ``STOPPED`` (equal to their text,
+        "reached", "max corrections", "markers lost", "stopped").
     iterations : tuple of MoveIteration
     offset : (3,) ndarray or None
         Believed minus tracked tip at the last check: the robot's local error, which the next
@@ -56,7 +58,7 @@ class MoveResult:
     corrections: int
     error_mm: float
     tracked: np.ndarray | None
-    reason: str
+    reason: MoveReason
     iterations: tuple = field(default_factory=tuple)
     offset: np.ndarray | None = None
 
@@ -147,27 +149,27 @@ def move_check_correct(robot, tracker, target, *, tol_mm: float = 0.5, max_corre
         ff = as_vector3(feedforward, "feedforward")
         command = command + ff
     if stop():
-        return MoveResult(False, 0, float("nan"), None, "stopped", ())
+        return MoveResult(False, 0, float("nan"), None, MoveReason.STOPPED, ())
     go(command)
     corrections = 0
     while True:
         pose = settle(tracker, frames_per_check, max_misses=max_misses)
         if pose is None:
             robot.stop()
-            return MoveResult(False, corrections, float("nan"), None, "markers lost", tuple(iterations))
+            return MoveResult(False, corrections, float("nan"), None, MoveReason.MARKERS_LOST, tuple(iterations))
         err = p - pose.tip
         e = float(np.linalg.norm(err))
         iterations.append(MoveIteration(tuple(command), tuple(robot.tip_position()), tuple(pose.tip), e,
                                         float(robot.time)))
         offset = robot.tip_position() - pose.tip
         if e <= aim or (e <= tol and (refined >= refinements or corrections >= max_corrections)):
-            return MoveResult(True, corrections, e, pose.tip, "reached", tuple(iterations), offset)
+            return MoveResult(True, corrections, e, pose.tip, MoveReason.REACHED, tuple(iterations), offset)
         if e <= tol:
             refined += 1
         if corrections >= max_corrections:
-            return MoveResult(False, corrections, e, pose.tip, "max corrections", tuple(iterations), offset)
+            return MoveResult(False, corrections, e, pose.tip, MoveReason.MAX_CORRECTIONS, tuple(iterations), offset)
         if stop():
-            return MoveResult(False, corrections, e, pose.tip, "stopped", tuple(iterations), offset)
+            return MoveResult(False, corrections, e, pose.tip, MoveReason.STOPPED, tuple(iterations), offset)
         # the robot's error is smooth: shift its belief by what the tracker saw
         command = robot.tip_position() + g * err
         go(command)

@@ -31,6 +31,7 @@ import numpy as np
 
 from .._validate import as_positive_float, as_transform
 from ..geometry import fit_rigid
+from ..robot.interface import ToolPose
 from .calibration import StereoCalibration
 from .kalman import KalmanFilter
 from .markers import detect_markers
@@ -38,9 +39,11 @@ from .markers import detect_markers
 __all__ = ["StereoTracker", "TrackedPose"]
 
 
-@dataclass(frozen=True, eq=False)
-class TrackedPose:
-    """One tracked pose of the adapter.
+@dataclass(frozen=True, eq=False, kw_only=True)
+class TrackedPose(ToolPose):
+    """One tracked pose of the adapter: a :class:`~toolkit.robot.ToolPose` (``world_from_tool``,
+    ``timestamp``, ``tool_from_sfe``; ``tip`` and ``world_from_sfe``) with the markers it was
+    fitted to and how far to trust it.
 
     Attributes
     ----------
@@ -48,13 +51,8 @@ class TrackedPose:
         The markers in the world [mm], filtered, in the adapter's marker order.
     raw_markers : (N, 3) ndarray
         The same from this frame's centroids alone (no filtering).
-    world_from_tool : (4, 4) ndarray
-        The tool-tip frame fitted to ``markers``; its translation is the tool tip.
-    world_from_sfe : (4, 4) ndarray
-        The SFE's camera frame: ``world_from_tool @ adapter.tool_from_sfe``.
     raw_world_from_tool : (4, 4) ndarray
         The fit to ``raw_markers``.
-    timestamp : float
     residual_mm : float
         RMS distance of the markers from the fitted model [mm]: how much to trust the pose.
     frames_filtered : int
@@ -63,17 +61,9 @@ class TrackedPose:
 
     markers: np.ndarray
     raw_markers: np.ndarray
-    world_from_tool: np.ndarray
-    world_from_sfe: np.ndarray
     raw_world_from_tool: np.ndarray
-    timestamp: float
     residual_mm: float
     frames_filtered: int
-
-    @property
-    def tip(self) -> np.ndarray:
-        """Tracked tool-tip position (3,) [mm]."""
-        return self.world_from_tool[:3, 3].copy()
 
     @property
     def raw_tip(self) -> np.ndarray:
@@ -280,7 +270,8 @@ class StereoTracker:
         markers = self.calibration.triangulate(*filt) @ W[:3, :3].T + W[:3, 3]
         T, rms = fit_rigid(self.model, markers)
         T_raw, _ = fit_rigid(self.model, raw)
-        self.last = TrackedPose(markers, raw, T, T @ self.tool_from_sfe, T_raw, timestamp, rms, self._age)
+        self.last = TrackedPose(T, timestamp, self.tool_from_sfe, markers=markers, raw_markers=raw, raw_world_from_tool=T_raw,
+                                residual_mm=rms, frames_filtered=self._age)
         return self.last
 
     def _windows(self, frames, timestamp: float):

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..bt import Status
-from .tree import Bench, procedure_tree
+from .tree import Instruments, procedure_tree
 
 __all__ = ["ProcedureResult", "run_procedure"]
 
@@ -116,21 +116,21 @@ def run_procedure(world_or_bench, *, surgeon=None, options=None, out=None, on_ti
         ipywidgets bar in a notebook.
     executor : callable, optional
         Executes each approved plan instead of :func:`toolkit.control.execute_plan` (see
-        :class:`Bench`): :func:`toolkit.cell.cell_executor` sends it through the hardware cell.
+        :class:`Instruments`): :func:`toolkit.cell.cell_executor` sends it through the hardware cell.
     """
     import pandas as pd
 
     world = world_or_bench
     if hasattr(world, "stereo_tracker") and hasattr(world, "robot"):
-        robot, bench = world.robot, Bench.from_world(world)
-        bench = Bench(bench.sfe, bench.tracker, executor)
+        robot, instruments = world.robot, Instruments.from_world(world)
+        instruments = Instruments(instruments.sfe, instruments.tracker, executor)
     else:
         missing = [k for k in ("robot", "sfe", "tracker") if getattr(world, k, None) is None]
         if missing:
             raise TypeError(f"world_or_bench must be a World or have robot, sfe and tracker; "
                             f"{type(world).__name__} lacks {', '.join(missing)}")
-        robot, bench = world.robot, Bench(world.sfe, world.tracker, executor)
-    tree = procedure_tree(robot, bench, surgeon, options=options)
+        robot, instruments = world.robot, Instruments(world.sfe, world.tracker, executor)
+    tree = procedure_tree(robot, instruments, surgeon, options=options)
     # even "as fast as it goes" leaves the workers the interpreter: a loop that never sleeps holds the
     # GIL against every numpy and OpenCV call of the worker threads (measured: 20x slower); 100 Hz
     # answers a finished step within 10 ms and takes the workers 1 % of the interpreter

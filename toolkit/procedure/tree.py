@@ -83,7 +83,7 @@ from .check import check_residue
 from .surgeon import AutoSurgeon, Decision, Surgeon
 from .worker import WorkerAction
 
-__all__ = ["ProcedureOptions", "Bench", "procedure_tree", "ACTIONS"]
+__all__ = ["ProcedureOptions", "Instruments", "procedure_tree", "ACTIONS", "KEYS"]
 
 #: the 13 actions of Fig. 2.4, in the order the tree lists them. Fig. 2.4 calls the third
 #: pattern's node "spiral planning"; chapter 3 (Algorithm 5) and this package call the pattern
@@ -91,6 +91,39 @@ __all__ = ["ProcedureOptions", "Bench", "procedure_tree", "ACTIONS"]
 ACTIONS = ("scanning", "3D reconstruction", "tumor localization", "contour smoothing", "small area planning",
            "zigzag planning", "contour-parallel planning", "mixed planning", "select", "execute", "check",
            "blackboard cleaning", "robot initialization")
+
+
+#: the blackboard keys each action reads and writes besides its timing (every action appends to
+#: ``timings``, reading ``round``; scanning, execute and check also report ``progress``). The
+#: tree checks them when it is built, and an action that touches another key fails, naming it.
+#: Deleting a key counts as writing it. select's reads are what the surgeon may look at.
+KEYS = {
+    "scanning": (("round",), ("round", "frames", "residues", "queue", "residue", "plans", "choice", "execution",
+                              "check", "tumor_left")),
+    "3D reconstruction": (("frames",), ("model", "surface")),
+    "tumor localization": (("frames", "model", "surface"), ("surface", "wall_points", "residues", "queue", "plans",
+                                                            "choice", "execution")),
+    "contour smoothing": (("queue", "residues", "plans"), ("queue", "residue", "outline", "plans")),
+    "planning": (("residue", "plans", "model", "surface", "wall_points", "forbidden_zones"), ("plans",)),
+    "select": (("residue", "plans", "choice", "round", "forbidden_zones", "model", "surface", "wall_points",
+                "frames"), ("plans", "choice", "forbidden_zones", "halted")),
+    "execute": (("residue", "choice", "execution", "forbidden_zones"), ("execution", "aborted")),
+    "check": (("residues", "choice", "plans", "execution", "round", "forbidden_zones", "history"),
+              ("check", "tumor_left", "history")),
+    "blackboard cleaning": (("round", "history", "residues", "plans", "choice", "execution", "aborted", "halted"),
+                            ("history", "frames", "model", "surface", "residues", "queue", "residue", "outline",
+                             "plans", "choice", "execution", "check", "tumor_left", "progress", "aborted")),
+    "robot initialization": ((), ()),
+}
+_TIMED = (("round",), ("timings",))
+_REPORTS = ("scanning", "execute", "check")
+
+
+def _keys(name: str) -> dict:
+    """``reads=`` and ``writes=`` of the action ``name`` (planning actions share one entry)."""
+    reads, writes = KEYS["planning" if name.endswith("planning") else name]
+    writes = writes + _TIMED[1] + (("progress",) if name in _REPORTS else ())
+    return {"reads": reads + _TIMED[0] + ("timings",), "writes": writes}
 
 
 @dataclass(frozen=True)
@@ -212,7 +245,7 @@ class ProcedureOptions:
 
 
 @dataclass
-class Bench:
+class Instruments:
     """What the procedure needs besides the robot: the SFE and the stereo tracker.
 
     ``sfe`` has ``capture(fluorescence=False) -> Frame`` (the simulated ``World`` has it, and a
@@ -227,7 +260,7 @@ class Bench:
     executor: object = None
 
     @classmethod
-    def from_world(cls, world) -> "Bench":
+    def from_world(cls, world) -> "Instruments":
         """The simulated bench's SFE and its calibrated webcams (``world.stereo_tracker()``)."""
         return cls(world, world.stereo_tracker())
 
@@ -256,10 +289,10 @@ def _clock(robot) -> float:
 
 
 class _Steps:
-    """The action bodies, sharing the robot, the bench, the surgeon and the options."""
+    """The action bodies, sharing the robot, its instruments, the surgeon and the options."""
 
-    def __init__(self, robot, bench: Bench, surgeon: Surgeon, options: ProcedureOptions):
-        self.robot, self.bench, self.surgeon, self.options = robot, bench, surgeon, options
+    def __init__(self, robot, instruments: Instruments, surgeon: Surgeon, options: ProcedureOptions):
+        self.robot, self.instruments, self.surgeon, self.options = robot, instruments, surgeon, options
         from ..imaging import segment_fluorescence
 
         self._segment = functools.partial(segment_fluorescence, method=options.segmentation,
@@ -295,8 +328,8 @@ class _Steps:
             if key in bb:
                 del bb[key]
         o = self.options
-        frames = raster_scan(self.robot, self.bench.sfe, n=o.scan_n, spacing_mm=o.scan_spacing_mm,
-                             height_mm=o.scan_height_mm, tracker=self.bench.tracker, should_stop=cancel.is_set,
+        frames = raster_scan(self.robot, self.instruments.sfe, n=o.scan_n, spacing_mm=o.scan_spacing_mm,
+                             height_mm=o.scan_height_mm, tracker=self.instruments.tracker, should_stop=cancel.is_set,
                              progress=self._progress(bb, "scanning"))
         if cancel.is_set():
             return False
@@ -435,7 +468,7 @@ class _Steps:
         total = sum(len(s) for s in plan.segments)
         report = self._progress(bb, "execute")
         truth = getattr(self.robot, "true_tip_pose", None)  # the simulator's, for the log only
-        kwargs = dict(sfe=self.bench.sfe if self.options.correct_with_sfe else None, tol_mm=self.options.tol_mm,
+        kwargs = dict(sfe=self.instruments.sfe if self.options.correct_with_sfe else None, tol_mm=self.options.tol_mm,
                       follow_tissue=self.options.follow_tissue,
                       speed_mm_s=self.options.speed_mm_s, cancel=cancel, forbidden_zones=bb.get("forbidden_zones", ()),
                       truth=None if truth is None else (lambda: truth()[:3, 3]),
@@ -446,14 +479,14 @@ class _Steps:
             from ..control import execute_open_loop
 
             ex = execute_open_loop(self.robot, plan, speed_mm_s=self.options.speed_mm_s, truth=kwargs["truth"])
-        elif self.bench.executor is not None:  # e.g. the hardware cell: it checks the approval
-            ex = self.bench.executor(plan, decision.approval, tracker=self.bench.tracker, **kwargs)
+        elif self.instruments.executor is not None:  # e.g. the hardware cell: it checks the approval
+            ex = self.instruments.executor(plan, decision.approval, tracker=self.instruments.tracker, **kwargs)
         else:
-            ex = execute_plan(self.robot, self.bench.tracker, plan, correct_with_sfe=self.options.correct_with_sfe,
+            ex = execute_plan(self.robot, self.instruments.tracker, plan, correct_with_sfe=self.options.correct_with_sfe,
                               **kwargs)
         bb["execution"] = {**bb["execution"], residue.id: ex}
         if not ex.completed:
-            bb["aborted"] = f"the execution of residue {residue.id} stopped: {ex.reason}"
+            bb["aborted"] = f"the execution of residue {residue.id} stopped: {ex.why}"
         return ex.completed
 
     def check(self, bb, cancel) -> bool:
@@ -463,7 +496,7 @@ class _Steps:
         for k, residue in enumerate(treated):
             if cancel.is_set():
                 return False
-            results[residue.id] = check_residue(self.robot, self.bench.sfe, self.bench.tracker, residue,
+            results[residue.id] = check_residue(self.robot, self.instruments.sfe, self.instruments.tracker, residue,
                                                 tool=getattr(bb["choice"][residue.id].plan, "tool", None) or self.tool,
                                                 height_mm=self.options.scan_height_mm,
                                                 clean_area_mm2=self.options.clean_area_mm2, tol_mm=self.options.tol_mm,
@@ -513,8 +546,8 @@ def procedure_tree(robot, sensors, surgeon=None, *, options=None) -> BehaviorTre
     Parameters
     ----------
     robot : toolkit.robot.Robot
-    sensors : Bench
-        The SFE and the stereo tracker (``Bench.from_world(world)`` in the simulator).
+    sensors : Instruments
+        The SFE and the stereo tracker (``Instruments.from_world(world)`` in the simulator).
     surgeon : Surgeon, optional
         Decides at select; default ``AutoSurgeon()``.
     options : ProcedureOptions or dict, optional
@@ -530,28 +563,30 @@ def procedure_tree(robot, sensors, surgeon=None, *, options=None) -> BehaviorTre
         raise TypeError(f"surgeon must have choose(residue, plans, context), got {type(surgeon).__name__}")
     for name in ("sfe", "tracker"):
         if getattr(sensors, name, None) is None:
-            raise TypeError(f"sensors must give .sfe and .tracker (a Bench), got {type(sensors).__name__} without .{name}")
+            raise TypeError(f"sensors must give .sfe and .tracker (an Instruments), got {type(sensors).__name__} without .{name}")
     s = _Steps(robot, sensors, surgeon, options)
     stop = getattr(robot, "stop", None)
 
     def worker(name, fn):
-        return WorkerAction(name, s.timed(name, fn), on_cancel=stop)
+        return WorkerAction(name, s.timed(name, fn), on_cancel=stop, **_keys(name))
 
     def action(name, fn):
-        return Action(name, s.timed(name, fn))
+        return Action(name, s.timed(name, fn), **_keys(name))
 
     planning = Selector("plan by area", [
-        Sequence("small residue", [Condition("area <= A_t", s.small), action("small area planning", s.plan("small_area"))]),
+        Sequence("small residue", [Condition("area <= A_t", s.small, reads=["residue"]),
+                                   action("small area planning", s.plan("small_area"))]),
         Parallel("big residue", [action("zigzag planning", s.plan("zigzag")),
                                  action("contour-parallel planning", s.plan("contour_parallel")),
                                  action("mixed planning", s.plan("mixed"))], success_fraction=0.3),
     ])
     treat = Sequence("treat next residue", [action("contour smoothing", s.smoothing), planning,
-                                            WorkerAction("select", s.timed("select", s.select)),
+                                            WorkerAction("select", s.timed("select", s.select), **_keys("select")),
                                             worker("execute", s.execute)])
     every = RepeatUntil("until every residue is treated",
-                        Selector("residue to treat", [Condition("none left", lambda bb: not bb.get("queue")), treat]),
-                        lambda bb: not bb.get("queue"), expected_iterations=2)
+                        Selector("residue to treat", [Condition("none left", lambda bb: not bb.get("queue"),
+                                                                reads=["queue"]), treat]),
+                        lambda bb: not bb.get("queue"), expected_iterations=2, reads=["queue"])
     round_ = Sequence("treatment round", [
         worker("scanning", s.scanning),
         Sequence("model creation", [worker("3D reconstruction", s.reconstruction),
@@ -560,7 +595,7 @@ def procedure_tree(robot, sensors, surgeon=None, *, options=None) -> BehaviorTre
         worker("check", s.check),
     ])
     main = RepeatUntil("until no tumor is left", round_, lambda bb: not bb.get("tumor_left", False),
-                       max_iterations=options.max_rounds)
+                       max_iterations=options.max_rounds, reads=["tumor_left"])
     recovery = Sequence("recovery", [action("blackboard cleaning", s.clean),
                                      worker("robot initialization", s.initialise_robot)])
     root = Recovery("ablation procedure", main, recovery, max_retries=options.max_retries)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import queue
 import threading
 
-from ..bt import Action, Status
+from ..bt import Action, BlackboardClient, Status
 
 __all__ = ["WorkerAction"]
 
@@ -90,12 +90,14 @@ class WorkerAction(Action):
         self._cancel = threading.Event()
         self._result = None
         self._error = None
-        super().__init__(name, self._poll)
+        super().__init__(name, self._poll, **kwargs)
 
     def initialise(self) -> None:
         self._cancel = threading.Event()
         self._result, self._error = None, None
         bb = self._outbox = _Outbox(self._ctx.blackboard)
+        if self.declared:  # the job sees only the keys the node declares, as the node itself does
+            bb = BlackboardClient(bb, self.name, self.reads, self.writes)
 
         def run():
             try:

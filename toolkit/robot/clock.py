@@ -55,8 +55,8 @@ class SimClock:
 
     Simulated time runs faster than the threads around it, so the links attach themselves
     (:meth:`attach`) and are drained, in attachment order, every time the clock moves: a link that
-    delays datagrams (:class:`toolkit.robot.faults.UdpFaultProxy`) sends on what is due by then,
-    and the stand-in server (:class:`toolkit.robot.ItpServer`, attached last) takes in what has
+    delays datagrams (:class:`toolkit.bench.faults.UdpFaultProxy`) sends on what is due by then,
+    and the stand-in server (:class:`toolkit.bench.ItpServer`, attached last) takes in what has
     arrived. So they are whenever the robot's own time steps (its ``listeners``): a camera that
     waits for its next frame moves the same time, and a datagram delayed to a moment in it lands
     then, not when the cell next sends. :meth:`flush` (called before each tracker frame) also gives

@@ -17,9 +17,10 @@ __all__ = ["MotionRefused", "Robot", "ToolPose"]
 
 @dataclass(frozen=True, eq=False)
 class ToolPose:
-    """A tracked pose of the tool, as the simplest trackers give it (the stereo tracker's
-    ``TrackedPose`` adds the markers and their trust): ``world_from_tool`` at ``timestamp``, and
-    the SFE's place on the tool (``tool_from_sfe``, identity when the tool carries none).
+    """A tracked pose of the tool: ``world_from_tool`` at ``timestamp``, and the SFE's place on
+    the tool (``tool_from_sfe``, identity when the tool carries none). Every tracker gives one;
+    the stereo tracker's :class:`~toolkit.control.TrackedPose` is one with the markers it was
+    fitted to and their residual.
     """
 
     world_from_tool: np.ndarray

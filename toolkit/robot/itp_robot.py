@@ -3,7 +3,7 @@
 :class:`RavenItpRobot` is a :class:`toolkit.robot.Robot` that drives one arm of a RAVEN II
 over its network command path (:mod:`toolkit.robot.itp`). The RAVEN sends nothing back
 unless it was built with ``NET_SEND``, and every lost packet costs two packets of motion
-(see :mod:`toolkit.robot.server`), so the cell never counts its own increments to know where
+(see :mod:`toolkit.bench.server`), so the cell never counts its own increments to know where
 the tool is: **its believed pose is the stereo tracker's**.
 
 **Frames.** A RAVEN applies each increment in the arm's base frame, after a fixed rotation
@@ -424,7 +424,7 @@ class RavenItpRobot(Robot):
     def link_gain(self) -> float:
         """The share of the commanded motion the tool makes, measured between poses at rest over
         the last legs (1.0 until :data:`GAIN_MIN_MM` of motion has been seen): on a clean link
-        about 1, at 20 % loss about 0.5 (a lost packet costs two, see :mod:`toolkit.robot.server`)."""
+        about 1, at 20 % loss about 0.5 (a lost packet costs two, see :mod:`toolkit.bench.server`)."""
         along, commanded = self._gain_sums
         if commanded < GAIN_MIN_MM:
             return 1.0

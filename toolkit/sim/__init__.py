@@ -11,7 +11,6 @@ together in a pybullet DIRECT world with the phantom mesh and our own RAVEN II U
 from .camera import SfeCamera
 from .chessboard import Chessboard, render_chessboard
 from .error_model import CableState, ErrorModel
-from .point import PointArm, PointBench, PointTracker
 from .raven import SimRaven, ToolAdapter
 from .render import HeightField, render_view
 from .sfe import SfeOptics
@@ -20,10 +19,17 @@ from .tissue import Collision, Outcome, Tissue
 from .webcam import WebcamSensor
 from .world import StereoCameras, World
 
+def __getattr__(name):
+    # the point bench's address as issue 27 named it (it lives with the test rigs, toolkit.bench):
+    # resolved on first use, so importing toolkit.sim never imports the bench
+    if name in ("PointArm", "PointBench", "PointTracker"):
+        from ..bench import point
+
+        return getattr(point, name)
+    raise AttributeError(f"module 'toolkit.sim' has no attribute {name!r}")
+
+
 __all__ = [
-    "PointArm",
-    "PointBench",
-    "PointTracker",
     "CableState",
     "Chessboard",
     "Collision",

@@ -11,8 +11,8 @@
 
 from .batch import STORED_RESULT, load_results, load_stored, local_cluster, run_trials
 from .report import summary, wilson_interval, write_report
-from .run import REASONS, TrialResult, run_trial
+from .run import REASONS, TrialReason, TrialResult, run_trial
 from .spec import HARD_CASES, TrialSpec
 
-__all__ = ["HARD_CASES", "REASONS", "STORED_RESULT", "load_stored", "TrialResult", "TrialSpec", "load_results",
-           "local_cluster", "run_trial", "run_trials", "summary", "wilson_interval", "write_report"]
+__all__ = ["HARD_CASES", "REASONS", "STORED_RESULT", "load_stored", "TrialReason", "TrialResult", "TrialSpec",
+           "load_results", "local_cluster", "run_trial", "run_trials", "summary", "wilson_interval", "write_report"]

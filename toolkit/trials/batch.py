@@ -59,7 +59,10 @@ def load_results(out) -> pd.DataFrame:
     parts = sorted(Path(out).glob("part-*.parquet"))
     if not parts:
         return pd.DataFrame()
-    return pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True).sort_values("seed").reset_index(drop=True)
+    df = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True).sort_values("seed").reset_index(drop=True)
+    if "detail" in df.columns:  # parts stored before trials had a detail have none
+        df["detail"] = df["detail"].fillna("")
+    return df
 
 
 def _run_safely(trial, spec):

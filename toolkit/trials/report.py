@@ -173,7 +173,10 @@ def write_report(df: pd.DataFrame, path, *, pictures=None, title: str = "Monte-C
         if pictures is not None and (Path(pictures) / f"trial-{seed:07d}.png").exists():
             data = (Path(pictures) / f"trial-{seed:07d}.png").read_bytes()
             img = "<br><img src='data:image/png;base64," + base64.b64encode(data).decode() + "'>"
-        detail = html.escape(r["traceback"].strip().splitlines()[-1]) if r["traceback"] else ""
+        detail = r.get("detail") if isinstance(r.get("detail"), str) else ""  # stored before trials had one: none
+        if not detail and r["traceback"]:
+            detail = r["traceback"].strip().splitlines()[-1]
+        detail = html.escape(detail)
         parts.append(f"<div style='display:inline-block;vertical-align:top;margin:4px;max-width:300px'>"
                      f"<b>trial {seed}</b>: {html.escape(r['reason'])}<br><small>{detail}</small>{img}</div>")
     parts += ["<h2>Every trial (Table 6.2)</h2>", table_6_2(df).to_html(index=False),

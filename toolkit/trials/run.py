@@ -30,12 +30,27 @@ import tempfile
 import time
 import traceback
 from dataclasses import asdict, dataclass, field
+from enum import StrEnum
 from pathlib import Path
 
-__all__ = ["TrialResult", "run_trial", "REASONS"]
+__all__ = ["TrialReason", "TrialResult", "run_trial", "REASONS"]
 
-REASONS = ("procedure error", "collision", "residue missed", "small residue uncleaned",
-           "residue partially uncleaned", "check disagreed with truth", "datagrams not passed by the gate")
+
+class TrialReason(StrEnum):
+    """Why a trial failed, in the order they are reported (see the module notes). A ``StrEnum``:
+    it stores as its text, which equals it; the trial's ``detail`` says which residue, how much."""
+
+    PROCEDURE_ERROR = "procedure error"
+    COLLISION = "collision"
+    RESIDUE_MISSED = "residue missed"
+    SMALL_RESIDUE_UNCLEANED = "small residue uncleaned"
+    RESIDUE_PARTIALLY_UNCLEANED = "residue partially uncleaned"
+    CHECK_DISAGREED = "check disagreed with truth"
+    DATAGRAMS_NOT_GATED = "datagrams not passed by the gate"
+
+
+#: every :class:`TrialReason`'s text, in order
+REASONS = tuple(r.value for r in TrialReason)
 SUBTASKS = ("scanning", "3D reconstruction", "tumor localization", "planning", "select", "execute", "check")
 
 
@@ -49,8 +64,11 @@ class TrialResult:
     shapes : tuple of str
         The true residues' shapes.
     success : bool
-    reason : str
-        "" on success, else the first of :data:`REASONS` that applies.
+    reason : TrialReason or str
+        "" on success, else the first :class:`TrialReason` that applies.
+    detail : str
+        What the first reason alone does not say: the residue and how much of it was left, the
+        collisions, the exception's last line ("" on success).
     reasons : tuple of str
     traceback : str
         For a procedure error.
@@ -86,6 +104,7 @@ class TrialResult:
     success: bool
     reason: str
     reasons: tuple = ()
+    detail: str = ""
     traceback: str = ""
     status: str = ""
     hard_case: str = ""
@@ -110,8 +129,9 @@ class TrialResult:
     @classmethod
     def procedure_error(cls, spec, trace: str, wall_s: float, peak_rss_mb: float = float("nan")) -> "TrialResult":
         """The result of a trial whose procedure raised (``trace``: its traceback)."""
-        return cls(seed=spec.seed, success=False, reason="procedure error", reasons=("procedure error",),
-                   traceback=trace, hard_case=spec.hard_case, wet=spec.wet, error_scale=spec.error_scale,
+        last = next((line for line in reversed(trace.strip().splitlines()) if line.strip()), "")
+        return cls(seed=spec.seed, success=False, reason=TrialReason.PROCEDURE_ERROR,
+                   reasons=(TrialReason.PROCEDURE_ERROR,), detail=last.strip(), traceback=trace, hard_case=spec.hard_case, wet=spec.wet, error_scale=spec.error_scale,
                    shapes=spec.shapes, wall_total_s=wall_s, peak_rss_mb=peak_rss_mb)
 
     def to_row(self) -> dict:
@@ -188,21 +208,30 @@ def _picture(phantom, tissue, executions) -> bytes:
 
 
 def judge(result, tool_area: float) -> tuple:
-    """The reasons a finished procedure failed, in the order of :data:`REASONS` (empty: success)."""
+    """Why a finished procedure failed: ``(reason, detail)`` pairs, in the order of
+    :class:`TrialReason` (empty: success)."""
+    def residues(rs, left=True):
+        return "; ".join(f"residue {int(r['id'])} ({r['label']}, {float(r['area_mm2']):.1f} mm²)"
+                         + (f": {float(r['left_pct']):.1f} % left" if left else "") for r in rs)
+
     o = result.outcome
-    reasons = []
+    found = []
     if o.collisions:
-        reasons.append("collision")
-    if any(not r["detected"] for r in o.residues):
-        reasons.append("residue missed")
+        found.append((TrialReason.COLLISION, f"{int(o.collisions)} collision samples; the deepest via-point "
+                                             f"{float(o.via_below_wall_mm):.2f} mm below the wall"))
+    missed = [r for r in o.residues if not r["detected"]]
+    if missed:
+        found.append((TrialReason.RESIDUE_MISSED, residues(missed, left=False)))
     uncleaned = [r for r in o.residues if r["detected"] and not r["cleared"]]
-    if any(r["area_mm2"] <= tool_area for r in uncleaned):
-        reasons.append("small residue uncleaned")
-    if any(r["area_mm2"] > tool_area for r in uncleaned):
-        reasons.append("residue partially uncleaned")
-    if not reasons and not o.success:  # all cleared, no collision: the final check said otherwise
-        reasons.append("check disagreed with truth")
-    return tuple(reasons)
+    small = [r for r in uncleaned if r["area_mm2"] <= tool_area]
+    if small:
+        found.append((TrialReason.SMALL_RESIDUE_UNCLEANED, residues(small)))
+    large = [r for r in uncleaned if r["area_mm2"] > tool_area]
+    if large:
+        found.append((TrialReason.RESIDUE_PARTIALLY_UNCLEANED, residues(large)))
+    if not found and not o.success:  # all cleared, no collision: the final check said otherwise
+        found.append((TrialReason.CHECK_DISAGREED, "every residue cleared, and the final check saw tumor left"))
+    return tuple(found)
 
 
 def run_trial(spec) -> TrialResult:
@@ -229,10 +258,12 @@ def run_trial(spec) -> TrialResult:
             cell_dir = tempfile.mkdtemp(prefix=f"trial_{spec.seed}_cell_")  # the command log, removed after
             stand_in, executor = _cell(world, spec, Path(cell_dir) / "cell.jsonl")
         result = judged_procedure(world, surgeon=AutoSurgeon(), options=options, executor=executor)
-        reasons = judge(result, options.tool.area_mm2)
+        found = judge(result, options.tool.area_mm2)
         cell = {} if stand_in is None else _cell_report(stand_in)
         if cell.get("unlogged"):
-            reasons = reasons + ("datagrams not passed by the gate",)
+            found = found + ((TrialReason.DATAGRAMS_NOT_GATED,
+                              f"{int(cell['unlogged'])} datagrams reached the stand-in that the cell never sent"),)
+        reasons = tuple(r for r, _ in found)
         robot, wall = {}, {}
         for _, row in result.timings.iterrows():
             name = _subtask(row["action"])
@@ -248,6 +279,7 @@ def run_trial(spec) -> TrialResult:
         picture = b"" if not reasons else _picture(world.phantom, world.tissue,
                                                    [ex for rnd in result.rounds for ex in rnd["execution"].values()])
         return TrialResult(success=not reasons, reason=reasons[0] if reasons else "", reasons=reasons,
+                           detail=found[0][1] if found else "",
                            status=result.status.name, rounds=len(result.rounds), residues=residues,
                            healthy_removed_mm2=round(float(result.outcome.healthy_removed_mm2), 3),
                            collisions=int(result.outcome.collisions),
@@ -271,7 +303,7 @@ def _cell(world, spec, log: Path):
     """The stand-in RAVEN and its cell for ``world``, over ``spec.link``, registered by its own
     probes and armed, as a lab brings one up; and the procedure's executor through it."""
     from ..cell import cell_executor
-    from ..robot.standin import StandIn
+    from ..bench.standin import StandIn
 
     stand_in = StandIn(world, log_path=log, proxy=dict(spec.link) or None)
     stand_in.register()

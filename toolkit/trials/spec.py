@@ -59,8 +59,8 @@ class TrialSpec:
         Overrides of :class:`toolkit.procedure.ProcedureOptions`.
     link : dict or None
         None: the plans are executed directly on the simulated arm. A dict: through the
-        hardware cell (:class:`toolkit.robot.standin.StandIn`, registered by its own probes),
-        over a link damaged by these :class:`toolkit.robot.faults.UdpFaultProxy` options
+        hardware cell (:class:`toolkit.bench.standin.StandIn`, registered by its own probes),
+        over a link damaged by these :class:`toolkit.bench.faults.UdpFaultProxy` options
         (``{}`` for a clean link). ``from_seed(seed, through_cell=True)`` draws a fault mix
         from the seed, independently of everything else it draws (:func:`link_faults`).
     """
