@@ -8,7 +8,7 @@ import pytest
 import shapely
 from shapely.geometry import Polygon
 
-from toolkit.phantom import Phantom, load_phantom, make_phantom, phantom_names
+from toolkit.phantom import Phantom, Placement, load_phantom, make_phantom, phantom_names, phantom_spec
 
 DOT_AREA = np.pi * 3.175**2
 
@@ -270,6 +270,67 @@ def test_load_phantom_errors():
 def test_make_phantom_validates(kwargs, error, message):
     with pytest.raises(error, match=message):
         make_phantom(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "kwargs, error, message",
+    [
+        ({"reach": 1.2}, ValueError, r"reach must be in \(0, 1\]"),
+        ({"gap_mm": 0.0}, ValueError, "gap_mm must be > 0"),
+        ({"rule": "anywhere"}, ValueError, "rule must be 'fit' or 'draw'"),
+        ({"hard_case": "wet"}, ValueError, "hard_case must be one of"),
+        ({"rim_reach": (0.95, 0.9)}, ValueError, "rim_reach must be two shares"),
+        ({"bland_chance": 2.0}, ValueError, r"bland_chance must be in \[0, 1\]"),
+    ],
+)
+def test_placement_validates(kwargs, error, message):
+    with pytest.raises(error, match=message):
+        Placement(**kwargs)
+    with pytest.raises(TypeError, match="placement must be a Placement"):
+        make_phantom(1, placement={"reach": 0.5})
+
+
+def _gaps(spec):
+    """The outlines of a definition's residues in XY, and their smallest distance apart."""
+    import shapely.affinity
+    from shapely.geometry import Polygon
+
+    from toolkit.shapes import make_shape
+
+    polys = [shapely.affinity.translate(shapely.affinity.rotate(Polygon(make_shape(r["shape"], **r["params"])),
+                                                                r["angle_rad"], origin=(0, 0), use_radians=True),
+                                        *r["center_mm"]) for r in spec["residues"]]
+    return polys, min((a.distance(b) for i, a in enumerate(polys) for b in polys[i + 1:]), default=np.inf)
+
+
+def test_placements_keep_their_rules():
+    rim = np.sqrt(20.0**2 - 13.0**2)
+    for seed in range(12):
+        polys, gap = _gaps(phantom_spec(seed))  # the default: wholly within 72 % of the rim, 3 mm apart
+        assert gap >= 3.0 - 0.02 and max(np.hypot(*np.asarray(p.exterior.coords).T).max() for p in polys) <= 0.72 * rim
+        rim_case = phantom_spec(seed, placement=Placement(hard_case="near the rim"))
+        far = np.hypot(*np.asarray(_gaps(rim_case)[0][0].exterior.coords).T).max()
+        assert 0.90 * rim <= far <= 0.95 * rim
+        polys, gap = _gaps(phantom_spec(seed, placement=Placement(hard_case="two close", rule="draw", gap_mm=1.5)))
+        assert len(polys) >= 2 and 1.0 - 0.06 <= polys[0].distance(polys[1]) <= 2.0 + 0.11
+        sparse = phantom_spec(seed, placement=Placement(hard_case="feature-sparse"))
+        (patch,) = sparse["texture"]["bland_regions"]  # over one of its residues
+        assert patch["center_mm"] in [r["center_mm"] for r in sparse["residues"]]
+    assert "bland_regions" not in phantom_spec(0)["texture"]
+
+
+def test_the_trials_phantoms_are_make_phantoms_with_their_placement():
+    from toolkit.trials import TrialSpec
+    from toolkit.trials.spec import placement
+
+    for seed in (0, 3, 7, 19):
+        spec = TrialSpec.from_seed(seed)
+        drawn = phantom_spec(seed, placement=placement(spec.hard_case), name=f"trial-{seed}",
+                             description=spec.phantom["description"])
+        assert drawn == spec.phantom
+        polys, gap = _gaps(drawn)
+        assert gap >= 0.5 - 0.06  # small next to big comes as near as 0.5 mm; the rest 1.5 mm apart
+        assert max(np.hypot(*np.asarray(p.exterior.coords).T).max() for p in polys) <= 0.95 * np.sqrt(20.0**2 - 13.0**2)
 
 
 def test_spec_validation():

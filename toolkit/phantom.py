@@ -20,6 +20,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -36,8 +37,8 @@ from .residue import Residue
 from .shapes import SHAPES, make_shape
 from .texture import blur_region, brain_texture, smooth_noise
 
-__all__ = ["Phantom", "Residue", "load_phantom", "make_phantom", "phantom_names", "random_shape_params", "RANDOM_SHAPES",
-           "PHANTOM_DIR"]
+__all__ = ["DEFAULT_PLACEMENT", "HARD_CASES", "Phantom", "Placement", "Residue", "load_phantom", "make_phantom",
+           "phantom_names", "phantom_spec", "random_shape_params", "RANDOM_SHAPES", "PHANTOM_DIR"]
 
 PHANTOM_DIR = Path(__file__).resolve().parent.parent / "phantoms"
 
@@ -528,33 +529,199 @@ def random_shape_params(rng: np.random.Generator, shape: str) -> dict:
     raise ValueError(f"shape must be one of {_RANDOM_SHAPES}, got {shape!r}")
 
 
-def make_phantom(seed: int, *, n_residues: int | None = None, shapes=None, name: str | None = None,
-                 curvature_radius_mm: float = 20.0, depth_mm: float = 7.0, roughness_mm: float = 0.06,
-                 texture_px_per_mm: float = 40.0) -> Phantom:
-    """A random phantom: 1 to 3 residues of random shapes, placed apart inside the rim.
+#: the hard cases a placement can make (the trials draw them, §6.2.4): a residue on a washed-out
+#: patch that covers it, a small residue beside a big one, two close together, one near the rim
+HARD_CASES = ("feature-sparse", "small next to big", "two close", "near the rim")
 
-    Parameters
+
+@dataclass(frozen=True)
+class Placement:
+    """Where :func:`make_phantom` puts the residues on the cavity's wall.
+
+    Attributes
     ----------
-    seed : int
-        Seeds everything; the same seed gives an identical phantom.
-    n_residues : int, optional
-        1, 2 or 3; random when omitted.
-    shapes : sequence of str, optional
-        Shapes to draw from (default: dot, ellipse, serrated_blob, star, tendril_blob, spot).
-    name : str, optional
-        Defaults to ``"random-<seed>"``.
-    curvature_radius_mm, depth_mm, roughness_mm, texture_px_per_mm : float
-        Cavity and texture parameters.
+    reach : float
+        Every residue lies within this share of the rim radius.
+    gap_mm : float
+        The residues' outlines stay at least this far apart [mm].
+    rule : str
+        How a place is drawn. ``"fit"``: the centre where the whole residue fits within
+        ``reach`` (drawn at once, so residues keep off the edge of that disc); ``"draw"``: the
+        centre anywhere within ``reach``, drawn again while the residue reaches beyond it.
+    hard_case : str
+        One of :data:`HARD_CASES`, or "" for none.
+    rim_reach : (float, float)
+        For "near the rim": the residue reaches out to between these shares of the rim radius.
+    bland_chance : float
+        The chance of a washed-out patch anywhere on the wall (feature-sparse texture).
+    stream : int
+        The random stream of the seed: ``default_rng([seed, stream])``.
+    strict : bool
+        A residue that finds no place is an error (True), or the phantom has fewer (False).
 
     Examples
     --------
-    >>> p = make_phantom(3)
-    >>> 1 <= len(p.residues) <= 3
+    >>> p = make_phantom(4, placement=Placement(reach=0.85, gap_mm=1.5, rule="draw", hard_case="two close"))
+    >>> len(p.residues) >= 2
     True
     """
+
+    reach: float = 0.72
+    gap_mm: float = 3.0
+    rule: str = "fit"
+    hard_case: str = ""
+    rim_reach: tuple = (0.90, 0.95)
+    bland_chance: float = 0.0
+    stream: int = 0
+    strict: bool = True
+
+    def __post_init__(self):
+        reach = as_positive_float(self.reach, "reach")
+        if reach > 1:
+            raise ValueError(f"reach must be in (0, 1] (a share of the rim radius), got {reach}")
+        as_positive_float(self.gap_mm, "gap_mm")
+        if self.rule not in ("fit", "draw"):
+            raise ValueError(f"rule must be 'fit' or 'draw', got {self.rule!r}")
+        if self.hard_case not in HARD_CASES + ("",):
+            raise ValueError(f"hard_case must be one of {HARD_CASES} or '', got {self.hard_case!r}")
+        lo, hi = (as_finite_float(v, "rim_reach") for v in self.rim_reach)
+        if not 0 < lo <= hi <= 1:
+            raise ValueError(f"rim_reach must be two shares 0 < lo <= hi <= 1, got {self.rim_reach!r}")
+        chance = as_finite_float(self.bland_chance, "bland_chance")
+        if not 0 <= chance <= 1:
+            raise ValueError(f"bland_chance must be in [0, 1], got {chance}")
+        as_int(self.stream, "stream", min=0)
+
+
+#: the placement of :func:`make_phantom` by default
+DEFAULT_PLACEMENT = Placement()
+
+
+class _Placer:
+    """The residues placed so far on one phantom, and the ways of placing the next."""
+
+    def __init__(self, rng, rim: float, placement: Placement, pool):
+        self.rng, self.rim, self.p, self.pool = rng, rim, placement, pool
+        self.placed: list = []  # the residues' outlines, where they are
+        self.footprints: list = []  # the same grown by half the gap (the "fit" rule's test)
+        self.residues: list = []
+
+    def draw_shape(self, shape=None):
+        rng = self.rng
+        s = shape or self.pool[int(rng.integers(len(self.pool)))]
+        params = random_shape_params(rng, s)
+        angle = float(rng.uniform(0, 2 * np.pi))
+        return s, params, angle, _outline(s, params, angle)
+
+    def _keep(self, shape, params, angle, centre, poly, footprint=None):
+        self.placed.append(poly)
+        if footprint is None and self.p.rule == "fit":
+            footprint = poly.buffer(self.p.gap_mm / 2)
+        self.footprints.append(footprint)
+        self.residues.append({"shape": shape, "params": params, "center_mm": [round(float(c), 3) for c in centre],
+                              "angle_rad": round(float(angle), 4)})
+
+    def put(self, shape, params, angle, centre, gap=None, limit=None) -> bool:
+        """Place the residue at ``centre`` if it lies within ``limit`` (of the rim) and ``gap``
+        from the others (the "draw" rule's test)."""
+        gap = self.p.gap_mm if gap is None else gap
+        limit = self.p.reach if limit is None else limit
+        poly = shapely.affinity.translate(_outline(shape, params, angle), *centre)
+        far = float(np.max(np.hypot(*np.asarray(poly.exterior.coords).T)))
+        if far > limit * self.rim or any(poly.buffer(gap - 1e-6).intersects(o) for o in self.placed):
+            return False
+        self._keep(shape, params, angle, centre, poly)
+        return True
+
+    def anywhere(self, shape=None, room=None, attempts: int = 400) -> bool:
+        """One residue (of ``shape``, or drawn) somewhere within ``room`` of the rim."""
+        rng, rim = self.rng, self.rim
+        room = self.p.reach if room is None else room
+        for _ in range(attempts):
+            s, params, angle, outline = self.draw_shape(shape)
+            if self.p.rule == "draw":
+                r, a = room * rim * np.sqrt(rng.random()), rng.uniform(0, 2 * np.pi)
+                if self.put(s, params, angle, (r * np.cos(a), r * np.sin(a))):
+                    return True
+                continue
+            reach = float(np.max(np.hypot(*np.asarray(outline.exterior.coords).T)))
+            limit = room * rim - reach
+            if limit <= 0:
+                continue
+            r = limit * np.sqrt(rng.random())
+            a = rng.uniform(0, 2 * np.pi)
+            centre = (round(float(r * np.cos(a)), 3), round(float(r * np.sin(a)), 3))
+            footprint = shapely.affinity.translate(outline.buffer(self.p.gap_mm / 2), *centre)
+            if all(not footprint.intersects(o) for o in self.footprints):
+                self._keep(s, params, angle, centre, shapely.affinity.translate(outline, *centre), footprint)
+                return True
+        return False
+
+    def beside(self, shape, gap_range) -> bool:
+        """A residue of ``shape`` placed ``gap_range`` mm from the first one."""
+        rng, base = self.rng, self.placed[0]
+        for _ in range(400):
+            params, angle = random_shape_params(rng, shape), float(rng.uniform(0, 2 * np.pi))
+            poly = _outline(shape, params, angle)
+            gap = float(rng.uniform(*gap_range))
+            a = rng.uniform(0, 2 * np.pi)
+            direction = np.array([np.cos(a), np.sin(a)])
+            c0 = np.array(base.centroid.coords[0])
+            for t in np.linspace(0.0, 15.0, 151):  # slide out until the gap is reached
+                c = c0 + t * direction
+                moved = shapely.affinity.translate(poly, *c)
+                if moved.distance(base) >= gap:
+                    if self.put(shape, params, angle, c, gap=min(gap, self.p.gap_mm) - 0.05):
+                        return True
+                    break
+        return False
+
+    def near_rim(self) -> bool:
+        """One residue reaching out to between ``rim_reach`` of the rim radius."""
+        rng, rim, (lo, hi) = self.rng, self.rim, self.p.rim_reach
+        for _ in range(400):
+            s, params, angle, poly = self.draw_shape()
+            a = rng.uniform(0, 2 * np.pi)
+            direction = np.array([np.cos(a), np.sin(a)])
+            want = float(rng.uniform(lo, hi)) * rim
+            far_along = float(np.max(np.asarray(poly.exterior.coords) @ direction))  # its extent outwards
+            c = (want - far_along) * direction
+            moved = shapely.affinity.translate(poly, *c)
+            far = float(np.max(np.hypot(*np.asarray(moved.exterior.coords).T)))
+            if want - far_along > 0 and lo * rim <= far <= hi * rim and self.put(s, params, angle, tuple(c), limit=hi):
+                return True
+        return False
+
+    def bland_patches(self) -> list:
+        """The washed-out patches: over one residue ("feature-sparse"), and one anywhere by chance."""
+        rng, rim, bland = self.rng, self.rim, []
+        if self.p.hard_case == "feature-sparse":  # the trial #7 case: one residue on a patch that covers it
+            k = int(rng.integers(len(self.residues)))
+            c = self.residues[k]["center_mm"]
+            extent = float(np.max(np.hypot(*(np.asarray(self.placed[k].exterior.coords) - c).T)))
+            bland.append({"center_mm": c, "radius_mm": round(max(float(rng.uniform(4.0, 6.0)), extent + 1.0), 3)})
+        if self.p.bland_chance > 0 and rng.random() < self.p.bland_chance:
+            r, a = self.p.reach * rim * np.sqrt(rng.random()), rng.uniform(0, 2 * np.pi)
+            bland.append({"center_mm": [round(float(r * np.cos(a)), 3), round(float(r * np.sin(a)), 3)],
+                          "radius_mm": round(float(rng.uniform(2.0, 4.0)), 3)})
+        return bland
+
+
+def _outline(shape, params, angle):
+    return shapely.affinity.rotate(Polygon(make_shape(shape, **params)), angle, origin=(0, 0), use_radians=True)
+
+
+def phantom_spec(seed: int, *, n_residues: int | None = None, shapes=None, placement: Placement = DEFAULT_PLACEMENT,
+                 name: str | None = None, description: str | None = None,
+                 curvature_radius_mm: float = _DEFAULT_CAVITY["curvature_radius_mm"],
+                 depth_mm: float = _DEFAULT_CAVITY["depth_mm"], roughness_mm: float = _DEFAULT_CAVITY["roughness_mm"],
+                 texture_px_per_mm: float = _DEFAULT_TEXTURE["px_per_mm"]) -> dict:
+    """The definition (a JSON-able dict, as in ``phantoms/``) of :func:`make_phantom`'s phantom."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise TypeError(f"seed must be an int, got {type(seed).__name__}")
-    rng = np.random.default_rng([int(seed), 0])
+    if not isinstance(placement, Placement):
+        raise TypeError(f"placement must be a Placement, got {type(placement).__name__}")
+    rng = np.random.default_rng([int(seed), int(placement.stream)])
     if n_residues is None:
         n_residues = int(rng.integers(1, 4))
     if isinstance(n_residues, bool) or not isinstance(n_residues, (int, np.integer)) or not 1 <= n_residues <= 3:
@@ -568,36 +735,68 @@ def make_phantom(seed: int, *, n_residues: int | None = None, shapes=None, name:
     if d >= R:
         raise ValueError(f"depth_mm must be < curvature_radius_mm, got {d} >= {R}")
     rim = float(np.sqrt(R**2 - (R - d) ** 2))
-    placed: list[Polygon] = []
-    residues = []
-    for _ in range(n_residues):
-        for _attempt in range(400):
-            shape = pool[int(rng.integers(len(pool)))]
-            params = random_shape_params(rng, shape)
-            angle = float(rng.uniform(0, 2 * np.pi))
-            outline = shapely.affinity.rotate(Polygon(make_shape(shape, **params)), angle, origin=(0, 0),
-                                              use_radians=True)
-            reach = float(np.max(np.hypot(*np.asarray(outline.exterior.coords).T)))
-            limit = 0.72 * rim - reach
-            if limit <= 0:
-                continue
-            r = limit * np.sqrt(rng.random())
-            a = rng.uniform(0, 2 * np.pi)
-            centre = (round(float(r * np.cos(a)), 3), round(float(r * np.sin(a)), 3))
-            footprint = shapely.affinity.translate(outline.buffer(1.5), *centre)
-            if all(not footprint.intersects(o) for o in placed):
-                placed.append(footprint)
-                residues.append({"shape": shape, "params": params, "center_mm": list(centre),
-                                 "angle_rad": round(angle, 4)})
+    at = _Placer(rng, rim, placement, pool)
+    hard, n = placement.hard_case, n_residues
+    if hard == "near the rim":
+        at.near_rim()
+    elif hard == "small next to big":
+        for _ in range(5):
+            if at.anywhere(shape=("dot", "ellipse", "serrated_blob")[int(rng.integers(3))], room=0.6):
                 break
-        else:
-            raise RuntimeError(f"could not place residue {len(residues) + 1} of {n_residues} (seed {seed})")
-    spec = {
+        at.beside("spot", (0.5, 2.0))
+        n = max(n, 2)
+    elif hard == "two close":
+        at.anywhere(room=0.6)
+        at.beside(pool[int(rng.integers(len(pool)))], (1.0, 2.0))
+        n = max(n, 2)
+    while len(at.residues) < n:
+        if not at.anywhere():
+            if placement.strict:
+                raise RuntimeError(f"could not place residue {len(at.residues) + 1} of {n} (seed {seed})")
+            break
+    texture = {"px_per_mm": float(texture_px_per_mm), "half_extent_mm": max(_DEFAULT_TEXTURE["half_extent_mm"],
+                                                                           rim + 2.5)}
+    if placement.bland_chance > 0 or hard == "feature-sparse":
+        texture["bland_regions"] = at.bland_patches()
+    return {
         "name": name or f"random-{int(seed)}",
-        "description": f"random phantom drawn by make_phantom(seed={int(seed)})",
+        "description": description or f"random phantom drawn by make_phantom(seed={int(seed)})",
         "seed": int(seed),
         "cavity": {"curvature_radius_mm": R, "depth_mm": d, "roughness_mm": float(roughness_mm)},
-        "texture": {"px_per_mm": float(texture_px_per_mm), "half_extent_mm": max(18.0, rim + 2.5)},
-        "residues": residues,
+        "texture": texture,
+        "residues": at.residues,
     }
-    return Phantom(spec)
+
+
+def make_phantom(seed: int, *, n_residues: int | None = None, shapes=None, placement: Placement = DEFAULT_PLACEMENT,
+                 name: str | None = None, curvature_radius_mm: float = _DEFAULT_CAVITY["curvature_radius_mm"],
+                 depth_mm: float = _DEFAULT_CAVITY["depth_mm"], roughness_mm: float = _DEFAULT_CAVITY["roughness_mm"],
+                 texture_px_per_mm: float = _DEFAULT_TEXTURE["px_per_mm"]) -> Phantom:
+    """A random phantom: 1 to 3 residues of random shapes, placed apart inside the rim.
+
+    Parameters
+    ----------
+    seed : int
+        Seeds everything; the same seed gives an identical phantom.
+    n_residues : int, optional
+        1, 2 or 3; random when omitted (a hard case with two residues has at least two).
+    shapes : sequence of str, optional
+        Shapes to draw from (default: dot, ellipse, serrated_blob, star, tendril_blob, spot).
+    placement : Placement
+        Where the residues go (:class:`Placement`): by default each wholly within 72 % of the
+        rim radius and 3 mm from the others; the trials place theirs within 85 %, 1.5 mm apart,
+        with their hard cases (:data:`HARD_CASES`).
+    name : str, optional
+        Defaults to ``"random-<seed>"``.
+    curvature_radius_mm, depth_mm, roughness_mm, texture_px_per_mm : float
+        Cavity and texture parameters.
+
+    Examples
+    --------
+    >>> p = make_phantom(3)
+    >>> 1 <= len(p.residues) <= 3
+    True
+    """
+    return Phantom(phantom_spec(seed, n_residues=n_residues, shapes=shapes, placement=placement, name=name,
+                                curvature_radius_mm=curvature_radius_mm, depth_mm=depth_mm, roughness_mm=roughness_mm,
+                                texture_px_per_mm=texture_px_per_mm))

@@ -23,15 +23,11 @@ import json
 from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
-import shapely.affinity
-from shapely.geometry import Polygon
 
-from ..phantom import RANDOM_SHAPES, Phantom, random_shape_params
-from ..shapes import make_shape
+from ..phantom import HARD_CASES, Phantom, Placement, phantom_spec
 
 __all__ = ["TrialSpec", "HARD_CASES", "link_faults"]
 
-HARD_CASES = ("feature-sparse", "small next to big", "two close", "near the rim")
 _REACH = 0.85  # residues lie within this share of the rim radius (well inside the scan's reach)
 _RIM_REACH = (0.90, 0.95)  # the "near the rim" residue reaches out to this share of it
 
@@ -165,94 +161,15 @@ def link_faults(seed: int) -> dict:
             "reorder": round(float(rng.uniform(0.0, 0.05)), 3), "seed": int(seed)}
 
 
+def placement(hard: str) -> Placement:
+    """Where a trial's residues go (:class:`toolkit.phantom.Placement`): within 85 % of the rim
+    radius (well inside the scan's reach), 1.5 mm apart, with the trial's hard case; a washed-out
+    patch somewhere on three trials in ten."""
+    return Placement(reach=_REACH, gap_mm=1.5, rule="draw", hard_case=hard, rim_reach=_RIM_REACH, bland_chance=0.3,
+                     stream=16, strict=False)
+
+
 def _phantom(seed: int, hard: str) -> dict:
     """A phantom definition for ``seed`` and its hard case."""
-    rng = np.random.default_rng([seed, 16])
-    R, d = 20.0, 7.0
-    rim = float(np.sqrt(R**2 - (R - d) ** 2))
-    placed, residues, bland = [], [], []
-
-    def outline(shape, params, angle):
-        return shapely.affinity.rotate(Polygon(make_shape(shape, **params)), angle, origin=(0, 0), use_radians=True)
-
-    def put(shape, params, angle, centre, gap=1.5, limit=_REACH):
-        poly = shapely.affinity.translate(outline(shape, params, angle), *centre)
-        far = float(np.max(np.hypot(*np.asarray(poly.exterior.coords).T)))
-        if far > limit * rim or any(poly.buffer(gap - 1e-6).intersects(o) for o in placed):
-            return False
-        placed.append(poly)
-        residues.append({"shape": shape, "params": params, "center_mm": [round(float(c), 3) for c in centre],
-                         "angle_rad": round(float(angle), 4)})
-        return True
-
-    def anywhere(shape=None, gap=1.5, room=_REACH):
-        for _ in range(400):
-            s = shape or RANDOM_SHAPES[int(rng.integers(len(RANDOM_SHAPES)))]
-            params, angle = random_shape_params(rng, s), float(rng.uniform(0, 2 * np.pi))
-            r, a = room * rim * np.sqrt(rng.random()), rng.uniform(0, 2 * np.pi)
-            if put(s, params, angle, (r * np.cos(a), r * np.sin(a)), gap):
-                return True
-        return False
-
-    def beside(shape, gap_range):
-        """A residue of ``shape`` placed gap_range mm from the first one."""
-        base = placed[0]
-        for _ in range(400):
-            params, angle = random_shape_params(rng, shape), float(rng.uniform(0, 2 * np.pi))
-            poly = outline(shape, params, angle)
-            gap = float(rng.uniform(*gap_range))
-            a = rng.uniform(0, 2 * np.pi)
-            direction = np.array([np.cos(a), np.sin(a)])
-            c0 = np.array(base.centroid.coords[0])
-            for t in np.linspace(0.0, 15.0, 151):  # slide out until the gap is reached
-                c = c0 + t * direction
-                moved = shapely.affinity.translate(poly, *c)
-                if moved.distance(base) >= gap:
-                    if put(shape, params, angle, c, gap=min(gap, 1.5) - 0.05):
-                        return True
-                    break
-        return False
-
-    n = int(rng.integers(1, 4))
-    if hard == "near the rim":  # reaching out to between 90 and 95 % of the rim radius
-        for _ in range(400):
-            s = RANDOM_SHAPES[int(rng.integers(len(RANDOM_SHAPES)))]
-            params, angle = random_shape_params(rng, s), float(rng.uniform(0, 2 * np.pi))
-            poly = outline(s, params, angle)
-            a = rng.uniform(0, 2 * np.pi)
-            direction = np.array([np.cos(a), np.sin(a)])
-            want = float(rng.uniform(_RIM_REACH[0], _RIM_REACH[1])) * rim
-            far_along = float(np.max(np.asarray(poly.exterior.coords) @ direction))  # its extent outwards
-            c = (want - far_along) * direction
-            moved = shapely.affinity.translate(poly, *c)
-            far = float(np.max(np.hypot(*np.asarray(moved.exterior.coords).T)))
-            if want - far_along > 0 and _RIM_REACH[0] * rim <= far <= _RIM_REACH[1] * rim \
-                    and put(s, params, angle, tuple(c), limit=_RIM_REACH[1]):
-                break
-    elif hard == "small next to big":
-        for _ in range(5):
-            if anywhere(shape=("dot", "ellipse", "serrated_blob")[int(rng.integers(3))], room=0.6):
-                break
-        beside("spot", (0.5, 2.0))
-        n = max(n, 2)
-    elif hard == "two close":
-        anywhere(room=0.6)
-        beside(RANDOM_SHAPES[int(rng.integers(len(RANDOM_SHAPES)))], (1.0, 2.0))
-        n = max(n, 2)
-    else:
-        anywhere()
-    while len(residues) < n:
-        if not anywhere():
-            break
-    if hard == "feature-sparse":  # the trial #7 case: one residue on a washed-out patch that covers it
-        k = int(rng.integers(len(residues)))
-        c = residues[k]["center_mm"]
-        extent = float(np.max(np.hypot(*(np.asarray(placed[k].exterior.coords) - c).T)))
-        bland.append({"center_mm": c, "radius_mm": round(max(float(rng.uniform(4.0, 6.0)), extent + 1.0), 3)})
-    if rng.random() < 0.3:  # and a patch anywhere
-        r, a = _REACH * rim * np.sqrt(rng.random()), rng.uniform(0, 2 * np.pi)
-        bland.append({"center_mm": [round(float(r * np.cos(a)), 3), round(float(r * np.sin(a)), 3)],
-                      "radius_mm": round(float(rng.uniform(2.0, 4.0)), 3)})
-    return {"name": f"trial-{seed}", "description": f"TrialSpec.from_seed({seed}), hard case {hard or 'none'}",
-            "seed": int(seed), "cavity": {"curvature_radius_mm": R, "depth_mm": d, "roughness_mm": 0.06},
-            "texture": {"px_per_mm": 40.0, "half_extent_mm": 18.0, "bland_regions": bland}, "residues": residues}
+    return phantom_spec(seed, placement=placement(hard), name=f"trial-{seed}",
+                        description=f"TrialSpec.from_seed({seed}), hard case {hard or 'none'}")
