@@ -167,8 +167,9 @@ def _registration(args, cell, tracker) -> None:
         print(f"registration saved to {args.save_registration}")
 
 
-def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+def _inputs(args):
+    """The approval, the plan it matches and the lab file: ``(approval, rid, rank, plan, lab)``,
+    or an exit status 2 after a one-line error."""
     try:
         approval = Approval.load(args.approval)
         rid, rank, plan = _plan_for(approval, args.plan)
@@ -191,6 +192,66 @@ def main(argv=None) -> int:
         print("error: the cell closes its loop on a tracker: give --lab lab.json (the lab's cameras and "
               "calibrations), --tracker module:function, or --stand-in for the simulated bench", file=sys.stderr)
         return 2
+    return approval, rid, rank, plan, lab
+
+
+def _stand_in(args, key):
+    """The simulated bench for ``--stand-in``: ``(world, server, clock, address, tracker, sfe)``."""
+    from ..bench.server import ItpServer
+    from ..bench.standin import BENCH_WORLD_FROM_BASE
+    from ..phantom import load_phantom
+    from ..robot.clock import SimClock
+    from ..sim import World
+
+    world = World(load_phantom(args.phantom))
+    try:
+        clock = SimClock(world.robot)
+        server = ItpServer(world.robot, host=args.host, port=args.port, clock=clock.now, hmac_key=key,
+                           build=args.build, world_from_base=BENCH_WORLD_FROM_BASE).start()
+    except BaseException:  # nothing left running: the caller never saw the world
+        world.close()
+        raise
+    clock.attach(server)
+    print(f"stand-in RAVEN II listening on {server.address[0]}:{server.address[1]} (phantom {args.phantom!r}, "
+          f"build {args.build!r})")
+    return world, server, clock, server.address, world.stereo_tracker(), world
+
+
+def _workspace(args, world, lab):
+    """The gate's box: ``--workspace``, the simulated cavity's, or the lab file's."""
+    if args.workspace is not None:
+        try:
+            v = [float(x) for x in args.workspace.split(",")]
+        except ValueError:
+            v = []
+        if len(v) != 6:
+            raise UsageError(f"--workspace must be six numbers 'xmin,ymin,zmin,xmax,ymax,zmax' [mm], "
+                             f"got {args.workspace!r}")
+        return v[:3], v[3:]
+    if world is not None:
+        return cavity_workspace(world.phantom)
+    if lab is not None and lab.workspace is not None:
+        return lab.workspace
+    raise UsageError("--workspace is needed for a real robot (the cavity plus a margin, in mm), or a lab "
+                     "file with one")
+
+
+def _report(args, ex, status, server, log) -> None:
+    print(f"result: {ex.why}; {len(ex.via_points)} via-points, tracked path RMS {ex.path_rms_mm:.3f} mm"
+          + (f", true {ex.true_path_rms_mm:.3f} mm" if np.isfinite(ex.true_path_rms_mm) else "")
+          + f", {ex.time_s:.1f} s {'robot' if args.arm else 'of dry-run'} time")
+    print(f"packets: {status['sent']} sent, {status['dry_run']} dry-run, {status['refused']} refused, "
+          f"{status['clamped']} clamped, {status['faults']} faults; log {log}")
+    if server is not None:
+        print(f"stand-in received {len(server.receive_log)} datagrams, applied {server.stats.applied}")
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    got = _inputs(args)
+    if isinstance(got, int):
+        return got
+    approval, rid, rank, plan, lab = got
     _defaults(args, lab)
     log = args.log or Path(f"cell_{_dt.datetime.now().strftime('%Y%m%d_%H%M%S')}.jsonl")
     world = server = tracker = sfe = None
@@ -200,50 +261,19 @@ def main(argv=None) -> int:
                              or (lab is not None and lab.registration is not None)):
             raise UsageError("--arm needs the arm's ITP registration: --registration FILE, or --register to measure it")
         if args.stand_in:
-            from ..phantom import load_phantom
-            from ..sim import World
-            from ..robot.clock import SimClock
-            from ..bench.server import ItpServer
-            from ..bench.standin import BENCH_WORLD_FROM_BASE
-
-            world = World(load_phantom(args.phantom))
-            clock = SimClock(world.robot)
-            server = ItpServer(world.robot, host=args.host, port=args.port, clock=clock.now, hmac_key=key,
-                               build=args.build, world_from_base=BENCH_WORLD_FROM_BASE).start()
-            clock.attach(server)
-            address, tracker, sfe = server.address, world.stereo_tracker(), world
-            print(f"stand-in RAVEN II listening on {address[0]}:{address[1]} (phantom {args.phantom!r}, "
-                  f"build {args.build!r})")
+            world, server, clock, address, tracker, sfe = _stand_in(args, key)
         else:
             if args.host is None:
                 raise UsageError("--host is needed (or a lab file with the robot's address)")
             clock, address, sfe = None, (args.host, args.port), None
-            if args.tracker is not None:  # the escape hatch: a lab's own code builds the tracker
-                tracker = _tracker_from(args.tracker)
-            else:
-                tracker = lab.tracker()
+            # the escape hatch first: a lab's own code builds the tracker
+            tracker = _tracker_from(args.tracker) if args.tracker is not None else lab.tracker()
             if lab is not None:
                 sfe = lab.sfe_camera()
-        if args.workspace is not None:
-            try:
-                v = [float(x) for x in args.workspace.split(",")]
-            except ValueError:
-                v = []
-            if len(v) != 6:
-                raise UsageError(f"--workspace must be six numbers 'xmin,ymin,zmin,xmax,ymax,zmax' [mm], "
-                                 f"got {args.workspace!r}")
-            box = (v[:3], v[3:])
-        elif world is not None:
-            box = cavity_workspace(world.phantom)
-        elif lab is not None and lab.workspace is not None:
-            box = lab.workspace
-        else:
-            raise UsageError("--workspace is needed for a real robot (the cavity plus a margin, in mm), or a lab "
-                             "file with one")
-        zones = tuple(plan.forbidden_zones)
+        box = _workspace(args, world, lab)
         options = dict(lab.gate_options) if lab is not None else {}
         options["max_speed_mm_s"] = args.max_speed if args.max_speed is not None else options.get("max_speed_mm_s", 5.0)
-        gate = SafetyGate(box, forbidden_zones=zones, tool=tool_of(plan), **options)
+        gate = SafetyGate(box, forbidden_zones=tuple(plan.forbidden_zones), tool=tool_of(plan), **options)
         with RavenItpRobot(address, tracker, gate=gate, log_path=log, hmac_key=key, clock=clock,
                            rate_hz=args.rate_hz, arm=args.robot_arm, build=args.build) as cell:
             if args.stand_in and args.arm and not (args.register or args.registration):
@@ -261,13 +291,7 @@ def main(argv=None) -> int:
             truth = (lambda: world.robot.true_tip_pose()[:3, 3]) if world is not None and args.arm else None
             ex = send_plan(cell, plan, approval, tracker=tracker, sfe=sfe, truth=truth)
             status = cell.status()
-        print(f"result: {ex.why}; {len(ex.via_points)} via-points, tracked path RMS {ex.path_rms_mm:.3f} mm"
-              + (f", true {ex.true_path_rms_mm:.3f} mm" if np.isfinite(ex.true_path_rms_mm) else "")
-              + f", {ex.time_s:.1f} s {'robot' if args.arm else 'of dry-run'} time")
-        print(f"packets: {status['sent']} sent, {status['dry_run']} dry-run, {status['refused']} refused, "
-              f"{status['clamped']} clamped, {status['faults']} faults; log {log}")
-        if server is not None:
-            print(f"stand-in received {len(server.receive_log)} datagrams, applied {server.stats.applied}")
+        _report(args, ex, status, server, log)
         return 0 if ex.completed else 1
     except (RegistrationFailed, MotionRefused) as exc:
         print(f"stopped: {exc}", file=sys.stderr)
