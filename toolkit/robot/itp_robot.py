@@ -220,6 +220,13 @@ class _ProbeLink:
         return sent / 1000.0
 
 
+class _Stroke:
+    """One move's state between its packets and frames (:meth:`RavenItpRobot._move`)."""
+
+    __slots__ = ("target", "full_speed", "period", "step", "t0", "last_seen", "error", "best", "best_t", "near", "lead",
+                 "seen_sum", "t_next")
+
+
 class RavenItpRobot(Robot):
     """One RAVEN II arm driven over ITP, closed on the stereo tracker (see the module notes).
 
@@ -867,7 +874,8 @@ class RavenItpRobot(Robot):
         T = getattr(self._pose, "raw_world_from_tool", None)
         return np.array(self._pose.world_from_tool if T is None else T, float)[:3, 3].copy()
 
-    def _move(self, target, speed_mm_s: float, *, confirm: bool = True) -> None:
+    def _begin_move(self, target, speed_mm_s: float) -> "_Stroke":
+        """A move's start: its target through the gate, its packet rate, its reference pose."""
         if self._estopped:
             raise MotionRefused("E-stop: motion refused until arm()")
         self._stop.clear()
@@ -876,26 +884,28 @@ class RavenItpRobot(Robot):
         except (TypeError, ValueError):
             p = np.full(3, np.nan)
         self.target = p
+        m = _Stroke()
+        m.target = p
         # the tool's speed is the one asked: the stream makes up for the motion a lossy link loses
         speedup = 1.0 / max(self.link_gain, 1.0 / self.max_speedup)
-        speed = full_speed = min(float(speed_mm_s) * speedup, self.gate.max_speed_mm_s)
+        speed = m.full_speed = min(float(speed_mm_s) * speedup, self.gate.max_speed_mm_s)
         if self._armed and not self._verified:  # the first motion after arming goes slowly: many packets
             speed = min(speed, self.verify_speed_mm_s)  # in its check, so lost ones cannot pass for a still tool
-        period = 1.0 / self.rate_hz
-        step = speed * period
-        if step < 2 * self.gate.quantum_mm:  # slower than two microns a packet: send less often
-            step = 2 * self.gate.quantum_mm
-            period = step / speed
-        t0 = self._now()
+        m.period = 1.0 / self.rate_hz
+        m.step = speed * m.period
+        if m.step < 2 * self.gate.quantum_mm:  # slower than two microns a packet: send less often
+            m.step = 2 * self.gate.quantum_mm
+            m.period = m.step / speed
+        m.t0 = self._now()
         tip = self._observe()
-        v = self.gate.check_target(tip, p if p.shape == tip.shape else np.full(3, np.nan), t0)
+        v = self.gate.check_target(tip, p if p.shape == tip.shape else np.full(3, np.nan), m.t0)
         if not v.ok:  # the move's target itself must pass the gate's rules, before any motion
             self.counts["refused"] += 1
             self.last_reason = v.reason
-            self.log.write(t0, "refused", reason=v.reason, **{"from": tip, "to": p})
+            self.log.write(m.t0, "refused", reason=v.reason, **{"from": tip, "to": p})
             raise MotionRefused(f"safety gate: {v.reason}")
         c = self._commanded
-        L, lat = self.link_latency_s, self.typical_latency_s
+        m.last_seen = None
         if self._armed:
             stamp = float(self._pose.timestamp)
             if self._at_rest(stamp):
@@ -905,12 +915,57 @@ class RavenItpRobot(Robot):
                 stamp = float(self._pose.timestamp)
             self._offset.start(tip - c.at(stamp), self._rest_noise())
             self._cmd = tip.copy()
-            last_seen = c.at(stamp - lat)
-        e = float(np.linalg.norm(p - tip))
-        best, best_t, near = e, t0, 0
-        lead = np.zeros(3)  # the gate's point less the aim (see below)
-        seen_sum = c.sum.copy()  # what had been commanded at the last frame
-        t_next = self._now()
+            m.last_seen = c.at(stamp - self.typical_latency_s)
+        m.error = float(np.linalg.norm(p - tip))
+        m.best, m.best_t, m.near = m.error, m.t0, 0
+        m.lead = np.zeros(3)  # the gate's point less the aim (see _move_frame)
+        m.seen_sum = c.sum.copy()  # what had been commanded at the last frame
+        m.t_next = self._now()
+        return m
+
+    def _move_frame(self, m: "_Stroke") -> tuple:
+        """A tracker frame during a move: the filtered offset, the new aim, and whether the move
+        is over: ``(done, now)``. Raises for a robot that stalls or a move that takes too long."""
+        c, p = self._commanded, m.target
+        L, lat = self.link_latency_s, self.typical_latency_s
+        self._frame()
+        stamp = float(self._pose.timestamp)
+        z = self._measured()
+        seen = c.at(stamp - lat)
+        self._offset.predict(float(np.linalg.norm(seen - m.last_seen)))
+        self._offset.update(z - seen)
+        m.last_seen = seen
+        m.seen_sum = c.sum.copy()
+        if self._rest_ref is not None:  # gross errors, on a moving frame's noise
+            self._misfit(self._rest_ref[0], self._rest_ref[1], z, seen,
+                         self.moving_noise_mm + float(np.linalg.norm(seen - c.at(stamp - L))), "in motion")
+        # the aim: the filtered offset on all that was commanded; the gate's point adds
+        # what was sent within the link's latency, as if it were all still to come
+        m.lead = seen - c.at(stamp - L)
+        self._cmd = self._offset.e + c.sum + m.lead
+        est = self._offset.e + c.at(stamp)
+        e = m.error = float(np.linalg.norm(p - est))
+        now = self._now()
+        if e < m.best - 0.02:
+            m.best, m.best_t = e, now
+        elif now - m.best_t > self.stall_s:
+            raise MotionRefused(self._fault(f"robot not responding: no progress for {self.stall_s:.1f} s "
+                                            f"({e:.2f} mm to go): the wrong arm, a robot not engaged, "
+                                            "or a link that passes nothing"))
+        if now - m.t0 > self.max_move_s:
+            raise MotionRefused(self._fault(f"move took over {self.max_move_s:.0f} s ({e:.2f} mm to go)"))
+        if self._landed(stamp):
+            if e <= self.tol_mm:
+                return True, now
+            if np.linalg.norm(p - self._cmd + m.lead) < 2e-3:  # at the end of the line, and still off
+                m.near += 1
+                if m.near > self.near_tries:
+                    return True, now
+        return False, now
+
+    def _move(self, target, speed_mm_s: float, *, confirm: bool = True) -> None:
+        m = self._begin_move(target, speed_mm_s)
+        c, p = self._commanded, m.target
         try:
             while not self._stop.is_set():
                 now = self._now()
@@ -919,65 +974,35 @@ class RavenItpRobot(Robot):
                             (1.0, 1.8, 3.6)[min(self._verify_count, 3) - 1] if self._verify_count else 1.0):
                     self._verify_now()  # the first motion after arming, checked at rest
                     if self._verified:  # the rest of the move at its own speed
-                        step = max(full_speed * period, step)
+                        m.step = max(m.full_speed * m.period, m.step)
                     self._cmd = self._offset.e + c.sum
-                    lead[:] = 0.0
+                    m.lead[:] = 0.0
                     continue
-                if self._armed and now + period > self._frame_due():  # a frame is due before the next packet
-                    self._frame()
-                    stamp = float(self._pose.timestamp)
-                    z = self._measured()
-                    seen = c.at(stamp - lat)
-                    self._offset.predict(float(np.linalg.norm(seen - last_seen)))
-                    self._offset.update(z - seen)
-                    last_seen = seen
-                    seen_sum = c.sum.copy()
-                    if self._rest_ref is not None:  # gross errors, on a moving frame's noise
-                        self._misfit(self._rest_ref[0], self._rest_ref[1], z, seen,
-                                     self.moving_noise_mm + float(np.linalg.norm(seen - c.at(stamp - L))), "in motion")
-                    # the aim: the filtered offset on all that was commanded; the gate's point adds
-                    # what was sent within the link's latency, as if it were all still to come
-                    lead = seen - c.at(stamp - L)
-                    self._cmd = self._offset.e + c.sum + lead
-                    est = self._offset.e + c.at(stamp)
-                    e = float(np.linalg.norm(p - est))
-                    now = self._now()
-                    if e < best - 0.02:
-                        best, best_t = e, now
-                    elif now - best_t > self.stall_s:
-                        raise MotionRefused(self._fault(f"robot not responding: no progress for {self.stall_s:.1f} s "
-                                                        f"({e:.2f} mm to go): the wrong arm, a robot not engaged, "
-                                                        "or a link that passes nothing"))
-                    if now - t0 > self.max_move_s:
-                        raise MotionRefused(self._fault(f"move took over {self.max_move_s:.0f} s ({e:.2f} mm to go)"))
-                    if self._landed(stamp):
-                        if e <= self.tol_mm:
-                            return
-                        if np.linalg.norm(p - self._cmd + lead) < 2e-3:  # at the end of the line, and still off
-                            near += 1
-                            if near > self.near_tries:
-                                return
+                if self._armed and now + m.period > self._frame_due():  # a frame is due before the next packet
+                    done, now = self._move_frame(m)
+                    if done:
+                        return
                 cmd = self._cmd
                 if cmd is None:  # released from another thread (disarm, E-stop)
                     return
-                d = p - (cmd - lead)
+                d = p - (cmd - m.lead)
                 dist = float(np.linalg.norm(d))
                 if not math.isfinite(dist):
                     self._send_toward(p)  # the gate refuses it, and says why
                     return
                 if dist < 2e-3:  # the line is sent, to the micron
-                    unseen = float(np.linalg.norm(c.sum - seen_sum))
+                    unseen = float(np.linalg.norm(c.sum - m.seen_sum))
                     if not self._armed or not confirm or unseen <= self.confirm_mm:
                         return  # the last frame's aim holds: what went out since is too short to go astray
                     self._sleep_until(max(self._frame_due(), self._last_send_t + self.link_latency_s, now))
                     continue
-                self._sleep_until(t_next)  # the packet's slot
+                self._sleep_until(m.t_next)  # the packet's slot
                 if not self._armed:
                     self.gate.note_feedback(self._now())  # a dry run's tracker is its command point: always fresh
                 cmd = self._cmd
-                if cmd is None or not self._send_toward(cmd + d * min(1.0, step / dist)):  # the gate judges from its point
+                if cmd is None or not self._send_toward(cmd + d * min(1.0, m.step / dist)):  # the gate judges from its point
                     return
-                t_next = max(t_next, self._now()) + period
+                m.t_next = max(m.t_next, self._now()) + m.period
         finally:
             self._moving = False
             c.prune(self._now() - 2.0)
