@@ -49,6 +49,7 @@ nav:
   - The whole procedure: procedure.md
   - Driving a real RAVEN II: cell.md
   - Monte-Carlo trials: trials.md
+  - Benchmarks: benchmarks.md
   - Your own images and cameras: own-images.md
   - SFE imaging and segmentation: imaging.md
   - 3D reconstruction and localization: reconstruction.md
