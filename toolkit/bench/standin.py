@@ -32,7 +32,7 @@ from ..robot.itp_robot import RavenItpRobot, cavity_workspace
 from ..robot.clock import SimClock
 from .faults import UdpFaultProxy
 from ..robot.gate import SafetyGate
-from ..robot.registration import register_itp
+from ..robot.bringup import register_itp
 from .server import ItpServer
 
 __all__ = ["StandIn", "BENCH_WORLD_FROM_BASE", "BENCH_MAX_SPEED_MM_S"]

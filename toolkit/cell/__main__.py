@@ -45,7 +45,8 @@ from ..robot.gate import SafetyGate
 from ..robot.interface import MotionRefused
 from ..robot.itp_robot import RavenItpRobot, cavity_workspace
 from ..robot.mapping import BUILDS
-from ..robot.registration import ItpRegistration, NotRegistered, RegistrationFailed, register_itp
+from ..robot.bringup import register_itp
+from ..robot.registration import ItpRegistration, NotRegistered, RegistrationFailed
 from ..sensors.video import CameraError
 from ..tool import tool_of
 from . import NotApproved, send_plan

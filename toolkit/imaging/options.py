@@ -9,7 +9,6 @@ defaults. An unknown name or a value of the wrong kind is refused, naming the fi
 
 from __future__ import annotations
 
-import inspect
 import json
 import os
 from pathlib import Path
@@ -17,22 +16,14 @@ from pathlib import Path
 __all__ = ["segmentation_options", "save_segmentation_options", "SEGMENTATION_OPTIONS"]
 
 
-def _defaults() -> dict:
-    from .segmentation import segment_fluorescence
-
-    sig = inspect.signature(segment_fluorescence)
-    return {k: p.default for k, p in sig.parameters.items() if p.kind is p.KEYWORD_ONLY and k != "options"}
-
-
-#: every option of :func:`segment_fluorescence` with its default (filled in on first use)
+#: every option of :func:`segment_fluorescence` with its default (the segmentation module fills it
+#: in from its own signature when it is imported, as ``toolkit.imaging`` does)
 SEGMENTATION_OPTIONS: dict = {}
 
 
 def segmentation_options(source) -> dict:
     """The options in ``source`` (a JSON path, or a dict), checked against
     :func:`segment_fluorescence`'s own: a dict of those it sets."""
-    if not SEGMENTATION_OPTIONS:
-        SEGMENTATION_OPTIONS.update(_defaults())
     where = "options"
     if isinstance(source, (str, os.PathLike)):
         p = Path(source)

@@ -24,6 +24,8 @@ frames.
 
 from __future__ import annotations
 
+import inspect
+
 import cv2
 import numpy as np
 
@@ -33,6 +35,7 @@ from .chan_vese import chan_vese
 from .field import find_field, resolve_field
 from .fluorescence import correct_crosstalk_channels
 from .glare import fill_glare, fit_background, glare_mask
+from .options import SEGMENTATION_OPTIONS, segmentation_options
 from .regions import Segmentation, check_sizes, open_close, regions_from_mask
 
 __all__ = ["segment_fluorescence"]
@@ -99,8 +102,6 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
     """
     if options is not None:
         given = {k: v for k, v in locals().items() if k not in ("rgb", "options")}  # the keywords, as called
-        from .options import SEGMENTATION_OPTIONS, segmentation_options
-
         loaded = segmentation_options(options)
         for k, v in loaded.items():
             if isinstance(given[k], str) or given[k] is None or np.isscalar(given[k]):
@@ -180,3 +181,7 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
     return regions_from_mask(closed, field, red_s=red_s, corrected=smoothed if img.ndim == 3 else None, exclude=exclude,
                        band_px=band_px, min_area_px=min_area_px, min_tb=min_tb if method == "local" else None,
                        method=method, steps=steps)
+
+
+SEGMENTATION_OPTIONS.update({k: p.default for k, p in inspect.signature(segment_fluorescence).parameters.items()
+                             if p.kind is p.KEYWORD_ONLY and k != "options"})

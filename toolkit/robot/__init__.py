@@ -15,7 +15,8 @@ from .itp_robot import RavenItpRobot, cavity_workspace
 from .clock import Clock, RealClock, SimClock
 from .gate import SafetyGate, Verdict
 from .interface import MotionRefused, Robot, ToolPose
-from .registration import ItpRegistration, NotRegistered, RegistrationFailed, fit_registration, register_itp
+from .bringup import register_itp
+from .registration import ItpRegistration, NotRegistered, RegistrationFailed, fit_registration
 
 def __getattr__(name):
     # ItpServer's address as issue 27 named it (it lives with the test rigs, toolkit.bench): resolved

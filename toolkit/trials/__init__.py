@@ -10,7 +10,8 @@
 """
 
 from .batch import STORED_RESULT, load_results, load_stored, local_cluster, run_trials
-from .report import summary, wilson_interval, write_report
+from .report import write_report
+from .stats import summary, wilson_interval
 from .run import REASONS, TrialReason, TrialResult, run_trial
 from .spec import HARD_CASES, TrialSpec
 

@@ -17,7 +17,8 @@ import pandas as pd
 
 from .._cli import nonnegative_int, writable_dir
 from .batch import _client, run_trials
-from .report import summary, write_report
+from .report import write_report
+from .stats import summary
 
 
 def main(argv=None) -> int:

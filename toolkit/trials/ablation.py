@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .report import _png, summary
+from .stats import png_img as _png, summary
 
 __all__ = ["ABLATIONS", "THESIS_WALL", "STORED_ABLATIONS", "ablation_table", "ablation_figure", "ablation_markdown",
            "run_ablations", "ablation_html", "save_ablation_figure"]

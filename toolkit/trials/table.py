@@ -19,7 +19,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from .report import REASONS, summary
+from .run import REASONS
+from .stats import summary
 
 __all__ = ["measured_table", "update_readme", "BEGIN", "END", "ABLATIONS_BEGIN", "ABLATIONS_END"]
 
