@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     import numpy as np
 
 __all__ = ["as_points", "as_array", "as_positive_float", "as_finite_float", "as_nonnegative_float", "as_int",
-           "as_probability", "as_vector3", "as_transform", "options_with"]
+           "as_probability", "as_vector3", "as_transform", "options_with", "as_bool", "set_checked"]
 
 
 def _shape_text(shape) -> str:
@@ -189,3 +189,18 @@ def options_with(cls, options, overrides: dict, caller: str):
     if unknown:
         raise TypeError(f"{caller} got unknown option(s) {unknown}; its options are {sorted(names)}")
     return replace(options, **overrides) if overrides else options
+
+
+def as_bool(value, name: str) -> bool:
+    """``value`` if it is True or False (numpy's too), else a ``TypeError`` naming ``name``."""
+    import numpy as np
+
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be True or False, got {type(value).__name__}")
+    return bool(value)
+
+
+def set_checked(obj, name: str, value) -> None:
+    """Put the checked ``value`` in field ``name`` of the frozen dataclass ``obj`` (in its
+    ``__post_init__``: the checked value replaces the given one)."""
+    object.__setattr__(obj, name, value)

@@ -13,6 +13,7 @@ import threading
 import numpy as np
 
 from ..robot.interface import ToolPose
+from .rig import Rig
 from .standin import BENCH_WORLD_FROM_BASE
 
 __all__ = ["PointArm", "PointTracker", "PointBench", "fuzz_trial", "FUZZ_BOX"]
@@ -111,7 +112,7 @@ FUZZ_BOX = ((-20.0, -20.0, -10.0), (20.0, 20.0, 20.0))
 FUZZ_BASE = BENCH_WORLD_FROM_BASE  # the fuzzed arm stands as the simulated bench's: the ITP mapping is no permutation
 
 
-class PointBench:
+class PointBench(Rig):
     """A point arm behind a stand-in server (and, with ``proxy``, a fault proxy), its tracker,
     a gate over ``box`` and the hardware cell pointed at it all: the cell's lightest test bench.
 
@@ -155,8 +156,6 @@ class PointBench:
                  gate=None, build: str = "default", world_from_base=None, registration=None, arm: int = 0,
                  driven_arm: int | None = None, **cell):
         from ..robot import RavenItpRobot, RealClock, SafetyGate, SimClock
-        from .server import ItpServer
-        from .faults import UdpFaultProxy
 
         self.build, self.world_from_base = build, world_from_base
         self.arm = PointArm(start, gain=gain, arm=arm)
@@ -164,15 +163,7 @@ class PointBench:
         self.point_tracker = PointTracker(self.arm, clock=self.clock, noise_mm=noise_mm, fps=fps)
         self.tracker = self.point_tracker if tracker is None else tracker(self.point_tracker, self.clock)
         key = hmac_key if server_key == "same" else server_key
-        self.server = ItpServer(self.arm, port=0, clock=self.clock.now, hmac_key=key, build=build,
-                                world_from_base=world_from_base).start()
-        self.proxy = None
-        address = self.server.address
-        if proxy is not None:
-            self.proxy = UdpFaultProxy(self.server.address, clock=self.clock, **proxy).start()
-            address = self.proxy.address
-        if hasattr(self.clock, "attach"):  # simulated time: the server takes in what arrived before time moves on
-            self.clock.attach(self.server)
+        address = self._start_link(self.arm, proxy=proxy, hmac_key=key, build=build, world_from_base=world_from_base)
         self.box = box
         self.gate = SafetyGate(box, forbidden_zones=zones, **{"max_speed_mm_s": 5.0, "feedback_timeout_s": 0.5,
                                                               **(gate or {})})
@@ -206,19 +197,6 @@ class PointBench:
             self.proxy.wait_idle()
         time.sleep(0.02)
 
-    def close(self) -> None:
-        self.cell.close()
-        if self.proxy is not None:
-            self.proxy.stop()
-        self.server.stop()
-        if hasattr(self.clock, "close"):
-            self.clock.close()
-
-    def __enter__(self) -> "PointBench":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
 
 def fuzz_trial(seed: int, log_dir, *, start=(0.0, 0.0, 8.0)) -> dict:

@@ -28,12 +28,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry import rigid_transform, rotation_about
-from ..robot.itp_robot import RavenItpRobot, cavity_workspace
-from ..robot.clock import SimClock
-from .faults import UdpFaultProxy
-from ..robot.gate import SafetyGate
 from ..robot.bringup import register_itp
-from .server import ItpServer
+from ..robot.clock import SimClock
+from ..robot.gate import SafetyGate
+from ..robot.itp_robot import RavenItpRobot, cavity_workspace
+from .rig import Rig
 
 __all__ = ["StandIn", "BENCH_WORLD_FROM_BASE", "BENCH_MAX_SPEED_MM_S"]
 
@@ -51,7 +50,7 @@ BENCH_WORLD_FROM_BASE = rigid_transform(rotation_about([0.0, 0.0, 1.0], np.radia
                                         @ rotation_about([1.0, 0.0, 0.0], np.radians(20.0)), [0.0, 0.0, 0.0])
 
 
-class StandIn:
+class StandIn(Rig):
     """A stand-in RAVEN II for ``world`` and the hardware cell pointed at it.
 
     Parameters
@@ -90,14 +89,8 @@ class StandIn:
                  world_from_base=BENCH_WORLD_FROM_BASE, registration=None, **cell):
         self.world = world
         self.clock = SimClock(world.robot)
-        self.server = ItpServer(world.robot, port=port, clock=self.clock.now, hmac_key=hmac_key, build=build,
-                                world_from_base=world_from_base).start()
-        self.proxy = None
-        address = self.server.address
-        if proxy is not None:
-            self.proxy = UdpFaultProxy(self.server.address, clock=self.clock, **proxy).start()
-            address = self.proxy.address
-        self.clock.attach(self.server)  # after the proxy: what it sends on is taken in before time moves on
+        address = self._start_link(world.robot, proxy=proxy, port=port, hmac_key=hmac_key, build=build,
+                                   world_from_base=world_from_base)
         self.tracker = world.stereo_tracker() if tracker is None else tracker
         self.gate = SafetyGate(cavity_workspace(world.phantom), forbidden_zones=forbidden_zones,
                                **{"max_speed_mm_s": BENCH_MAX_SPEED_MM_S, **(gate or {})})
@@ -108,17 +101,3 @@ class StandIn:
         """:func:`toolkit.robot.register_itp` on this bench's cell and tracker (the cell is left
         disarmed); returns the :class:`~toolkit.robot.ItpRegistration`."""
         return register_itp(self.cell, self.tracker, **options)
-
-    def close(self) -> None:
-        self.cell.close()
-        if self.proxy is not None:
-            self.proxy.stop()
-        self.server.stop()
-        if hasattr(self.clock, "close"):
-            self.clock.close()
-
-    def __enter__(self) -> "StandIn":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()

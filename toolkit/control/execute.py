@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from .._validate import as_finite_float, as_int, as_positive_float, options_with
+from .._validate import as_finite_float, as_int, as_positive_float, options_with, set_checked
 from ..executable import executable
 from ..geometry import project_points
 from ..imaging.field import field_of_view
@@ -198,24 +198,21 @@ class ExecuteOptions:
     spot_tol_mm: float | None = None
 
     def __post_init__(self):
-        def put(name, value):
-            object.__setattr__(self, name, value)  # frozen: the checked value replaces the given one
-
-        put("correct_with_sfe", bool(self.correct_with_sfe))
-        put("follow_tissue", bool(self.follow_tissue))
+        set_checked(self, "correct_with_sfe", bool(self.correct_with_sfe))
+        set_checked(self, "follow_tissue", bool(self.follow_tissue))
         for name in ("tol_mm", "speed_mm_s", "retract_mm", "max_correction_mm"):
-            put(name, as_positive_float(getattr(self, name), name))
+            set_checked(self, name, as_positive_float(getattr(self, name), name))
         for name in ("lift_mm", "sfe_margin_mm", "offset_gain"):
-            put(name, as_finite_float(getattr(self, name), name))
+            set_checked(self, name, as_finite_float(getattr(self, name), name))
         if not 0.0 < self.offset_gain <= 1.0:
             raise ValueError(f"offset_gain must be in (0, 1], got {self.offset_gain!r}")
-        put("frames_per_check", as_int(self.frames_per_check, "frames_per_check", min=1))
-        put("max_corrections", as_int(self.max_corrections, "max_corrections", min=0))
+        set_checked(self, "frames_per_check", as_int(self.frames_per_check, "frames_per_check", min=1))
+        set_checked(self, "max_corrections", as_int(self.max_corrections, "max_corrections", min=0))
         for name in ("aim_mm", "spot_tol_mm"):
             if getattr(self, name) is not None:
-                put(name, as_positive_float(getattr(self, name), name))
+                set_checked(self, name, as_positive_float(getattr(self, name), name))
         if self.zone_margin_mm is not None:
-            put("zone_margin_mm", as_finite_float(self.zone_margin_mm, "zone_margin_mm"))
+            set_checked(self, "zone_margin_mm", as_finite_float(self.zone_margin_mm, "zone_margin_mm"))
 
     @classmethod
     def of(cls, options=None, **overrides) -> "ExecuteOptions":

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validate import as_finite_float, as_int, as_positive_float, options_with
+from .._validate import as_finite_float, as_int, as_positive_float, options_with, set_checked
 from ..tool import Tool, as_tool
 from .targets import check_stepover
 
@@ -55,10 +55,6 @@ class TimeModel:
     def estimate(self, length_mm: float, n_via: int, n_retractions: int, n_spots: int) -> float:
         return (self.approach_s + length_mm / self.speed_mm_s + n_via * self.via_dwell_s
                 + n_retractions * self.retraction_s + n_spots * self.spot_dwell_s)
-
-
-def _put(obj, name: str, value) -> None:
-    object.__setattr__(obj, name, value)  # frozen: the checked value replaces the given one
 
 
 @dataclass(frozen=True)
@@ -127,16 +123,16 @@ class PlannerOptions:
 
     def __post_init__(self):
         tool = self.planning_tool  # checks tool, tool_area and zone_margin_mm
-        _put(self, "max_plans", as_int(self.max_plans, "max_plans", min=1))
+        set_checked(self, "max_plans", as_int(self.max_plans, "max_plans", min=1))
         for name in ("smoothing_mm", "margin_mm"):
             value = as_finite_float(getattr(self, name), name)
             if value < 0:
                 raise ValueError(f"{name} must be >= 0, got {value}")
-            _put(self, name, value)
+            set_checked(self, name, value)
         fmin = as_finite_float(self.min_circularity, "min_circularity")
         if not 0 < fmin <= 1:
             raise ValueError(f"min_circularity must be in (0, 1], got {fmin}")
-        _put(self, "min_circularity", fmin)
+        set_checked(self, "min_circularity", fmin)
         check_stepover(self.stepover, tool.radius_mm)
         if self.patterns is not None:
             if isinstance(self.patterns, str):
@@ -145,20 +141,20 @@ class PlannerOptions:
             for p in chosen:
                 if p not in PATTERNS:
                     raise ValueError(f"patterns must be drawn from {PATTERNS}, got {p!r}")
-            _put(self, "patterns", chosen)
-        _put(self, "search_radius_mm", as_positive_float(self.search_radius_mm, "search_radius_mm"))
-        _put(self, "max_spacing_mm", as_positive_float(self.max_spacing_mm, "max_spacing_mm"))
+            set_checked(self, "patterns", chosen)
+        set_checked(self, "search_radius_mm", as_positive_float(self.search_radius_mm, "search_radius_mm"))
+        set_checked(self, "max_spacing_mm", as_positive_float(self.max_spacing_mm, "max_spacing_mm"))
         if self.time_model is None:
-            _put(self, "time_model", TimeModel())
+            set_checked(self, "time_model", TimeModel())
         elif not isinstance(self.time_model, TimeModel):
             raise TypeError(f"time_model must be a TimeModel, got {type(self.time_model).__name__}")
         if self.healthy_weight_s_per_mm2 is not None:
-            _put(self, "healthy_weight_s_per_mm2",
+            set_checked(self, "healthy_weight_s_per_mm2",
                  as_finite_float(self.healthy_weight_s_per_mm2, "healthy_weight_s_per_mm2"))
         if self.ordered is not None:
             if not isinstance(self.ordered, (bool, np.bool_)):
                 raise TypeError(f"ordered must be True, False or None, got {type(self.ordered).__name__}")
-            _put(self, "ordered", bool(self.ordered))
+            set_checked(self, "ordered", bool(self.ordered))
 
     @property
     def planning_tool(self) -> Tool:

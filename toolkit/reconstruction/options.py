@@ -20,21 +20,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .._validate import as_finite_float, as_int, as_nonnegative_float, as_positive_float
+from .._validate import as_bool, as_finite_float, as_int, as_nonnegative_float, as_positive_float, set_checked
 
 __all__ = ["BundleAdjustOptions", "DenseOptions", "FeatureOptions", "SparseOptions"]
-
-
-def _check_bool(value, name: str) -> bool:
-    import numpy as np
-
-    if not isinstance(value, (bool, np.bool_)):
-        raise TypeError(f"{name} must be True or False, got {type(value).__name__}")
-    return bool(value)
-
-
-def _set(obj, name: str, value) -> None:
-    object.__setattr__(obj, name, value)  # frozen: the checked value replaces the given one
 
 
 @dataclass(frozen=True)
@@ -65,15 +53,15 @@ class FeatureOptions:
     min_matches: int = 15
 
     def __post_init__(self):
-        _set(self, "n_features", as_int(self.n_features, "n_features", min=8))
+        set_checked(self, "n_features", as_int(self.n_features, "n_features", min=8))
         ratio = as_finite_float(self.ratio, "ratio")
         if not 0 < ratio <= 1:
             raise ValueError(f"ratio must be in (0, 1], got {ratio}")
-        _set(self, "ratio", ratio)
-        _set(self, "ransac_px", as_positive_float(self.ransac_px, "ransac_px"))
-        _set(self, "specular", _check_bool(self.specular, "specular"))
-        _set(self, "border_px", as_int(self.border_px, "border_px", min=0))
-        _set(self, "min_matches", as_int(self.min_matches, "min_matches", min=8))
+        set_checked(self, "ratio", ratio)
+        set_checked(self, "ransac_px", as_positive_float(self.ransac_px, "ransac_px"))
+        set_checked(self, "specular", as_bool(self.specular, "specular"))
+        set_checked(self, "border_px", as_int(self.border_px, "border_px", min=0))
+        set_checked(self, "min_matches", as_int(self.min_matches, "min_matches", min=8))
 
 
 @dataclass(frozen=True)
@@ -92,8 +80,8 @@ class SparseOptions:
     max_error_px: float = 2.0
 
     def __post_init__(self):
-        _set(self, "min_angle_deg", as_nonnegative_float(self.min_angle_deg, "min_angle_deg"))
-        _set(self, "max_error_px", as_positive_float(self.max_error_px, "max_error_px"))
+        set_checked(self, "min_angle_deg", as_nonnegative_float(self.min_angle_deg, "min_angle_deg"))
+        set_checked(self, "max_error_px", as_positive_float(self.max_error_px, "max_error_px"))
 
 
 @dataclass(frozen=True)
@@ -120,11 +108,11 @@ class BundleAdjustOptions:
     max_iter: int = 15
 
     def __post_init__(self):
-        _set(self, "prior_sigma_mm", as_positive_float(self.prior_sigma_mm, "prior_sigma_mm"))
-        _set(self, "prior_sigma_deg", as_positive_float(self.prior_sigma_deg, "prior_sigma_deg"))
-        _set(self, "ba_points", as_int(self.ba_points, "ba_points", min=1))
-        _set(self, "huber_px", as_positive_float(self.huber_px, "huber_px"))
-        _set(self, "max_iter", as_int(self.max_iter, "max_iter", min=1))
+        set_checked(self, "prior_sigma_mm", as_positive_float(self.prior_sigma_mm, "prior_sigma_mm"))
+        set_checked(self, "prior_sigma_deg", as_positive_float(self.prior_sigma_deg, "prior_sigma_deg"))
+        set_checked(self, "ba_points", as_int(self.ba_points, "ba_points", min=1))
+        set_checked(self, "huber_px", as_positive_float(self.huber_px, "huber_px"))
+        set_checked(self, "max_iter", as_int(self.max_iter, "max_iter", min=1))
 
 
 @dataclass(frozen=True)
@@ -162,17 +150,17 @@ class DenseOptions:
     margin_px: int = 2
 
     def __post_init__(self):
-        _set(self, "dense", _check_bool(self.dense, "dense"))
+        set_checked(self, "dense", as_bool(self.dense, "dense"))
         scale = as_finite_float(self.dense_scale, "dense_scale")
         if not 0 < scale <= 1:
             raise ValueError(f"dense_scale must be in (0, 1], got {scale}")
-        _set(self, "dense_scale", scale)
+        set_checked(self, "dense_scale", scale)
         block = as_int(self.dense_block, "dense_block", min=1, max=11)
         if block % 2 == 0:
             raise ValueError(f"dense_block must be odd, got {block}")
-        _set(self, "dense_block", block)
-        _set(self, "dense_stride", as_int(self.dense_stride, "dense_stride", min=1))
-        _set(self, "cell_mm", as_positive_float(self.cell_mm, "cell_mm"))
-        _set(self, "fuse_tol_mm", as_positive_float(self.fuse_tol_mm, "fuse_tol_mm"))
-        _set(self, "min_pairs", as_int(self.min_pairs, "min_pairs", min=1))
-        _set(self, "margin_px", as_int(self.margin_px, "margin_px", min=0))
+        set_checked(self, "dense_block", block)
+        set_checked(self, "dense_stride", as_int(self.dense_stride, "dense_stride", min=1))
+        set_checked(self, "cell_mm", as_positive_float(self.cell_mm, "cell_mm"))
+        set_checked(self, "fuse_tol_mm", as_positive_float(self.fuse_tol_mm, "fuse_tol_mm"))
+        set_checked(self, "min_pairs", as_int(self.min_pairs, "min_pairs", min=1))
+        set_checked(self, "margin_px", as_int(self.margin_px, "margin_px", min=0))
