@@ -6,11 +6,17 @@
 2. ``segment_fluorescence`` (the whole routine of Fig. 4.4) on a 608 x 608 frame with 10 Chan-Vese
    iterations, both methods. Goal: <= 33 ms (30 fps). The thesis took 0.65 s per image.
 3. Accuracy: Dice against the generated ground truth for T/B from 1.5 to 7, both methods.
+4. Across image families (``--only families``): the defaults on the project's own generator and on
+   the independent families of ``toolkit.imaging.families`` (drawn from their own margins, shapes,
+   backgrounds, reflections and noise), mean and worst Dice per family and T/B, both methods.
+   Goals (issue 31): worst Dice >= 0.95 for T/B >= 2 on every family, >= 0.90 at T/B 1.5.
 
-Run: ``.venv/bin/python benchmarks/segmentation.py``.
+Run: ``.venv/bin/python benchmarks/segmentation.py [--only speed|accuracy|families] [--seeds N]``.
 """
 
 from __future__ import annotations
+
+import argparse
 
 import cv2
 import numpy as np
@@ -25,10 +31,12 @@ from toolkit.imaging import (
     make_fluorescence_image,
     segment_fluorescence,
 )
+from toolkit.imaging.families import FAMILIES, make_family_image
+
+TB_FAMILIES = (1.5, 2.0, 2.87, 3.95, 5.0)  # the thesis' T/B, 2.87 +- 1.08, down to 1.5
 
 
-def main():
-    frame = make_fluorescence_image(5, tb_ratio=3.0)
+def speed(frame):
     image = cv2.medianBlur(correct_crosstalk(frame.rgb), 3)
     phi0 = initial_level_set(image.shape, "circle", size_px=50)
     n_iter = 10
@@ -55,6 +63,9 @@ def main():
         t = best(lambda: segment_fluorescence(frame.rgb, method=method, max_iter=n_iter), repeat=30)
         print(f"{method:<34} {t[0] * 1e3:8.1f} {t[1] * 1e3:10.1f} {0.65 / t[0]:9.0f}x")
 
+
+
+def accuracy():
     print("\nDice against ground truth (6 generated frames per T/B; mean / worst)")
     print(f"{'T/B':>5} {'local':>14} {'thesis':>14}")
     for tb in (1.5, 1.8, 2.2, 3.0, 5.0, 7.0):
@@ -64,6 +75,42 @@ def main():
             d = [dice(segment_fluorescence(f.rgb, method=method).mask, f.tumor) for f in frames]
             row.append(f"{np.mean(d):.3f} / {np.min(d):.3f}")
         print(f"{tb:5.1f} {row[0]:>14} {row[1]:>14}")
+
+
+def families(seeds: int):
+    """Mean and worst Dice per image family and T/B, for the defaults of both methods."""
+    draw = {"project": lambda seed, tb: make_fluorescence_image(seed, tb_ratio=tb)}
+    draw.update({f: (lambda seed, tb, f=f: make_family_image(f, seed, tb_ratio=tb)) for f in FAMILIES})
+    print(f"\nDice across image families ({seeds} frames per family and T/B; mean / worst), defaults")
+    print(f"{'family':<10} {'T/B':>5} {'local':>14} {'thesis':>14}")
+    worst = {}
+    for name, make in draw.items():
+        for tb in TB_FAMILIES:
+            frames = [make(seed, tb) for seed in range(seeds)]
+            row = []
+            for method in ("local", "thesis"):
+                d = [dice(segment_fluorescence(f.rgb, method=method).mask, f.tumor) for f in frames]
+                row.append(f"{np.mean(d):.3f} / {np.min(d):.3f}")
+                if method == "local":
+                    worst[(name, tb)] = (float(np.min(d)), int(np.argmin(d)))
+            print(f"{name:<10} {tb:5.2f} {row[0]:>14} {row[1]:>14}")
+    for name in draw:
+        at2 = min(worst[(name, tb)][0] for tb in TB_FAMILIES if tb >= 2.0)
+        at15 = worst[(name, 1.5)][0]
+        print(f"{name}: worst Dice {at2:.3f} for T/B >= 2 (goal >= 0.95), {at15:.3f} at T/B 1.5 (goal >= 0.90)")
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--only", choices=("speed", "accuracy", "families"))
+    p.add_argument("--seeds", type=int, default=6, help="frames per family and T/B (families)")
+    args = p.parse_args()
+    if args.only in (None, "speed"):
+        speed(make_fluorescence_image(5, tb_ratio=3.0))
+    if args.only in (None, "accuracy"):
+        accuracy()
+    if args.only in (None, "families"):
+        families(args.seeds)
 
 
 if __name__ == "__main__":

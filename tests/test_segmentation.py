@@ -255,3 +255,50 @@ def test_segment_color_ignores_tissue_and_fluorescence_frames(bench):
     assert segment_color(r.image).n_regions == 0
     with pytest.raises(ValueError, match=r"rgb must be an \(H, W, 3\) colour image"):
         segment_color(r.image[..., 1])
+
+
+# ---------------------------------------------------------------- independent image families (issue 31)
+
+
+@pytest.mark.parametrize("family", ["smooth", "vascular", "speckled"])
+def test_each_image_family_has_the_mmsfe_physics(family):
+    from toolkit.imaging.families import make_family_image
+
+    a, b = make_family_image(family, 4, tb_ratio=4.0, size=256), make_family_image(family, 4, tb_ratio=4.0, size=256)
+    assert np.array_equal(a.rgb, b.rgb) and a.rgb.shape == (256, 256, 3) and a.rgb.dtype == np.uint8
+    assert np.array_equal(a.tumor, (a.fluorophore >= 0.5) & a.field) and a.tumor.any()
+    assert not a.rgb[~a.field].any()  # black outside the circular field
+    # the tumor's core is tb_ratio times as red as the tissue just outside it, within the noise
+    inside = cv2.erode(a.tumor.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool) & ~a.reflections
+    near = cv2.dilate(a.tumor.astype(np.uint8), np.ones((81, 81), np.uint8)).astype(bool) & (a.fluorophore < 0.05)
+    near &= a.field & ~a.reflections
+    ratio = np.median(a.rgb[..., 0][inside & (a.fluorophore > 0.9)]) / np.median(a.rgb[..., 0][near])
+    assert 2.5 < ratio < 5.5, ratio
+    # laser reflections saturate blue and green, and leak into red
+    if a.reflections.any():
+        assert np.percentile(a.rgb[..., 1][a.reflections], 90) >= 250
+        assert np.median(a.rgb[..., 0][a.reflections]) > np.median(a.rgb[..., 0][near])
+
+
+def test_the_families_differ_in_their_own_ways():
+    from toolkit.imaging.families import make_family_image
+
+    smooth, vascular, speckled = (make_family_image(f, 1, tb_ratio=3.0, size=256) for f in ("smooth", "vascular",
+                                                                                             "speckled"))
+    pepper = lambda img: np.mean((img.rgb[img.field] == 255).all(axis=1) | (img.rgb[img.field] == 0).all(axis=1))  # noqa: E731
+    assert pepper(vascular) > 0.002 > pepper(smooth)  # salt and pepper in one family only
+    # vignetting: the speckled family's tissue darkens towards the rim, the smooth one's does not as much
+    def rim_ratio(img):
+        y, x = np.mgrid[0:256, 0:256]
+        r = np.hypot(x - 127.5, y - 127.5) / 127.5
+        g = img.rgb[..., 1].astype(float)
+        keep = img.field & ~img.reflections & (img.fluorophore < 0.02)
+        return np.median(g[keep & (r > 0.85)]) / np.median(g[keep & (r < 0.3)])
+    assert rim_ratio(speckled) < 0.8 < rim_ratio(smooth)
+    # small spots: the speckled family's tumor is many pieces, the smooth one's one or two
+    n = lambda m: cv2.connectedComponents(m.astype(np.uint8))[0] - 1  # noqa: E731
+    assert n(speckled.tumor) >= 4 and n(smooth.tumor) <= 2
+    with pytest.raises(ValueError, match="family must be one of"):
+        make_family_image("glossy", 1)
+    with pytest.raises(ValueError, match="tb_ratio must be > 1"):
+        make_family_image("smooth", 1, tb_ratio=1.0)
