@@ -637,3 +637,22 @@ def test_the_ratio_matcher_checks_its_descriptors():
     a = np.array([[1, 2, 3]], np.uint8)
     b = np.array([[1, 2, 3], [255, 255, 255]], np.uint8)
     assert ratio_matches(a, b, 0.8).tolist() == [[0, 0]]
+
+
+def test_the_neighbour_test_keeps_what_counting_the_ball_keeps():
+    """reject_outliers asks only for the third-nearest point within the radius: the same points
+    as counting every neighbour in the ball (duplicates, lone points, points at the radius)."""
+    from scipy.spatial import cKDTree
+
+    from toolkit.reconstruction.reconstruct import _supported
+
+    rng = np.random.default_rng(4)
+    pts = rng.normal(0.0, 2.0, (3000, 3)) * [1.0, 1.0, 0.02]
+    pts = np.vstack([pts, pts[:20], rng.uniform(-40, 40, (60, 3)), [[50.0, 50.0, 0.0], [51.0, 50.0, 0.0],
+                                                                      [52.0, 50.0, 0.0]]])
+    for radius, support in ((1.0, 2), (0.3, 1), (2.0, 5)):
+        by_ball = cKDTree(pts).query_ball_point(pts, radius, return_length=True) - 1 >= support
+        assert np.array_equal(_supported(pts, radius, support), by_ball)
+    kept = _supported(pts, 1.0, 2)
+    assert kept[-2] and not kept[-3] and not kept[-1]  # the middle one of three 1 mm apart has two at the radius
+    assert not kept[3020:3080].any() and kept[:20].all()  # lone points go; a duplicated point is supported

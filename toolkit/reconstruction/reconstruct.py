@@ -194,15 +194,23 @@ def reject_outliers(points, *, footprint=None, support_radius_mm: float = 1.0, m
 
         keep &= shapely.contains_xy(footprint, pts[:, 0], pts[:, 1])
     if min_support > 0 and keep.sum() > min_support:
-        from scipy.spatial import cKDTree
-
         idx = np.flatnonzero(keep)
-        counts = cKDTree(pts[idx]).query_ball_point(pts[idx], float(support_radius_mm), return_length=True)
-        keep[idx[counts - 1 < int(min_support)]] = False
+        keep[idx[~_supported(pts[idx], float(support_radius_mm), int(min_support))]] = False
     if keep.sum() >= 50:
         idx = np.flatnonzero(keep)
         keep[idx[~_rc_inliers(pts[idx], tol_mm=tol_mm)]] = False
     return keep
+
+
+def _supported(points: np.ndarray, radius: float, min_support: int) -> np.ndarray:
+    """Which points have at least ``min_support`` others within ``radius`` (a point at the radius
+    counts): the (min_support + 1)-th nearest point, the point itself included, within it. The
+    same as counting every point of the ball, without counting past the few it needs."""
+    from scipy.spatial import cKDTree
+
+    k = min_support + 1
+    d, _ = cKDTree(points).query(points, k=k, distance_upper_bound=np.nextafter(radius, np.inf))
+    return d.reshape(len(points), k)[:, -1] <= radius
 
 
 def _rc_check_frames(frames) -> list:
