@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 
 from ..geometry import invert_transform, project_points
+from ._pool import in_threads
 from .options import DenseOptions
 
 __all__ = ["DensePoints", "dense_points", "fuse_heights", "stereo_pair_points"]
@@ -202,7 +203,10 @@ def dense_points(model, sparse, frames, options: DenseOptions = DenseOptions(), 
     K = model.intrinsics.matrix
     raw, raw_uv, raw_cam, raw_pair = [], [], [], []
     seen = {f: set(track[frame == f].tolist()) for f in range(len(model.greys))}
-    for i, j in model.matches:
+
+    def pair_points(pair):
+        """The pair's dense points, from its first frame, or its second when that one gives none."""
+        i, j = pair
         shared = np.fromiter(seen[i] & seen[j], int)
         shared = shared[sparse.good[shared]] if len(shared) else shared
         for a, b in ((i, j), (j, i)):
@@ -211,11 +215,16 @@ def dense_points(model, sparse, frames, options: DenseOptions = DenseOptions(), 
                                      block=options.dense_block, stride=options.dense_stride,
                                      margin_px=options.margin_px)
             if out is not None:
-                raw.append(out[0])
-                raw_uv.append(out[1])
-                raw_cam.append(np.full(len(out[0]), a))
-                raw_pair.append(np.full(len(out[0]), len(raw_pair)))
-                break
+                return a, out
+        return None
+
+    for found in in_threads(pair_points, model.matches):
+        if found is not None:
+            a, out = found
+            raw.append(out[0])
+            raw_uv.append(out[1])
+            raw_cam.append(np.full(len(out[0]), a))
+            raw_pair.append(np.full(len(out[0]), len(raw_pair)))
     if not raw:
         return none()
     Xr, uvr, camr = np.vstack(raw), np.vstack(raw_uv), np.concatenate(raw_cam)

@@ -32,6 +32,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from ..geometry import Intrinsics, invert_transform, pixel_rays, project_points
+from ._pool import in_threads
 from .bundle_adjust import BundleAdjustment, bundle_adjust
 from .options import BundleAdjustOptions, FeatureOptions, SparseOptions
 
@@ -406,25 +407,20 @@ def sparse_model(frames, features: FeatureOptions = FeatureOptions(),
     t0 = time.perf_counter()
     intrinsics = frames[0].intrinsics
     n = len(frames)
-    greys, masks, keypoints, descriptors = [], [], [], []
-    for f in frames:
+    def frame_features(f):
         g, m = feature_mask(f.image, border_px=features.border_px, specular=features.specular)
-        pts, des = detect_features(g, m, features.n_features)
-        greys.append(g)
-        masks.append(m)
-        keypoints.append(pts)
-        descriptors.append(des)
+        return (g, m) + detect_features(g, m, features.n_features)
+
+    greys, masks, keypoints, descriptors = (list(c) for c in zip(*in_threads(frame_features, frames)))
     t["features"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     priors_cw = [np.linalg.inv(f.world_from_camera) for f in frames]
     centres = np.array([f.world_from_camera[:3, 3] for f in frames])
-    matches = {}
-    for i, j in neighbour_pairs(centres):
-        ab = match_pair(descriptors[i], descriptors[j], keypoints[i], keypoints[j], ratio=features.ratio,
-                        threshold_px=features.ransac_px)
-        if len(ab) >= features.min_matches:
-            matches[(i, j)] = ab
+    pairs = neighbour_pairs(centres)
+    found = in_threads(lambda ij: match_pair(descriptors[ij[0]], descriptors[ij[1]], keypoints[ij[0]], keypoints[ij[1]],
+                                             ratio=features.ratio, threshold_px=features.ransac_px), pairs)
+    matches = {ij: ab for ij, ab in zip(pairs, found) if len(ab) >= features.min_matches}
     t["matching"] = time.perf_counter() - t0
     if not matches:
         raise ValueError("frames share no validated feature matches: is the scan overlapping and textured?")
