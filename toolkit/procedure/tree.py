@@ -349,9 +349,10 @@ class _Steps:
     def localization(self, bb) -> bool:
         from ..imaging import segment_color
         from ..reconstruction import localize_residues
+        from .._threads import in_threads
 
         frames, rec = bb["frames"], bb["model"]
-        segs = [segment_color(f.image) for f in frames]
+        segs = in_threads(lambda f: segment_color(f.image), frames)  # in order: the loop's masks
         frames = rec.refined_frames(frames)
         residues = localize_residues(frames, segs, bb["surface"])
         bb["wall_points"] = np.zeros((0, 3))

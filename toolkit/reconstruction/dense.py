@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from ..geometry import invert_transform, project_points
-from ._pool import in_threads
+from .._threads import in_threads
 from .options import DenseOptions
 
 __all__ = ["DensePoints", "dense_points", "fuse_heights", "stereo_pair_points"]

@@ -32,7 +32,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from ..geometry import Intrinsics, invert_transform, pixel_rays, project_points
-from ._pool import in_threads
+from .._threads import in_threads
 from .bundle_adjust import BundleAdjustment, bundle_adjust
 from .options import BundleAdjustOptions, FeatureOptions, SparseOptions
 

@@ -1,4 +1,4 @@
-"""Running a reconstruction step over frames or frame pairs in threads, when the machine allows."""
+"""Running one step over many frames or frame pairs in threads, when the machine allows."""
 
 from __future__ import annotations
 
