@@ -214,3 +214,46 @@ def test_surgeons_decide():
     assert t.choose(None, [P()], {}) == Decision.replan("re-plan asked at the terminal", stepover=0.9)
     assert t.choose(None, [P()], {}).action == "halt"
 
+
+
+def test_tumor_the_check_saw_and_the_rescan_missed_is_treated_next_round():
+    """Trial 389's mode: the check saw a sliver left, the next scan localized nothing there."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from toolkit.frames import Frame
+    from toolkit.geometry import Intrinsics, look_at
+    from toolkit.procedure.tree import _left_unseen
+    from toolkit.reconstruction import fit_surface, localize_residues
+
+    g = np.mgrid[-6:6.01:0.25, -6:6.01:0.25].reshape(2, -1).T
+    cloud = np.column_stack([g, np.full(len(g), -5.0)])  # a flat wall 5 mm down
+    surface = fit_surface(cloud, smoothing=1.0, trend=None)
+    K = Intrinsics(fx=300.0, fy=300.0, cx=99.5, cy=99.5, width=200, height=200)
+    frame = Frame(np.zeros((200, 200, 3), np.uint8), look_at([1.0, 1.0, 5.0], [1.0, 1.0, -5.0]), K)
+    yy, xx = np.mgrid[0:200, 0:200]
+
+    def check(radius_px, clean=False):
+        mask = np.hypot(xx - 100, yy - 100) <= radius_px
+        return SimpleNamespace(clean=clean, frame=frame, mask=mask, region=np.ones((200, 200), bool))
+
+    def history(c):
+        return [{"round": 1, "residues": [], "check": {1: c}}]
+
+    (left,) = _left_unseen(history(check(20)), [], surface, cloud, 0.1, None)  # 20 px at 10 mm: 0.67 mm
+    assert left.id == 1 and left.label == "seen by the check" and 1.0 < left.area_mm2 < 1.8
+    assert abs(np.asarray(left.interior)[:, :2].mean(axis=0) - 1.0).max() < 0.05  # where the frame saw it
+    assert _left_unseen(history(check(20, clean=True)), [], surface, cloud, 0.1, None) == []
+    assert _left_unseen(history(check(5)), [], surface, cloud, 0.1, None) == []  # a speck: 0.09 mm^2
+    assert _left_unseen([{"round": 1, "check": {}}], [], surface, cloud, 0.1, None) == []
+    # the scan found it, 1.5 mm off (the tissue drifted): its residue is treated, nothing is added
+    found = localize_residues([frame], [SimpleNamespace(mask=np.hypot(xx - 145, yy - 100) <= 20)], surface,
+                              min_share=0.0)
+    assert _left_unseen(history(check(20)), found, surface, cloud, 0.1, None) == []
+    # beyond this round's model, on the treated residue's own wall
+    small = fit_surface(cloud[np.abs(cloud[:, 0]) < 0.6], smoothing=1.0, trend=None)  # a strip that misses x = 1
+    treated = SimpleNamespace(id=1, interior=np.column_stack([g, np.full(len(g), -5.0)])[::3])
+    (left,) = _left_unseen([{"round": 1, "residues": [treated], "check": {1: check(20)}}], [], small,
+                           cloud[np.abs(cloud[:, 0]) < 0.6], 0.1, None)
+    assert 1.0 < left.area_mm2 < 1.8

@@ -72,7 +72,7 @@ from __future__ import annotations
 
 import functools
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -101,8 +101,8 @@ KEYS = {
     "scanning": (("round",), ("round", "frames", "residues", "queue", "residue", "plans", "choice", "execution",
                               "check", "tumor_left")),
     "3D reconstruction": (("frames",), ("model", "surface")),
-    "tumor localization": (("frames", "model", "surface"), ("surface", "wall_points", "residues", "queue", "plans",
-                                                            "choice", "execution")),
+    "tumor localization": (("frames", "model", "surface", "history"), ("surface", "wall_points", "residues", "queue",
+                                                                       "plans", "choice", "execution")),
     "contour smoothing": (("queue", "residues", "plans"), ("queue", "residue", "outline", "plans")),
     "planning": (("residue", "plans", "model", "surface", "wall_points", "forbidden_zones"), ("plans",)),
     "select": (("residue", "plans", "choice", "round", "forbidden_zones", "model", "surface", "wall_points",
@@ -277,6 +277,51 @@ def _wall(bb, residue) -> np.ndarray:
     return np.vstack([np.asarray(p, float).reshape(-1, 3) for p in parts])
 
 
+def _left_unseen(history, residues, surface, cloud, clean_area_mm2: float, trend) -> list:
+    """The tumor the last round's check saw and this round's scan did not localize, as residues.
+
+    The check looks at each treated residue in fluorescence, from close by; the scan sees the
+    whole cavity in visible light, from farther. A sliver the check saw can be below what the
+    scan's localization keeps, or beyond the new model's edge near the rim (trial 389 of the
+    1000-trial run: the check saw 8 % of a dot left, the next scan found nothing, and the
+    procedure ended with the tumor there). Each such check's tumor is localized from its own
+    frame onto this round's surface, or, where that surface does not reach, onto one fitted to
+    this round's cloud and the treated residue's own points. What lies within 2 mm of a residue
+    the scan found is that residue; what is smaller than four times the check's own threshold is
+    a speck of the size its false readings have (on trial 60, 0.14-0.21 mm² where the tissue was
+    clean); the rest is treated as well, under new ids."""
+    from types import SimpleNamespace
+
+    from scipy.spatial import cKDTree
+
+    from ..reconstruction import fit_surface, localize_residues
+
+    if not history or not history[-1].get("check"):
+        return []
+    found = [np.asarray(r.interior, float).reshape(-1, 3) for r in residues]
+    near = cKDTree(np.vstack(found)) if found and sum(len(f) for f in found) else None
+    treated = {r.id: r for r in history[-1].get("residues", [])}
+    out, next_id = [], max([r.id for r in residues], default=0) + 1
+    for rid, c in history[-1]["check"].items():
+        if c.clean or c.frame is None:
+            continue
+        seen = SimpleNamespace(mask=np.asarray(c.mask, bool) & np.asarray(c.region, bool))
+        located = localize_residues([c.frame], [seen], surface, min_share=0.0)
+        if not located and rid in treated:  # beyond this round's model: the wall the residue itself was on
+            points = np.vstack([np.asarray(cloud, float).reshape(-1, 3),
+                                np.asarray(treated[rid].interior, float).reshape(-1, 3)])
+            located = localize_residues([c.frame], [seen], fit_surface(points, smoothing=1.0, trend=trend),
+                                        min_share=0.0)
+        for r in located:
+            if r.area_mm2 < 4.0 * clean_area_mm2:
+                continue  # a speck of what the check calls tumor: its false readings are of this size (trial 60)
+            if near is not None and np.any(near.query(np.asarray(r.interior, float), distance_upper_bound=2.0)[0] <= 2.0):
+                continue  # the scan found it (the tissue may have drifted since the check): its residue is treated
+            out.append(replace(r, id=next_id, label="seen by the check"))
+            next_id += 1
+    return out
+
+
 def _enters(plan, zones) -> bool:
     """A via-point of ``plan`` within its tool radius of a zone."""
     from ..zones import too_close
@@ -367,6 +412,8 @@ class _Steps:
                 bb["surface"], bb["wall_points"] = wall_with_heights(rec.points, found, bb["surface"],
                                                                      trend=self.options.surface_trend)
                 residues = localize_residues(frames, segs, bb["surface"])
+        residues = residues + _left_unseen(bb.get("history", []), residues, bb["surface"], rec.points,
+                                           self.options.clean_area_mm2, self.options.surface_trend)
         bb["residues"] = residues
         bb["queue"] = [r.id for r in residues]
         for key in ("plans", "choice", "execution"):
