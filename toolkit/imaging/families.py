@@ -30,8 +30,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .._validate import as_finite_float, as_int
-from .synthetic import SyntheticFluorescence
+from .synthetic import SyntheticFluorescence, frame_args
 
 __all__ = ["FAMILIES", "make_family_image"]
 
@@ -226,12 +225,7 @@ def make_family_image(family: str, seed: int = 0, *, tb_ratio: float = 3.0, size
     """
     if family not in _RECIPES:
         raise ValueError(f"family must be one of {FAMILIES}, got {family!r}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise TypeError(f"seed must be an integer, got {type(seed).__name__}")
-    tb = as_finite_float(tb_ratio, "tb_ratio")
-    if tb <= 1.0:
-        raise ValueError(f"tb_ratio must be > 1, got {tb}")
-    size = as_int(size, "size", min=64)
+    seed, tb, size = frame_args(seed, tb_ratio, size)
     recipe = _RECIPES[family]
     rng = np.random.default_rng([int(seed), 31, FAMILIES.index(family)])
     x, y, u, v, field = _field(size)

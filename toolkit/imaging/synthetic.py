@@ -119,6 +119,16 @@ class SyntheticFluorescence:
     tb_ratio: float
 
 
+def frame_args(seed, tb_ratio, size) -> tuple:
+    """A generated frame's seed, T/B (> 1) and size (>= 64 px), checked: ``(seed, tb, size)``."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"seed must be an integer, got {type(seed).__name__}")
+    tb = as_finite_float(tb_ratio, "tb_ratio")
+    if tb <= 1.0:
+        raise ValueError(f"tb_ratio must be > 1, got {tb}")
+    return int(seed), tb, as_int(size, "size", min=64)
+
+
 def _syn_smooth_noise(rng, size: int, cells: int) -> np.ndarray:
     """Smooth random field in [-1, 1]: a cells x cells grid upsampled bicubically."""
     small = rng.uniform(-1, 1, (cells, cells)).astype(np.float32)
@@ -165,12 +175,7 @@ def make_fluorescence_image(seed: int = 0, *, tb_ratio: float = 3.0, size: int =
     >>> img.rgb.shape, img.rgb.dtype, bool(img.tumor.any())
     ((128, 128, 3), dtype('uint8'), True)
     """
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise TypeError(f"seed must be an integer, got {type(seed).__name__}")
-    tb = as_finite_float(tb_ratio, "tb_ratio")
-    if tb <= 1.0:
-        raise ValueError(f"tb_ratio must be > 1, got {tb}")
-    size = as_int(size, "size", min=64)
+    seed, tb, size = frame_args(seed, tb_ratio, size)
     margin = as_positive_float(margin_px, "margin_px")
     unknown = set(model) - {"background", "background_variation", "reflectance", "leak", "salt_pepper"}
     if unknown:
