@@ -114,7 +114,9 @@ def _ragged(rng, design, size):
     return 1.0 / (1.0 + np.exp(np.clip(-d / 1.5, -60.0, 60.0)))
 
 
-# ---------------------------------------------------------------- background autofluorescence (a gain map)
+# ---------------------------------------------------------------- background: (autofluorescence gain, light)
+# Each returns the autofluorescence's own pattern and the share of light the optics deliver and
+# collect across the field, which scales every channel alike (the tumor's T/B stays local).
 
 def _vessel_map(rng, size):
     """Branching vessels: (mask of centre lines, soft map in [0, 1])."""
@@ -132,22 +134,25 @@ def _vessel_map(rng, size):
     return img.astype(bool), np.clip(soft, 0, 1)
 
 
-def _gradient(rng, size, u, v, scene):
+def _gradient(rng, size, u, v, vessels):
+    """Light falling off across the field (an oblique illumination)."""
     a, b = rng.uniform(-1, 1, 2)
-    return 1.0 + float(rng.uniform(0.3, 0.6)) * (a * u + b * v) / np.hypot(a, b)
+    return 1.0, 1.0 + float(rng.uniform(0.3, 0.6)) * (a * u + b * v) / np.hypot(a, b)
 
 
-def _vessels(rng, size, u, v, scene):
-    return 1.0 + float(rng.uniform(0.5, 1.0)) * scene["vessels"][1]
+def _vessels(rng, size, u, v, vessels):
+    """Autofluorescence brighter along the vessels, under even light."""
+    return 1.0 + float(rng.uniform(0.5, 1.0)) * vessels[1], 1.0
 
 
-def _vignetting(rng, size, u, v, scene):
-    return 1.0 - float(rng.uniform(0.3, 0.55)) * (u * u + v * v)
+def _vignetting(rng, size, u, v, vessels):
+    """The optics' fall-off towards the rim of the field."""
+    return 1.0, 1.0 - float(rng.uniform(0.3, 0.55)) * (u * u + v * v)
 
 
 # ---------------------------------------------------------------- laser reflections (glare in [0, 1])
 
-def _many_small(rng, size, x, y, scene):
+def _many_small(rng, size, x, y, vessels):
     out = np.zeros((size, size), np.float32)
     for _ in range(int(rng.integers(10, 31))):
         cx, cy = rng.uniform(0, size, 2)
@@ -156,7 +161,7 @@ def _many_small(rng, size, x, y, scene):
     return out
 
 
-def _few_large(rng, size, x, y, scene):
+def _few_large(rng, size, x, y, vessels):
     out = np.zeros((size, size), np.float32)
     for _ in range(int(rng.integers(1, 3))):
         cx, cy = rng.uniform(0.2, 0.8, 2) * size
@@ -167,8 +172,8 @@ def _few_large(rng, size, x, y, scene):
     return out
 
 
-def _along_vessels(rng, size, x, y, scene):
-    lines = scene["vessels"][0]
+def _along_vessels(rng, size, x, y, vessels):
+    lines = vessels[0]
     thin = cv2.erode(lines.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=2).astype(np.float32)
     keep = _noise(rng, size, 12) > 0.3  # highlights on parts of the vessels' wet surface
     return cv2.GaussianBlur(thin * keep, (0, 0), 1.2) * 3.0
@@ -201,11 +206,11 @@ def _scan_rings(rng, img, u, v):
 
 
 _RECIPES = {
-    "smooth": dict(shape=_blobs, margin=_sharp, background=_gradient, reflections=_many_small, noise=_poisson,
+    "smooth": dict(vessels=False, shape=_blobs, margin=_sharp, background=_gradient, reflections=_many_small, noise=_poisson,
                    level=(30.0, 45.0), leak=(0.4, 0.7), tissue=(225, 150, 140)),
-    "vascular": dict(shape=_tendrils, margin=_diffuse, background=_vessels, reflections=_along_vessels,
+    "vascular": dict(vessels=True, shape=_tendrils, margin=_diffuse, background=_vessels, reflections=_along_vessels,
                      noise=_salt_pepper, level=(22.0, 35.0), leak=(0.5, 0.9), tissue=(215, 135, 135)),
-    "speckled": dict(shape=_spots, margin=_ragged, background=_vignetting, reflections=_few_large,
+    "speckled": dict(vessels=False, shape=_spots, margin=_ragged, background=_vignetting, reflections=_few_large,
                      noise=_scan_rings, level=(35.0, 55.0), leak=(0.3, 0.6), tissue=(235, 165, 150)),
 }
 
@@ -229,26 +234,26 @@ def make_family_image(family: str, seed: int = 0, *, tb_ratio: float = 3.0, size
     recipe = _RECIPES[family]
     rng = np.random.default_rng([int(seed), 31, FAMILIES.index(family)])
     x, y, u, v, field = _field(size)
-    scene = {"vessels": _vessel_map(rng, size)}
+    vessels = _vessel_map(rng, size) if recipe["vessels"] else None
     # the tissue's reflectance: its tone, textured at two scales, darker along the vessels
     tone = 0.8 + 0.12 * _noise(rng, size, 5) + 0.06 * _noise(rng, size, 30)
-    tone = tone * (1.0 - 0.35 * scene["vessels"][1] if family == "vascular" else 1.0)
+    if vessels is not None:
+        tone = tone * (1.0 - 0.35 * vessels[1])
     colour = np.dstack([c * tone for c in recipe["tissue"]]).astype(np.float32)
     design = recipe["shape"](rng, size, u, v) & field
     if not design.any():  # a cluster drawn outside the field: one disc in the middle
         design = (u * u + v * v <= 0.04) & field
     conc = np.clip(recipe["margin"](rng, design, size), 0.0, 1.0).astype(np.float32)
-    auto = float(rng.uniform(*recipe["level"])) * np.clip(recipe["background"](rng, size, u, v, scene), 0.05, None)
-    glare = np.clip(recipe["reflections"](rng, size, x, y, scene), 0.0, 1.0) * field
+    gain, light = recipe["background"](rng, size, u, v, vessels)
+    auto = float(rng.uniform(*recipe["level"])) * gain
+    glare = np.clip(recipe["reflections"](rng, size, x, y, vessels), 0.0, 1.0) * field
     leak = float(rng.uniform(*recipe["leak"]))
     grey = colour.mean(axis=2) / 255.0
     img = np.empty((size, size, 3), np.float32)
     img[..., 0] = auto * (1.0 + (tb - 1.0) * conc) * (0.7 + 0.3 * grey) + leak * 400.0 * glare
-    img[..., 1] = 0.5 * colour[..., 1] * (auto / auto.mean()) ** 0.3 + 400.0 * glare
-    img[..., 2] = 0.5 * colour[..., 2] * (auto / auto.mean()) ** 0.3 + 400.0 * glare
-    if family == "speckled":  # vignetting dims every channel, as the optics do
-        dim = recipe["background"](np.random.default_rng([int(seed), 7]), size, u, v, scene)
-        img[..., 1:] *= np.clip(dim, 0.05, None)[..., None]
+    img[..., 1] = 0.5 * colour[..., 1] + 400.0 * glare
+    img[..., 2] = 0.5 * colour[..., 2] + 400.0 * glare
+    img *= np.clip(np.broadcast_to(light, (size, size)), 0.05, None)[..., None].astype(np.float32)
     img = recipe["noise"](rng, img, u, v)
     img[~field] = 0.0
     rgb = np.clip(img, 0, 255).astype(np.uint8)
