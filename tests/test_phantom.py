@@ -280,6 +280,7 @@ def test_make_phantom_validates(kwargs, error, message):
         ({"rule": "anywhere"}, ValueError, "rule must be 'fit' or 'draw'"),
         ({"hard_case": "wet"}, ValueError, "hard_case must be one of"),
         ({"rim_reach": (0.95, 0.9)}, ValueError, "rim_reach must be two shares"),
+        ({"rim_reach": (0.9, 0.92, 0.95)}, ValueError, r"rim_reach must be two shares \(lo, hi\)"),
         ({"bland_chance": 2.0}, ValueError, r"bland_chance must be in \[0, 1\]"),
     ],
 )

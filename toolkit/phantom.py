@@ -584,6 +584,8 @@ class Placement:
             raise ValueError(f"rule must be 'fit' or 'draw', got {self.rule!r}")
         if self.hard_case not in HARD_CASES + ("",):
             raise ValueError(f"hard_case must be one of {HARD_CASES} or '', got {self.hard_case!r}")
+        if isinstance(self.rim_reach, str) or np.ndim(self.rim_reach) != 1 or len(self.rim_reach) != 2:
+            raise ValueError(f"rim_reach must be two shares (lo, hi), got {self.rim_reach!r}")
         lo, hi = (as_finite_float(v, "rim_reach") for v in self.rim_reach)
         if not 0 < lo <= hi <= 1:
             raise ValueError(f"rim_reach must be two shares 0 < lo <= hi <= 1, got {self.rim_reach!r}")

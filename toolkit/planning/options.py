@@ -20,6 +20,7 @@ ValueError: patterns must be drawn from ('small_area', 'zigzag', 'contour_parall
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -156,7 +157,7 @@ class PlannerOptions:
                 raise TypeError(f"ordered must be True, False or None, got {type(self.ordered).__name__}")
             set_checked(self, "ordered", bool(self.ordered))
 
-    @property
+    @cached_property
     def planning_tool(self) -> Tool:
         """The tool the plans are made for: ``tool`` with ``tool_area`` and ``zone_margin_mm``."""
         return as_tool(self.tool).with_options(tool_area=self.tool_area, zone_margin_mm=self.zone_margin_mm)
