@@ -8,10 +8,12 @@
 3. Accuracy: Dice against the generated ground truth for T/B from 1.5 to 7, both methods.
 4. Across image families (``--only families``): the defaults on the project's own generator and on
    the independent families of ``toolkit.imaging.families`` (drawn from their own margins, shapes,
-   backgrounds, reflections and noise), mean and worst Dice per family and T/B, both methods.
+   backgrounds, reflections and noise), mean and worst Dice per family and T/B, every method.
    Goals (issue 31): worst Dice >= 0.95 for T/B >= 2 on every family, >= 0.90 at T/B 1.5.
+5. Cross-family (``--only cross``): ``method="adaptive"`` tuned on one family's frames (a small
+   grid of ν and the closing) and tested on every family's other frames.
 
-Run: ``.venv/bin/python benchmarks/segmentation.py [--only speed|accuracy|families] [--seeds N]``.
+Run: ``.venv/bin/python benchmarks/segmentation.py [--only speed|accuracy|families|cross] [--seeds N]``.
 """
 
 from __future__ import annotations
@@ -59,9 +61,14 @@ def speed(frame):
 
     print(f"\nsegment_fluorescence, 608x608, {n_iter} Chan-Vese iterations (goal <= 33 ms; thesis 650 ms)")
     print(f"{'method':<34} {'best ms':>8} {'median ms':>10} {'vs thesis':>10}")
-    for method in ("local", "thesis"):
-        t = best(lambda: segment_fluorescence(frame.rgb, method=method, max_iter=n_iter), repeat=30)
+    times = {}
+    for _ in range(3):  # the methods alternate, so a busy spell hits them alike
+        for method in METHODS_COMPARED:
+            t = best(lambda: segment_fluorescence(frame.rgb, method=method, max_iter=n_iter), repeat=10)
+            times[method] = min(times.get(method, (np.inf, np.inf)), t)
+    for method, t in times.items():
         print(f"{method:<34} {t[0] * 1e3:8.1f} {t[1] * 1e3:10.1f} {0.65 / t[0]:9.0f}x")
+    print(f"adaptive / local: {times['adaptive'][0] / times['local'][0]:.2f}x (issue 31's goal <= 1.3x)")
 
 
 
@@ -77,32 +84,74 @@ def accuracy():
         print(f"{tb:5.1f} {row[0]:>14} {row[1]:>14}")
 
 
-def families(seeds: int):
-    """Mean and worst Dice per image family and T/B, for the defaults of both methods."""
+METHODS_COMPARED = ("local", "adaptive", "thesis")
+#: the grid the cross-family tuning searches (the two options a lab is most likely to tune)
+TUNING_GRID = [dict(nu=nu, close_px=c) for nu in (60.0, 125.0, 250.0) for c in (9, 15)]
+
+
+def _draws():
     draw = {"project": lambda seed, tb: make_fluorescence_image(seed, tb_ratio=tb)}
     draw.update({f: (lambda seed, tb, f=f: make_family_image(f, seed, tb_ratio=tb)) for f in FAMILIES})
+    return draw
+
+
+def _worst(frames, **kw):
+    """Worst Dice over frames per T/B: {tb: worst}."""
+    return {tb: min(dice(segment_fluorescence(f.rgb, **kw).mask, f.tumor) for f in fs) for tb, fs in frames.items()}
+
+
+def families(seeds: int):
+    """Mean and worst Dice per image family and T/B, for the defaults of every method."""
+    draw = _draws()
     print(f"\nDice across image families ({seeds} frames per family and T/B; mean / worst), defaults")
-    print(f"{'family':<10} {'T/B':>5} {'local':>14} {'thesis':>14}")
+    print(f"{'family':<10} {'T/B':>5}" + "".join(f" {m:>14}" for m in METHODS_COMPARED))
     worst = {}
     for name, make in draw.items():
         for tb in TB_FAMILIES:
             frames = [make(seed, tb) for seed in range(seeds)]
             row = []
-            for method in ("local", "thesis"):
+            for method in METHODS_COMPARED:
                 d = [dice(segment_fluorescence(f.rgb, method=method).mask, f.tumor) for f in frames]
                 row.append(f"{np.mean(d):.3f} / {np.min(d):.3f}")
-                if method == "local":
-                    worst[(name, tb)] = (float(np.min(d)), int(np.argmin(d)))
-            print(f"{name:<10} {tb:5.2f} {row[0]:>14} {row[1]:>14}")
+                worst[(name, tb, method)] = float(np.min(d))
+            print(f"{name:<10} {tb:5.2f}" + "".join(f" {r:>14}" for r in row))
+    for method in METHODS_COMPARED:
+        for name in draw:
+            at2 = min(worst[(name, tb, method)] for tb in TB_FAMILIES if tb >= 2.0)
+            print(f"{method:>8} {name:<9} worst Dice {at2:.3f} for T/B >= 2 (goal >= 0.95), "
+                  f"{worst[(name, 1.5, method)]:.3f} at T/B 1.5 (goal >= 0.90)")
+
+
+def cross_family(seeds: int, method: str = "adaptive"):
+    """Tune on one family, test on the others: the grid option with the best worst Dice on the
+    tuning family (frames seeds..2 seeds-1), then the worst Dice of those options on each
+    family's test frames (seeds 0..seeds-1)."""
+    draw = _draws()
+    tune = {name: {tb: [make(seed, tb) for seed in range(seeds, 2 * seeds)] for tb in TB_FAMILIES}
+            for name, make in draw.items()}
+    test = {name: {tb: [make(seed, tb) for seed in range(seeds)] for tb in TB_FAMILIES} for name, make in draw.items()}
+    print(f"\nCross-family ({method}): tuned on one family's frames over {TUNING_GRID_TEXT}, tested on every "
+          f"family's other frames; worst Dice for T/B >= 2 / at 1.5")
+    print(f"{'tuned on':<10} {'options':<26}" + "".join(f" {n:>13}" for n in draw))
     for name in draw:
-        at2 = min(worst[(name, tb)][0] for tb in TB_FAMILIES if tb >= 2.0)
-        at15 = worst[(name, 1.5)][0]
-        print(f"{name}: worst Dice {at2:.3f} for T/B >= 2 (goal >= 0.95), {at15:.3f} at T/B 1.5 (goal >= 0.90)")
+        def score(kw):
+            w = _worst(tune[name], method=method, **kw)
+            return min(min(v for tb, v in w.items() if tb >= 2.0), w[1.5] + 0.05)
+        best_kw = max(TUNING_GRID, key=score)
+        cells = []
+        for other in draw:
+            w = _worst(test[other], method=method, **best_kw)
+            cells.append(f"{min(v for tb, v in w.items() if tb >= 2.0):.3f}/{w[1.5]:.3f}")
+        opts = ", ".join(f"{k}={v:g}" for k, v in best_kw.items())
+        print(f"{name:<10} {opts:<26}" + "".join(f" {c:>13}" for c in cells))
+
+
+TUNING_GRID_TEXT = "nu in (60, 125, 250) x close_px in (9, 15)"
 
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--only", choices=("speed", "accuracy", "families"))
+    p.add_argument("--only", choices=("speed", "accuracy", "families", "cross"))
     p.add_argument("--seeds", type=int, default=6, help="frames per family and T/B (families)")
     args = p.parse_args()
     if args.only in (None, "speed"):
@@ -111,6 +160,8 @@ def main():
         accuracy()
     if args.only in (None, "families"):
         families(args.seeds)
+    if args.only in (None, "cross"):
+        cross_family(max(args.seeds // 2, 2))
 
 
 if __name__ == "__main__":

@@ -64,7 +64,7 @@ def test_bad_arguments_are_refused():
             procedure_tree(world.robot, Instruments(world, object()), surgeon=object())
     with pytest.raises(ValueError, match="options.max_rounds"):
         ProcedureOptions(max_rounds=0)
-    with pytest.raises(ValueError, match="options.segmentation must be 'local' or 'thesis', got 'otsu'"):
+    with pytest.raises(ValueError, match=r"options.segmentation must be one of \('local', 'thesis', 'adaptive'\), got 'otsu'"):
         ProcedureOptions(segmentation="otsu")
     with pytest.raises(ValueError, match="options.margin_mm must be a number >= 0, got -0.2"):
         ProcedureOptions(margin_mm=-0.2)

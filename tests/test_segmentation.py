@@ -182,7 +182,7 @@ def test_bad_images_get_clear_errors(image, exc, message):
 
 def test_bad_options_get_clear_errors():
     rgb = make_fluorescence_image(0, size=64).rgb
-    with pytest.raises(ValueError, match="method must be 'local' or 'thesis', got 'otsu'"):
+    with pytest.raises(ValueError, match=r"method must be one of \('local', 'thesis', 'adaptive'\), got 'otsu'"):
         segment_fluorescence(rgb, method="otsu")
     with pytest.raises(ValueError, match="median_px must be odd, got 4"):
         segment_fluorescence(rgb, median_px=4)
@@ -302,3 +302,113 @@ def test_the_families_differ_in_their_own_ways():
         make_family_image("glossy", 1)
     with pytest.raises(ValueError, match="tb_ratio must be > 1"):
         make_family_image("smooth", 1, tb_ratio=1.0)
+
+
+def test_vessels_dim_the_red_emission():
+    """Hemoglobin absorbs the 405 nm excitation: along a vessel the tissue glows less in red,
+    and its reflectance is darker, in the vascular family."""
+    from toolkit.imaging.families import make_family_image
+
+    img = make_family_image("vascular", 2, tb_ratio=3.0, size=256)
+    rgb = cv2.medianBlur(img.rgb, 3).astype(float)
+    plain = img.field & ~img.reflections & (img.fluorophore < 0.02)
+    dark = plain & (rgb[..., 1] < np.percentile(rgb[..., 1][plain], 5))  # the vessels: darkest in green
+    lit = plain & (rgb[..., 1] > np.percentile(rgb[..., 1][plain], 50))
+    assert np.median(rgb[..., 0][dark]) < 0.85 * np.median(rgb[..., 0][lit])
+
+
+# ---------------------------------------------------------------- the adaptive method (issue 31)
+
+
+def _frame(family, seed, tb):
+    from toolkit.imaging.families import make_family_image
+
+    return make_fluorescence_image(seed, tb_ratio=tb) if family == "project" else make_family_image(family, seed,
+                                                                                                   tb_ratio=tb)
+
+
+@pytest.mark.parametrize("family", ["project", "smooth", "speckled"])
+def test_adaptive_holds_across_families(family):
+    """The families the adaptive method was not tuned on, at the thesis' T/B and at 1.5
+    (the benchmark runs 6 frames per cell; this runs 2)."""
+    for tb, goal in ((2.0, 0.95), (3.95, 0.95), (1.5, 0.90)):
+        for seed in (0, 1):
+            f = _frame(family, seed, tb)
+            d = dice(segment_fluorescence(f.rgb, method="adaptive").mask, f.tumor)
+            assert d >= goal, (family, seed, tb, d)
+
+
+def test_adaptive_finds_the_spots_the_reflection_mask_swallows():
+    """Speckled frame 0 at T/B 2: the local method masks each large reflection with a halo that
+    swallows the spots beside it, and its level set takes the whole field; the adaptive one
+    subtracts the measured leak and finds them."""
+    f = _frame("speckled", 0, 2.0)
+    assert dice(segment_fluorescence(f.rgb).mask, f.tumor) < 0.5
+    assert dice(segment_fluorescence(f.rgb, method="adaptive").mask, f.tumor) > 0.95
+
+
+def _two_tumors(seed=0):
+    """Flat tissue with a dim (T/B 1.5) and a bright (T/B 5) disc, photon noise, no reflections."""
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[0:300, 0:300]
+    dim = np.hypot(x - 80, y - 150) < 40
+    bright = np.hypot(x - 210, y - 150) < 40
+    red = 40.0 * (1 + 0.5 * dim + 4.0 * bright)
+    rgb = np.dstack([rng.poisson(red), np.full((300, 300), 110.0), np.full((300, 300), 100.0)])
+    return np.clip(rgb, 0, 255).astype(np.uint8), dim, bright
+
+
+def test_adaptive_judges_each_tumor_against_its_own_background():
+    rgb, dim, bright = _two_tumors()
+    seg = segment_fluorescence(rgb, method="adaptive", fov=None)
+    assert dice(seg.mask & ~bright, dim) > 0.9 and dice(seg.mask & ~dim, bright) > 0.9
+    assert seg.n_regions == 2 and np.allclose(sorted(seg.tb_ratios), [1.5, 5.0], rtol=0.1)
+    assert seg.steps["chan_vese"].n_iter <= 10 and "candidates" in seg.steps and seg.steps["leak"] == 0.0
+
+
+def test_reflections_leak_model_measures_the_leak_and_keeps_tumor_under_the_halo():
+    from toolkit.imaging.glare import remove_reflections
+
+    y, x = np.mgrid[0:300, 0:300].astype(np.float32)
+    field = np.ones((300, 300), bool)
+    tumor = np.hypot(x - 150, y - 150) < 50
+    glare = 400.0 * np.exp(-((x - 170) ** 2 + (y - 150) ** 2) / (2 * 12.0**2))  # on the tumor's edge
+    red = 40.0 * (1 + 1.0 * tumor) + 0.6 * glare
+    green, blue = np.minimum(90.0 + glare, 255), np.minimum(80.0 + glare, 255)
+    r, g, b, mask, leak = remove_reflections(*(np.float32(c) for c in (red, green, blue)), field, level=250.0,
+                                             grow_px=6)
+    assert abs(leak - 0.6) < 0.08
+    assert mask[150, 170] and not mask[150, 110] and mask.sum() < 3000  # only the saturated core
+    halo = (glare > 20) & ~mask
+    assert np.abs(r[halo] - 40.0 * (1 + tumor[halo])).max() < 12  # tumor under the halo keeps its signal
+    assert np.abs(g[halo] - 90.0).max() < 15 and np.abs(r - red)[glare < 1].max() < 1  # the rest is untouched
+    # a frame with no saturated reflection is left as it is
+    r2, *_, m2, k2 = remove_reflections(np.float32(red * 0 + 40), np.float32(green * 0 + 90),
+                                        np.float32(blue * 0 + 80), field, level=250.0, grow_px=6)
+    assert k2 == 0.0 and not m2.any()
+
+
+def test_opening_and_closing_by_reconstruction_keep_the_shapes():
+    from toolkit.imaging.regions import open_close
+
+    m = np.zeros((120, 120), np.uint8)
+    cv2.circle(m, (40, 60), 20, 1, -1)
+    cv2.line(m, (60, 60), (110, 60), 1, 3)  # a tendril 3 px wide
+    m[5:8, 5:8] = 1  # a speck
+    m[48:53, 44:49] = 0  # a hole of 5 px
+    m[58:63, 15:33] = 0  # a slot 5 px wide, open to the outside
+    plain = open_close(m.copy(), 7, 15, {})
+    kept = open_close(m.copy(), 7, 15, {}, reconstruct=True)
+    assert not plain[60, 100] and kept[60, 100]  # the plain opening cuts the tendril off
+    assert not kept[6, 6] and not plain[6, 6]  # the speck goes either way
+    assert kept[50, 46] and plain[50, 46]  # the hole is filled
+    assert not kept[60, 28] and plain[60, 28]  # the slot reaching outside stays open
+
+
+def test_otsu_split_is_plus_or_minus_one():
+    from toolkit.imaging.adaptive import otsu_split
+
+    f = np.zeros((50, 50), np.float32)
+    f[10:20, 10:20] = 200.0
+    phi = otsu_split(f, np.ones_like(f, bool))
+    assert set(np.unique(phi)) == {-1.0, 1.0} and (phi > 0).sum() == 100

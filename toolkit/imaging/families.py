@@ -141,8 +141,10 @@ def _gradient(rng, size, u, v, vessels):
 
 
 def _vessels(rng, size, u, v, vessels):
-    """Autofluorescence brighter along the vessels, under even light."""
-    return 1.0 + float(rng.uniform(0.5, 1.0)) * vessels[1], 1.0
+    """Red emission dimmer along the vessels, under even light: hemoglobin's Soret band (about
+    415 nm) absorbs the 405 nm excitation before it reaches the autofluorophores or the PpIX, so
+    both the background and any tumor under a vessel glow less (by 35-65 % on its centre line)."""
+    return 1.0 - float(rng.uniform(0.35, 0.65)) * vessels[1], 1.0
 
 
 def _vignetting(rng, size, u, v, vessels):

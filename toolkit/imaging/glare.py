@@ -9,7 +9,7 @@ import numpy as np
 
 from .regions import structuring_disc
 
-__all__ = ["fill_glare", "fit_background", "glare_mask"]
+__all__ = ["fill_glare", "fit_background", "glare_mask", "remove_reflections"]
 
 
 def glare_mask(green: np.ndarray, blue: np.ndarray, field: np.ndarray, *, level: float, grow_px: int) -> np.ndarray:
@@ -43,6 +43,92 @@ def glare_mask(green: np.ndarray, blue: np.ndarray, field: np.ndarray, *, level:
         spot = (labels[y0:y1, x0:x1] == c).astype(np.uint8)
         out[y0:y1, x0:x1] |= cv2.dilate(spot, structuring_disc(2 * g + 1)) if g > 0 else spot
     return cv2.resize(out, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool) & field
+
+
+def _local_median(img: np.ndarray, field: np.ndarray) -> np.ndarray:
+    """A median over about a sixth of the field, found on a half-size copy of ``img``; outside
+    ``field`` counts as the field's median, so the black border does not pull the rim down."""
+    h, w = img.shape
+    filled = np.where(field, img, np.float32(np.median(img[field]))) if field.any() else img
+    small = cv2.resize(np.clip(filled, 0, 255).astype(np.uint8), (max(w // 2, 1), max(h // 2, 1)),
+                       interpolation=cv2.INTER_AREA)
+    k = max(3, (min(small.shape) // 6) | 1)
+    return cv2.resize(cv2.medianBlur(small, k), (w, h), interpolation=cv2.INTER_LINEAR).astype(np.float32)
+
+
+def _joined_to(mask: np.ndarray, seed: np.ndarray) -> np.ndarray:
+    """The 8-connected parts of ``mask`` that hold a pixel of ``seed``."""
+    n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    keep = np.zeros(n, bool)
+    keep[labels[seed & mask]] = True
+    keep[0] = False
+    return keep[labels]
+
+
+def remove_reflections(red: np.ndarray, green: np.ndarray, blue: np.ndarray, field: np.ndarray, *, level: float,
+                       grow_px: int):
+    """Laser reflections taken out of a frame by a leak model, not by masking their whole halo.
+
+    A reflection adds glare ``e`` to blue and green and leaks ``k e`` into red (Fig. 4.7),
+    linearly until the detectors saturate. ``e`` is the blue-green reflectance above its local
+    median; ``k`` is measured on this frame where a halo is bright (``e`` above 25 grey levels
+    and 35 % of the median) but not saturated, as the slope of red's excess over ``e`` between
+    the halo's brighter and dimmer halves (medians of each), so tumor under a halo, which adds
+    to both halves alike, does not count as leak. Red loses
+    ``k e`` and blue and green lose ``e``, so tumor under a halo keeps its own signal. Only
+    where blue and green are saturated is ``e`` unknown: those pixels, grown by ``grow_px``,
+    are returned as the mask.
+
+    Returns
+    -------
+    (red, green, blue, mask, leak)
+        The channels without the glare (float32), the saturated reflections, and ``k``.
+    """
+    h, w = red.shape
+    sw, sh = max(w // 2, 1), max(h // 2, 1)
+    half = lambda x: cv2.resize(x, (sw, sh), interpolation=cv2.INTER_AREA)  # noqa: E731
+    # found on a half-size copy (2x2 averaging also drops single salt pixels), applied at full size
+    refl = cv2.addWeighted(blue, 0.7, green, 0.3, 0.0)
+    refl_h = half(refl)
+    field_h = cv2.resize(field.astype(np.uint8), (sw, sh), interpolation=cv2.INTER_NEAREST).astype(bool)
+    local_h = _local_median(refl_h, field_h)
+    excess_h = cv2.max(refl_h - local_h, 0.0)
+    sat = cv2.morphologyEx((half(cv2.max(green, blue)) >= level).astype(np.uint8), cv2.MORPH_OPEN,
+                           structuring_disc(3))  # one channel saturated: e is unknown
+    if grow_px > 0:
+        sat = cv2.dilate(sat, structuring_disc(2 * ((grow_px + 1) // 2) + 1))
+    mask_h = sat.astype(bool) & field_h
+    if not mask_h.any():  # a laser reflection saturates its core: without one there is no glare
+        return red, green, blue, np.zeros((h, w), bool), 0.0
+    # the glare's reach: the excess above 10 grey levels joined to a saturated core (hysteresis),
+    # so the tissue's own brighter patches keep their reflectance and red
+    near = _joined_to((excess_h > 10.0) & field_h, mask_h)
+    # a large reflection lifts the median around it: once more, with its reach filled by the median
+    local_h = _local_median(np.where(near, local_h, refl_h), field_h)
+    excess_h = cv2.max(refl_h - local_h, 0.0)
+    near = _joined_to((excess_h > 10.0) & field_h, mask_h)
+    halo = near & (excess_h > np.maximum(0.35 * local_h, 25.0)) & ~mask_h
+    leak = 0.0
+    if int(halo.sum()) >= 8:
+        red_h = half(red)
+        red_local = _local_median(red_h, field_h)
+        red_local = _local_median(np.where(near, red_local, red_h), field_h)  # as for blue-green
+        e, r = excess_h[halo], (red_h - red_local)[halo]
+        # the slope between the halo's brighter and dimmer halves: a tumor or a background step
+        # under the halo shifts both alike and drops out
+        split = np.median(e)
+        hi, lo = e >= split, e < split
+        if lo.any() and hi.any() and np.median(e[hi]) > np.median(e[lo]):
+            leak = (np.median(r[hi]) - np.median(r[lo])) / (np.median(e[hi]) - np.median(e[lo]))
+        else:
+            leak = np.median(r / e)
+        leak = float(np.clip(leak, 0.0, 2.0))
+    up = lambda x: cv2.resize(x, (w, h), interpolation=cv2.INTER_NEAREST)  # noqa: E731
+    reach = up(near.astype(np.uint8))
+    local = cv2.resize(local_h, (w, h), interpolation=cv2.INTER_LINEAR)
+    glare = cv2.multiply(cv2.max(refl - local, 0.0), reach.astype(np.float32))
+    mask = up(mask_h.astype(np.uint8)).astype(bool) & field
+    return cv2.max(red - leak * glare, 0.0), cv2.max(green - glare, 0.0), cv2.max(blue - glare, 0.0), mask, leak
 
 
 def fill_glare(mask: np.ndarray, glare: np.ndarray) -> np.ndarray:

@@ -128,13 +128,40 @@ def check_sizes(median_px, open_px, close_px, min_area_px):
             as_int(min_area_px, "min_area_px", min=0))
 
 
-def open_close(mask: np.ndarray, open_px: int, close_px: int, steps: dict) -> np.ndarray:
-    """Fig. 4.4's outlier removal: an opening, then a closing (sizes 0 or 1 skip a step)."""
+def _survivors(mask: np.ndarray, size_px: int, *, keep_border: bool = False) -> np.ndarray:
+    """The 8-connected parts of ``mask`` (uint8) that an opening with a ``size_px`` disc does not
+    erase entirely, whole: the opening by reconstruction. A part survives when its erosion by
+    the disc is not empty. ``keep_border``: parts touching the image's edge survive too."""
+    n, labels = cv2.connectedComponents(mask, connectivity=8)
+    keep = np.zeros(n, bool)
+    keep[labels[cv2.erode(mask, structuring_disc(size_px)) > 0]] = True
+    if keep_border:
+        for edge in (labels[0], labels[-1], labels[:, 0], labels[:, -1]):
+            keep[edge] = True
+    keep[0] = False
+    return keep[labels].astype(np.uint8)
+
+
+def open_close(mask: np.ndarray, open_px: int, close_px: int, steps: dict, *, reconstruct: bool = False) -> np.ndarray:
+    """Fig. 4.4's outlier removal: an opening, then a closing (sizes 0 or 1 skip a step).
+
+    ``reconstruct``: both by reconstruction instead, which keep the shapes. The opening drops
+    every region the plain opening would erase entirely but gives back the whole of each one
+    it keeps, thin tendrils included; the closing (the same on the background) fills every hole
+    the plain closing would fill entirely, but leaves open the notches and gaps that reach the
+    background outside, so a ragged margin stays ragged and two tendrils side by side stay two.
+    """
     if open_px > 1:
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, structuring_disc(open_px))
+        if reconstruct:
+            mask = _survivors(mask, open_px)
+        else:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, structuring_disc(open_px))
     steps["opened"] = mask.astype(bool)
     if close_px > 1:
-        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, structuring_disc(close_px))
+        if reconstruct:
+            mask = 1 - _survivors((mask == 0).astype(np.uint8), close_px, keep_border=True)
+        else:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, structuring_disc(close_px))
     return mask.astype(bool)
 
 
@@ -165,9 +192,10 @@ def tb_ratio(image, mask, *, band_px: int = 20, exclude=None) -> float:
     return mean_ratio(img, m, band)
 
 
-def band_around(region: np.ndarray, width: int) -> np.ndarray:
-    """Pixels outside ``region`` within ``width`` of it (Euclidean distance transform)."""
-    dist = cv2.distanceTransform((~region).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+def band_around(region: np.ndarray, width: int, *, precise: bool = True) -> np.ndarray:
+    """Pixels outside ``region`` within ``width`` of it (Euclidean distance transform; with
+    ``precise=False`` its 3 x 3 chamfer approximation, about twice as fast)."""
+    dist = cv2.distanceTransform((~region).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE if precise else 3)
     return (dist > 0) & (dist <= width)
 
 

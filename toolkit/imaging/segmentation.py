@@ -14,7 +14,10 @@
 the thesis' discussion asks for: saturated laser reflections are masked out before Chan-Vese
 (Fig. 4.6), the background autofluorescence is normalised by a smooth fit across the field, so
 the tumor stands out by its T/B rather than its absolute brightness, and regions below
-``min_tb`` are dropped, so an image without tumor gives no regions.
+``min_tb`` are dropped, so an image without tumor gives no regions. ``method="adaptive"``
+(:mod:`.adaptive`, issue 31) takes its thresholds from the frame: the reflections' leak into
+red measured and subtracted, Chan-Vese from the frame's own Otsu split and then in each
+region's own window.
 
 The steps it shares with other methods live in :mod:`.regions` (the result types, the opening
 and closing, regions and T/B), the field of view in :mod:`.field`, and the local method's
@@ -34,11 +37,15 @@ from ._image import as_image
 from .chan_vese import chan_vese
 from .field import find_field, resolve_field
 from .fluorescence import correct_crosstalk_channels
-from .glare import fill_glare, fit_background, glare_mask
+from .adaptive import otsu_split, per_region
+from .glare import fill_glare, fit_background, glare_mask, remove_reflections
 from .options import SEGMENTATION_OPTIONS, segmentation_options
 from .regions import Segmentation, check_sizes, open_close, regions_from_mask
 
-__all__ = ["segment_fluorescence"]
+__all__ = ["METHODS", "segment_fluorescence"]
+
+#: the segmentation routines :func:`segment_fluorescence` runs
+METHODS = ("local", "thesis", "adaptive")
 
 
 def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: float = 125.0, lambda1: float = 2.0,
@@ -54,12 +61,17 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
     rgb : (H, W, 3) or (H, W) array_like
         The frame: RGB with red the fluorescence channel, or the fluorescence channel alone
         (then without crosstalk correction and reflection masking). uint8, uint16 or float.
-    method : {"local", "thesis"}
+    method : {"local", "thesis", "adaptive"}
         ``"thesis"`` runs the routine of Fig. 4.4 as published. ``"local"`` (default) also masks
         saturated reflections, normalises the background autofluorescence across the field,
-        and drops regions with T/B below ``min_tb``.
+        and drops regions with T/B below ``min_tb``. ``"adaptive"`` is ``"local"`` with its
+        thresholds taken from the frame (:mod:`.adaptive`): reflections removed by a leak
+        model measured on the frame (:func:`.glare.remove_reflections`) rather than masked with
+        their halo, Chan-Vese started from the frame's Otsu split, then run again in each
+        region's own window, and an opening by reconstruction that keeps thin tendrils.
     mu, nu, lambda1, lambda2, dt, tol, init, init_size_px
         Chan-Vese parameters (see :func:`chan_vese`); the defaults are the thesis'.
+        ``"adaptive"`` starts from the frame's own split, not from ``init``.
     max_iter : int
         Chan-Vese iterations; the thesis ran at most 10 per frame for its timing.
     b, g : float
@@ -71,9 +83,10 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
     min_area_px : int
         Regions smaller than this are dropped.
     min_tb : float or None
-        ``"local"`` only: regions with a lower T/B ratio are background.
+        Not ``"thesis"``: regions with a lower T/B ratio are background.
     glare_level : float
-        ``"local"`` only: blue and green both at least this (8-bit scale) mark a reflection.
+        Not ``"thesis"``: blue and green both at least this (8-bit scale) mark a reflection
+        (``"adaptive"``: either of them, since one saturated channel hides the glare's size).
     glare_grow_px : int
         Margin added around reflections [pixels].
     fov : "auto", None or (H, W) bool array_like
@@ -88,9 +101,10 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
     -------
     Segmentation
         Mask, contours, per-region T/B, area and centroid, and the intermediate images in
-        ``steps``: ``corrected``, ``smoothed``, ``normalised`` (local), ``glare`` (local),
-        ``chan_vese`` (a :class:`ChanVeseResult`), ``zero_crossing``, ``opened``, ``closed``
-        and ``final``.
+        ``steps``: ``corrected``, ``smoothed``, ``normalised`` (not thesis), ``glare`` (not
+        thesis), ``leak`` (adaptive: the red leak per grey level of glare), ``chan_vese`` (a
+        :class:`ChanVeseResult`), ``candidates`` (adaptive), ``zero_crossing``, ``opened``,
+        ``closed`` and ``final``.
 
     Examples
     --------
@@ -108,8 +122,8 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
                 if given[k] == SEGMENTATION_OPTIONS[k]:
                     given[k] = v
         return segment_fluorescence(rgb, **given)
-    if method not in ("local", "thesis"):
-        raise ValueError(f"method must be 'local' or 'thesis', got {method!r}")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     img = as_image(rgb, "rgb", min_size=16)
     median_px, open_px, close_px, min_area_px = check_sizes(median_px, open_px, close_px, min_area_px)
     band_px = as_int(band_px, "band_px", min=1)
@@ -126,8 +140,13 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
     if not field.any():
         raise ValueError("rgb has no field of view: the image is black")
     steps: dict = {}
+    exclude = np.zeros(shape, bool)
     if img.ndim == 3:
         red, green, blue = cv2.split(img)
+        if method == "adaptive":
+            red, green, blue, exclude, leak = remove_reflections(red, green, blue, field, level=glare_level,
+                                                                 grow_px=glare_grow_px)
+            steps["leak"] = leak
         corrected = correct_crosstalk_channels(red, green, blue, b=as_finite_float(b, "b"), g=as_finite_float(g, "g"))
     else:
         red = img
@@ -146,9 +165,8 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
     steps["smoothed"] = smoothed
 
     valid = field.copy()
-    exclude = np.zeros(shape, bool)
-    if method == "local":
-        if img.ndim == 3:
+    if method != "thesis":
+        if img.ndim == 3 and method == "local":
             exclude = glare_mask(green, blue, field, level=glare_level, grow_px=glare_grow_px)
         steps["glare"] = exclude
         usable = valid & ~exclude
@@ -156,6 +174,7 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
             raise ValueError("rgb has no usable pixels: the field is all reflection")
         background = fit_background(smoothed, usable)
         feature = cv2.divide(smoothed, cv2.max(background, 1e-3))
+        ratio = feature.copy() if method == "adaptive" else None  # the background ratio itself
         # a robust 8-bit scale: background 1 maps to 0, the brightest 0.5 % saturate
         top = float(np.percentile(feature[::4, ::4][usable[::4, ::4]], 99.5))
         k = 255.0 / max(top - 1.0, 0.5)
@@ -167,19 +186,28 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
     else:
         feature = smoothed
 
-    cv = chan_vese(feature, mu=mu, nu=nu, lambda1=lambda1, lambda2=lambda2, dt=dt, max_iter=max_iter, tol=tol,
-                   init=init, init_size_px=init_size_px, mask=valid)
-    steps["chan_vese"] = cv
-    zero = cv.mask
-    if cv.c1 < cv.c2:  # the level set settled with the dim phase inside: tumor is the bright one
-        zero = valid & ~zero
+    adaptive = method == "adaptive"
+    if adaptive:  # Chan-Vese in each region's own window, from the frame's own split
+        zero, cv = per_region(feature, ratio, otsu_split(feature, valid & ~exclude) > 0, valid & ~exclude,
+                              red=red_s, band_px=band_px, open_px=open_px, min_tb=min_tb,
+                              steps=steps, mu=mu, nu=nu,
+                              lambda1=lambda1, lambda2=lambda2, dt=dt, max_iter=max_iter, tol=tol)
+        steps["chan_vese"] = cv
+    else:
+        cv = chan_vese(feature, mu=mu, nu=nu, lambda1=lambda1, lambda2=lambda2, dt=dt, max_iter=max_iter, tol=tol,
+                       init=init, init_size_px=init_size_px, mask=valid)
+        steps["chan_vese"] = cv
+        zero = cv.mask
+        if cv.c1 < cv.c2:  # the level set settled with the dim phase inside: tumor is the bright one
+            zero = valid & ~zero
     steps["zero_crossing"] = zero
-    closed = open_close(zero.astype(np.uint8), open_px, close_px, steps) & valid
+    # adaptive: every region already holds a candidate that survived the opening, so only the closing is left
+    closed = open_close(zero.astype(np.uint8), 0 if adaptive else open_px, close_px, steps, reconstruct=adaptive) & valid
     if exclude.any():
         closed = fill_glare(closed, exclude)
     steps["closed"] = closed
     return regions_from_mask(closed, field, red_s=red_s, corrected=smoothed if img.ndim == 3 else None, exclude=exclude,
-                       band_px=band_px, min_area_px=min_area_px, min_tb=min_tb if method == "local" else None,
+                       band_px=band_px, min_area_px=min_area_px, min_tb=None if method == "thesis" else min_tb,
                        method=method, steps=steps)
 
 

@@ -165,10 +165,12 @@ class ProcedureOptions:
         Execute as the robot believes, with no stereo or SFE feedback
         (:func:`toolkit.control.execute_open_loop`): the ablation that shows what the feedback
         is worth.
-    segmentation : {"local", "thesis"}
+    segmentation : {"local", "thesis", "adaptive"}
         The ``method`` of :func:`toolkit.imaging.segment_fluorescence` for the check and the SFE
         correction. ``"thesis"`` is the thesis' own routine (§4.2), with no glare masking,
         background fit or T/B floor: the ablation that shows what those steps are worth.
+        ``"adaptive"`` takes its thresholds from each frame (issue 31; not yet the default:
+        the trials have not been run with it).
     segmentation_options : dict or path, optional
         More :func:`toolkit.imaging.segment_fluorescence` options, or the tuner's JSON file of
         them (:mod:`toolkit.imaging.options`), checked here; a ``method`` in it gives way to
@@ -230,8 +232,10 @@ class ProcedureOptions:
             raise ValueError(f"options.margin_mm must be a number >= 0, got {self.margin_mm!r}")
         if self.surface_trend not in ("quadratic", None):
             raise ValueError(f"options.surface_trend must be 'quadratic' or None, got {self.surface_trend!r}")
-        if self.segmentation not in ("local", "thesis"):
-            raise ValueError(f"options.segmentation must be 'local' or 'thesis', got {self.segmentation!r}")
+        from ..imaging.segmentation import METHODS
+
+        if self.segmentation not in METHODS:
+            raise ValueError(f"options.segmentation must be one of {METHODS}, got {self.segmentation!r}")
         if self.segmentation_options is not None:
             from ..imaging.options import segmentation_options
 

@@ -21,6 +21,12 @@ import numpy as np
 
 __all__ = ["SegmentationTuner", "TUNER_GROUPS"]
 
+
+def _methods():
+    from ..imaging.segmentation import METHODS
+
+    return METHODS
+
 #: the options by group, as the routine of Fig. 4.4 (and the local extras) runs them
 TUNER_GROUPS = {
     "method": ("method", "fov"),
@@ -178,7 +184,7 @@ class SegmentationTuner:
         for name, v in self.values.items():
             desc = name
             if name == "method":
-                out[name] = W.Dropdown(options=["local", "thesis"], value=v, description=desc)
+                out[name] = W.Dropdown(options=list(_methods()), value=v, description=desc)
             elif name == "fov":  # the field of view: found from the black border, or the whole image
                 out[name] = W.Dropdown(options=[("found (auto)", "auto"), ("whole image", None)], value=v,
                                        description="field")

@@ -1,0 +1,99 @@
+"""What ``segment_fluorescence(method="adaptive")`` adds to the local routine (issue 31): the
+level set starts from the frame's own split, and each region is decided against its own
+background.
+
+- :func:`otsu_split`: the candidates start from Otsu's threshold of the normalised frame,
+  instead of the thesis' fixed circle at the centre (Fig. 4.3), whose outcome depends on what
+  the circle happens to cover: on a frame whose tumor lies off centre, 10 iterations from the
+  circle can settle on a reflection's halo, or on the whole field.
+- :func:`per_region`: Chan-Vese in a window around each candidate region, with the other
+  candidates left out, so a dim tumor is not measured against a bright one's mean.
+
+The reflections' leak model is :func:`.glare.remove_reflections`.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .chan_vese import ChanVeseResult, chan_vese
+from .regions import band_around, mean_ratio, open_close
+
+__all__ = ["otsu_split", "per_region"]
+
+
+def otsu_split(feature: np.ndarray, usable: np.ndarray) -> np.ndarray:
+    """An initial level set: +1 where ``feature`` is above Otsu's threshold over ``usable``, else -1."""
+    f8 = np.clip(feature, 0, 255).astype(np.uint8)
+    t, _ = cv2.threshold(f8[usable].reshape(-1, 1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    return np.where(f8 > t, 1.0, -1.0).astype(np.float32)
+
+
+def _joined(mask: np.ndarray, seed: np.ndarray) -> np.ndarray:
+    """The parts of ``mask`` (8-connected) that overlap ``seed``."""
+    n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    keep = np.zeros(n, bool)
+    keep[labels[seed & mask]] = True
+    keep[0] = False
+    return keep[labels]
+
+
+def per_region(feature, ratio, split, usable, *, red, band_px: int, open_px: int, min_tb, steps: dict,
+               **cv_options):
+    """Chan-Vese in each candidate region's own window.
+
+    Candidates are the pixels above the frame's Otsu ``split`` and every pixel whose background
+    ratio is 3 sigma above the median (sigma from the ratio's lower half, which tumor does not
+    reach) and above the middle of a ``min_tb`` tumor's margin, opened by reconstruction with
+    ``open_px``. A candidate whose T/B on ``red`` (against its ``band_px`` band, as the final test
+    takes it) is not even halfway to ``min_tb`` is background and gets no window. Each window
+    reaches ``2 band_px`` beyond its candidate; the other candidates in it count as neither
+    phase. What the window's contour holds joined to the candidate is kept.
+
+    Returns
+    -------
+    (mask, ChanVeseResult)
+        The regions, and the windows' level sets put together: Φ of each window where it ran
+        (the larger where two overlap), -1 elsewhere; c1 and c2 averaged over the windows by
+        their pixels; the most iterations and the largest last change of any window.
+    """
+    vals = ratio[::4, ::4][usable[::4, ::4]]
+    med = float(np.median(vals))
+    sigma = max(med - float(np.percentile(vals, 15.87)), 0.01)
+    floor = 0.0 if min_tb is None else 0.5 * (min_tb - 1.0) * med  # a tumor of min_tb has its margin's middle there
+    cand = (split | (ratio > med + max(3.0 * sigma, floor))) & usable
+    cand = open_close(cand.astype(np.uint8), open_px, 0, {}, reconstruct=True)
+    steps["candidates"] = cand
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(cand.astype(np.uint8), connectivity=8)
+    out = np.zeros(cand.shape, bool)
+    phi = np.full(cand.shape, -1.0, np.float32)
+    H, W = cand.shape
+    pad = 2 * band_px
+    n_iter, change, s1, s2, n_px = 0, 0.0, 0.0, 0.0, 0
+    for c in range(1, n):
+        x, y, w, h = (int(stats[c, i]) for i in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH,
+                                                  cv2.CC_STAT_HEIGHT))
+        y0, y1, x0, x1 = max(y - pad, 0), min(y + h + pad, H), max(x - pad, 0), min(x + w + pad, W)
+        lab = labels[y0:y1, x0:x1]
+        reg = lab == c
+        win = usable[y0:y1, x0:x1] & ((lab == 0) | reg)  # other candidates are neither phase here
+        if not (win & ~reg).any():  # no background in reach: the candidate stands as it is
+            out[y0:y1, x0:x1] |= reg
+            continue
+        if min_tb is not None:  # a patch of background is not worth its window: T/B, as the final test takes it
+            tb = mean_ratio(red[y0:y1, x0:x1], reg, band_around(reg, band_px, precise=False) & win)
+            if not tb >= 1.0 + 0.5 * (min_tb - 1.0):
+                continue
+        r = chan_vese(feature[y0:y1, x0:x1], init=np.where(reg, 1.0, -1.0).astype(np.float32), mask=win,
+                      **cv_options)
+        inside = r.mask if r.c1 >= r.c2 else (win & ~r.mask)
+        out[y0:y1, x0:x1] |= _joined(inside, reg)
+        p = phi[y0:y1, x0:x1]
+        np.maximum(p, np.where(win, r.phi if r.c1 >= r.c2 else -r.phi, -1.0), out=p)
+        k = int(win.sum())
+        n_iter, change = max(n_iter, r.n_iter), max(change, r.change)
+        s1, s2, n_px = s1 + k * max(r.c1, r.c2), s2 + k * min(r.c1, r.c2), n_px + k
+    result = ChanVeseResult(mask=out, phi=phi, n_iter=n_iter, change=change, c1=s1 / n_px if n_px else 0.0,
+                            c2=s2 / n_px if n_px else 0.0)
+    return out, result
