@@ -49,7 +49,10 @@ def per_region(feature, ratio, split, usable, *, red, band_px: int, open_px: int
     ``open_px``. A candidate whose T/B on ``red`` (against its ``band_px`` band, as the final test
     takes it) is not even halfway to ``min_tb`` is background and gets no window. Each window
     reaches ``2 band_px`` beyond its candidate; the other candidates in it count as neither
-    phase. What the window's contour holds joined to the candidate is kept.
+    phase. What the window's contour holds joined to the candidate is kept if its median
+    background ratio reaches ``min_tb`` too: the final T/B test compares a region with the band
+    around it, which a dark vessel or sulcus alongside can pull down, so a patch of plain tissue
+    between two vessels would pass it; against the fitted background it does not.
 
     Returns
     -------
@@ -88,7 +91,10 @@ def per_region(feature, ratio, split, usable, *, red, band_px: int, open_px: int
         r = chan_vese(feature[y0:y1, x0:x1], init=np.where(reg, 1.0, -1.0).astype(np.float32), mask=win,
                       **cv_options)
         inside = r.mask if r.c1 >= r.c2 else (win & ~r.mask)
-        out[y0:y1, x0:x1] |= _joined(inside, reg)
+        kept = _joined(inside, reg)
+        if min_tb is not None and not (kept.any() and np.median(ratio[y0:y1, x0:x1][kept]) >= min_tb * med):
+            continue  # brighter than the dark vessels or sulci beside it, not than the tissue at large
+        out[y0:y1, x0:x1] |= kept
         p = phi[y0:y1, x0:x1]
         np.maximum(p, np.where(win, r.phi if r.c1 >= r.c2 else -r.phi, -1.0), out=p)
         k = int(win.sum())

@@ -56,6 +56,10 @@ def _local_median(img: np.ndarray, field: np.ndarray) -> np.ndarray:
     return cv2.resize(cv2.medianBlur(small, k), (w, h), interpolation=cv2.INTER_LINEAR).astype(np.float32)
 
 
+#: where the leak outweighs this share of red's own level, the glare is masked rather than subtracted
+LEAK_SHARE_MASKED = 0.5
+
+
 def _joined_to(mask: np.ndarray, seed: np.ndarray) -> np.ndarray:
     """The 8-connected parts of ``mask`` that hold a pixel of ``seed``."""
     n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
@@ -71,13 +75,24 @@ def remove_reflections(red: np.ndarray, green: np.ndarray, blue: np.ndarray, fie
 
     A reflection adds glare ``e`` to blue and green and leaks ``k e`` into red (Fig. 4.7),
     linearly until the detectors saturate. ``e`` is the blue-green reflectance above its local
-    median; ``k`` is measured on this frame where a halo is bright (``e`` above 25 grey levels
-    and 35 % of the median) but not saturated, as the slope of red's excess over ``e`` between
-    the halo's brighter and dimmer halves (medians of each), so tumor under a halo, which adds
-    to both halves alike, does not count as leak. Red loses
-    ``k e`` and blue and green lose ``e``, so tumor under a halo keeps its own signal. Only
-    where blue and green are saturated is ``e`` unknown: those pixels, grown by ``grow_px``,
-    are returned as the mask.
+    median (found twice: the second time with the glare's reach filled by the first median, as
+    a large reflection lifts it), counted where it joins a saturated core. ``k`` is measured on
+    this frame, where a halo is bright (``e`` above 25 grey levels and 35 % of the median) but
+    not saturated, as the slope of red's excess over ``e`` between the halo's brighter and
+    dimmer halves (medians of each): tumor under a halo adds to both halves alike and does not
+    count as leak. Red loses ``k e`` and blue and green lose ``e``, so tumor under a halo keeps
+    its own signal.
+
+    What is masked instead, returned as ``mask``:
+
+    - where blue or green is saturated (``e`` unknown), grown by ``grow_px``;
+    - where the leak is over half of red's own level: there the tissue's shade under the glare
+      (a sulcus, a vessel), which the median does not follow, errs the subtraction by as much
+      as a tumor's signal;
+    - the glare's whole reach, where the halos are too small to measure ``k`` on (under 8
+      half-size pixels); then ``k`` is 0;
+    - blue-green spots far above their surroundings (the rule of :func:`glare_mask`) that hold
+      no saturated core at half size, such as a pinpoint reflection, grown by ``grow_px``.
 
     Returns
     -------
@@ -93,13 +108,20 @@ def remove_reflections(red: np.ndarray, green: np.ndarray, blue: np.ndarray, fie
     field_h = cv2.resize(field.astype(np.uint8), (sw, sh), interpolation=cv2.INTER_NEAREST).astype(bool)
     local_h = _local_median(refl_h, field_h)
     excess_h = cv2.max(refl_h - local_h, 0.0)
-    sat = cv2.morphologyEx((half(cv2.max(green, blue)) >= level).astype(np.uint8), cv2.MORPH_OPEN,
-                           structuring_disc(3))  # one channel saturated: e is unknown
+    # one channel saturated: e is unknown; two of a 2x2 block at least, so a lone salt pixel is not
+    sat = (half((cv2.max(green, blue) >= level).astype(np.float32)) >= 0.5).astype(np.uint8)
     if grow_px > 0:
         sat = cv2.dilate(sat, structuring_disc(2 * ((grow_px + 1) // 2) + 1))
     mask_h = sat.astype(bool) & field_h
-    if not mask_h.any():  # a laser reflection saturates its core: without one there is no glare
+    # pinpoint reflections saturate too few pixels to show at half size: blue-green spots far
+    # above their surroundings (opened, against salt), masked whole where no saturated core holds them
+    spots = cv2.morphologyEx(((excess_h > np.maximum(0.35 * local_h, 25.0)) & field_h).astype(np.uint8),
+                             cv2.MORPH_OPEN, structuring_disc(3)).astype(bool)
+    if not (mask_h.any() or spots.any()):
         return red, green, blue, np.zeros((h, w), bool), 0.0
+    lone = spots & ~_joined_to(spots | mask_h, mask_h)
+    if lone.any() and grow_px > 0:
+        lone = cv2.dilate(lone.astype(np.uint8), structuring_disc(2 * ((grow_px + 1) // 2) + 1)).astype(bool)
     # the glare's reach: the excess above 10 grey levels joined to a saturated core (hysteresis),
     # so the tissue's own brighter patches keep their reflectance and red
     near = _joined_to((excess_h > 10.0) & field_h, mask_h)
@@ -123,11 +145,17 @@ def remove_reflections(red: np.ndarray, green: np.ndarray, blue: np.ndarray, fie
         else:
             leak = np.median(r / e)
         leak = float(np.clip(leak, 0.0, 2.0))
+    else:  # too little halo to measure the leak by: the glare's whole reach is masked instead
+        mask_h = mask_h | near
     up = lambda x: cv2.resize(x, (w, h), interpolation=cv2.INTER_NEAREST)  # noqa: E731
     reach = up(near.astype(np.uint8))
     local = cv2.resize(local_h, (w, h), interpolation=cv2.INTER_LINEAR)
     glare = cv2.multiply(cv2.max(refl - local, 0.0), reach.astype(np.float32))
-    mask = up(mask_h.astype(np.uint8)).astype(bool) & field
+    if leak > 0:
+        # where the leak outweighs half of red's own level, the tissue's shade under the glare (a
+        # sulcus, a vessel) moves the subtraction by as much as a tumor's signal: masked too
+        mask_h = mask_h | (near & (leak * excess_h > LEAK_SHARE_MASKED * red_local))
+    mask = up((mask_h | lone).astype(np.uint8)).astype(bool) & field
     return cv2.max(red - leak * glare, 0.0), cv2.max(green - glare, 0.0), cv2.max(blue - glare, 0.0), mask, leak
 
 
