@@ -68,7 +68,16 @@ def speed(frame):
             times[method] = min(times.get(method, (np.inf, np.inf)), t)
     for method, t in times.items():
         print(f"{method:<34} {t[0] * 1e3:8.1f} {t[1] * 1e3:10.1f} {0.65 / t[0]:9.0f}x")
-    print(f"adaptive / local: {times['adaptive'][0] / times['local'][0]:.2f}x (issue 31's goal <= 1.3x)")
+    print(f"adaptive / local: {times['adaptive'][0] / times['local'][0]:.2f}x on this frame (issue 31's goal <= 1.3x)")
+    # and over a frame of every family (T/B 2.87), the methods alternating frame by frame
+    frames = [make_family_image(f, seed, tb_ratio=2.87).rgb for f in FAMILIES for seed in (0, 1)]
+    total = {m: 0.0 for m in ("local", "adaptive")}
+    for rgb in frames:
+        for m in total:
+            total[m] += best(lambda: segment_fluorescence(rgb, method=m), repeat=7)[0]
+    print(f"over {len(frames)} frames of the three families: local {total['local'] / len(frames) * 1e3:.1f} ms, "
+          f"adaptive {total['adaptive'] / len(frames) * 1e3:.1f} ms per frame, "
+          f"{total['adaptive'] / total['local']:.2f}x")
 
 
 

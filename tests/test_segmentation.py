@@ -408,10 +408,11 @@ def test_opening_and_closing_by_reconstruction_keep_the_shapes():
     assert not kept[60, 28] and plain[60, 28]  # the slot reaching outside stays open
 
 
-def test_otsu_split_is_plus_or_minus_one():
+def test_otsu_split_takes_the_bright_phase():
     from toolkit.imaging.adaptive import otsu_split
 
-    f = np.zeros((50, 50), np.float32)
-    f[10:20, 10:20] = 200.0
-    phi = otsu_split(f, np.ones_like(f, bool))
-    assert set(np.unique(phi)) == {-1.0, 1.0} and (phi > 0).sum() == 100
+    f = np.random.default_rng(0).normal(20.0, 3.0, (50, 50)).astype(np.float32)
+    f[10:20, 10:20] += 150.0
+    split = otsu_split(f, np.ones_like(f, bool))
+    assert split.dtype == bool and split[10:20, 10:20].all() and split.sum() - 100 <= 0.01 * 2400  # the gap's low end
+    assert not otsu_split(f, np.zeros_like(f, bool)).any()  # nothing usable: nothing above

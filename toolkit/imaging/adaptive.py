@@ -24,10 +24,13 @@ __all__ = ["otsu_split", "per_region"]
 
 
 def otsu_split(feature: np.ndarray, usable: np.ndarray) -> np.ndarray:
-    """An initial level set: +1 where ``feature`` is above Otsu's threshold over ``usable``, else -1."""
+    """The pixels of ``feature`` above Otsu's threshold, found over every fourth ``usable`` pixel."""
     f8 = np.clip(feature, 0, 255).astype(np.uint8)
-    t, _ = cv2.threshold(f8[usable].reshape(-1, 1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    return np.where(f8 > t, 1.0, -1.0).astype(np.float32)
+    sample = f8[::2, ::2][usable[::2, ::2]]
+    if sample.size == 0:
+        return np.zeros(feature.shape, bool)
+    t, _ = cv2.threshold(sample.reshape(-1, 1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    return f8 > t
 
 
 def _joined(mask: np.ndarray, seed: np.ndarray) -> np.ndarray:

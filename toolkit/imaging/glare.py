@@ -49,7 +49,8 @@ def _local_median(img: np.ndarray, field: np.ndarray) -> np.ndarray:
     """A median over about a sixth of the field, found on a half-size copy of ``img``; outside
     ``field`` counts as the field's median, so the black border does not pull the rim down."""
     h, w = img.shape
-    filled = np.where(field, img, np.float32(np.median(img[field]))) if field.any() else img
+    sub = img[::4, ::4][field[::4, ::4]]  # the field's median, from every 16th pixel
+    filled = np.where(field, img, np.float32(np.median(sub))) if sub.size else img
     small = cv2.resize(np.clip(filled, 0, 255).astype(np.uint8), (max(w // 2, 1), max(h // 2, 1)),
                        interpolation=cv2.INTER_AREA)
     k = max(3, (min(small.shape) // 6) | 1)

@@ -188,7 +188,7 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
 
     adaptive = method == "adaptive"
     if adaptive:  # Chan-Vese in each region's own window, from the frame's own split
-        zero, cv = per_region(feature, ratio, otsu_split(feature, valid & ~exclude) > 0, valid & ~exclude,
+        zero, cv = per_region(feature, ratio, otsu_split(feature, valid & ~exclude), valid & ~exclude,
                               red=red_s, band_px=band_px, open_px=open_px, min_tb=min_tb,
                               steps=steps, mu=mu, nu=nu,
                               lambda1=lambda1, lambda2=lambda2, dt=dt, max_iter=max_iter, tol=tol)
