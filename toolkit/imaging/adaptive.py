@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from .chan_vese import ChanVeseResult, chan_vese
-from .regions import band_around, mean_ratio, open_close
+from .regions import band_around, mean_ratio, open_close, parts_holding
 
 __all__ = ["otsu_split", "per_region"]
 
@@ -31,15 +31,6 @@ def otsu_split(feature: np.ndarray, usable: np.ndarray) -> np.ndarray:
         return np.zeros(feature.shape, bool)
     t, _ = cv2.threshold(sample.reshape(-1, 1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     return f8 > t
-
-
-def _joined(mask: np.ndarray, seed: np.ndarray) -> np.ndarray:
-    """The parts of ``mask`` (8-connected) that overlap ``seed``."""
-    n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
-    keep = np.zeros(n, bool)
-    keep[labels[seed & mask]] = True
-    keep[0] = False
-    return keep[labels]
 
 
 def per_region(feature, ratio, split, usable, *, red, band_px: int, open_px: int, min_tb, steps: dict,
@@ -94,7 +85,7 @@ def per_region(feature, ratio, split, usable, *, red, band_px: int, open_px: int
         r = chan_vese(feature[y0:y1, x0:x1], init=np.where(reg, 1.0, -1.0).astype(np.float32), mask=win,
                       **cv_options)
         inside = r.mask if r.c1 >= r.c2 else (win & ~r.mask)
-        kept = _joined(inside, reg)
+        kept = parts_holding(inside, reg)
         if min_tb is not None and not (kept.any() and np.median(ratio[y0:y1, x0:x1][kept]) >= min_tb * med):
             continue  # brighter than the dark vessels or sulci beside it, not than the tissue at large
         out[y0:y1, x0:x1] |= kept

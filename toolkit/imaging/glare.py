@@ -7,7 +7,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .regions import structuring_disc
+from .regions import parts_holding, structuring_disc
 
 __all__ = ["fill_glare", "fit_background", "glare_mask", "remove_reflections"]
 
@@ -61,15 +61,6 @@ def _local_median(img: np.ndarray, field: np.ndarray) -> np.ndarray:
 LEAK_SHARE_MASKED = 0.5
 
 
-def _joined_to(mask: np.ndarray, seed: np.ndarray) -> np.ndarray:
-    """The 8-connected parts of ``mask`` that hold a pixel of ``seed``."""
-    n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
-    keep = np.zeros(n, bool)
-    keep[labels[seed & mask]] = True
-    keep[0] = False
-    return keep[labels]
-
-
 def remove_reflections(red: np.ndarray, green: np.ndarray, blue: np.ndarray, field: np.ndarray, *, level: float,
                        grow_px: int):
     """Laser reflections taken out of a frame by a leak model, not by masking their whole halo.
@@ -120,16 +111,16 @@ def remove_reflections(red: np.ndarray, green: np.ndarray, blue: np.ndarray, fie
                              cv2.MORPH_OPEN, structuring_disc(3)).astype(bool)
     if not (mask_h.any() or spots.any()):
         return red, green, blue, np.zeros((h, w), bool), 0.0
-    lone = spots & ~_joined_to(spots | mask_h, mask_h)
+    lone = spots & ~parts_holding(spots | mask_h, mask_h)
     if lone.any() and grow_px > 0:
         lone = cv2.dilate(lone.astype(np.uint8), structuring_disc(2 * ((grow_px + 1) // 2) + 1)).astype(bool)
     # the glare's reach: the excess above 10 grey levels joined to a saturated core (hysteresis),
     # so the tissue's own brighter patches keep their reflectance and red
-    near = _joined_to((excess_h > 10.0) & field_h, mask_h)
+    near = parts_holding((excess_h > 10.0) & field_h, mask_h)
     # a large reflection lifts the median around it: once more, with its reach filled by the median
     local_h = _local_median(np.where(near, local_h, refl_h), field_h)
     excess_h = cv2.max(refl_h - local_h, 0.0)
-    near = _joined_to((excess_h > 10.0) & field_h, mask_h)
+    near = parts_holding((excess_h > 10.0) & field_h, mask_h)
     halo = near & (excess_h > np.maximum(0.35 * local_h, 25.0)) & ~mask_h
     leak = 0.0
     if int(halo.sum()) >= 8:

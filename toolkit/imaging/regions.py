@@ -17,8 +17,8 @@ import numpy as np
 
 from .._validate import as_int
 
-__all__ = ["Region", "Segmentation", "band_around", "check_sizes", "mean_ratio", "open_close", "regions_from_mask",
-           "structuring_disc", "tb_ratio"]
+__all__ = ["Region", "Segmentation", "band_around", "check_sizes", "mean_ratio", "open_close", "parts_holding",
+           "regions_from_mask", "structuring_disc", "tb_ratio"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,18 +128,27 @@ def check_sizes(median_px, open_px, close_px, min_area_px):
             as_int(min_area_px, "min_area_px", min=0))
 
 
-def _survivors(mask: np.ndarray, size_px: int, *, keep_border: bool = False) -> np.ndarray:
-    """The 8-connected parts of ``mask`` (uint8) that an opening with a ``size_px`` disc does not
-    erase entirely, whole: the opening by reconstruction. A part survives when its erosion by
-    the disc is not empty. ``keep_border``: parts touching the image's edge survive too."""
-    n, labels = cv2.connectedComponents(mask, connectivity=8)
+def parts_holding(mask: np.ndarray, seed: np.ndarray, *, keep_border: bool = False) -> np.ndarray:
+    """The 8-connected parts of ``mask`` that hold a pixel of ``seed`` (a reconstruction of
+    ``seed`` within ``mask``), as a bool array. ``keep_border``: parts touching the image's edge
+    too."""
+    mask = np.asarray(mask)
+    n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
     keep = np.zeros(n, bool)
-    keep[labels[cv2.erode(mask, structuring_disc(size_px)) > 0]] = True
+    keep[labels[np.asarray(seed, bool) & (mask > 0)]] = True
     if keep_border:
         for edge in (labels[0], labels[-1], labels[:, 0], labels[:, -1]):
             keep[edge] = True
     keep[0] = False
-    return keep[labels].astype(np.uint8)
+    return keep[labels]
+
+
+def _survivors(mask: np.ndarray, size_px: int, *, keep_border: bool = False) -> np.ndarray:
+    """The parts of ``mask`` (uint8) that an opening with a ``size_px`` disc does not erase
+    entirely, whole: the opening by reconstruction. A part survives when its erosion by the disc
+    is not empty. ``keep_border``: parts touching the image's edge survive too."""
+    eroded = cv2.erode(mask, structuring_disc(size_px)) > 0
+    return parts_holding(mask, eroded, keep_border=keep_border).astype(np.uint8)
 
 
 def open_close(mask: np.ndarray, open_px: int, close_px: int, steps: dict, *, reconstruct: bool = False) -> np.ndarray:
