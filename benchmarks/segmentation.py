@@ -96,6 +96,7 @@ def accuracy():
 METHODS_COMPARED = ("local", "adaptive", "thesis")
 #: the grid the cross-family tuning searches (the two options a lab is most likely to tune)
 TUNING_GRID = [dict(nu=nu, close_px=c) for nu in (60.0, 125.0, 250.0) for c in (9, 15)]
+TUNING_GRID_TEXT = "nu in (60, 125, 250) x close_px in (9, 15)"
 
 
 def _draws():
@@ -154,8 +155,6 @@ def cross_family(seeds: int, method: str = "adaptive"):
         opts = ", ".join(f"{k}={v:g}" for k, v in best_kw.items())
         print(f"{name:<10} {opts:<26}" + "".join(f" {c:>13}" for c in cells))
 
-
-TUNING_GRID_TEXT = "nu in (60, 125, 250) x close_px in (9, 15)"
 
 
 def main():

@@ -416,3 +416,18 @@ def test_otsu_split_takes_the_bright_phase():
     split = otsu_split(f, np.ones_like(f, bool))
     assert split.dtype == bool and split[10:20, 10:20].all() and split.sum() - 100 <= 0.01 * 2400  # the gap's low end
     assert not otsu_split(f, np.zeros_like(f, bool)).any()  # nothing usable: nothing above
+
+
+def test_the_step_plot_shows_what_the_adaptive_method_did():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from toolkit.viz import plot_segmentation_steps
+
+    f = _frame("speckled", 0, 2.0)
+    axes = plot_segmentation_steps(f.rgb, segment_fluorescence(f.rgb, method="adaptive"))
+    titles = [a.get_title() for a in axes]
+    assert any(t.startswith("candidates") for t in titles) and "closing by reconstruction" in titles
+    assert not any("opening" == t for t in titles)
+    plain = plot_segmentation_steps(f.rgb, segment_fluorescence(f.rgb))
+    assert "opening" in [a.get_title() for a in plain]

@@ -102,8 +102,9 @@ def remove_reflections(red: np.ndarray, green: np.ndarray, blue: np.ndarray, fie
     excess_h = cv2.max(refl_h - local_h, 0.0)
     # one channel saturated: e is unknown; two of a 2x2 block at least, so a lone salt pixel is not
     sat = (half((cv2.max(green, blue) >= level).astype(np.float32)) >= 0.5).astype(np.uint8)
-    if grow_px > 0:
-        sat = cv2.dilate(sat, structuring_disc(2 * ((grow_px + 1) // 2) + 1))
+    grow = structuring_disc(2 * ((grow_px + 1) // 2) + 1) if grow_px > 0 else None  # grow_px at half size
+    if grow is not None:
+        sat = cv2.dilate(sat, grow)
     mask_h = sat.astype(bool) & field_h
     # pinpoint reflections saturate too few pixels to show at half size: blue-green spots far
     # above their surroundings (opened, against salt), masked whole where no saturated core holds them
@@ -112,8 +113,8 @@ def remove_reflections(red: np.ndarray, green: np.ndarray, blue: np.ndarray, fie
     if not (mask_h.any() or spots.any()):
         return red, green, blue, np.zeros((h, w), bool), 0.0
     lone = spots & ~parts_holding(spots | mask_h, mask_h)
-    if lone.any() and grow_px > 0:
-        lone = cv2.dilate(lone.astype(np.uint8), structuring_disc(2 * ((grow_px + 1) // 2) + 1)).astype(bool)
+    if lone.any() and grow is not None:
+        lone = cv2.dilate(lone.astype(np.uint8), grow).astype(bool)
     # the glare's reach: the excess above 10 grey levels joined to a saturated core (hysteresis),
     # so the tissue's own brighter patches keep their reflectance and red
     near = parts_holding((excess_h > 10.0) & field_h, mask_h)

@@ -169,8 +169,9 @@ class ProcedureOptions:
         The ``method`` of :func:`toolkit.imaging.segment_fluorescence` for the check and the SFE
         correction. ``"thesis"`` is the thesis' own routine (§4.2), with no glare masking,
         background fit or T/B floor: the ablation that shows what those steps are worth.
-        ``"adaptive"`` takes its thresholds from each frame (issue 31; not yet the default:
-        the trials have not been run with it).
+        ``"adaptive"`` takes its thresholds from each frame (issue 31; not yet the default: on
+        89 trials it succeeded in 89 against the default's 86, with 8 extra rounds, a difference
+        the trials cannot yet tell; docs/imaging.md).
     segmentation_options : dict or path, optional
         More :func:`toolkit.imaging.segment_fluorescence` options, or the tuner's JSON file of
         them (:mod:`toolkit.imaging.options`), checked here; a ``method`` in it gives way to

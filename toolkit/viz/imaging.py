@@ -52,8 +52,13 @@ def plot_segmentation_steps(rgb, segmentation, *, axes=None):
     if "normalised" in st:
         panels.append(("background-normalised, reflections out", st["normalised"]))
     cv = st["chan_vese"]
-    panels += [(f"zero crossing after {cv.n_iter} Chan-Vese iterations", st["zero_crossing"]),
-               ("7x7 opening", st["opened"]), ("15x15 closing", st["closed"])]
+    if segmentation.method == "adaptive":  # candidates first, Chan-Vese in each one's window, shapes kept
+        panels += [("candidates: Otsu split and 3 sigma, opened by reconstruction", st["candidates"]),
+                   (f"Chan-Vese in each candidate's window (up to {cv.n_iter} iterations)", st["zero_crossing"]),
+                   ("closing by reconstruction", st["closed"])]
+    else:
+        panels += [(f"zero crossing after {cv.n_iter} Chan-Vese iterations", st["zero_crossing"]),
+                   ("opening", st["opened"]), ("closing", st["closed"])]
     n = len(panels) + 1
     if axes is None:
         cols = 3

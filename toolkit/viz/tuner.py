@@ -23,9 +23,10 @@ __all__ = ["SegmentationTuner", "TUNER_GROUPS"]
 
 
 def _methods():
-    from ..imaging.segmentation import METHODS
+    from ..imaging.segmentation import METHODS  # imported when a widget is made, not with the package
 
     return METHODS
+
 
 #: the options by group, as the routine of Fig. 4.4 (and the local extras) runs them
 TUNER_GROUPS = {
