@@ -25,12 +25,14 @@ bench: setup
 	@for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 # N randomized trials of the whole procedure (seeds 0 .. N-1) on a local Dask cluster (resumes an
-# interrupted run, and extends a shorter one); the stored result in data/trials/ is this run's table
+# interrupted run, and extends a shorter one, also from the stored table's trials of this same code);
+# the stored result in data/trials/ is this run's table, with the failures' pictures
 N ?= 100
 trials: setup
-	$(PY) -m toolkit.trials --n $(N) --out out/trials
+	$(PY) -m toolkit.trials --n $(N) --out out/trials $(if $(wildcard data/trials/trials.parquet),--resume-from data/trials/trials.parquet)
 	@mkdir -p data/trials
 	$(PY) -c "from toolkit.trials import load_results; load_results('out/trials').to_parquet('data/trials/trials.parquet', index=False)"
+	rm -rf data/trials/pictures && mkdir -p data/trials/pictures && (cp out/trials/pictures/*.png data/trials/pictures/ 2>/dev/null || true)
 
 # every ablation arm (toolkit.trials.ablation.ABLATIONS) on the same seeds 0..N_ABLATION-1, resumable
 N_ABLATION ?= 200

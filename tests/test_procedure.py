@@ -166,7 +166,11 @@ def test_an_e_stop_during_execution_is_recovered(tmp_path):
         assert "stopped: refused" in aborted[0]["aborted"] and "E_STOP" in aborted[0]["aborted"]
         stopped = [ex for ex in aborted[0]["execution"].values() if not ex.completed]
         assert len(stopped) == 1 and len(stopped[0].via_points) >= 4  # what it did before the E-stop
-        assert not result.rounds[-1].get("aborted") and result.rounds[-1]["check"]
+        # the round after the recovery treats and checks; none after it is aborted (with the adaptive
+        # segmentation, a wet glint the check takes for tumor can add a round that finds nothing)
+        after = result.rounds[1]
+        assert after["execution"] and all(ex.completed for ex in after["execution"].values()) and after["check"]
+        assert not any(r.get("aborted") for r in result.rounds[1:])
 
 
 def test_halting_mid_execution_stops_the_robot_within_a_tick():

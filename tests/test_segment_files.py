@@ -35,7 +35,7 @@ def test_an_options_file_reaches_the_segmentation_and_the_procedure(tmp_path, im
     assert seg.method == "thesis"
     same = segment_fluorescence(img, method="thesis", min_area_px=80)
     assert np.array_equal(seg.mask, same.mask)
-    assert segment_fluorescence(img, options=path, method="local").method == "thesis"  # the default gives way
+    assert segment_fluorescence(img, options=path, method="adaptive").method == "thesis"  # the default gives way
     opts = ProcedureOptions(segmentation_options=path)
     assert opts.segmentation_options == {"method": "thesis", "min_area_px": 80}
     (tmp_path / "bad.json").write_text('{"min_area": 3}')

@@ -99,10 +99,14 @@ def test_nothing_is_segmented_along_the_black_border():
 
 
 def test_steps_are_kept_in_order():
-    seg = segment_fluorescence(make_fluorescence_image(0).rgb)
+    seg = segment_fluorescence(make_fluorescence_image(0).rgb, method="local")
     assert list(seg.steps) == ["corrected", "smoothed", "glare", "normalised", "chan_vese", "zero_crossing",
                                "opened", "closed", "final"]
     assert seg.steps["chan_vese"].n_iter <= 10
+    default = segment_fluorescence(make_fluorescence_image(0).rgb)
+    assert default.method == "adaptive"
+    assert list(default.steps) == ["leak", "corrected", "smoothed", "glare", "normalised", "candidates",
+                                   "chan_vese", "zero_crossing", "opened", "closed", "final"]
     thesis = segment_fluorescence(make_fluorescence_image(0).rgb, method="thesis")
     assert "normalised" not in thesis.steps and thesis.method == "thesis"
 
@@ -346,8 +350,8 @@ def test_adaptive_finds_the_spots_the_reflection_mask_swallows():
     swallows the spots beside it, and its level set takes the whole field; the adaptive one
     subtracts the measured leak and finds them."""
     f = _frame("speckled", 0, 2.0)
-    assert dice(segment_fluorescence(f.rgb).mask, f.tumor) < 0.5
-    assert dice(segment_fluorescence(f.rgb, method="adaptive").mask, f.tumor) > 0.94
+    assert dice(segment_fluorescence(f.rgb, method="local").mask, f.tumor) < 0.5
+    assert dice(segment_fluorescence(f.rgb).mask, f.tumor) > 0.94
 
 
 def _two_tumors(seed=0):
@@ -429,5 +433,6 @@ def test_the_step_plot_shows_what_the_adaptive_method_did():
     titles = [a.get_title() for a in axes]
     assert any(t.startswith("candidates") for t in titles) and "closing by reconstruction" in titles
     assert not any("opening" == t for t in titles)
-    plain = plot_segmentation_steps(f.rgb, segment_fluorescence(f.rgb))
+    plain = plot_segmentation_steps(f.rgb, segment_fluorescence(f.rgb, method="local"))
     assert "opening" in [a.get_title() for a in plain]
+

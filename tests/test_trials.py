@@ -3,6 +3,7 @@ identical with 1 and 2 workers, resumed without redoing a trial, failures kept w
 and traceback, the report, and one real trial judged by the tissue."""
 
 import json
+import re
 import threading
 
 import numpy as np
@@ -10,8 +11,8 @@ import pandas as pd
 import pytest
 from shapely.geometry import Polygon
 
-from toolkit.trials import (HARD_CASES, REASONS, TrialReason, TrialResult, TrialSpec, load_results, run_trial, run_trials,
-                            summary, wilson_interval, write_report)
+from toolkit.trials import (HARD_CASES, REASONS, TrialReason, TrialResult, TrialSpec, code_version, load_results,
+                            restore_parts, run_trial, run_trials, summary, wilson_interval, write_report)
 
 
 def outlines(spec):
@@ -192,6 +193,8 @@ def test_one_or_two_workers_give_the_same_table_and_a_failure_keeps_its_tracebac
     assert bad["reason"] == "procedure error" and "the simulator fell over" in bad["traceback"]
     assert set(one["reason"]) <= set(REASONS) | {""}
     assert len(list((tmp_path / "one").glob("part-*.parquet"))) == 6
+    code = code_version()  # each row says which code made it: a commit, "+changes" if the package differs
+    assert set(one["code"]) == {code} and re.fullmatch(r"[0-9a-f]{7}(\+changes)?|\d+\.\d+\.\d+", code)
 
 
 def test_an_interrupted_run_resumes_without_redoing_a_trial(threads_client, tmp_path):
@@ -205,6 +208,29 @@ def test_an_interrupted_run_resumes_without_redoing_a_trial(threads_client, tmp_
     keep = [c for c in first.columns if c != "wall_total_s"]
     pd.testing.assert_frame_equal(first[keep], again[keep])
     pd.testing.assert_frame_equal(load_results(tmp_path)[keep], again[keep])
+
+
+def test_a_stored_table_resumes_with_only_its_own_codes_trials(threads_client, tmp_path):
+    client = threads_client(2)
+    first = run_trials(4, client=client, out=tmp_path / "a", progress=False, trial=fake_trial)
+    stored = first.copy()
+    stored.loc[stored["seed"] == 1, "code"] = "0000000"  # a trial some other code made
+    stored.to_parquet(tmp_path / "stored.parquet", index=False)
+    (tmp_path / "pictures").mkdir()
+    (tmp_path / "pictures" / "trial-0000002.png").write_bytes(b"png")
+    assert restore_parts(tmp_path / "stored.parquet", tmp_path / "b", pictures=tmp_path / "pictures",
+                         code=code_version()) == 3
+    assert (tmp_path / "b" / "pictures" / "trial-0000002.png").read_bytes() == b"png"
+    assert restore_parts(stored, tmp_path / "b", code=code_version()) == 0  # parts already there stay
+    CALLS.clear()
+    again = run_trials(5, client=client, out=tmp_path / "b", progress=False, trial=fake_trial)
+    assert sorted(CALLS) == [1, 4]  # the other code's trial runs again, and the one the table lacked
+    keep = [c for c in first.columns if c != "wall_total_s"]
+    pd.testing.assert_frame_equal(again[keep].iloc[:4], first[keep])
+    with pytest.raises(ValueError, match="'seed' and 'success'"):
+        restore_parts(pd.DataFrame({"x": [1]}), tmp_path / "c")
+    with pytest.raises(FileNotFoundError, match="no stored run"):
+        restore_parts(tmp_path / "missing.parquet", tmp_path / "c")
 
 
 def test_the_report_of_a_tiny_run(threads_client, tmp_path):

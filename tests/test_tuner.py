@@ -49,7 +49,7 @@ def test_the_widgets_resegment_your_image_not_the_generated_one(own):
 def test_the_export_is_the_options_file_the_commands_take(own, tmp_path):
     d, _ = own
     t = SegmentationTuner(d / "mine.tif", truth=d / "mine_truth.png")
-    t.set(min_tb=1.5, close_px=11, method="local")
+    t.set(min_tb=1.5, close_px=11, method="adaptive")
     assert t.options == {"min_tb": 1.5, "close_px": 11}
     path = t.export(tmp_path / "tuned.json")
     again = segment_fluorescence(t.image, options=path)

@@ -10,14 +10,14 @@
 6. the final contours;
 7. per region, the T/B ratio against a 20-pixel band outside it (Fig. 4.9).
 
-``method="thesis"`` does exactly that. The default ``method="local"`` adds three steps that
-the thesis' discussion asks for: saturated laser reflections are masked out before Chan-Vese
-(Fig. 4.6), the background autofluorescence is normalised by a smooth fit across the field, so
-the tumor stands out by its T/B rather than its absolute brightness, and regions below
-``min_tb`` are dropped, so an image without tumor gives no regions. ``method="adaptive"``
-(:mod:`.adaptive`, issue 31) takes its thresholds from the frame: the reflections' leak into
-red measured and subtracted, Chan-Vese from the frame's own Otsu split and then in each
-region's own window.
+``method="thesis"`` does exactly that. ``method="local"`` adds three steps that the thesis'
+discussion asks for: saturated laser reflections are masked out before Chan-Vese (Fig. 4.6), the
+background autofluorescence is normalised by a smooth fit across the field, so the tumor stands
+out by its T/B rather than its absolute brightness, and regions below ``min_tb`` are dropped, so
+an image without tumor gives no regions. The default, ``method="adaptive"`` (:mod:`.adaptive`,
+issue 31), also takes its thresholds from the frame: the reflections' leak into red measured and
+subtracted, Chan-Vese from the frame's own Otsu split and then in each region's own window. It
+holds on image families the others were not tuned on (docs/imaging.md).
 
 The steps it shares with other methods live in :mod:`.regions` (the result types, the opening
 and closing, regions and T/B), the field of view in :mod:`.field`, and the local method's
@@ -48,7 +48,7 @@ __all__ = ["METHODS", "segment_fluorescence"]
 METHODS = ("local", "thesis", "adaptive")
 
 
-def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: float = 125.0, lambda1: float = 2.0,
+def segment_fluorescence(rgb, *, method: str = "adaptive", mu: float = 1.0, nu: float = 125.0, lambda1: float = 2.0,
                          lambda2: float = 2.1, dt: float = 0.1, max_iter: int = 10, tol: float = 0.1,
                          init="circle", init_size_px: float = 50.0, b: float = 0.7, g: float = 0.3,
                          median_px: int = 3, open_px: int = 7, close_px: int = 15, band_px: int = 20,
@@ -62,9 +62,9 @@ def segment_fluorescence(rgb, *, method: str = "local", mu: float = 1.0, nu: flo
         The frame: RGB with red the fluorescence channel, or the fluorescence channel alone
         (then without crosstalk correction and reflection masking). uint8, uint16 or float.
     method : {"local", "thesis", "adaptive"}
-        ``"thesis"`` runs the routine of Fig. 4.4 as published. ``"local"`` (default) also masks
+        ``"thesis"`` runs the routine of Fig. 4.4 as published. ``"local"`` also masks
         saturated reflections, normalises the background autofluorescence across the field,
-        and drops regions with T/B below ``min_tb``. ``"adaptive"`` is ``"local"`` with its
+        and drops regions with T/B below ``min_tb``. ``"adaptive"`` (default) is ``"local"`` with its
         thresholds taken from the frame (:mod:`.adaptive`): reflections removed by a leak
         model measured on the frame (:func:`.glare.remove_reflections`) rather than masked with
         their halo, Chan-Vese started from the frame's Otsu split, then run again in each

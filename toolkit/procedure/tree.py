@@ -169,9 +169,9 @@ class ProcedureOptions:
         The ``method`` of :func:`toolkit.imaging.segment_fluorescence` for the check and the SFE
         correction. ``"thesis"`` is the thesis' own routine (§4.2), with no glare masking,
         background fit or T/B floor: the ablation that shows what those steps are worth.
-        ``"adaptive"`` takes its thresholds from each frame (issue 31; not yet the default: on
-        89 trials it succeeded in 89 against the default's 86, with 8 extra rounds, a difference
-        the trials cannot yet tell; docs/imaging.md).
+        ``"adaptive"`` (default) takes its thresholds from each frame (issue 31): on 89 trials
+        it succeeded in 89 against ``"local"``'s 86, whose three failures were edge slivers its
+        check called clean, at the cost of 8 extra rounds (docs/imaging.md).
     segmentation_options : dict or path, optional
         More :func:`toolkit.imaging.segment_fluorescence` options, or the tuner's JSON file of
         them (:mod:`toolkit.imaging.options`), checked here; a ``method`` in it gives way to
@@ -206,7 +206,7 @@ class ProcedureOptions:
     correct_with_sfe: bool = True
     follow_tissue: bool = True
     open_loop: bool = False
-    segmentation: str = "local"
+    segmentation: str = "adaptive"
     segmentation_options: dict | str | None = None
     clean_area_mm2: float = 0.1
     max_replans: int = 2

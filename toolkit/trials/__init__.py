@@ -9,11 +9,12 @@
 - :func:`write_report`: ``trials.html``.
 """
 
-from .batch import STORED_RESULT, load_results, load_stored, local_cluster, run_trials
+from .batch import STORED_RESULT, code_version, load_results, load_stored, local_cluster, restore_parts, run_trials
 from .report import write_report
 from .stats import summary, wilson_interval
 from .run import REASONS, TrialReason, TrialResult, run_trial
 from .spec import HARD_CASES, TrialSpec
 
 __all__ = ["HARD_CASES", "REASONS", "STORED_RESULT", "load_stored", "TrialReason", "TrialResult", "TrialSpec",
-           "load_results", "local_cluster", "run_trial", "run_trials", "summary", "wilson_interval", "write_report"]
+           "code_version", "load_results", "local_cluster", "restore_parts", "run_trial", "run_trials", "summary",
+           "wilson_interval", "write_report"]

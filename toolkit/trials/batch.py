@@ -6,7 +6,8 @@ client is given, or any cluster through its client or scheduler address. Each re
 as it arrives, as one Parquet part per trial (``out/part-<seed>.parquet``, written to a
 temporary name and renamed, so a part is whole or absent). A run that is interrupted and
 started again reads the parts already there and runs only the trials that are missing; a
-failed trial's outcome picture goes to ``out/pictures/``.
+failed trial's outcome picture goes to ``out/pictures/``. :func:`restore_parts` turns a stored
+table back into parts, so a run kept only as its table resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ from .._validate import as_int
 from .run import run_trial
 from .spec import TrialSpec
 
-__all__ = ["run_trials", "local_cluster", "load_results", "load_stored", "trial_seeds", "STORED_RESULT"]
+__all__ = ["run_trials", "local_cluster", "load_results", "load_stored", "trial_seeds", "code_version", "restore_parts",
+           "STORED_RESULT"]
 
 STORED_RESULT = Path(__file__).resolve().parents[2] / "data" / "trials" / "trials.parquet"
 
@@ -43,8 +45,36 @@ def _part(out: Path, seed: int) -> Path:
     return out / f"part-{seed:07d}.parquet"
 
 
-def _write(out: Path, result) -> None:
-    row = pd.DataFrame([result.to_row()])
+def code_version() -> str:
+    """The code a run's trials ran on: the last commit that changed the package, ``toolkit/``
+    (``"1a2b3c4"``; ``"1a2b3c4+changes"`` when its tracked files differ from that commit), or
+    ``toolkit.__version__`` outside a checkout. A commit of documents or data alone leaves it as
+    it was. Each trial's row keeps it in its ``code`` column, so a table stored over several
+    sessions says which code made which rows."""
+    import subprocess
+
+    from .. import __version__
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        def git(*args):
+            return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True,
+                                  check=True, timeout=10).stdout.strip()
+
+        commit = git("log", "-1", "--format=%h", "--abbrev=7", "--", "toolkit")
+        changed = git("status", "--porcelain", "--untracked-files=no", "--", "toolkit")
+    except (OSError, subprocess.SubprocessError):
+        return __version__
+    if not commit:
+        return __version__
+    return commit + ("+changes" if changed else "")
+
+
+def _row(result, code: str) -> pd.DataFrame:
+    return pd.DataFrame([{**result.to_row(), "code": code}])
+
+
+def _write(out: Path, row: pd.DataFrame, result) -> None:
     tmp = out / f".part-{result.seed:07d}.{os.getpid()}.tmp"
     row.to_parquet(tmp, index=False)
     os.replace(tmp, _part(out, result.seed))
@@ -52,6 +82,41 @@ def _write(out: Path, result) -> None:
         pictures = out / "pictures"
         pictures.mkdir(exist_ok=True)
         (pictures / f"trial-{result.seed:07d}.png").write_bytes(result.picture)
+
+
+def restore_parts(table, out, *, pictures=None, code=None) -> int:
+    """Write the rows of a stored run (``table``: a results DataFrame or its Parquet file) as parts
+    under ``out`` where ``out`` has none for that seed, so :func:`run_trials` resumes the stored
+    run instead of redoing it: a run spread over several sessions or machines, with only the
+    stored table kept between them. ``pictures`` (a folder of ``trial-<seed>.png``) restores the
+    failed trials' pictures too. ``code`` (a :func:`code_version`) restores only the rows that code
+    made, so trials of other code are run again rather than mixed in. Returns the number of parts
+    written."""
+    if not isinstance(table, pd.DataFrame):
+        path = Path(table)
+        if not path.is_file():
+            raise FileNotFoundError(f"table: no stored run at {path}")
+        table = pd.read_parquet(path)
+    if "seed" not in table or "success" not in table:
+        raise ValueError(f"table must be a trials table with 'seed' and 'success' columns, got {list(table.columns)[:8]}")
+    if code is not None:
+        table = table[table["code"] == code] if "code" in table else table.iloc[:0]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = 0
+    for _, r in table.iterrows():
+        seed = int(r["seed"])
+        if _part(out, seed).exists():
+            continue
+        tmp = out / f".part-{seed:07d}.{os.getpid()}.tmp"
+        pd.DataFrame([dict(r)]).to_parquet(tmp, index=False)
+        os.replace(tmp, _part(out, seed))
+        written += 1
+        picture = Path(pictures) / f"trial-{seed:07d}.png" if pictures is not None else None
+        if picture is not None and picture.is_file():
+            (out / "pictures").mkdir(exist_ok=True)
+            (out / "pictures" / picture.name).write_bytes(picture.read_bytes())
+    return written
 
 
 def load_results(out) -> pd.DataFrame:
@@ -197,6 +262,7 @@ def run_trials(n: int, *, seed: int = 0, client=None, out=None, progress: bool =
     if todo:
         from distributed import as_completed
 
+        code = code_version()
         c, close = _client(client)
         try:
             specs = [TrialSpec.from_seed(s, through_cell=bool(through_cell), **overrides) for s in todo]
@@ -210,9 +276,10 @@ def run_trials(n: int, *, seed: int = 0, client=None, out=None, progress: bool =
                 for future in as_completed(futures):
                     result = future.result()
                     future.release()  # its result is kept here; the cluster need not hold it
+                    row = _row(result, code)
                     if out is not None:
-                        _write(out, result)
-                    rows.append(pd.DataFrame([result.to_row()]))
+                        _write(out, row, result)
+                    rows.append(row)
                     if bar is not None:
                         bar.update(1)
                         bar.set_postfix(success=f"{sum(bool(r['success'].iloc[0]) for r in rows)}/{len(rows)}")

@@ -79,6 +79,10 @@ def measured_table(df: pd.DataFrame) -> str:
         ("worker peak memory", f"median {df['peak_rss_mb'].median() / 1024:.2f} GB, max "
                                f"{df['peak_rss_mb'].max() / 1024:.2f} GB", ""),
     ]
+    if "code" in df:  # the commit each row ran on (runs stored before it was kept lack it)
+        code = df["code"].fillna("not recorded")
+        rows.append(("code (commit: trials)", ", ".join(f"`{c}`: {k}" for c, k in code.value_counts().sort_index().items()),
+                     ""))
     lines = ["| | measured | goal / thesis |", "| --- | --- | --- |"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
     return "\n".join(lines)
