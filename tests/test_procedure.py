@@ -68,6 +68,8 @@ def test_bad_arguments_are_refused():
         ProcedureOptions(segmentation="otsu")
     with pytest.raises(ValueError, match="options.margin_mm must be a number >= 0, got -0.2"):
         ProcedureOptions(margin_mm=-0.2)
+    with pytest.raises(ValueError, match="options.surface_margin_mm must be a number >= 0, got nan"):
+        ProcedureOptions(surface_margin_mm=float("nan"))
     with pytest.raises(ValueError, match="spot_tol_mm must be > 0, got 0"):
         ProcedureOptions(tool=Tool(spot_tol_mm=0))
     with pytest.raises(TypeError, match="options.tool must be a toolkit.tool.Tool, got float"):

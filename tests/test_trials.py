@@ -227,6 +227,11 @@ def test_a_stored_table_resumes_with_only_its_own_codes_trials(threads_client, t
     assert sorted(CALLS) == [1, 4]  # the other code's trial runs again, and the one the table lacked
     keep = [c for c in first.columns if c != "wall_total_s"]
     pd.testing.assert_frame_equal(again[keep].iloc[:4], first[keep])
+    other = pd.read_parquet(tmp_path / "b" / "part-0000000.parquet").assign(code="0000000")
+    other.to_parquet(tmp_path / "b" / "part-0000000.parquet", index=False)  # a part other code left in the folder
+    CALLS.clear()
+    third = run_trials(5, client=client, out=tmp_path / "b", progress=False, trial=fake_trial)
+    assert CALLS == [0] and set(third["code"]) == {code_version()} and set(load_results(tmp_path / "b")["code"]) == {code_version()}
     with pytest.raises(ValueError, match="'seed' and 'success'"):
         restore_parts(pd.DataFrame({"x": [1]}), tmp_path / "c")
     with pytest.raises(FileNotFoundError, match="no stored run"):
@@ -305,6 +310,17 @@ def test_a_trial_through_the_cell_draws_its_link_and_leaves_the_rest_as_it_was()
     assert TrialSpec.from_seed(9, through_cell=True, link={}).link == {}  # a clean link, asked for
     with pytest.raises(ValueError, match="link has unknown fault option"):
         TrialSpec.from_seed(9, link={"lossy": 0.1})
+
+
+def test_a_small_spot_past_the_clouds_edge_is_found():
+    """Trial 214 of the 1000-trial run: a 1.9 mm² spot near the rim, past the stereo cloud's edge,
+    in view of one scan frame. A wall model 1 mm past the cloud has nothing under it, so it was
+    never localized; 2.5 mm (the default ``surface_margin_mm``) holds it."""
+    r = run_trial(TrialSpec.from_seed(214))
+    assert r.traceback == "", r.traceback
+    assert r.success and r.residues[0]["shape"] == "spot" and r.residues[0]["detected"] and r.collisions == 0
+    before = run_trial(TrialSpec.from_seed(214, options={"surface_margin_mm": 1.0}))
+    assert not before.residues[0]["detected"] and before.reason == "residue missed"
 
 
 def test_a_real_trial_through_the_cell_is_judged_by_the_tissue_and_the_link():

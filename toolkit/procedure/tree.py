@@ -183,6 +183,14 @@ class ProcedureOptions:
     surface_trend : {"quadratic", None}
         The wall model's trend (``fit_surface(trend=...)``): "quadratic" follows the dome across
         holes in the point cloud; None is the thesis' spline alone.
+    surface_margin_mm : float
+        How far the wall model reaches past the point cloud's bounding box
+        (``fit_surface(margin_mm=...)``) [mm]. The stereo cloud ends where the outermost scan
+        frames lose their partner, but each of them still sees about half its footprint beyond
+        (2-3 mm on the wall): a residue there is seen but, without a model under it, cannot be
+        localized. 2.5 mm: with 1 mm, a 1.0 mm² and a 1.9 mm² spot at the cloud's south edge
+        (trials 405 and 214 of the 1000-trial run) were never found. There the wall is the
+        model's extrapolation (the trend), and the planner's clearance for poor support applies.
     tumor_heights : bool
         Where the surface's support under a residue exceeds 1 mm (a feature-sparse patch:
         fewer than ten reconstructed points within 1 mm), take the wall's height there from the consistency of the scan frames' tumor
@@ -211,6 +219,7 @@ class ProcedureOptions:
     clean_area_mm2: float = 0.1
     max_replans: int = 2
     surface_trend: str | None = "quadratic"
+    surface_margin_mm: float = 2.5
     tumor_heights: bool = True
     safe_position: tuple = (0.0, 0.0, 8.0)
 
@@ -228,9 +237,10 @@ class ProcedureOptions:
                 raise ValueError(f"options.{name} must be a positive number, got {v!r}")
         if self.tick_hz is not None and (not isinstance(self.tick_hz, (int, float)) or self.tick_hz <= 0):
             raise ValueError(f"options.tick_hz must be a positive number or None, got {self.tick_hz!r}")
-        if not isinstance(self.margin_mm, (int, float)) or isinstance(self.margin_mm, bool) \
-                or not np.isfinite(self.margin_mm) or self.margin_mm < 0:
-            raise ValueError(f"options.margin_mm must be a number >= 0, got {self.margin_mm!r}")
+        for name in ("margin_mm", "surface_margin_mm"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v) or v < 0:
+                raise ValueError(f"options.{name} must be a number >= 0, got {v!r}")
         if self.surface_trend not in ("quadratic", None):
             raise ValueError(f"options.surface_trend must be 'quadratic' or None, got {self.surface_trend!r}")
         from ..imaging.segmentation import METHODS
@@ -282,7 +292,7 @@ def _wall(bb, residue) -> np.ndarray:
     return np.vstack([np.asarray(p, float).reshape(-1, 3) for p in parts])
 
 
-def _left_unseen(history, residues, surface, cloud, clean_area_mm2: float, trend) -> list:
+def _left_unseen(history, residues, surface, cloud, clean_area_mm2: float, trend, margin_mm: float = 1.0) -> list:
     """The tumor the last round's check saw and this round's scan did not localize, as residues.
 
     The check looks at each treated residue in fluorescence, from close by; the scan sees the
@@ -315,8 +325,8 @@ def _left_unseen(history, residues, surface, cloud, clean_area_mm2: float, trend
         if not located and rid in treated:  # beyond this round's model: the wall the residue itself was on
             points = np.vstack([np.asarray(cloud, float).reshape(-1, 3),
                                 np.asarray(treated[rid].interior, float).reshape(-1, 3)])
-            located = localize_residues([c.frame], [seen], fit_surface(points, smoothing=1.0, trend=trend),
-                                        min_share=0.0)
+            located = localize_residues([c.frame], [seen], fit_surface(points, smoothing=1.0, trend=trend,
+                                                                       margin_mm=margin_mm), min_share=0.0)
         for r in located:
             if r.area_mm2 < 4.0 * clean_area_mm2:
                 continue  # a speck of what the check calls tumor: its false readings are of this size (trial 60)
@@ -393,7 +403,8 @@ class _Steps:
         if cancel.is_set():
             return False
         bb["model"] = rec
-        bb["surface"] = fit_surface(rec.points, smoothing=1.0, trend=self.options.surface_trend)
+        bb["surface"] = fit_surface(rec.points, smoothing=1.0, trend=self.options.surface_trend,
+                                    margin_mm=self.options.surface_margin_mm)
         return True
 
     def localization(self, bb) -> bool:
@@ -415,10 +426,12 @@ class _Steps:
                 # the wall where the cloud has no points, measured: the model takes it in, and the
                 # residues go back onto the surface it makes (their outline too moves with the height)
                 bb["surface"], bb["wall_points"] = wall_with_heights(rec.points, found, bb["surface"],
-                                                                     trend=self.options.surface_trend)
+                                                                     trend=self.options.surface_trend,
+                                                                     margin_mm=self.options.surface_margin_mm)
                 residues = localize_residues(frames, segs, bb["surface"])
         residues = residues + _left_unseen(bb.get("history", []), residues, bb["surface"], rec.points,
-                                           self.options.clean_area_mm2, self.options.surface_trend)
+                                           self.options.clean_area_mm2, self.options.surface_trend,
+                                           self.options.surface_margin_mm)
         bb["residues"] = residues
         bb["queue"] = [r.id for r in residues]
         for key in ("plans", "choice", "execution"):

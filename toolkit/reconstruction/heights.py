@@ -242,14 +242,15 @@ def tumor_heights(frames, segmentations, surface, xy, *, search_mm: float = 3.0,
 
 
 def wall_with_heights(points, found: TumorHeights, surface, *, smoothing: float = 1.0, trend="quadratic",
-                      replace_mm: float = 0.36):
+                      replace_mm: float = 0.36, margin_mm: float = 1.0):
     """The wall model refitted with the heights ``found`` on ``surface``: (Surface, wall points).
 
     The decided places' points (:meth:`TumorHeights.points`) replace the cloud's ``points``
     within ``replace_mm`` of them (the places' lattice cells: an island of a few points in a hole
     of the cloud, on trial 80 nine points 1.6 mm below the wall), and count as support. Their
     error (0.3-0.4 mm SD on trial 80) is as often above the wall as below it, while the planner's
-    clearance is for the spline's guess, which sinks below it.
+    clearance is for the spline's guess, which sinks below it. ``smoothing``, ``trend`` and
+    ``margin_mm`` are :func:`fit_surface`'s.
     """
     from .surface import fit_surface
 
@@ -257,7 +258,7 @@ def wall_with_heights(points, found: TumorHeights, surface, *, smoothing: float 
     if not len(wall):
         return surface, wall
     cloud = cloud_beside(points, wall, replace_mm=replace_mm)
-    return fit_surface(np.vstack([cloud, wall]), smoothing=smoothing, trend=trend), wall
+    return fit_surface(np.vstack([cloud, wall]), smoothing=smoothing, trend=trend, margin_mm=margin_mm), wall
 
 
 def cloud_beside(points, wall, *, replace_mm: float = 0.36) -> np.ndarray:

@@ -5,9 +5,10 @@ Trials are independent, so they are mapped over ``dask.distributed`` workers: a
 client is given, or any cluster through its client or scheduler address. Each result is written
 as it arrives, as one Parquet part per trial (``out/part-<seed>.parquet``, written to a
 temporary name and renamed, so a part is whole or absent). A run that is interrupted and
-started again reads the parts already there and runs only the trials that are missing; a
-failed trial's outcome picture goes to ``out/pictures/``. :func:`restore_parts` turns a stored
-table back into parts, so a run kept only as its table resumes where it stopped.
+started again reads the parts already there and runs only the trials that are missing (or
+that other code made); a failed trial's outcome picture goes to ``out/pictures/``.
+:func:`restore_parts` turns a stored table back into parts, so a run kept only as its table
+resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -84,11 +85,16 @@ def _write(out: Path, row: pd.DataFrame, result) -> None:
         (pictures / f"trial-{result.seed:07d}.png").write_bytes(result.picture)
 
 
+def _code_of(part: Path):
+    row = pd.read_parquet(part)
+    return row["code"].iloc[0] if "code" in row else None
+
+
 def restore_parts(table, out, *, pictures=None, code=None) -> int:
     """Write the rows of a stored run (``table``: a results DataFrame or its Parquet file) as parts
-    under ``out`` where ``out`` has none for that seed, so :func:`run_trials` resumes the stored
-    run instead of redoing it: a run spread over several sessions or machines, with only the
-    stored table kept between them. ``pictures`` (a folder of ``trial-<seed>.png``) restores the
+    under ``out`` where ``out`` has none for that seed (of that ``code``, when given), so
+    :func:`run_trials` resumes the stored run instead of redoing it: a run spread over several
+    sessions or machines, with only the stored table kept between them. ``pictures`` (a folder of ``trial-<seed>.png``) restores the
     failed trials' pictures too. ``code`` (a :func:`code_version`) restores only the rows that code
     made, so trials of other code are run again rather than mixed in. Returns the number of parts
     written."""
@@ -106,8 +112,9 @@ def restore_parts(table, out, *, pictures=None, code=None) -> int:
     written = 0
     for _, r in table.iterrows():
         seed = int(r["seed"])
-        if _part(out, seed).exists():
-            continue
+        part = _part(out, seed)
+        if part.exists() and (code is None or _code_of(part) == code):
+            continue  # a part is there already (of this code, when one is asked for)
         tmp = out / f".part-{seed:07d}.{os.getpid()}.tmp"
         pd.DataFrame([dict(r)]).to_parquet(tmp, index=False)
         os.replace(tmp, _part(out, seed))
@@ -236,7 +243,8 @@ def run_trials(n: int, *, seed: int = 0, client=None, out=None, progress: bool =
         None: a ``LocalCluster`` sized to the machine, closed at the end. A string: the address
         of a running scheduler (``tcp://host:8786``).
     out : str or Path, optional
-        Where the Parquet parts go (and are read back from, to resume).
+        Where the Parquet parts go (and are read back from, to resume). A part that other code
+        made (its ``code`` column, :func:`code_version`) is not resumed: that trial runs again.
     progress : bool
         A tqdm bar (a widget in a notebook).
     overrides : dict, optional
@@ -250,19 +258,21 @@ def run_trials(n: int, *, seed: int = 0, client=None, out=None, progress: bool =
     """
     seeds = trial_seeds(n, seed)
     overrides = dict(overrides or {})
+    code = code_version()
     done = {}
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         stored = load_results(out)
         if len(stored):
-            done = {int(r["seed"]): r for _, r in stored.iterrows() if int(r["seed"]) in set(seeds)}
+            # only this code's trials are kept: a part another code made is run again, and replaced
+            mine = stored["code"] == code if "code" in stored else pd.Series(False, index=stored.index)
+            done = {int(r["seed"]): r for _, r in stored[mine].iterrows() if int(r["seed"]) in set(seeds)}
     todo = [s for s in seeds if s not in done]
     rows = [pd.DataFrame([dict(r)]) for r in done.values()]
     if todo:
         from distributed import as_completed
 
-        code = code_version()
         c, close = _client(client)
         try:
             specs = [TrialSpec.from_seed(s, through_cell=bool(through_cell), **overrides) for s in todo]
