@@ -24,6 +24,7 @@ dependencies:
   - dask>=2024.1
   - distributed>=2024.1
   - pyarrow>=14
+  - threadpoolctl>=3.1
   # the test extra ([project.optional-dependencies] test)
   - pytest>=8.0
   - hypothesis>=6.100

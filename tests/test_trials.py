@@ -438,3 +438,20 @@ def test_the_trials_command_line_answers_bad_input_in_one_line(tmp_path, capsys,
     assert err[-1].startswith("python -m toolkit.trials: error: ") and said in err[-1]
     assert not any("Traceback" in line for line in err)
     assert not (tmp_path / "t").exists() or not any((tmp_path / "t").iterdir())  # no work was done
+
+
+def test_a_trial_runs_its_linear_algebra_in_one_thread_wherever_it_runs(monkeypatch):
+    """As in a Dask worker (whose nanny holds BLAS to one thread), so a trial in a notebook or a
+    plain process ends as in the stored run: the sums' order otherwise changes the last bits, and
+    borderline trials end otherwise (seed 26 did)."""
+    from threadpoolctl import threadpool_info
+
+    import toolkit.trials.run as run_module
+
+    seen = []
+    monkeypatch.setattr(run_module, "_run_trial", lambda spec: seen.append(
+        {d["internal_api"]: d["num_threads"] for d in threadpool_info()}) or "done")
+    outside = {d["internal_api"]: d["num_threads"] for d in threadpool_info()}
+    assert run_module.run_trial(TrialSpec.from_seed(0)) == "done"
+    assert seen and all(n == 1 for n in seen[0].values())
+    assert {d["internal_api"]: d["num_threads"] for d in threadpool_info()} == outside  # and given back after

@@ -239,7 +239,20 @@ def run_trial(spec) -> TrialResult:
 
     Never raises for a failure of the procedure: an exception becomes a "procedure error"
     result with its traceback. (A ``spec`` that is not a :class:`TrialSpec` is a TypeError.)
+
+    The linear algebra runs in one thread (``threadpoolctl``), as in a Dask worker, whose nanny
+    holds BLAS and OpenMP to one: so a trial ends the same in a notebook, a plain process or a
+    worker. With the machine's BLAS threads the sums' order changes in the last bits, and
+    borderline trials end otherwise (seed 26: 0.59 % of a tendril left in a plain process,
+    cleared in a worker).
     """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        return _run_trial(spec)
+
+
+def _run_trial(spec) -> TrialResult:
     from ..evaluation import judged_procedure
     from ..procedure import AutoSurgeon
     from .spec import TrialSpec
