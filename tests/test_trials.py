@@ -229,9 +229,12 @@ def test_a_stored_table_resumes_with_only_its_own_codes_trials(threads_client, t
     pd.testing.assert_frame_equal(again[keep].iloc[:4], first[keep])
     other = pd.read_parquet(tmp_path / "b" / "part-0000000.parquet").assign(code="0000000")
     other.to_parquet(tmp_path / "b" / "part-0000000.parquet", index=False)  # a part other code left in the folder
+    (tmp_path / "b" / "pictures" / "trial-0000000.png").write_bytes(b"its failure")  # ... with its picture
     CALLS.clear()
     third = run_trials(5, client=client, out=tmp_path / "b", progress=False, trial=fake_trial)
     assert CALLS == [0] and set(third["code"]) == {code_version()} and set(load_results(tmp_path / "b")["code"]) == {code_version()}
+    assert not (tmp_path / "b" / "pictures" / "trial-0000000.png").exists()  # the new part has none
+    assert (tmp_path / "b" / "pictures" / "trial-0000002.png").read_bytes() == b"png"
     with pytest.raises(ValueError, match="'seed' and 'success'"):
         restore_parts(pd.DataFrame({"x": [1]}), tmp_path / "c")
     with pytest.raises(FileNotFoundError, match="no stored run"):

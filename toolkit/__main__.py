@@ -394,7 +394,7 @@ def _execute_plans(bb) -> bool:
 
 def _report_trials(bb) -> bool:
     """Thesis Table 6.2 at scale: how often the procedure that just ran succeeds, from the stored
-    run of 100 randomized trials (``make trials``, ``toolkit.trials``), and why it fails."""
+    run of randomized trials (``make trials``, ``toolkit.trials``), and why it fails."""
     from .trials import STORED_RESULT, load_stored, summary
 
     if not STORED_RESULT.exists():

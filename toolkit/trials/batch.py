@@ -75,14 +75,18 @@ def _row(result, code: str) -> pd.DataFrame:
     return pd.DataFrame([{**result.to_row(), "code": code}])
 
 
-def _write(out: Path, row: pd.DataFrame, result) -> None:
-    tmp = out / f".part-{result.seed:07d}.{os.getpid()}.tmp"
+def _write(out: Path, seed: int, row: pd.DataFrame, picture: bytes = b"") -> None:
+    """Trial ``seed``'s part (whole or absent: written aside and renamed) and its failure picture;
+    a picture left by an earlier part of that seed goes, so every picture is its part's."""
+    tmp = out / f".part-{seed:07d}.{os.getpid()}.tmp"
     row.to_parquet(tmp, index=False)
-    os.replace(tmp, _part(out, result.seed))
-    if result.picture:
-        pictures = out / "pictures"
-        pictures.mkdir(exist_ok=True)
-        (pictures / f"trial-{result.seed:07d}.png").write_bytes(result.picture)
+    os.replace(tmp, _part(out, seed))
+    path = out / "pictures" / f"trial-{seed:07d}.png"
+    if picture:
+        path.parent.mkdir(exist_ok=True)
+        path.write_bytes(picture)
+    else:
+        path.unlink(missing_ok=True)
 
 
 def _code_of(part: Path):
@@ -94,8 +98,8 @@ def restore_parts(table, out, *, pictures=None, code=None) -> int:
     """Write the rows of a stored run (``table``: a results DataFrame or its Parquet file) as parts
     under ``out`` where ``out`` has none for that seed (of that ``code``, when given), so
     :func:`run_trials` resumes the stored run instead of redoing it: a run spread over several
-    sessions or machines, with only the stored table kept between them. ``pictures`` (a folder of ``trial-<seed>.png``) restores the
-    failed trials' pictures too. ``code`` (a :func:`code_version`) restores only the rows that code
+    sessions or machines, with only the stored table kept between them. ``pictures`` (a folder
+    of ``trial-<seed>.png``) restores the failed trials' pictures too. ``code`` (a :func:`code_version`) restores only the rows that code
     made, so trials of other code are run again rather than mixed in. Returns the number of parts
     written."""
     if not isinstance(table, pd.DataFrame):
@@ -115,14 +119,9 @@ def restore_parts(table, out, *, pictures=None, code=None) -> int:
         part = _part(out, seed)
         if part.exists() and (code is None or _code_of(part) == code):
             continue  # a part is there already (of this code, when one is asked for)
-        tmp = out / f".part-{seed:07d}.{os.getpid()}.tmp"
-        pd.DataFrame([dict(r)]).to_parquet(tmp, index=False)
-        os.replace(tmp, _part(out, seed))
-        written += 1
         picture = Path(pictures) / f"trial-{seed:07d}.png" if pictures is not None else None
-        if picture is not None and picture.is_file():
-            (out / "pictures").mkdir(exist_ok=True)
-            (out / "pictures" / picture.name).write_bytes(picture.read_bytes())
+        _write(out, seed, pd.DataFrame([dict(r)]), picture.read_bytes() if picture is not None and picture.is_file() else b"")
+        written += 1
     return written
 
 
@@ -288,7 +287,7 @@ def run_trials(n: int, *, seed: int = 0, client=None, out=None, progress: bool =
                     future.release()  # its result is kept here; the cluster need not hold it
                     row = _row(result, code)
                     if out is not None:
-                        _write(out, row, result)
+                        _write(out, result.seed, row, result.picture)
                     rows.append(row)
                     if bar is not None:
                         bar.update(1)
