@@ -48,7 +48,9 @@ def test_an_increment_is_rotated_then_cut_towards_zero(d, arm_build):
     exact = UPSTREAM[arm_build] @ np.asarray(d, float)
     got = base_from_itp(d, arm=arm, build=build)
     assert got.dtype.kind == "i"
-    near_integer = np.abs(exact - np.round(exact)) < 1e-3  # where float32 and double angles may disagree
+    # where float32 and double angles may disagree: upstream's float32 25 degrees moves each matrix
+    # entry by up to 3e-8, so a product by up to 3e-8 times the increment's size (0.0016 at 53 mm)
+    near_integer = np.abs(exact - np.round(exact)) < 1e-3 + 4e-8 * np.abs(np.asarray(d, float)).sum()
     assert np.all((got == np.trunc(exact)) | near_integer)
     assert np.all(np.abs(got) <= np.abs(exact) + 1e-3)  # towards zero, never away
 

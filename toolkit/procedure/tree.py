@@ -292,7 +292,8 @@ def _wall(bb, residue) -> np.ndarray:
     return np.vstack([np.asarray(p, float).reshape(-1, 3) for p in parts])
 
 
-def _left_unseen(history, residues, surface, cloud, clean_area_mm2: float, trend, margin_mm: float) -> list:
+def _left_unseen(history, residues, surface, cloud, clean_area_mm2: float, trend,
+                 margin_mm: float = ProcedureOptions.surface_margin_mm) -> list:
     """The tumor the last round's check saw and this round's scan did not localize, as residues.
 
     The check looks at each treated residue in fluorescence, from close by; the scan sees the
