@@ -412,6 +412,70 @@ def test_opening_and_closing_by_reconstruction_keep_the_shapes():
     assert not kept[60, 28] and plain[60, 28]  # the slot reaching outside stays open
 
 
+def _soft_disc(width_px, tb=4.0, seed=0):
+    """Red on flat tissue: a disc of radius 40 px whose fluorophore falls off as a logistic of
+    ``width_px`` across its edge (0.5 on the edge), with photon noise."""
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[0:200, 0:200].astype(np.float32)
+    d = 40.0 - np.hypot(x - 100, y - 100)  # > 0 inside [px]
+    conc = 1.0 / (1.0 + np.exp(np.clip(-d / width_px, -60, 60)))
+    red = rng.poisson(40.0 * (1.0 + (tb - 1.0) * conc)).astype(np.float32)
+    return red, d >= 0
+
+
+def test_half_max_moves_a_diffuse_edge_to_the_margins_middle():
+    from toolkit.imaging.adaptive import half_max
+
+    red, truth = _soft_disc(6.0)
+    y, x = np.mgrid[0:200, 0:200]
+    wide = np.hypot(x - 100, y - 100) < 52  # where a two-means split puts it: conc about 0.12
+    moved = half_max(wide, red, np.ones_like(wide), band_px=20, grow_px=4)
+    assert dice(wide, truth) < 0.85 and dice(moved, truth) > 0.97
+    assert not (moved & ~(np.hypot(x - 100, y - 100) < 57)).any()  # it reaches at most grow_px beyond
+
+
+def test_half_max_leaves_sharp_edges_faint_regions_and_specks_alone():
+    from toolkit.imaging.adaptive import half_max
+
+    y, x = np.mgrid[0:200, 0:200]
+    sharp, truth = _soft_disc(0.5)
+    ok = np.ones_like(truth)
+    assert (half_max(truth, sharp, ok, band_px=20, grow_px=4) == truth).all()  # the edge is the middle already
+    faint, _ = _soft_disc(6.0, tb=1.05)  # the middle is within the band's noise
+    wide = np.hypot(x - 100, y - 100) < 52
+    assert (half_max(wide, faint, ok, band_px=20, grow_px=4) == wide).all()
+    speck = np.hypot(x - 100, y - 100) < 7  # 150 px: too few to measure a core
+    assert (half_max(speck, sharp, ok, band_px=20, grow_px=4) == speck).all()
+
+
+def test_a_plain_patch_between_vessels_is_not_above_its_band():
+    """Tissue between two dark vessels: brighter than its band's mean, which is mostly vessel,
+    but not than the band's upper quartile, the tissue beyond. A tumor is above both."""
+    from toolkit.imaging.adaptive import _above_plain_band
+    from toolkit.imaging.regions import band_around
+
+    red = np.full((120, 120), 30.0)
+    red[:, 38:48] = red[:, 72:82] = 10.0  # two vessels, 10 px wide, the patch between them
+    patch = np.zeros((120, 120), bool)
+    patch[:, 48:72] = True
+    band = band_around(patch, 20)
+    assert red[patch].mean() / red[band].mean() > 1.3  # the thesis' T/B would keep it
+    assert not _above_plain_band(red, patch, band, 1.15)
+    red[patch] = 45.0  # a T/B 1.5 tumor there
+    assert _above_plain_band(red, patch, band, 1.15)
+    assert _above_plain_band(red, patch, band & False, 1.15)  # no band: it cannot tell
+
+
+def test_adaptive_puts_a_soft_tendrils_edge_in_its_margin_and_drops_plain_tissue_between_vessels():
+    """Vascular frames: seed 5's tendrils have margins 4-9 px wide (Chan-Vese alone, Dice 0.654 at
+    T/B 3.95, a band three times a tendril's width), seed 6 has a patch of plain tissue between
+    vessels at the rim (T/B 1.8 against its band; Dice 0.552 at T/B 5)."""
+    for seed, tb in ((5, 3.95), (6, 5.0)):
+        f = _frame("vascular", seed, tb)
+        d = dice(segment_fluorescence(f.rgb).mask, f.tumor)
+        assert d > 0.92, (seed, tb, d)
+
+
 def test_otsu_split_takes_the_bright_phase():
     from toolkit.imaging.adaptive import otsu_split
 

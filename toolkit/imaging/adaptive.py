@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from .chan_vese import ChanVeseResult, chan_vese
-from .regions import band_around, mean_ratio, open_close, parts_holding
+from .regions import band_around, mean_ratio, open_close, parts_holding, structuring_disc
 
 __all__ = ["otsu_split", "per_region"]
 
@@ -33,8 +33,21 @@ def otsu_split(feature: np.ndarray, usable: np.ndarray) -> np.ndarray:
     return f8 > t
 
 
+def _above_plain_band(red, region, band, factor: float) -> bool:
+    """Whether the region's median ``red`` reaches ``factor`` times its band's upper quartile.
+
+    The quartile, not the mean: a patch of plain tissue bounded by dark vessels has mostly
+    vessel in its band, so against the band's mean it stands out, while against the band's
+    brighter pixels (the tissue beyond the vessels) it does not. A band under 20 pixels
+    cannot tell, and passes.
+    """
+    if band.sum() < 20:
+        return True
+    return bool(np.median(red[region]) >= factor * np.percentile(red[band], 75.0))
+
+
 def per_region(feature, ratio, split, usable, *, red, band_px: int, open_px: int, min_tb, steps: dict,
-               **cv_options):
+               red_ratio=None, **cv_options):
     """Chan-Vese in each candidate region's own window.
 
     Candidates are the pixels above the frame's Otsu ``split`` and every pixel whose background
@@ -46,7 +59,12 @@ def per_region(feature, ratio, split, usable, *, red, band_px: int, open_px: int
     phase. What the window's contour holds joined to the candidate is kept if its median
     background ratio reaches ``min_tb`` too: the final T/B test compares a region with the band
     around it, which a dark vessel or sulcus alongside can pull down, so a patch of plain tissue
-    between two vessels would pass it; against the fitted background it does not.
+    between two vessels would pass it; against the fitted background it does not. With
+    ``red_ratio`` (``red`` over its own fitted background) it must also reach the middle of a
+    ``min_tb`` tumor's margin there: the crosstalk-corrected ratio squares red and divides by
+    the reflectance, so darker tissue between vessels can look bright in it while its emission
+    is plain. And its median ``red`` must reach that middle against the upper quartile of its
+    band too (:func:`_above_plain_band`).
 
     Returns
     -------
@@ -88,6 +106,12 @@ def per_region(feature, ratio, split, usable, *, red, band_px: int, open_px: int
         kept = parts_holding(inside, reg)
         if min_tb is not None and not (kept.any() and np.median(ratio[y0:y1, x0:x1][kept]) >= min_tb * med):
             continue  # brighter than the dark vessels or sulci beside it, not than the tissue at large
+        if min_tb is not None and red_ratio is not None and not (
+                np.median(red_ratio[y0:y1, x0:x1][kept]) >= 1.0 + 0.5 * (min_tb - 1.0)):
+            continue  # the crosstalk-corrected ratio is bright, but the emission itself is not
+        if min_tb is not None and not _above_plain_band(red[y0:y1, x0:x1], kept, band_around(kept, band_px, precise=False)
+                                                        & win, 1.0 + 0.5 * (min_tb - 1.0)):
+            continue  # no brighter than the plain tissue beyond the vessels that bound it
         out[y0:y1, x0:x1] |= kept
         p = phi[y0:y1, x0:x1]
         np.maximum(p, np.where(win, r.phi if r.c1 >= r.c2 else -r.phi, -1.0), out=p)
@@ -97,3 +121,57 @@ def per_region(feature, ratio, split, usable, *, red, band_px: int, open_px: int
     result = ChanVeseResult(mask=out, phi=phi, n_iter=n_iter, change=change, c1=s1 / n_px if n_px else 0.0,
                             c2=s2 / n_px if n_px else 0.0)
     return out, result
+
+
+
+def half_max(mask, red, usable, *, band_px: int, grow_px: int = 4, sigma: float = 0.7, core_pct: float = 90.0,
+             tol: float = 0.2, k_noise: float = 3.0) -> np.ndarray:
+    """Each region's edge moved to the middle of its margin, where the margin is diffuse.
+
+    The truth of a margin is where the fluorophore is half its core concentration, and red (the
+    PpIX emission) is linear in it: ``bg + (core - bg) c`` for the band's background ``bg`` and
+    the region's core, the ``core_pct`` percentile of ``red`` inside it (blurred by ``sigma``
+    against the detector's noise). Chan-Vese instead splits the window's two means, which on a
+    wide, soft margin puts the edge far out, at a few tenths of the core (a tendril with a soft
+    margin came out three times its width). Where the region's edge lies within ``tol`` of the
+    middle (a sharp margin), or the middle does not stand ``k_noise`` noise sigmas (the band's
+    MAD) above the band, or the region is too small (200 px) or its band too thin to measure,
+    the region stays as it is. Otherwise it becomes the pixels at least at the middle, within
+    ``grow_px`` of it, joined to it. Give the frame's red with its reflections removed: a
+    reflection's leak left in would count as the core.
+    """
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return mask
+    sm = cv2.GaussianBlur(np.asarray(red, np.float32), (0, 0), sigma)
+    out = np.zeros(mask.shape, bool)
+    H, W = mask.shape
+    pad = grow_px + band_px + 1
+    reach_disc = structuring_disc(2 * grow_px + 1) if grow_px else None
+    for c in range(1, n):
+        x, y, w, h = (int(stats[c, i]) for i in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH,
+                                                  cv2.CC_STAT_HEIGHT))
+        y0, y1, x0, x1 = max(y - pad, 0), min(y + h + pad, H), max(x - pad, 0), min(x + w + pad, W)
+        lab = labels[y0:y1, x0:x1]
+        reg = lab == c
+        ok = usable[y0:y1, x0:x1]
+        s = sm[y0:y1, x0:x1]
+        inner = reg & ok
+        band = band_around(reg, band_px, precise=False) & ok & (lab == 0)
+        out[y0:y1, x0:x1] |= reg  # as it is, unless it is moved below
+        if inner.sum() < 200 or band.sum() < 50:
+            continue
+        core = float(np.percentile(s[inner], core_pct))
+        bg = float(np.median(s[band]))
+        level = 0.5 * (core + bg)
+        if not core > bg or level - bg < k_noise * 1.4826 * float(np.median(np.abs(s[band] - bg))):
+            continue
+        edge = inner & ~(cv2.erode(reg.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0)
+        if abs((float(np.median(s[edge])) - bg) / (core - bg) - 0.5) < tol:
+            continue
+        reach = cv2.dilate(reg.astype(np.uint8), reach_disc) > 0 if grow_px else reg
+        moved = ((s >= level) & ok & reach & ((lab == 0) | reg)) | (reg & ~ok)
+        o = out[y0:y1, x0:x1]
+        o[reg] = False
+        o |= parts_holding(moved, reg)
+    return out

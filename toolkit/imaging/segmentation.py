@@ -37,7 +37,7 @@ from ._image import as_image
 from .chan_vese import chan_vese
 from .field import find_field, resolve_field
 from .fluorescence import correct_crosstalk_channels
-from .adaptive import otsu_split, per_region
+from .adaptive import half_max, otsu_split, per_region
 from .glare import fill_glare, fit_background, glare_mask, remove_reflections
 from .options import SEGMENTATION_OPTIONS, segmentation_options
 from .regions import Segmentation, check_sizes, open_close, regions_from_mask
@@ -188,9 +188,10 @@ def segment_fluorescence(rgb, *, method: str = "adaptive", mu: float = 1.0, nu: 
 
     adaptive = method == "adaptive"
     if adaptive:  # Chan-Vese in each region's own window, from the frame's own split
-        zero, cv = per_region(feature, ratio, otsu_split(feature, valid & ~exclude), valid & ~exclude,
-                              red=red_s, band_px=band_px, open_px=open_px, min_tb=min_tb,
-                              steps=steps, mu=mu, nu=nu,
+        usable = valid & ~exclude
+        red_ratio = red_s / fit_background(red_s.astype(np.float32), usable) if img.ndim == 3 else None
+        zero, cv = per_region(feature, ratio, otsu_split(feature, usable), usable, red=red_s, band_px=band_px,
+                              open_px=open_px, min_tb=min_tb, steps=steps, red_ratio=red_ratio, mu=mu, nu=nu,
                               lambda1=lambda1, lambda2=lambda2, dt=dt, max_iter=max_iter, tol=tol)
         steps["chan_vese"] = cv
     else:
@@ -203,6 +204,9 @@ def segment_fluorescence(rgb, *, method: str = "adaptive", mu: float = 1.0, nu: 
     steps["zero_crossing"] = zero
     # adaptive: every region already holds a candidate that survived the opening, so only the closing is left
     closed = open_close(zero.astype(np.uint8), 0 if adaptive else open_px, close_px, steps, reconstruct=adaptive) & valid
+    if adaptive and img.ndim == 3:  # diffuse margins: the edge at the margin's middle, on the emission itself
+        closed = half_max(closed, red_s, valid & ~exclude, band_px=band_px)
+        closed = open_close(closed.astype(np.uint8), 0, close_px, {}, reconstruct=True) & valid
     if exclude.any():
         closed = fill_glare(closed, exclude)
     steps["closed"] = closed
