@@ -160,7 +160,7 @@ def cross_family(seeds: int, method: str = "adaptive"):
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--only", choices=("speed", "accuracy", "families", "cross"))
-    p.add_argument("--seeds", type=int, default=6, help="frames per family and T/B (families)")
+    p.add_argument("--seeds", type=int, default=14, help="frames per family and T/B (families)")
     args = p.parse_args()
     if args.only in (None, "speed"):
         speed(make_fluorescence_image(5, tb_ratio=3.0))

@@ -138,29 +138,33 @@ def half_max(mask, red, usable, *, band_px: int, grow_px: int = 4, sigma: float 
     MAD) above the band, or the region is too small (200 px) or its band too thin to measure,
     the region stays as it is. Otherwise it becomes the pixels at least at the middle, within
     ``grow_px`` of it, joined to it. Give the frame's red with its reflections removed: a
-    reflection's leak left in would count as the core.
+    reflection's leak left in would count as the core. Returns ``mask`` itself when no region
+    moved.
     """
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
     if n <= 1:
         return mask
-    sm = cv2.GaussianBlur(np.asarray(red, np.float32), (0, 0), sigma)
-    out = np.zeros(mask.shape, bool)
+    red = np.asarray(red, np.float32)
+    out = None  # a copy of the mask once a region moves
     H, W = mask.shape
     pad = grow_px + band_px + 1
     reach_disc = structuring_disc(2 * grow_px + 1) if grow_px else None
     for c in range(1, n):
+        if stats[c, cv2.CC_STAT_AREA] < 200:
+            continue
         x, y, w, h = (int(stats[c, i]) for i in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH,
                                                   cv2.CC_STAT_HEIGHT))
         y0, y1, x0, x1 = max(y - pad, 0), min(y + h + pad, H), max(x - pad, 0), min(x + w + pad, W)
         lab = labels[y0:y1, x0:x1]
         reg = lab == c
         ok = usable[y0:y1, x0:x1]
-        s = sm[y0:y1, x0:x1]
         inner = reg & ok
-        band = band_around(reg, band_px, precise=False) & ok & (lab == 0)
-        out[y0:y1, x0:x1] |= reg  # as it is, unless it is moved below
-        if inner.sum() < 200 or band.sum() < 50:
+        if inner.sum() < 200:
             continue
+        band = band_around(reg, band_px, precise=False) & ok & (lab == 0)
+        if band.sum() < 50:
+            continue
+        s = cv2.GaussianBlur(red[y0:y1, x0:x1], (0, 0), sigma)
         core = float(np.percentile(s[inner], core_pct))
         bg = float(np.median(s[band]))
         level = 0.5 * (core + bg)
@@ -171,7 +175,9 @@ def half_max(mask, red, usable, *, band_px: int, grow_px: int = 4, sigma: float 
             continue
         reach = cv2.dilate(reg.astype(np.uint8), reach_disc) > 0 if grow_px else reg
         moved = ((s >= level) & ok & reach & ((lab == 0) | reg)) | (reg & ~ok)
+        if out is None:
+            out = mask.copy()
         o = out[y0:y1, x0:x1]
         o[reg] = False
         o |= parts_holding(moved, reg)
-    return out
+    return mask if out is None else out

@@ -205,8 +205,9 @@ def segment_fluorescence(rgb, *, method: str = "adaptive", mu: float = 1.0, nu: 
     # adaptive: every region already holds a candidate that survived the opening, so only the closing is left
     closed = open_close(zero.astype(np.uint8), 0 if adaptive else open_px, close_px, steps, reconstruct=adaptive) & valid
     if adaptive and img.ndim == 3:  # diffuse margins: the edge at the margin's middle, on the emission itself
-        closed = half_max(closed, red_s, valid & ~exclude, band_px=band_px)
-        closed = open_close(closed.astype(np.uint8), 0, close_px, {}, reconstruct=True) & valid
+        moved = half_max(closed, red_s, valid & ~exclude, band_px=band_px)
+        if moved is not closed:
+            closed = open_close(moved.astype(np.uint8), 0, close_px, {}, reconstruct=True) & valid
     if exclude.any():
         closed = fill_glare(closed, exclude)
     steps["closed"] = closed
