@@ -476,6 +476,25 @@ def test_adaptive_puts_a_soft_tendrils_edge_in_its_margin_and_drops_plain_tissue
         assert d > 0.92, (seed, tb, d)
 
 
+def test_a_sliver_along_a_dark_vessel_is_found():
+    """Trial 168's check frame (round 1, the ellipse residue; the stored run's code 0f9bb7d): 0.61
+    mm² of tumor was left at the top, along a dark vessel, and the check saw nothing. In the
+    crosstalk-corrected ratio the vessel is as bright as the sliver (the correction divides by
+    its low reflectance), so the sliver's candidate ran along the vessel and was rejected with
+    it; trimmed to where red itself stands up, it is found."""
+    from pathlib import Path
+
+    here = Path(__file__).parent / "data"
+    rgb = cv2.cvtColor(cv2.imread(str(here / "trial168_check.png")), cv2.COLOR_BGR2RGB)
+    region = cv2.imread(str(here / "trial168_check_region.png"), cv2.IMREAD_GRAYSCALE) > 0
+    seg = segment_fluorescence(rgb)
+    found = seg.mask & region
+    assert found.sum() >= 500 and seg.n_regions == 1 and seg.regions[0].tb_ratio >= 1.5
+    ys, xs = np.nonzero(found)
+    assert ys.max() < 150 and 200 < xs.mean() < 320  # at the top, where the tumor was left
+    assert not segment_fluorescence(rgb, method="local").mask.any()  # the earlier default saw nothing
+
+
 def test_otsu_split_takes_the_bright_phase():
     from toolkit.imaging.adaptive import otsu_split
 

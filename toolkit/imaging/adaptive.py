@@ -47,7 +47,7 @@ def _above_plain_band(red, region, band, factor: float) -> bool:
 
 
 def per_region(feature, ratio, split, usable, *, red, band_px: int, open_px: int, min_tb, steps: dict,
-               red_ratio=None, **cv_options):
+               red_ratio=None, glare=None, **cv_options):
     """Chan-Vese in each candidate region's own window.
 
     Candidates are the pixels above the frame's Otsu ``split`` and every pixel whose background
@@ -64,7 +64,13 @@ def per_region(feature, ratio, split, usable, *, red, band_px: int, open_px: int
     ``min_tb`` tumor's margin there: the crosstalk-corrected ratio squares red and divides by
     the reflectance, so darker tissue between vessels can look bright in it while its emission
     is plain. And its median ``red`` must reach that middle against the upper quartile of its
-    band too (:func:`_above_plain_band`).
+    band too (:func:`_above_plain_band`). With ``red_ratio`` the candidates, and what each
+    window keeps, are also only the pixels where ``red_ratio`` itself reaches that middle: so a
+    dim sliver under a dark vessel, which the vessel's low reflectance lifts in the corrected
+    ratio along with the vessel, is not merged into the vessel's candidate and rejected with it,
+    and the contour does not run along the vessel. Within 20 px of ``glare`` (the reflections'
+    masked cores) the pixels are not trimmed so: there the halo's dim tail, too faint to be
+    subtracted, leaks into red, and trimming would keep its brightest crescent.
 
     Returns
     -------
@@ -78,6 +84,12 @@ def per_region(feature, ratio, split, usable, *, red, band_px: int, open_px: int
     sigma = max(med - float(np.percentile(vals, 15.87)), 0.01)
     floor = 0.0 if min_tb is None else 0.5 * (min_tb - 1.0) * med  # a tumor of min_tb has its margin's middle there
     cand = (split | (ratio > med + max(3.0 * sigma, floor))) & usable
+    red_up = None
+    if red_ratio is not None and min_tb is not None:  # the emission itself must stand up, not only the ratio
+        red_up = red_ratio > 1.0 + 0.5 * (min_tb - 1.0)
+        if glare is not None and glare.any():  # near a reflection, its halo's dim tail leaks into red unsubtracted
+            red_up |= cv2.dilate(glare.astype(np.uint8), structuring_disc(41)) > 0
+        cand &= red_up
     cand = open_close(cand.astype(np.uint8), open_px, 0, {}, reconstruct=True)
     steps["candidates"] = cand
     n, labels, stats, _ = cv2.connectedComponentsWithStats(cand.astype(np.uint8), connectivity=8)
@@ -112,6 +124,10 @@ def per_region(feature, ratio, split, usable, *, red, band_px: int, open_px: int
         if min_tb is not None and not _above_plain_band(red[y0:y1, x0:x1], kept, band_around(kept, band_px, precise=False)
                                                         & win, 1.0 + 0.5 * (min_tb - 1.0)):
             continue  # no brighter than the plain tissue beyond the vessels that bound it
+        if red_up is not None:  # the dark vessels the contour ran along are not the tumor's
+            kept = parts_holding(kept & red_up[y0:y1, x0:x1], reg)
+            if not kept.any():
+                continue
         out[y0:y1, x0:x1] |= kept
         p = phi[y0:y1, x0:x1]
         np.maximum(p, np.where(win, r.phi if r.c1 >= r.c2 else -r.phi, -1.0), out=p)

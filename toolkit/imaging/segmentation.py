@@ -191,7 +191,7 @@ def segment_fluorescence(rgb, *, method: str = "adaptive", mu: float = 1.0, nu: 
         usable = valid & ~exclude
         red_ratio = red_s / fit_background(red_s.astype(np.float32), usable) if img.ndim == 3 else None
         zero, cv = per_region(feature, ratio, otsu_split(feature, usable), usable, red=red_s, band_px=band_px,
-                              open_px=open_px, min_tb=min_tb, steps=steps, red_ratio=red_ratio, mu=mu, nu=nu,
+                              open_px=open_px, min_tb=min_tb, steps=steps, red_ratio=red_ratio, glare=exclude, mu=mu, nu=nu,
                               lambda1=lambda1, lambda2=lambda2, dt=dt, max_iter=max_iter, tol=tol)
         steps["chan_vese"] = cv
     else:
