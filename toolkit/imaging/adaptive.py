@@ -88,7 +88,7 @@ def per_region(feature, ratio, split, usable, *, red, band_px: int, open_px: int
     if red_ratio is not None and min_tb is not None:  # the emission itself must stand up, not only the ratio
         red_up = red_ratio > 1.0 + 0.5 * (min_tb - 1.0)
         if glare is not None and glare.any():  # near a reflection, its halo's dim tail leaks into red unsubtracted
-            red_up |= cv2.dilate(glare.astype(np.uint8), structuring_disc(41)) > 0
+            red_up |= cv2.distanceTransform((~glare).astype(np.uint8), cv2.DIST_L2, 3) <= 20.0
         cand &= red_up
     cand = open_close(cand.astype(np.uint8), open_px, 0, {}, reconstruct=True)
     steps["candidates"] = cand

@@ -202,7 +202,11 @@ def fit_background(image: np.ndarray, valid: np.ndarray, *, factor: int = 8, ite
     for _ in range(iterations):
         if use.sum() < 12:
             break
-        coef, *_ = np.linalg.lstsq(A[use], logv[use], rcond=None)
+        Au = A[use]
+        try:  # the normal equations: 6 unknowns, a well-posed basis on [-1, 1], and far faster than lstsq
+            coef = np.linalg.solve(Au.T @ Au, Au.T @ logv[use])
+        except np.linalg.LinAlgError:  # too few distinct places to fit a quadratic by
+            coef, *_ = np.linalg.lstsq(Au, logv[use], rcond=None)
         use = logv - A @ coef < cut  # the lower tail stays in: background is what is not bright
     fit = np.exp(basis @ coef).astype(np.float32)
     return cv2.resize(fit, (w, h), interpolation=cv2.INTER_LINEAR)
