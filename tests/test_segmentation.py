@@ -495,6 +495,29 @@ def test_a_sliver_along_a_dark_vessel_is_found():
     assert not segment_fluorescence(rgb, method="local").mask.any()  # the earlier default saw nothing
 
 
+def test_a_tip_on_a_dark_vessel_is_found():
+    """Trial 60's check frame (round 2, the star residue; the stored run's code 15082fb): a star's
+    tip, 0.28 mm², lay across a dark vessel at T/B 1.8, in view of five checks and in the region
+    of two, and none saw it. Its candidate had joined the vessel (bright in the corrected ratio,
+    plain in red) and was turned down as a whole, 9,322 px with a median red at the background's.
+    Its core, where red itself reaches min_tb, is tried again on its own: found.
+    ``trial60_tip.png`` is the tumor the tissue still held, projected with the true pose."""
+    from pathlib import Path
+
+    here = Path(__file__).parent / "data"
+    rgb = cv2.cvtColor(cv2.imread(str(here / "trial60_check.png")), cv2.COLOR_BGR2RGB)
+    tip = cv2.imread(str(here / "trial60_tip.png"), cv2.IMREAD_GRAYSCALE) > 0
+    assert tip.sum() == 710
+    seg = segment_fluorescence(rgb)
+    assert (seg.mask & tip).sum() >= 0.9 * tip.sum()
+    found = [r for r in seg.regions if tip[int(r.centroid[1]), int(r.centroid[0])]]
+    assert len(found) == 1 and found[0].tb_ratio >= 1.5 and found[0].area_px < 2 * tip.sum()
+    cand = seg.steps["candidates"]
+    n, labels = cv2.connectedComponents(cand.astype(np.uint8), connectivity=8)
+    joined = labels == np.bincount(labels[tip & cand]).argmax()
+    assert joined.sum() > 10 * tip.sum()  # the tip's candidate is the vessel's too: the retry found it
+
+
 def test_otsu_split_takes_the_bright_phase():
     from toolkit.imaging.adaptive import otsu_split
 

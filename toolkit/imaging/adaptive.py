@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from .chan_vese import ChanVeseResult, chan_vese
-from .regions import band_around, mean_ratio, open_close, parts_holding, structuring_disc
+from .regions import band_around, box_of, components, mean_ratio, open_close, parts_holding, structuring_disc
 
 __all__ = ["otsu_split", "per_region"]
 
@@ -72,6 +72,14 @@ def per_region(feature, ratio, split, usable, *, red, band_px: int, open_px: int
     masked cores) the pixels are not trimmed so: there the halo's dim tail, too faint to be
     subtracted, leaks into red, and trimming would keep its brightest crescent.
 
+    A candidate turned down is tried again through its cores, the parts of it where
+    ``red_ratio`` reaches ``min_tb`` itself (opened the same way, not within 20 px of a
+    reflection), each as a candidate of its own with the rest of it left out of the window:
+    trimming to where red reaches the middle does not part a tumor from a vessel it lies on,
+    since the background fit follows the darker pixels and lifts plain tissue near the middle
+    (trial 60: a star's tip across a vessel, T/B 1.8, joined a 9,322 px candidate whose median
+    red was the background's).
+
     Returns
     -------
     (mask, ChanVeseResult)
@@ -82,62 +90,109 @@ def per_region(feature, ratio, split, usable, *, red, band_px: int, open_px: int
     vals = ratio[::4, ::4][usable[::4, ::4]]
     med = float(np.median(vals))
     sigma = max(med - float(np.percentile(vals, 15.87)), 0.01)
-    floor = 0.0 if min_tb is None else 0.5 * (min_tb - 1.0) * med  # a tumor of min_tb has its margin's middle there
+    middle = None if min_tb is None else 1.0 + 0.5 * (min_tb - 1.0)  # a min_tb tumor's margin's middle, over 1
+    floor = 0.0 if min_tb is None else (middle - 1.0) * med
     cand = (split | (ratio > med + max(3.0 * sigma, floor))) & usable
-    red_up = None
+    red_up = near = None
     if red_ratio is not None and min_tb is not None:  # the emission itself must stand up, not only the ratio
-        red_up = red_ratio > 1.0 + 0.5 * (min_tb - 1.0)
-        if glare is not None and glare.any():  # near a reflection, its halo's dim tail leaks into red unsubtracted
-            red_up |= cv2.distanceTransform((~glare).astype(np.uint8), cv2.DIST_L2, 3) <= 20.0
+        red_up = red_ratio > middle
+        if glare is not None:  # near a reflection, its halo's dim tail leaks into red unsubtracted
+            near = near_glare(glare, 20.0)
+            red_up |= near
         cand &= red_up
     cand = open_close(cand.astype(np.uint8), open_px, 0, {}, reconstruct=True)
     steps["candidates"] = cand
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(cand.astype(np.uint8), connectivity=8)
+    n, labels, stats, _ = components(cand)
     out = np.zeros(cand.shape, bool)
     phi = np.full(cand.shape, -1.0, np.float32)
     H, W = cand.shape
     pad = 2 * band_px
-    n_iter, change, s1, s2, n_px = 0, 0.0, 0.0, 0.0, 0
-    for c in range(1, n):
-        x, y, w, h = (int(stats[c, i]) for i in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH,
-                                                  cv2.CC_STAT_HEIGHT))
+    acc = [0, 0.0, 0.0, 0.0, 0]  # the most iterations, the largest change, c1 and c2 by pixels, pixels
+
+    def decide(c, labels, box) -> bool:
+        """Candidate ``c`` of ``labels`` (its box ``x, y, w, h``) in its window: whether it stood."""
+        x, y, w, h = box
         y0, y1, x0, x1 = max(y - pad, 0), min(y + h + pad, H), max(x - pad, 0), min(x + w + pad, W)
         lab = labels[y0:y1, x0:x1]
         reg = lab == c
         win = usable[y0:y1, x0:x1] & ((lab == 0) | reg)  # other candidates are neither phase here
         if not (win & ~reg).any():  # no background in reach: the candidate stands as it is
             out[y0:y1, x0:x1] |= reg
-            continue
+            return True
         if min_tb is not None:  # a patch of background is not worth its window: T/B, as the final test takes it
             tb = mean_ratio(red[y0:y1, x0:x1], reg, band_around(reg, band_px, precise=False) & win)
-            if not tb >= 1.0 + 0.5 * (min_tb - 1.0):
-                continue
+            if not tb >= middle:
+                return False
         r = chan_vese(feature[y0:y1, x0:x1], init=np.where(reg, 1.0, -1.0).astype(np.float32), mask=win,
                       **cv_options)
         inside = r.mask if r.c1 >= r.c2 else (win & ~r.mask)
         kept = parts_holding(inside, reg)
         if min_tb is not None and not (kept.any() and np.median(ratio[y0:y1, x0:x1][kept]) >= min_tb * med):
-            continue  # brighter than the dark vessels or sulci beside it, not than the tissue at large
+            return False  # brighter than the dark vessels or sulci beside it, not than the tissue at large
         if min_tb is not None and red_ratio is not None and not (
-                np.median(red_ratio[y0:y1, x0:x1][kept]) >= 1.0 + 0.5 * (min_tb - 1.0)):
-            continue  # the crosstalk-corrected ratio is bright, but the emission itself is not
+                np.median(red_ratio[y0:y1, x0:x1][kept]) >= middle):
+            return False  # the crosstalk-corrected ratio is bright, but the emission itself is not
         if min_tb is not None and not _above_plain_band(red[y0:y1, x0:x1], kept, band_around(kept, band_px, precise=False)
-                                                        & win, 1.0 + 0.5 * (min_tb - 1.0)):
-            continue  # no brighter than the plain tissue beyond the vessels that bound it
+                                                        & win, middle):
+            return False  # no brighter than the plain tissue beyond the vessels that bound it
         if red_up is not None:  # the dark vessels the contour ran along are not the tumor's
             kept = parts_holding(kept & red_up[y0:y1, x0:x1], reg)
             if not kept.any():
-                continue
+                return False
         out[y0:y1, x0:x1] |= kept
         p = phi[y0:y1, x0:x1]
         np.maximum(p, np.where(win, r.phi if r.c1 >= r.c2 else -r.phi, -1.0), out=p)
         k = int(win.sum())
-        n_iter, change = max(n_iter, r.n_iter), max(change, r.change)
-        s1, s2, n_px = s1 + k * max(r.c1, r.c2), s2 + k * min(r.c1, r.c2), n_px + k
+        acc[0], acc[1] = max(acc[0], r.n_iter), max(acc[1], r.change)
+        acc[2], acc[3], acc[4] = acc[2] + k * max(r.c1, r.c2), acc[3] + k * min(r.c1, r.c2), acc[4] + k
+        return True
+
+    for c in range(1, n):
+        box = tuple(int(stats[c, i]) for i in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+        if decide(c, labels, box) or red_up is None:
+            continue
+        # turned down: a tumor that touches a dark vessel joins its candidate (the vessel is bright
+        # in the corrected ratio, and the background fit, which follows the darker pixels, lifts
+        # plain tissue near the middle), and the vessel's plain red outvotes it. Its cores, where
+        # the emission reaches min_tb itself, are tried again as candidates of their own, the
+        # rest of the candidate left out of their windows. (Not near a reflection, where red is
+        # its halo's leak.)
+        x, y, w, h = box
+        sl = (slice(y, y + h), slice(x, x + w))
+        reg = labels[sl] == c
+        core = reg & (red_ratio[sl] >= min_tb)
+        if near is not None:
+            core &= ~near[sl]
+        cores = open_close(core.astype(np.uint8), open_px, 0, {}, reconstruct=True)
+        if not cores.any() or cores.sum() == reg.sum():
+            continue
+        m, core_labels, core_stats, _ = components(cores)
+        relabelled = labels.copy()
+        relabelled[sl][reg] = -1  # neither phase
+        for k in range(1, m):
+            relabelled[sl][core_labels == k] = n + k
+        for k in range(1, m):
+            cx, cy, cw, ch = (int(core_stats[k, i]) for i in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH,
+                                                              cv2.CC_STAT_HEIGHT))
+            decide(n + k, relabelled, (x + cx, y + cy, cw, ch))
+    n_iter, change, s1, s2, n_px = acc
     result = ChanVeseResult(mask=out, phi=phi, n_iter=n_iter, change=change, c1=s1 / n_px if n_px else 0.0,
                             c2=s2 / n_px if n_px else 0.0)
     return out, result
 
+
+def near_glare(glare: np.ndarray, reach_px: float) -> np.ndarray:
+    """The pixels within ``reach_px`` of ``glare`` (OpenCV's 3 x 3 chamfer distance), worked out on
+    the glare's box grown by the reach only: a chamfer path runs within the box of its two ends,
+    so the distances up to ``reach_px`` are the same as over the whole frame."""
+    g = np.asarray(glare, bool).view(np.uint8)
+    out = np.zeros(g.shape, bool)
+    box = box_of(g, int(np.ceil(reach_px / 0.955)) + 1)  # 0.955: the chamfer's shortest step
+    if box is None:
+        return out
+    y0, y1, x0, x1 = box
+    out[y0:y1, x0:x1] = cv2.distanceTransform(np.ascontiguousarray(1 - g[y0:y1, x0:x1]), cv2.DIST_L2, 3) <= reach_px
+    return out
 
 
 def half_max(mask, red, usable, *, band_px: int, grow_px: int = 4, sigma: float = 0.7, core_pct: float = 90.0,
@@ -157,7 +212,7 @@ def half_max(mask, red, usable, *, band_px: int, grow_px: int = 4, sigma: float 
     reflection's leak left in would count as the core. Returns ``mask`` itself when no region
     moved.
     """
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    n, labels, stats, _ = components(mask)
     if n <= 1:
         return mask
     red = np.asarray(red, np.float32)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .regions import parts_holding, structuring_disc
+from .regions import box_of, components, parts_holding, structuring_disc
 
 __all__ = ["fill_glare", "fit_background", "glare_mask", "remove_reflections"]
 
@@ -142,21 +142,27 @@ def remove_reflections(red: np.ndarray, green: np.ndarray, blue: np.ndarray, fie
         mask_h = mask_h | near
     up = lambda x: cv2.resize(x, (w, h), interpolation=cv2.INTER_NEAREST)  # noqa: E731
     reach = up(near.astype(np.uint8))
-    local = cv2.resize(local_h, (w, h), interpolation=cv2.INTER_LINEAR)
-    glare = cv2.multiply(cv2.max(refl - local, 0.0), reach.astype(np.float32))
     if leak > 0:
         # where the leak outweighs half of red's own level, the tissue's shade under the glare (a
         # sulcus, a vessel) moves the subtraction by as much as a tumor's signal: masked too
         mask_h = mask_h | (near & (leak * excess_h > LEAK_SHARE_MASKED * red_local))
     mask = up((mask_h | lone).astype(np.uint8)).astype(bool) & field
-    return cv2.max(red - leak * glare, 0.0), cv2.max(green - glare, 0.0), cv2.max(blue - glare, 0.0), mask, leak
+    out = [c.astype(np.float32) for c in (red, green, blue)]
+    box = box_of(reach)
+    if box is not None:  # the glare is nought beyond its reach: subtracted within the reach's box only
+        y0, y1, x0, x1 = box
+        local = cv2.resize(local_h, (w, h), interpolation=cv2.INTER_LINEAR)[y0:y1, x0:x1]
+        glare = cv2.multiply(cv2.max(refl[y0:y1, x0:x1] - local, 0.0), reach[y0:y1, x0:x1].astype(np.float32))
+        for c, k in zip(out, (leak, 1.0, 1.0)):
+            c[y0:y1, x0:x1] = cv2.max(c[y0:y1, x0:x1] - k * glare, 0.0)
+    return (*out, mask, leak)
 
 
 def fill_glare(mask: np.ndarray, glare: np.ndarray) -> np.ndarray:
     """Tumor under reflections: the glare pixels inside the convex hull of each tumor region
     they touch. A reflection on a tumor's edge leaves a notch that the hull closes; one on
     healthy tissue next to a tumor stays healthy, because the hull does not reach into it."""
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    n, labels, stats, _ = components(mask)
     out = mask.copy()
     H, W = mask.shape
     for k in range(1, n):

@@ -17,7 +17,8 @@ import numpy as np
 
 from .._validate import as_int
 
-__all__ = ["Region", "Segmentation", "band_around", "check_sizes", "mean_ratio", "open_close", "parts_holding",
+__all__ = ["Region", "Segmentation", "band_around", "check_sizes", "components", "mean_ratio", "open_close",
+           "parts_holding",
            "regions_from_mask", "structuring_disc", "tb_ratio"]
 
 
@@ -128,27 +129,108 @@ def check_sizes(median_px, open_px, close_px, min_area_px):
             as_int(min_area_px, "min_area_px", min=0))
 
 
+def box_of(mask: np.ndarray, pad: int = 0, *, even: bool = False) -> tuple[int, int, int, int] | None:
+    """The bounding box of ``mask``'s pixels (uint8), grown by ``pad`` within the image, as
+    ``(y0, y1, x0, x1)``; None when it has none. ``even``: its corner on even rows and columns."""
+    x, y, w, h = cv2.boundingRect(mask)
+    if w == 0:
+        return None
+    H, W = mask.shape
+    y0, x0 = max(y - pad, 0), max(x - pad, 0)
+    if even:
+        y0, x0 = y0 - y0 % 2, x0 - x0 % 2
+    return y0, min(y + h + pad, H), x0, min(x + w + pad, W)
+
+
+def components(mask: np.ndarray) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """``cv2.connectedComponentsWithStats(mask, connectivity=8)``, worked out on the bounding box
+    of ``mask``'s pixels only.
+
+    The same labels, and the same stats and centroids for every component (1 .. n-1). The
+    statistics cost OpenCV a pass over every pixel of its input, and a frame's regions cover a
+    small part of it: on a 608 x 608 frame with a few regions the box is about six times
+    faster. The box starts on an even row and column, since OpenCV labels 2 x 2 blocks in
+    raster order: so the components are numbered as on the whole frame. Label 0's stats are
+    the whole frame's box and the pixels outside every component.
+    """
+    m = np.asarray(mask)
+    m = m.view(np.uint8) if m.dtype == bool else m.astype(np.uint8, copy=False)
+    H, W = m.shape
+    labels = np.zeros((H, W), np.int32)
+    box = box_of(m, even=True)
+    if box is None:
+        return 1, labels, np.array([[0, 0, W, H, H * W]], np.int32), np.array([[(W - 1) / 2, (H - 1) / 2]])
+    y0, y1, x0, x1 = box
+    n, lab, stats, cents = cv2.connectedComponentsWithStats(np.ascontiguousarray(m[y0:y1, x0:x1]), connectivity=8)
+    labels[y0:y1, x0:x1] = lab
+    stats[1:, cv2.CC_STAT_LEFT] += x0
+    stats[1:, cv2.CC_STAT_TOP] += y0
+    cents[1:] += (x0, y0)
+    stats[0] = (0, 0, W, H, H * W - int(stats[1:, cv2.CC_STAT_AREA].sum()))
+    return n, labels, stats, cents
+
+
 def parts_holding(mask: np.ndarray, seed: np.ndarray, *, keep_border: bool = False) -> np.ndarray:
     """The 8-connected parts of ``mask`` that hold a pixel of ``seed`` (a reconstruction of
     ``seed`` within ``mask``), as a bool array. ``keep_border``: parts touching the image's edge
-    too."""
-    mask = np.asarray(mask)
-    n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    too. (Labelled on the bounding box of ``mask``'s pixels only, which holds every part.)"""
+    m = np.asarray(mask)
+    m = m.view(np.uint8) if m.dtype == bool else (m > 0).view(np.uint8)
+    out = np.zeros(m.shape, bool)
+    box = box_of(m)
+    if box is None:
+        return out
+    y0, y1, x0, x1 = box
+    crop = np.ascontiguousarray(m[y0:y1, x0:x1])
+    n, labels = cv2.connectedComponents(crop, connectivity=8)
     keep = np.zeros(n, bool)
-    keep[labels[np.asarray(seed, bool) & (mask > 0)]] = True
+    keep[labels[np.asarray(seed, bool)[y0:y1, x0:x1] & (crop > 0)]] = True
     if keep_border:
-        for edge in (labels[0], labels[-1], labels[:, 0], labels[:, -1]):
-            keep[edge] = True
+        H, W = m.shape
+        for at_edge, edge in ((y0 == 0, labels[0]), (y1 == H, labels[-1]), (x0 == 0, labels[:, 0]),
+                              (x1 == W, labels[:, -1])):
+            if at_edge:
+                keep[edge] = True
     keep[0] = False
-    return keep[labels]
+    out[y0:y1, x0:x1] = keep[labels]
+    return out
 
 
-def _survivors(mask: np.ndarray, size_px: int, *, keep_border: bool = False) -> np.ndarray:
+def _survivors(mask: np.ndarray, size_px: int) -> np.ndarray:
     """The parts of ``mask`` (uint8) that an opening with a ``size_px`` disc does not erase
     entirely, whole: the opening by reconstruction. A part survives when its erosion by the disc
-    is not empty. ``keep_border``: parts touching the image's edge survive too."""
-    eroded = cv2.erode(mask, structuring_disc(size_px)) > 0
-    return parts_holding(mask, eroded, keep_border=keep_border).astype(np.uint8)
+    is not empty. (Eroded on the parts' box grown by the disc's reach, where the frame beyond is
+    empty as it is around the box.)"""
+    box = box_of(mask, size_px // 2 + 1)
+    if box is None:
+        return np.zeros(mask.shape, np.uint8)
+    y0, y1, x0, x1 = box
+    crop = np.ascontiguousarray(mask[y0:y1, x0:x1])
+    out = np.zeros(mask.shape, np.uint8)
+    out[y0:y1, x0:x1] = parts_holding(crop, cv2.erode(crop, structuring_disc(size_px)) > 0)
+    return out
+
+
+def _holes_filled(mask: np.ndarray, size_px: int) -> np.ndarray:
+    """The closing by reconstruction of ``mask`` (uint8): every part of its background that an
+    opening with a ``size_px`` disc erases entirely, and that does not reach the image's edge,
+    filled. Worked out on the foreground's box grown by a pixel: all background beyond it is one
+    part with the frame's edge, and so is every part that reaches the box's edge."""
+    box = box_of(mask, 1)
+    if box is None:
+        return mask.copy()
+    y0, y1, x0, x1 = box
+    background = np.ascontiguousarray(mask[y0:y1, x0:x1] == 0).view(np.uint8)
+    eroded = cv2.erode(background, structuring_disc(size_px)) > 0  # beyond the box is background, as the
+    n, labels = cv2.connectedComponents(background, connectivity=8)  # default border takes it
+    keep = np.zeros(n, bool)
+    keep[labels[eroded & (background > 0)]] = True
+    for edge in (labels[0], labels[-1], labels[:, 0], labels[:, -1]):
+        keep[edge] = True
+    keep[0] = False
+    out = mask.copy()
+    out[y0:y1, x0:x1] = (~keep[labels]).view(np.uint8)
+    return out
 
 
 def open_close(mask: np.ndarray, open_px: int, close_px: int, steps: dict, *, reconstruct: bool = False) -> np.ndarray:
@@ -168,7 +250,7 @@ def open_close(mask: np.ndarray, open_px: int, close_px: int, steps: dict, *, re
     steps["opened"] = mask.astype(bool)
     if close_px > 1:
         if reconstruct:
-            mask = 1 - _survivors((mask == 0).astype(np.uint8), close_px, keep_border=True)
+            mask = _holes_filled(mask.astype(np.uint8, copy=False), close_px)
         else:
             mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, structuring_disc(close_px))
     return mask.astype(bool)
@@ -225,7 +307,7 @@ def _outer_contour(crop: np.ndarray, x0: int, y0: int) -> np.ndarray:
 
 def regions_from_mask(mask, field, *, red_s, corrected, exclude, band_px, min_area_px, min_tb, method, steps):
     """Steps 6-7: regions, contours and T/B ratios; drop regions below ``min_tb``."""
-    n, labels, stats, cents = cv2.connectedComponentsWithStats((mask & field).astype(np.uint8), connectivity=8)
+    n, labels, stats, cents = components(mask & field)
     areas = stats[1:, cv2.CC_STAT_AREA]
     keep = [k + 1 for k in np.argsort(-areas, kind="stable") if areas[k] >= min_area_px]
     if len(keep) == n - 1:

@@ -188,7 +188,6 @@ def segment_fluorescence(rgb, *, method: str = "adaptive", mu: float = 1.0, nu: 
 
     adaptive = method == "adaptive"
     if adaptive:  # Chan-Vese in each region's own window, from the frame's own split
-        usable = valid & ~exclude
         red_ratio = red_s / fit_background(red_s.astype(np.float32), usable) if img.ndim == 3 else None
         zero, cv = per_region(feature, ratio, otsu_split(feature, usable), usable, red=red_s, band_px=band_px,
                               open_px=open_px, min_tb=min_tb, steps=steps, red_ratio=red_ratio, glare=exclude, mu=mu, nu=nu,
@@ -205,7 +204,7 @@ def segment_fluorescence(rgb, *, method: str = "adaptive", mu: float = 1.0, nu: 
     # adaptive: every region already holds a candidate that survived the opening, so only the closing is left
     closed = open_close(zero.astype(np.uint8), 0 if adaptive else open_px, close_px, steps, reconstruct=adaptive) & valid
     if adaptive and img.ndim == 3:  # diffuse margins: the edge at the margin's middle, on the emission itself
-        moved = half_max(closed, red_s, valid & ~exclude, band_px=band_px)
+        moved = half_max(closed, red_s, usable, band_px=band_px)
         if moved is not closed:
             closed = open_close(moved.astype(np.uint8), 0, close_px, {}, reconstruct=True) & valid
     if exclude.any():
