@@ -497,8 +497,8 @@ def test_a_sliver_along_a_dark_vessel_is_found():
 
 def test_a_tip_on_a_dark_vessel_is_found():
     """Trial 60's check frame (round 2, the star residue; the stored run's code 15082fb): a star's
-    tip, 0.28 mm², lay across a dark vessel at T/B 1.8, in view of five checks and in the region
-    of two, and none saw it. Its candidate had joined the vessel (bright in the corrected ratio,
+    tip, 0.28 mm², lay across a dark vessel at T/B 1.8, in the field of six checks and in the
+    region of two, and neither region's segmentation found it. Its candidate had joined the vessel (bright in the corrected ratio,
     plain in red) and was turned down as a whole, 9,322 px with a median red at the background's.
     Its core, where red itself reaches min_tb, is tried again on its own: found.
     ``trial60_tip.png`` is the tumor the tissue still held, projected with the true pose."""
