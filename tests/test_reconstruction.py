@@ -656,3 +656,31 @@ def test_the_neighbour_test_keeps_what_counting_the_ball_keeps():
     kept = _supported(pts, 1.0, 2)
     assert kept[-2] and not kept[-3] and not kept[-1]  # the middle one of three 1 mm apart has two at the radius
     assert not kept[3020:3080].any() and kept[:20].all()  # lone points go; a duplicated point is supported
+
+
+def test_tracked_poses_keep_the_wall_on_a_feature_sparse_patch():
+    """Trial 380 of the 1000-trial run (a spot on a feature-sparse patch): with priors as loose
+    as a kinematic belief's (1 mm, 1 degree), bundle adjustment dragged 11 of the scan's 49
+    tracked cameras 1.1-3.1 mm, and the wall came out up to 2 mm off. With the tracker's own
+    spread, as the procedure passes it, cameras and wall stay where they are. Judged against
+    the simulator's true poses and the phantom's own wall."""
+    from toolkit.procedure import ProcedureOptions
+    from toolkit.trials import TrialSpec
+
+    with TrialSpec.from_seed(380).world() as w:
+        frames = w.scan(tracker=w.stereo_tracker())
+        phantom = w.phantom
+    options = ProcedureOptions()
+
+    def judged(**kw):
+        rec = reconstruct(frames, **kw)
+        wall = np.abs(rec.points[:, 2] - phantom.height(rec.points[:, 0], rec.points[:, 1]))
+        cameras = [np.linalg.norm(P[:3, 3] - f.true_world_from_camera[:3, 3]) for P, f in zip(rec.poses, frames)]
+        return np.percentile(wall, 95), max(cameras)
+
+    wall, camera = judged(prior_sigma_mm=options.pose_sigma_mm, prior_sigma_deg=options.pose_sigma_deg)
+    assert wall < 0.15 and camera < 0.3
+    believed = max(f.pose_error_mm for f in frames)
+    assert believed < 0.3  # the tracker's poses were good: what went wrong was the adjustment
+    loose_wall, loose_camera = judged()  # reconstruct's defaults, for a kinematic belief
+    assert loose_wall > 1.0 and loose_camera > 1.0

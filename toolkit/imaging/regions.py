@@ -18,8 +18,7 @@ import numpy as np
 from .._validate import as_int
 
 __all__ = ["Region", "Segmentation", "band_around", "check_sizes", "components", "mean_ratio", "open_close",
-           "parts_holding",
-           "regions_from_mask", "structuring_disc", "tb_ratio"]
+           "parts_holding", "regions_from_mask", "structuring_disc", "tb_ratio"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -222,14 +221,8 @@ def _holes_filled(mask: np.ndarray, size_px: int) -> np.ndarray:
     y0, y1, x0, x1 = box
     background = np.ascontiguousarray(mask[y0:y1, x0:x1] == 0).view(np.uint8)
     eroded = cv2.erode(background, structuring_disc(size_px)) > 0  # beyond the box is background, as the
-    n, labels = cv2.connectedComponents(background, connectivity=8)  # default border takes it
-    keep = np.zeros(n, bool)
-    keep[labels[eroded & (background > 0)]] = True
-    for edge in (labels[0], labels[-1], labels[:, 0], labels[:, -1]):
-        keep[edge] = True
-    keep[0] = False
-    out = mask.copy()
-    out[y0:y1, x0:x1] = (~keep[labels]).view(np.uint8)
+    out = mask.copy()                                                # default border takes it
+    out[y0:y1, x0:x1] = (~parts_holding(background, eroded, keep_border=True)).view(np.uint8)
     return out
 
 

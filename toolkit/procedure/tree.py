@@ -191,6 +191,15 @@ class ProcedureOptions:
         localized. 2.5 mm: with 1 mm, a 1.0 mm² and a 1.9 mm² spot at the cloud's south edge
         (trials 405 and 214 of the 1000-trial run) were never found. There the wall is the
         model's extrapolation (the trend), and the planner's clearance for poor support applies.
+    pose_sigma_mm, pose_sigma_deg : float
+        How far the scan's tracked poses may be from the truth: the weight of their priors in
+        the reconstruction's bundle adjustment (``reconstruct(prior_sigma_mm=...,
+        prior_sigma_deg=...)``). Over 882 frames of 18 trial scans, the tracked camera centres
+        were 0.09 mm from the truth in the median and 0.41 mm at worst, their orientations 0.19
+        and 0.89 degrees. With ``reconstruct``'s defaults for a kinematic belief (1 mm, 1
+        degree), the adjustment dragged 11 of trial 380's 49 cameras 1.1-3.1 mm over a
+        feature-sparse patch, the wall came out 2.6 mm high at the residue, and the residue was
+        localized 1.5 mm off and left (a failure of the 1000-trial run).
     tumor_heights : bool
         Where the surface's support under a residue exceeds 1 mm (a feature-sparse patch:
         fewer than ten reconstructed points within 1 mm), take the wall's height there from the consistency of the scan frames' tumor
@@ -220,6 +229,8 @@ class ProcedureOptions:
     max_replans: int = 2
     surface_trend: str | None = "quadratic"
     surface_margin_mm: float = 2.5
+    pose_sigma_mm: float = 0.3
+    pose_sigma_deg: float = 0.5
     tumor_heights: bool = True
     safe_position: tuple = (0.0, 0.0, 8.0)
 
@@ -231,7 +242,7 @@ class ProcedureOptions:
             v = getattr(self, name)
             as_int(v, f"options.{name}", min=0)
         as_tool(self.tool, "options.tool")
-        for name in ("scan_spacing_mm", "tol_mm", "speed_mm_s", "clean_area_mm2"):
+        for name in ("scan_spacing_mm", "tol_mm", "speed_mm_s", "clean_area_mm2", "pose_sigma_mm", "pose_sigma_deg"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v) or v <= 0:
                 raise ValueError(f"options.{name} must be a positive number, got {v!r}")
@@ -400,7 +411,8 @@ class _Steps:
     def reconstruction(self, bb, cancel) -> bool:
         from ..reconstruction import fit_surface, reconstruct
 
-        rec = reconstruct(bb["frames"])
+        rec = reconstruct(bb["frames"], prior_sigma_mm=self.options.pose_sigma_mm,
+                          prior_sigma_deg=self.options.pose_sigma_deg)
         if cancel.is_set():
             return False
         bb["model"] = rec

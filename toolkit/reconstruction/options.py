@@ -91,8 +91,13 @@ class BundleAdjustOptions:
     Attributes
     ----------
     prior_sigma_mm, prior_sigma_deg : float
-        Uncertainty of the robot's believed camera positions and orientations: the weight of
-        the pose priors.
+        Uncertainty of the believed camera positions and orientations: the weight of the pose
+        priors. The defaults are for the robot's kinematic belief. Poses the stereo tracker
+        measured are better: the procedure passes its ``pose_sigma_mm`` and ``pose_sigma_deg``
+        (:class:`toolkit.procedure.ProcedureOptions`, where the measurement is). Priors looser
+        than the poses let the adjustment drag cameras over a feature-sparse patch: with 1 mm
+        and 1 degree on tracked poses, trial 380's scan came out with 11 of its 49 cameras
+        1.1-3.1 mm off, and the wall 2.6 mm high at its residue.
     ba_points : int
         Tracks used (the longest and widest); all are re-triangulated afterwards.
     huber_px : float

@@ -255,8 +255,10 @@ def reconstruct(frames, *, n_features: int = 1000, ratio: float = 0.8, ransac_px
     max_error_px : float
         Points with a larger RMS reprojection error are dropped.
     prior_sigma_mm, prior_sigma_deg : float
-        Uncertainty of the robot's believed camera positions and orientations: the weight of
-        the pose priors in bundle adjustment.
+        Uncertainty of the believed camera positions and orientations: the weight of the pose
+        priors in bundle adjustment. The defaults are for the robot's kinematic belief; pass the
+        tracker's accuracy for tracked poses, as the procedure does (its ``pose_sigma_mm`` and
+        ``pose_sigma_deg``).
     ba_points : int
         Tracks used in bundle adjustment (the longest); all are re-triangulated afterwards.
     dense : bool
