@@ -258,6 +258,21 @@ def test_the_proxy_loses_duplicates_and_reorders_as_told(bench):
             server.receive_log.clear()
 
 
+def test_wait_idle_takes_in_what_the_proxys_thread_has_not_read_yet():
+    """On a loaded machine the proxy's thread may not have read a datagram yet when the sender
+    asks whether the link is idle (the doctest's flake, 18 of 60 times with four threads
+    burning the interpreter): wait_idle takes it in itself. Here the thread never runs."""
+    with ItpServer(PointArm(), port=0) as server:
+        proxy = UdpFaultProxy(server.address, loss=1.0, seed=0)  # not started: nothing reads
+        try:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                s.sendto(encode(packet_from_increment(1, (0.1, 0, 0))), proxy.address)
+            proxy.wait_idle()
+            assert [r["fate"] for r in proxy.log] == ["dropped"] and server.receive_log == []
+        finally:
+            proxy.stop()
+
+
 def test_delay_counts_on_the_given_clock(bench):
     arm = PointArm()
     clock = SimClock(arm)

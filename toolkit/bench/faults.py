@@ -235,11 +235,16 @@ class UdpFaultProxy:
                 self._held = None
 
     def wait_idle(self, timeout: float = 2.0) -> None:
-        """Wait until every delayed datagram has gone on (``timeout`` in real time; on a
-        simulated clock, its time is let run on meanwhile)."""
+        """Wait until every datagram sent to the proxy so far has been taken in, and every
+        delayed one has gone on (``timeout`` in real time; on a simulated clock, its time is let
+        run on meanwhile). On the real clock, a datagram still in the socket's buffer, not yet
+        read by the proxy's thread (a loaded machine may keep it waiting), is taken in here; on
+        a simulated one, the clock's moves take it in, at their time."""
         end = time.monotonic() + timeout
         simulated = callable(getattr(self.clock, "attach", None))
         while time.monotonic() < end:
+            if not simulated:
+                self.drain()
             with self._lock:
                 if not self._queue:
                     break
