@@ -15,7 +15,14 @@
    time side by side. pycolmap is in the ``bench`` extra (``make bench`` installs it). It runs
    single-threaded here, for a one-core comparison.
 
-Run: ``make bench`` or ``.venv/bin/python benchmarks/reconstruction.py``.
+4. The pose priors (``--only priors``): trial scans taken with the stereo tracker, as the
+   procedure takes them (seeds 0-6, the feature-sparse seeds up to 80, and 380). How far the
+   tracked camera centres and orientations are from the truth, and each scan reconstructed with
+   ``reconstruct``'s kinematic-belief priors (1 mm, 1 degree) and with the procedure's
+   (``ProcedureOptions.pose_sigma_mm`` / ``pose_sigma_deg``): the worst refined camera and the
+   cloud's 95th-percentile height error against the phantom's own wall.
+
+Run: ``make bench`` or ``.venv/bin/python benchmarks/reconstruction.py [--only NAME]``.
 """
 
 from __future__ import annotations
@@ -186,7 +193,62 @@ def reconstruction_benchmark():
     return kept
 
 
+PRIOR_SEEDS = (0, 1, 2, 3, 4, 5, 6, 14, 30, 33, 53, 56, 59, 62, 66, 78, 80, 380)
+
+
+def priors_benchmark(seeds=PRIOR_SEEDS):
+    """The tracked scan poses' error, and what the priors' weight makes of them (section 4), with
+    the linear algebra in one thread, as in a trial's worker."""
+    from scipy.spatial.transform import Rotation
+    from threadpoolctl import threadpool_limits
+
+    from toolkit.procedure import ProcedureOptions
+    from toolkit.trials import TrialSpec
+
+    options = ProcedureOptions()
+    arms = {"1 mm, 1 deg": {}, f"{options.pose_sigma_mm} mm, {options.pose_sigma_deg} deg":
+            dict(prior_sigma_mm=options.pose_sigma_mm, prior_sigma_deg=options.pose_sigma_deg)}
+    print(f"\nPose priors on {len(seeds)} tracked trial scans: worst refined camera [mm] / cloud height "
+          f"error p95 [mm], against the truth")
+    print(f"{'seed':>5} {'tracked centre med/max':>23} {'orient. med/max deg':>20}" + "".join(f" {a:>18}" for a in arms))
+    centres, turns, worst = [], [], {a: [] for a in arms}
+    limit = threadpool_limits(1)
+    for seed in seeds:
+        with TrialSpec.from_seed(seed).world() as w:
+            frames = w.scan(tracker=w.stereo_tracker())
+            phantom = w.phantom
+            drift = np.mean([w.tissue_offset_at(f.timestamp) for f in frames], axis=0)
+        c = [f.pose_error_mm for f in frames]
+        t = [np.degrees(Rotation.from_matrix(f.world_from_camera[:3, :3].T @ f.true_world_from_camera[:3, :3])
+                        .magnitude()) for f in frames]
+        centres += c
+        turns += t
+        row = f"{seed:>5} {np.median(c):>11.3f} / {max(c):.3f} {np.median(t):>12.3f} / {max(t):.3f}"
+        for arm, kw in arms.items():
+            r = reconstruct(frames, **kw)
+            cam = max(np.linalg.norm(P[:3, 3] - f.true_world_from_camera[:3, 3]) for P, f in zip(r.poses, frames))
+            err = r.points[:, 2] - phantom.height(r.points[:, 0] - drift[0], r.points[:, 1] - drift[1])
+            worst[arm].append(cam)
+            row += f" {cam:>8.3f} / {np.percentile(np.abs(err), 95):.3f}"
+        print(row, flush=True)
+    limit.unregister()
+    print(f"  tracked centres over {len(centres)} frames: median {np.median(centres):.3f} mm, worst "
+          f"{max(centres):.3f} mm; orientations median {np.median(turns):.3f} deg, worst {max(turns):.3f} deg")
+    for arm in arms:
+        print(f"  {arm}: worst refined camera over the scans {max(worst[arm]):.3f} mm")
+
+
 if __name__ == "__main__":
-    surface_benchmark()
-    frames, phantom, points, seconds = reconstruction_benchmark()
-    pycolmap_benchmark(frames, phantom, points, seconds)
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", choices=("surface", "reconstruction", "priors"),
+                        help="one section only (default: surface, reconstruction with pycolmap, priors)")
+    only = parser.parse_args().only
+    if only in (None, "surface"):
+        surface_benchmark()
+    if only in (None, "reconstruction"):
+        frames, phantom, points, seconds = reconstruction_benchmark()
+        pycolmap_benchmark(frames, phantom, points, seconds)
+    if only in (None, "priors"):
+        priors_benchmark()

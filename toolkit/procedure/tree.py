@@ -195,8 +195,8 @@ class ProcedureOptions:
         How far the scan's tracked poses may be from the truth: the weight of their priors in
         the reconstruction's bundle adjustment (``reconstruct(prior_sigma_mm=...,
         prior_sigma_deg=...)``). Over 882 frames of 18 trial scans, the tracked camera centres
-        were 0.09 mm from the truth in the median and 0.41 mm at worst, their orientations 0.19
-        and 0.89 degrees. With ``reconstruct``'s defaults for a kinematic belief (1 mm, 1
+        were 0.09 mm from the truth in the median and 0.37 mm at worst, their orientations 0.20
+        and 0.64 degrees (``benchmarks/reconstruction.py --only priors``). With ``reconstruct``'s defaults for a kinematic belief (1 mm, 1
         degree), the adjustment dragged 11 of trial 380's 49 cameras 1.1-3.1 mm over a
         feature-sparse patch, the wall came out 2.6 mm high at the residue, and the residue was
         localized 1.5 mm off and left (a failure of the 1000-trial run).
