@@ -193,7 +193,7 @@ def reconstruction_benchmark():
     return kept
 
 
-PRIOR_SEEDS = (0, 1, 2, 3, 4, 5, 6, 14, 30, 33, 53, 56, 59, 62, 66, 78, 80, 380)
+PRIOR_SEEDS = (0, 1, 2, 3, 4, 5, 6, 14, 30, 33, 53, 56, 59, 62, 66, 78, 80, 380, 535)
 
 
 def priors_benchmark(seeds=PRIOR_SEEDS):
@@ -206,8 +206,9 @@ def priors_benchmark(seeds=PRIOR_SEEDS):
     from toolkit.trials import TrialSpec
 
     options = ProcedureOptions()
-    arms = {"1 mm, 1 deg": {}, f"{options.pose_sigma_mm} mm, {options.pose_sigma_deg} deg":
-            dict(prior_sigma_mm=options.pose_sigma_mm, prior_sigma_deg=options.pose_sigma_deg)}
+    tracked = dict(prior_sigma_mm=options.pose_sigma_mm, prior_sigma_deg=options.pose_sigma_deg)
+    arms = {"1 mm, 1 deg": {}, "tracked, no gate": {**tracked, "registration_sigmas": 1e4},
+            f"{options.pose_sigma_mm} mm, {options.pose_sigma_deg} deg": tracked}
     print(f"\nPose priors on {len(seeds)} tracked trial scans: worst refined camera [mm] / cloud height "
           f"error p95 [mm], against the truth")
     print(f"{'seed':>5} {'tracked centre med/max':>23} {'orient. med/max deg':>20}" + "".join(f" {a:>18}" for a in arms))

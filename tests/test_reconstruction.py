@@ -293,7 +293,7 @@ def test_reconstruct_checks_its_input(scan3):
 
 
 def test_reconstruct_options_are_checked_not_truncated(scan3):
-    from toolkit.reconstruction import DenseOptions, FeatureOptions
+    from toolkit.reconstruction import DenseOptions, FeatureOptions, SparseOptions
 
     frames, _ = scan3
     with pytest.raises(TypeError, match="n_features must be an int, got float"):
@@ -306,14 +306,18 @@ def test_reconstruct_options_are_checked_not_truncated(scan3):
         DenseOptions(dense="yes")
     with pytest.raises(ValueError, match="outlier_mm must be > 0"):
         reconstruct(frames, outlier_mm=0.0)
+    with pytest.raises(ValueError, match="registration_sigmas must be > 0, got -1.0"):
+        reconstruct(frames, registration_sigmas=-1.0)
+    with pytest.raises(ValueError, match="max_turn_deg must be finite, got inf"):
+        SparseOptions(max_turn_deg=float("inf"))
 
 
 def test_reconstruction_stages_with_typed_results():
     """The stages reconstruct chains, called one by one on a scan with the bench's robot error:
     the sparse model's tracks are its keypoints, bundle adjustment brings the believed camera
     centres towards the true ones, and the dense stage adds fused points on the wall."""
-    from toolkit.reconstruction import (BundleAdjustment, DenseOptions, DensePoints, SparseModel, SparsePoints,
-                                        dense_points, refine_sparse, sparse_model)
+    from toolkit.reconstruction import (BundleAdjustment, DenseOptions, DensePoints, SparseModel, SparseOptions,
+                                        SparsePoints, dense_points, refine_sparse, sparse_model)
     from toolkit.sim import World
 
     with World(seed=0, error_model="default") as w:
@@ -331,12 +335,17 @@ def test_reconstruction_stages_with_typed_results():
     assert isinstance(sparse, SparsePoints) and isinstance(sparse.bundle, BundleAdjustment)
     assert sparse.bundle.final_cost < sparse.bundle.initial_cost
     # the robot's error is mostly a common offset, which no image can see (the priors fix the
-    # frame); what the images fix is the cameras' placement relative to each other
+    # frame); what the images fix is the cameras' placement relative to each other. The last
+    # frame's PnP lands 11 degrees off its prior, which the registration refuses (a 3-sigma
+    # event for 1-degree priors): it goes into the adjustment from its prior and ends 0.35 mm
+    # from the others' placement, against 0.21 believed; the rest halve theirs
     true_c = np.array([f.true_world_from_camera[:3, 3] for f in frames])
     believed = np.array([f.world_from_camera[:3, 3] for f in frames]) - true_c
     refined = np.array([np.linalg.inv(T)[:3, 3] for T in sparse.poses_cw]) - true_c
-    spread = [np.linalg.norm(e - e.mean(axis=0), axis=1).max() for e in (believed, refined)]
-    assert spread[1] < 0.5 * spread[0]
+    spread = [np.linalg.norm(e - e.mean(axis=0), axis=1) for e in (believed, refined)]
+    assert np.median(spread[1]) < 0.6 * np.median(spread[0]) and spread[1].max() < 0.4
+    moved = [np.linalg.norm(np.linalg.inv(T)[:3, 3] - f.world_from_camera[:3, 3]) for T, f in zip(model.poses_cw, frames)]
+    assert max(moved) <= SparseOptions().max_move_mm  # no registration beyond the gate
     assert len(sparse.points) == int(sparse.good.sum()) and (sparse.errors <= 2.0).all()
 
     dense = dense_points(model, sparse, frames)
@@ -658,12 +667,55 @@ def test_the_neighbour_test_keeps_what_counting_the_ball_keeps():
     assert not kept[3020:3080].any() and kept[:20].all()  # lone points go; a duplicated point is supported
 
 
+def test_a_registration_far_from_its_tracked_prior_is_refused():
+    """Trial 535's first scan (a tendril blob on a feature-sparse patch): PnP-RANSAC on a few
+    coplanar points put a camera 10 mm and 43 degrees from its tracked pose, bundle adjustment,
+    started there, did not come back, and the wall came out 0.75 mm off at its 95th percentile
+    (the run's collision came from such a scan). With registrations held within three of the
+    priors' sigmas, the cameras and the wall stay where they are. Judged against the simulator's
+    true poses and the phantom's own wall."""
+    from toolkit.procedure import ProcedureOptions
+    from toolkit.reconstruction import BundleAdjustOptions, SparseOptions, dense_points, refine_sparse, sparse_model
+    from toolkit.trials import TrialSpec
+
+    with TrialSpec.from_seed(535).world() as w:
+        frames = w.scan(tracker=w.stereo_tracker())
+        phantom = w.phantom
+    options = ProcedureOptions()
+    bundle = BundleAdjustOptions(prior_sigma_mm=options.pose_sigma_mm, prior_sigma_deg=options.pose_sigma_deg)
+
+    def judged(sparse_options):
+        model = sparse_model(frames, sparse=sparse_options)
+        refined = refine_sparse(model, frames, bundle, sparse_options)
+        dense = dense_points(model, refined, frames, max_error_px=sparse_options.max_error_px)
+        moved = max(np.linalg.norm(np.linalg.inv(T)[:3, 3] - f.world_from_camera[:3, 3])
+                    for T, f in zip(model.poses_cw, frames))
+        camera = max(np.linalg.norm(np.linalg.inv(T)[:3, 3] - f.true_world_from_camera[:3, 3])
+                     for T, f in zip(refined.poses_cw, frames))
+        return moved, camera, np.percentile(np.abs(phantom.surface_distance(dense.points)), 95)
+
+    gate = dict(max_move_mm=3 * bundle.prior_sigma_mm, max_turn_deg=3 * bundle.prior_sigma_deg)
+    moved, camera, wall = judged(SparseOptions(**gate))
+    assert moved <= gate["max_move_mm"] and camera < 0.4 and wall < 0.15
+    moved, camera, wall = judged(SparseOptions(max_move_mm=1e3, max_turn_deg=180.0))  # no gate
+    assert moved > 5.0 and camera > 0.6 and wall > 0.5
+    # and the priors' weight still matters: as loose as a kinematic belief's, the adjustment
+    # drags a camera 2 mm over the patch even from gated registrations
+    for sigmas, worst in (((options.pose_sigma_mm, options.pose_sigma_deg), (0.0, 0.4)), ((1.0, 1.0), (1.0, np.inf))):
+        rec = reconstruct(frames, prior_sigma_mm=sigmas[0], prior_sigma_deg=sigmas[1])
+        assert np.percentile(np.abs(rec.points[:, 2] - phantom.height(rec.points[:, 0], rec.points[:, 1])), 95) < 0.15
+        camera = max(np.linalg.norm(P[:3, 3] - f.true_world_from_camera[:3, 3]) for P, f in zip(rec.poses, frames))
+        assert worst[0] < camera < worst[1], (sigmas, camera)
+
+
 def test_tracked_poses_keep_the_wall_on_a_feature_sparse_patch():
     """Trial 380 of the 1000-trial run (a spot on a feature-sparse patch): with priors as loose
     as a kinematic belief's (1 mm, 1 degree), bundle adjustment dragged 11 of the scan's 49
-    tracked cameras 1.1-3.1 mm, and the wall came out up to 2 mm off. With the tracker's own
-    spread, as the procedure passes it, cameras and wall stay where they are. Judged against
-    the simulator's true poses and the phantom's own wall."""
+    tracked cameras 1.1-3.1 mm, and the wall came out up to 2 mm off. It had started from a PnP
+    registration 9 mm and 36 degrees from a tracked pose; held within three sigmas of the
+    priors, the registration leaves the cameras and the wall where they are with either the
+    tracker's spread, as the procedure passes it, or the kinematic defaults. Judged against the
+    simulator's true poses and the phantom's own wall."""
     from toolkit.procedure import ProcedureOptions
     from toolkit.trials import TrialSpec
 
@@ -683,4 +735,4 @@ def test_tracked_poses_keep_the_wall_on_a_feature_sparse_patch():
     believed = max(f.pose_error_mm for f in frames)
     assert believed < 0.3  # the tracker's poses were good: what went wrong was the adjustment
     loose_wall, loose_camera = judged()  # reconstruct's defaults, for a kinematic belief
-    assert loose_wall > 1.0 and loose_camera > 1.0
+    assert loose_wall < 0.15 and loose_camera < 0.3

@@ -74,14 +74,27 @@ class SparseOptions:
         Tracks narrower than this triangulation angle are not triangulated.
     max_error_px : float
         Points (sparse and dense) with a larger RMS reprojection error are dropped.
+    max_move_mm, max_turn_deg : float
+        A frame's PnP registration replaces its prior pose only within this distance [mm] and
+        this rotation [degrees] of it; beyond either, the frame keeps its prior. ``reconstruct``
+        sets them to three of the priors' sigmas (``prior_sigma_mm``, ``prior_sigma_deg``): a
+        registration the priors call a 3-sigma event is the PnP's failure, not the pose's. On a
+        feature-sparse patch, PnP-RANSAC on a few coplanar points lands cameras up to 11 mm and
+        49 degrees from their tracked poses (trial 535's second scan), and bundle adjustment,
+        started there, does not come back within its iterations: the wall came out 2.3 mm high
+        over the patch. The defaults are three of ``BundleAdjustOptions``'s.
     """
 
     min_angle_deg: float = 2.0
     max_error_px: float = 2.0
+    max_move_mm: float = 3.0
+    max_turn_deg: float = 3.0
 
     def __post_init__(self):
         set_checked(self, "min_angle_deg", as_nonnegative_float(self.min_angle_deg, "min_angle_deg"))
         set_checked(self, "max_error_px", as_positive_float(self.max_error_px, "max_error_px"))
+        set_checked(self, "max_move_mm", as_positive_float(self.max_move_mm, "max_move_mm"))
+        set_checked(self, "max_turn_deg", as_positive_float(self.max_turn_deg, "max_turn_deg"))
 
 
 @dataclass(frozen=True)

@@ -233,6 +233,7 @@ def _rc_check_frames(frames) -> list:
 def reconstruct(frames, *, n_features: int = 1000, ratio: float = 0.8, ransac_px: float = 1.0,
                 specular: bool = True, border_px: int = 8, min_angle_deg: float = 2.0,
                 max_error_px: float = 2.0, prior_sigma_mm: float = 1.0, prior_sigma_deg: float = 1.0,
+                registration_sigmas: float = 3.0,
                 ba_points: int = 4000, dense: bool = True, dense_scale: float = 0.5, dense_block: int = 5,
                 dense_stride: int = 2, cell_mm: float = 0.1, fuse_tol_mm: float = 0.08,
                 min_pairs: int = 2, outlier_mm: float = 0.1) -> Reconstruction:
@@ -259,6 +260,12 @@ def reconstruct(frames, *, n_features: int = 1000, ratio: float = 0.8, ransac_px
         priors in bundle adjustment. The defaults are for the robot's kinematic belief; pass the
         tracker's accuracy for tracked poses, as the procedure does (its ``pose_sigma_mm`` and
         ``pose_sigma_deg``).
+    registration_sigmas : float
+        A frame's PnP registration replaces its prior pose only within this many of the priors'
+        sigmas, in position and in orientation (:class:`~.options.SparseOptions`'s
+        ``max_move_mm``, ``max_turn_deg``); beyond, the frame keeps its prior. On feature-sparse
+        patches PnP-RANSAC lands cameras up to 11 mm and 49 degrees off, and bundle adjustment
+        started there does not come back.
     ba_points : int
         Tracks used in bundle adjustment (the longest); all are re-triangulated afterwards.
     dense : bool
@@ -298,8 +305,10 @@ def reconstruct(frames, *, n_features: int = 1000, ratio: float = 0.8, ransac_px
     frames = _rc_check_frames(frames)
     features = FeatureOptions(n_features=n_features, ratio=ratio, ransac_px=ransac_px, specular=specular,
                               border_px=border_px)
-    sparse_options = SparseOptions(min_angle_deg=min_angle_deg, max_error_px=max_error_px)
     bundle = BundleAdjustOptions(prior_sigma_mm=prior_sigma_mm, prior_sigma_deg=prior_sigma_deg, ba_points=ba_points)
+    gate = as_positive_float(registration_sigmas, "registration_sigmas")
+    sparse_options = SparseOptions(min_angle_deg=min_angle_deg, max_error_px=max_error_px,
+                                   max_move_mm=gate * bundle.prior_sigma_mm, max_turn_deg=gate * bundle.prior_sigma_deg)
     dense_options = DenseOptions(dense=dense, dense_scale=dense_scale, dense_block=dense_block,
                                  dense_stride=dense_stride, cell_mm=cell_mm, fuse_tol_mm=fuse_tol_mm,
                                  min_pairs=min_pairs)

@@ -241,10 +241,13 @@ def reprojection_errors(X, track, frame, uv, poses_cw, intrinsics: Intrinsics):
 # --------------------------------------------------------------------------- incremental order
 
 
-def register_frames(track, frame, uv, poses_cw, intrinsics: Intrinsics, matches, n_frames, *, min_angle_rad: float):
+def register_frames(track, frame, uv, poses_cw, intrinsics: Intrinsics, matches, n_frames, *, min_angle_rad: float,
+                    max_move_mm: float = np.inf, max_turn_rad: float = np.inf):
     """Frames added in order of best triangulation (Table 4.1), each registered by PnP.
 
-    Returns the order and the updated camera_from_world poses (priors where PnP fails).
+    Returns the order and the updated camera_from_world poses: the priors where PnP fails, or
+    where its pose is more than ``max_move_mm`` or ``max_turn_rad`` from the prior
+    (:class:`~.options.SparseOptions`).
     """
     K = intrinsics.matrix
     poses = [p.copy() for p in poses_cw]
@@ -283,11 +286,21 @@ def register_frames(track, frame, uv, poses_cw, intrinsics: Intrinsics, matches,
                 T = np.eye(4)
                 T[:3, :3] = cv2.Rodrigues(rvec)[0]
                 T[:3, 3] = tvec.ravel()
-                poses[nxt] = T
+                if _within(T, poses[nxt], max_move_mm, max_turn_rad):
+                    poses[nxt] = T
         registered[nxt] = True
         order.append(nxt)
         triangulate_new()
     return order, poses
+
+
+def _within(a_cw, b_cw, max_move_mm: float, max_turn_rad: float) -> bool:
+    """Whether camera_from_world poses ``a_cw`` and ``b_cw`` put the camera within ``max_move_mm``
+    of each other and turn it by at most ``max_turn_rad``."""
+    R = a_cw[:3, :3] @ b_cw[:3, :3].T
+    turn = np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
+    centre = lambda T: -T[:3, :3].T @ T[:3, 3]  # noqa: E731
+    return bool(np.linalg.norm(centre(a_cw) - centre(b_cw)) <= max_move_mm and turn <= max_turn_rad)
 
 
 # --------------------------------------------------------------------------- the stages
@@ -429,7 +442,8 @@ def sparse_model(frames, features: FeatureOptions = FeatureOptions(),
     track, frame, kp = build_tracks([len(p) for p in keypoints], matches)
     uv = np.array([keypoints[f][k] for f, k in zip(frame, kp)]).reshape(-1, 2)
     order, poses_cw = register_frames(track, frame, uv, priors_cw, intrinsics, matches, n,
-                                      min_angle_rad=np.radians(sparse.min_angle_deg))
+                                      min_angle_rad=np.radians(sparse.min_angle_deg), max_move_mm=sparse.max_move_mm,
+                                      max_turn_rad=np.radians(sparse.max_turn_deg))
     n_tracks = int(track.max()) + 1
     X, angle = triangulate_tracks(track, frame, uv, poses_cw, intrinsics, n_tracks)
     err = reprojection_errors(X, track, frame, uv, poses_cw, intrinsics)
