@@ -199,7 +199,10 @@ class ProcedureOptions:
         and 0.64 degrees (``benchmarks/reconstruction.py --only priors``). With ``reconstruct``'s defaults for a kinematic belief (1 mm, 1
         degree), the adjustment dragged 11 of trial 380's 49 cameras 1.1-3.1 mm over a
         feature-sparse patch, the wall came out 2.6 mm high at the residue, and the residue was
-        localized 1.5 mm off and left (a failure of the 1000-trial run).
+        localized 1.5 mm off and left (a failure of the 1000-trial run). Those cameras had
+        started from PnP registrations 9 mm off, which ``reconstruct`` now refuses beyond three
+        of these sigmas (``registration_sigmas``); the weight still matters: at 1 mm and 1
+        degree a camera of trial 535's first scan ends 2.1 mm off, at these 0.30 mm.
     tumor_heights : bool
         Where the surface's support under a residue exceeds 1 mm (a feature-sparse patch:
         fewer than ten reconstructed points within 1 mm), take the wall's height there from the consistency of the scan frames' tumor

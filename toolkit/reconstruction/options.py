@@ -109,8 +109,9 @@ class BundleAdjustOptions:
         measured are better: the procedure passes its ``pose_sigma_mm`` and ``pose_sigma_deg``
         (:class:`toolkit.procedure.ProcedureOptions`, where the measurement is). Priors looser
         than the poses let the adjustment drag cameras over a feature-sparse patch: with 1 mm
-        and 1 degree on tracked poses, trial 380's scan came out with 11 of its 49 cameras
-        1.1-3.1 mm off, and the wall 2.6 mm high at its residue.
+        and 1 degree on tracked poses, a camera of trial 535's first scan ends 2.1 mm off, even
+        from registrations held within three sigmas (:class:`SparseOptions`); with 0.3 mm and
+        0.5 degrees, 0.30 mm.
     ba_points : int
         Tracks used (the longest and widest); all are re-triangulated afterwards.
     huber_px : float
