@@ -706,3 +706,41 @@ def test_a_ring_follows_a_drifted_tumor_and_clears_it_only_when_it_follows(follo
         else:
             assert "shift_mm" not in ex.looks[0] and ex.followed == 0 and abs(shift[0]) < 0.1
             assert left > 0.3
+
+
+@pytest.mark.parametrize("carried", [True, False])
+def test_a_plan_starts_from_the_tissue_shift_another_plan_measured(carried):
+    # a tumor too faint for the look frames to fit its edge (the segmentation sees nothing)
+    # cannot be followed: the plan starts from the shift the round's last plan measured, or the
+    # ring lands where the scan saw the tumor, 0.6 mm from where the tissue has taken it
+    with World(seed=0, tissue_drift_mm_per_min=(0.1, 0.0)) as world:
+        world.drift_from_s = world.robot.time - 360.0
+        tracker = world.stereo_tracker()
+        plan = _ring_plan(world, (-4.0, -2.0), 3.175 + 0.4 - 1.5, 3.175)
+        start = world.tissue_offset_at(world.robot.time)
+        assert start[0] == pytest.approx(0.6, abs=0.01)
+        ex = execute_plan(world.robot, tracker, plan, sfe=world, follow_tissue=True,
+                          segment_fluorescence=lambda image: np.zeros(image.shape[:2], bool),
+                          tissue_shift_mm=start if carried else None,
+                          truth=lambda: world.robot.true_tip_pose()[:3, 3])
+        assert ex.completed and ex.followed == 0  # nothing of the tumor's edge was seen
+        left = world.tissue.outcome().residual_tumor_mm2[1]
+        moved = np.median(np.array([v.true for v in ex.via_points]) - [v.planned for v in ex.via_points], axis=0)
+        if carried:
+            np.testing.assert_allclose(ex.tissue_shift_mm, start)  # kept: no look was believed
+            assert moved[0] == pytest.approx(start[0], abs=0.2) and left < 0.05
+        else:
+            assert ex.tissue_shift_mm == (0.0, 0.0, 0.0) and abs(moved[0]) < 0.2 and left > 0.3
+
+
+def test_a_carried_tissue_shift_is_checked():
+    with World(seed=0) as world:
+        tracker = world.stereo_tracker()
+        plan = _ring_plan(world, (-4.0, -2.0), 2.0, 3.175)
+        with pytest.raises(ValueError, match=r"tissue_shift_mm must be a finite \(3,\) shift"):
+            execute_plan(world.robot, tracker, plan, sfe=world, tissue_shift_mm=(0.1, 0.2))
+        with pytest.raises(ValueError, match="tissue_shift_mm must be within max_correction_mm"):
+            execute_plan(world.robot, tracker, plan, sfe=world, tissue_shift_mm=(2.0, 0.0, 0.0))
+        # without following the tissue, a carried shift is not used
+        ex = execute_plan(world.robot, tracker, plan, sfe=world, follow_tissue=False, tissue_shift_mm=(1.0, 0.0, 0.0))
+        assert ex.tissue_shift_mm == (0.0, 0.0, 0.0)

@@ -263,3 +263,31 @@ def test_tumor_the_check_saw_and_the_rescan_missed_is_treated_next_round():
     (left,) = _left_unseen([{"round": 1, "residues": [treated], "check": {1: check(20)}}], [], small,
                            cloud[np.abs(cloud[:, 0]) < 0.6], 0.1, None)
     assert 1.0 < left.area_mm2 < 1.8
+
+
+def test_a_faint_spot_is_treated_where_the_tissue_drifted_as_the_round_last_measured():
+    """Trial 411 (a 0.88 mm² spot beside two stars; the tissue drifts 0.24 mm/min): the spot is
+    too faint in its look frame for its edge to be fitted, so its plan cannot follow the tissue
+    by itself. It starts from the shift the second star's looks measured; without that its disc
+    landed 1.03 mm from the drifted spot and left a crescent (4 % of it)."""
+    import numpy as np
+    from threadpoolctl import threadpool_limits
+
+    from toolkit.trials import TrialSpec
+
+    spec = TrialSpec.from_seed(411)
+    with threadpool_limits(limits=1), spec.world() as world:
+        result = judged_procedure(world, surgeon=AutoSurgeon(), options=spec.procedure_options())
+        ph = world.phantom
+        rows, cols = np.nonzero(ph.labels == 3)
+        centre = np.column_stack(ph.texture_pixel_centre(rows, cols)).mean(axis=0)
+        executions = result.rounds[0]["execution"]
+        star, spot = executions[2], executions[3]
+        assert spot.followed == 0 and len(spot.via_points) == 1  # its one look saw none of it
+        assert np.linalg.norm(star.tissue_shift_mm) > 0.5  # the tissue had moved by then
+        np.testing.assert_allclose(spot.tissue_shift_mm, star.tissue_shift_mm)
+        v = spot.via_points[0]
+        tip = np.asarray(v.true[:2]) - world.tissue_offset_at(v.time)[:2]  # in the tissue's own frame
+        assert np.linalg.norm(tip - centre) < 0.6
+        left = {r["id"]: r["left_pct"] for r in result.outcome.residues}
+        assert left[3] < 0.5  # cleared, as the trials count it

@@ -82,6 +82,10 @@ class Execution:
     rejected : int
         SFE corrections not made because they would have moved a via-point farther than
         ``max_correction_mm``.
+    tissue_shift_mm : (3,) tuple
+        The tissue's shift from the plan's map in use at the end [mm] (``follow_tissue``): the
+        last believed look's, or the ``tissue_shift_mm`` the run started from when none was
+        believed. The next plan made from the same map starts from it.
     followed, unfollowed : int
         Look frames whose measured shift of the tissue the plan followed (``follow_tissue``),
         and look frames whose fit was not believed (it fitted badly, needed more than
@@ -109,6 +113,7 @@ class Execution:
     followed: int = 0
     unfollowed: int = 0
     detail: str = ""
+    tissue_shift_mm: tuple = (0.0, 0.0, 0.0)
 
     @property
     def completed(self) -> bool:
@@ -229,7 +234,7 @@ class PlanExecution:
 
     def __init__(self, robot, tracker, plan, *, sfe=None, options: "ExecuteOptions | None" = None,
                  segment_fluorescence=None, truth=None, on_via_point=None, forbidden_zones=(), tool=None,
-                 **overrides):
+                 tissue_shift_mm=None, **overrides):
         o = ExecuteOptions.of(options, **overrides)
         self.options = o
         plan = executable(plan, tool)  # what it lacks filled in, in one place
@@ -278,6 +283,14 @@ class PlanExecution:
         if self.follow_tissue and plan.outline is not None and self.plan_plane is not None:
             self._outline = np.asarray(plan.outline, float).reshape(-1, 2)
         self._shift = np.zeros(3)
+        if tissue_shift_mm is not None and self.follow_tissue:  # where another plan of this map left the tissue
+            start = np.asarray(tissue_shift_mm, float).reshape(-1)
+            if start.shape != (3,) or not np.all(np.isfinite(start)):
+                raise ValueError(f"tissue_shift_mm must be a finite (3,) shift [mm], got {tissue_shift_mm!r}")
+            if np.linalg.norm(start) > self.max_correction_mm:
+                raise ValueError(f"tissue_shift_mm must be within max_correction_mm ({self.max_correction_mm} mm), "
+                                 f"got {np.linalg.norm(start):.3f} mm")
+            self._shift = start.copy()
         self._size_mm = None
         self._ablated = []
         self.followed = 0  # looks whose fit moved the plan with the tissue
@@ -550,7 +563,7 @@ class PlanExecution:
             reason, detail = ExecutionReason.REFUSED, str(exc)
         return replace(_summary(log, self.truth is not None, self._clock() - t0, reason, counts[0],
                                 tuple(self._looks), self.rejected), followed=self.followed, unfollowed=self.unfollowed,
-                       detail=detail)
+                       detail=detail, tissue_shift_mm=tuple(float(v) for v in self._shift))
 
     def _run(self, log: list, counts: list) -> tuple:
         """Every segment in turn: ``(reason, detail)``, why it ended and where."""
@@ -726,8 +739,12 @@ def execute_plan(robot, tracker, plan, *, sfe=None, options: ExecuteOptions | No
         default the plan's own, ``plan.tool``; the default tool for a plan without one),
         ``forbidden_zones`` (ForbiddenZone objects, on top of ``plan.forbidden_zones``),
         ``segment_fluorescence`` (callable: image -> mask or Segmentation), ``truth`` (callable
-        returning the true tip, simulator only, for the log), ``on_via_point`` (callback) and
-        ``cancel`` (a ``threading.Event`` that stops the run when set).
+        returning the true tip, simulator only, for the log), ``on_via_point`` (callback),
+        ``cancel`` (a ``threading.Event`` that stops the run when set) and ``tissue_shift_mm``
+        (with ``follow_tissue``: the tissue's shift from the plan's map believed at the start,
+        (3,) [mm], as another plan of the same map left it in ``Execution.tissue_shift_mm``;
+        the tissue drifts as a whole, and a residue whose own edge the SFE cannot fit, a
+        faint spot, would otherwise be treated where the scan saw it).
 
     Raises
     ------

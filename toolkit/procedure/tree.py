@@ -158,7 +158,8 @@ class ProcedureOptions:
     follow_tissue : bool
         Each SFE look frame measures how far the tissue has moved since the scan, from the
         tumor's edge against the plan's outline, and the rest of the plan follows it
-        (``execute_plan(follow_tissue=...)``). False: the thesis' per-via-point correction alone,
+        (``execute_plan(follow_tissue=...)``); the round's next residue starts from the shift
+        the last one left (``tissue_shift_mm``), since the tissue drifts as a whole. False: the thesis' per-via-point correction alone,
         which pulls a via-point in but never out, so a tumor that drifted outwards keeps a
         sliver at its edge (8 of the 9 failures in seeds 100-277 of the 1000-trial run).
     open_loop : bool
@@ -304,6 +305,16 @@ def _wall(bb, residue) -> np.ndarray:
     wall = np.asarray(bb.get("wall_points", np.zeros((0, 3))), float).reshape(-1, 3)
     parts = [residue.interior, cloud_beside(bb["model"].points, wall), wall]
     return np.vstack([np.asarray(p, float).reshape(-1, 3) for p in parts])
+
+
+def _tissue_shift(executions) -> tuple | None:
+    """Where this round's last execution left the tissue's shift from the round's map [mm], or
+    None before the first. The tissue drifts as a whole between the scan and the ablation: the
+    next residue starts from the shift the last one measured, and its own looks refine it (trial
+    411's spot, too faint in the look frames for its edge to be fitted, was treated 1.1 mm from
+    where the tissue had taken it, and its disc left a crescent)."""
+    shifts = [ex.tissue_shift_mm for ex in executions.values() if getattr(ex, "tissue_shift_mm", None) is not None]
+    return tuple(shifts[-1]) if shifts else None
 
 
 def _left_unseen(history, residues, surface, cloud, clean_area_mm2: float, trend,
@@ -554,7 +565,7 @@ class _Steps:
                       follow_tissue=self.options.follow_tissue,
                       speed_mm_s=self.options.speed_mm_s, cancel=cancel, forbidden_zones=bb.get("forbidden_zones", ()),
                       truth=None if truth is None else (lambda: truth()[:3, 3]),
-                      segment_fluorescence=self._segment,
+                      segment_fluorescence=self._segment, tissue_shift_mm=_tissue_shift(bb["execution"]),
                       on_via_point=lambda vp: report(vp.index + 1 + sum(len(s) for s in plan.segments[:vp.segment]),
                                                      total))
         if self.options.open_loop:
