@@ -736,3 +736,46 @@ def test_tracked_poses_keep_the_wall_on_a_feature_sparse_patch():
     assert believed < 0.3  # the tracker's poses were good: what went wrong was the adjustment
     loose_wall, loose_camera = judged()  # reconstruct's defaults, for a kinematic belief
     assert loose_wall < 0.15 and loose_camera < 0.3
+
+
+def test_only_heights_above_the_model_are_raised_into_it():
+    from toolkit.reconstruction.heights import TumorHeights
+
+    found = TumorHeights(np.zeros((4, 2)), np.array([0.5, -0.4, np.nan, 0.0]), np.ones(4), np.full(4, 9.0))
+    up = found.raising()
+    assert up.decided.tolist() == [True, False, False, False]
+    assert up.offset_mm[0] == 0.5 and found.decided.tolist() == [True, True, False, True]  # the original is kept
+
+
+def test_heights_the_masks_put_below_the_model_are_not_taken_on_trial_662():
+    """Trial 662's first scan (three residues; a star on a feature-sparse patch, with no cloud
+    point under it): the spline there is right within 0.1 mm in the median, and the masks'
+    heights put the wall 0.9 mm below it; refitted with them, the wall sank 0.8 mm under the
+    star and the tool ran into it. Only the heights above the model are taken: the wall there
+    stays the spline's. Judged against the phantom's own wall."""
+    from toolkit.imaging import segment_color
+    from toolkit.procedure import ProcedureOptions
+    from toolkit.reconstruction import localize_residues, poorly_supported, tumor_heights, wall_with_heights
+    from toolkit.trials import TrialSpec
+
+    with TrialSpec.from_seed(662).world() as w:
+        frames = w.scan(tracker=w.stereo_tracker())
+        phantom = w.phantom
+    o = ProcedureOptions()
+    rec = reconstruct(frames, prior_sigma_mm=o.pose_sigma_mm, prior_sigma_deg=o.pose_sigma_deg)
+    surface = fit_surface(rec.points, smoothing=1.0, trend=o.surface_trend, margin_mm=o.surface_margin_mm)
+    refined = rec.refined_frames(frames)
+    segs = [segment_color(f.image) for f in frames]
+    star = [r for r in localize_residues(refined, segs, surface) if np.hypot(*(r.centroid[:2] - [6.8, 8.0])) < 1.0]
+    assert len(star) == 1
+    where = poorly_supported(star, surface)
+    found = tumor_heights(refined, segs, surface, where)
+    xy = where[found.decided]
+    truth = phantom.height(xy[:, 0], xy[:, 1])
+    assert len(xy) > 10 and np.median(surface.height(xy[:, 0], xy[:, 1]) - truth) > -0.15  # the spline is right
+    assert np.median(found.points(surface)[:, 2] - truth) < -0.5  # the masks' heights are not
+    box = np.array([[x, y] for x in np.linspace(6.0, 8.5, 11) for y in np.linspace(7.5, 9.8, 11)])
+    for heights, low in ((found, True), (found.raising(), False)):
+        wall, _ = wall_with_heights(rec.points, heights, surface, trend=o.surface_trend, margin_mm=o.surface_margin_mm)
+        below = np.median(wall.height(box[:, 0], box[:, 1]) - phantom.height(box[:, 0], box[:, 1]))
+        assert (below < -0.5) if low else (abs(below) < 0.15), (low, below)

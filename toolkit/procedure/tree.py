@@ -208,7 +208,9 @@ class ProcedureOptions:
         Where the surface's support under a residue exceeds 1 mm (a feature-sparse patch:
         fewer than ten reconstructed points within 1 mm), take the wall's height there from the consistency of the scan frames' tumor
         masks (:func:`toolkit.reconstruction.tumor_heights`), refit the surface with it and
-        localize again. False: the surface model's guess, as the thesis had it.
+        localize again. Only heights above the model are taken (``TumorHeights.raising``): the
+        spline sags in a hole of the cloud, and the heights below it were the masks' failures
+        (trials 238 and 662). False: the surface model's guess, as the thesis had it.
     safe_position : (3,) tuple
         Where robot initialization brings the tool [mm].
     """
@@ -448,7 +450,7 @@ class _Steps:
             from ..reconstruction import poorly_supported, tumor_heights, wall_with_heights
 
             where = poorly_supported(residues, bb["surface"])
-            found = tumor_heights(frames, segs, bb["surface"], where) if len(where) else None
+            found = tumor_heights(frames, segs, bb["surface"], where).raising() if len(where) else None
             if found is not None and found.decided.any():
                 # the wall where the cloud has no points, measured: the model takes it in, and the
                 # residues go back onto the surface it makes (their outline too moves with the height)

@@ -35,7 +35,7 @@ sinks below the wall, and would lift the tool out of reach over a height measure
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -74,6 +74,17 @@ class TumorHeights:
     @property
     def decided(self) -> np.ndarray:
         return np.isfinite(self.offset_mm)
+
+    def raising(self) -> "TumorHeights":
+        """Only the heights above the model: those below it left undecided.
+
+        The spline's own error in a hole of the cloud is a sag (it lies below the wall), which
+        these heights correct; a height below the model has been, in the trials, the masks'
+        failure: 1.2 mm below a right model beside trial 238's rim residue, 0.9 mm below it in
+        the median over trial 662's feature-sparse star, which the tool then ran into. Left
+        undecided, the model keeps its guess there, with the planner's clearance for it."""
+        offset = np.where(self.offset_mm > 0.0, self.offset_mm, np.nan)
+        return replace(self, offset_mm=offset)
 
     def points(self, surface) -> np.ndarray:
         """The decided places on the wall, (M, 3) [mm]: the model's height plus the offset."""
@@ -249,7 +260,8 @@ def wall_with_heights(points, found: TumorHeights, surface, *, smoothing: float 
     within ``replace_mm`` of them (the places' lattice cells: an island of a few points in a hole
     of the cloud, on trial 80 nine points 1.6 mm below the wall), and count as support. Their
     error (0.3-0.4 mm SD on trial 80) is as often above the wall as below it, while the planner's
-    clearance is for the spline's guess, which sinks below it. ``smoothing``, ``trend`` and
+    clearance is for the spline's guess, which sinks below it. The procedure passes only the
+    heights above the model (:meth:`TumorHeights.raising`). ``smoothing``, ``trend`` and
     ``margin_mm`` are :func:`fit_surface`'s.
     """
     from .surface import fit_surface
