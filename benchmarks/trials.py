@@ -82,6 +82,9 @@ def show(name: str, df: pd.DataFrame, wall: float | None = None) -> dict:
     s = summary(df)
     lo, hi = s["wilson_95"]
     why = ", ".join(f"{k} {v}" for k, v in s["by_reason"].items() if v) or "none"
+    failed = df.loc[~df["success"].astype(bool), "seed"].astype(int).tolist() if "seed" in df else []
+    if failed:  # which, so that each can be traced
+        why += f" (trials {', '.join(map(str, failed))})"
     rate = f"; {60 * len(df) / wall:.2f} trials/min" if wall else ""
     print(f"   {name}: {s['successes']} of {s['n']} succeeded ({s['rate']:.0%}, Wilson 95 % {lo:.0%} to {hi:.0%}); "
           f"failures: {why}{rate}")
