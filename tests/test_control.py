@@ -682,6 +682,13 @@ def _ring_plan(world, centre, radius_mm, tumor_radius_mm):
     return plan
 
 
+def _drifted_dot_ring(world, drifting_s):
+    """The tracker, and a ring on the default dot reaching 0.4 mm past its edge with the 1.5 mm
+    tool, on ``world`` whose tissue has drifted for ``drifting_s`` since the plan."""
+    world.drift_from_s = world.robot.time - drifting_s
+    return world.stereo_tracker(), _ring_plan(world, (-4.0, -2.0), 3.175 + 0.4 - 1.5, 3.175)
+
+
 @pytest.mark.parametrize("follow", [True, False])
 def test_a_ring_follows_a_drifted_tumor_and_clears_it_only_when_it_follows(follow):
     # the default dot (centre (-4, -2), radius 3.175 mm) has drifted 0.6 mm along +x since the
@@ -689,9 +696,7 @@ def test_a_ring_follows_a_drifted_tumor_and_clears_it_only_when_it_follows(follo
     # past its planned edge with the 1.5 mm tool, so the 0.6 mm the tumor moved leaves a sliver
     # on the +x side unless the whole ring follows the tissue
     with World(seed=0, tissue_drift_mm_per_min=(0.3, 0.0)) as world:
-        world.drift_from_s = world.robot.time - 120.0
-        tracker = world.stereo_tracker()
-        plan = _ring_plan(world, (-4.0, -2.0), 3.175 + 0.4 - 1.5, 3.175)
+        tracker, plan = _drifted_dot_ring(world, 120.0)
         ex = execute_plan(world.robot, tracker, plan, sfe=world, follow_tissue=follow,
                           truth=lambda: world.robot.true_tip_pose()[:3, 3])
         assert ex.completed
@@ -714,9 +719,7 @@ def test_a_plan_starts_from_the_tissue_shift_another_plan_measured(carried):
     # cannot be followed: the plan starts from the shift the round's last plan measured, or the
     # ring lands where the scan saw the tumor, 0.6 mm from where the tissue has taken it
     with World(seed=0, tissue_drift_mm_per_min=(0.1, 0.0)) as world:
-        world.drift_from_s = world.robot.time - 360.0
-        tracker = world.stereo_tracker()
-        plan = _ring_plan(world, (-4.0, -2.0), 3.175 + 0.4 - 1.5, 3.175)
+        tracker, plan = _drifted_dot_ring(world, 360.0)
         start = world.tissue_offset_at(world.robot.time)
         assert start[0] == pytest.approx(0.6, abs=0.01)
         ex = execute_plan(world.robot, tracker, plan, sfe=world, follow_tissue=True,
