@@ -203,7 +203,9 @@ def test_a_registration_90_degrees_off_stops_within_a_millimetre(tmp_path):
     turn = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
     why, travel, commanded = _wrong(tmp_path, "turned", (3.0, 3.0, 5.0),
                                     lambda b: ItpRegistration(turn @ b.exact_registration().rotation))
-    assert "does not follow the commands" in why and travel < 1.0 and commanded < 1.0
+    # the first check at rest (0.5 mm) finds the misfit; the motion stops when it holds, over 1.5 times that
+    assert "does not follow the commands" in why and "confirmed after 0.5" in why
+    assert travel < 1.0 and commanded < 1.0
 
 
 def test_a_swapped_arm_stops_before_two_millimetres_commanded(tmp_path):
@@ -219,6 +221,66 @@ def test_a_reversed_axis_stops_within_a_millimetre(tmp_path):
     why, travel, commanded = _wrong(tmp_path, "reversed", (3.0, 3.0, 5.0), lambda b: b.exact_registration(),
                                     gain=(-1.0, 1.0, 1.0))
     assert "does not follow" in why and travel < 1.0 and commanded < 1.0
+
+
+def _steps(b, start, direction, n, step_mm=0.25):
+    """``n`` moves of ``step_mm`` along ``direction`` from ``start``, each followed by a settle of
+    six frames, as an ablation's via-points go with move-check-correct."""
+    u = np.asarray(direction, float) / np.linalg.norm(direction)
+    for k in range(1, n + 1):
+        b.cell.move_to(np.asarray(start, float) + k * step_mm * u)
+        b.tracker.reset(at_rest=True)
+        for _ in range(6):
+            b.tracker.measure()
+
+
+def test_a_tool_that_jumps_once_is_not_stopped(tmp_path):
+    """Trial 46 through the cell: the tool, settled, moved 0.5 mm across the commands once (the
+    cables' dead band taken up on a turn, and a noisy pose); the check at rest misfitted over
+    0.52 mm and stopped a correct plan. A misfit must now hold over half as much motion again;
+    one jump's does not, and a wrong frame's grows with the travel (the tests above and below)."""
+    start = np.array([2.0, -3.0, 6.0])
+    b = PointBench(tmp_path / "jump.jsonl", fps=7.5, noise_mm=(0.02, 0.02, 0.02), start=start,
+                   world_from_base=BENCH_WORLD_FROM_BASE)
+    try:
+        b.cell.arm(b.exact_registration())
+        _steps(b, start, (1.0, 0.0, 0.0), 4)  # verified, and at rest
+        with b.arm._lock:
+            b.arm.position = b.arm.position + (0.0, 0.55, 0.0)  # across the motion, once
+        _steps(b, b.cell.target, (1.0, 0.0, 0.0), 8)
+        assert b.cell.counts["faults"] == 0
+        assert np.linalg.norm(b.arm.true_tip() - b.cell.target) < 0.3
+        suspects = b.records("follow suspect")
+        assert len(suspects) == 1 and "does not follow the commands (at rest)" in suspects[0]["what"]
+    finally:
+        b.close()
+
+
+@pytest.mark.parametrize("idle_s", [0.5, 6.0])
+def test_an_arm_moved_while_the_cell_was_idle_is_judged_from_where_it_is_after_a_disengagement(tmp_path, idle_s):
+    """Trial 44 through the cell: between two plans the arm was moved 15 mm by other means, and
+    the next plan's first check at rest measured from a reference 77 s old. After 5 s without
+    a packet the RAVEN disengages and its arm may be moved from its console, so a move after
+    that measures from where it starts; within those 5 s the arm is the cell's, and an arm
+    that moved on its own is a fault."""
+    start = np.array([2.0, -3.0, 6.0])
+    b = PointBench(tmp_path / f"idle{idle_s}.jsonl", fps=7.5, noise_mm=(0.02, 0.02, 0.02), start=start,
+                   world_from_base=BENCH_WORLD_FROM_BASE)
+    try:
+        b.cell.arm(b.exact_registration())
+        _steps(b, start, (1.0, 0.0, 0.0), 4)
+        b.clock.sleep(idle_s)
+        with b.arm._lock:
+            b.arm.position = b.arm.position + (-4.0, 3.0, 1.0)  # moved by hand, or from the console
+        b.clock.sleep(0.5)
+        if idle_s > 5.0:
+            _steps(b, b.arm.true_tip(), (0.0, 1.0, 0.0), 4)
+            assert b.cell.counts["faults"] == 0 and len(b.records("follow reference")) == 1
+        else:
+            with pytest.raises(MotionRefused, match="does not follow the commands"):
+                _steps(b, b.arm.true_tip(), (0.0, 1.0, 0.0), 4)
+    finally:
+        b.close()
 
 
 def test_lost_packets_only_slow_the_check_down(tmp_path):

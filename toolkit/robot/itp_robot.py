@@ -31,8 +31,13 @@ not settle its own frames: the executor's check is the one settle per via-point.
 frame is compared with the world displacement commanded over the same time. Once
 ``follow_check_mm`` has been commanded, a misfit larger than ``follow_share`` of it, plus
 ``follow_noise_mm`` and what the link's latency leaves uncertain, stops the motion with a
-fault. A wrong registration, a swapped arm or a reversed axis is caught within about half a
-millimetre of travel. This check goes beyond upstream.
+fault. At rest a misfit must hold: the check is made again on the same reference once half as
+much motion again was commanded, and only a misfit then stops the motion. One noisy pose (the
+webcams' 0.2 mm in depth) or the cables' dead band taken up on a turn misfits once over half a
+millimetre, and no more; a wrong frame misfits in proportion to the travel. A wrong
+registration, a swapped arm or a reversed axis is caught within about a millimetre of travel.
+After 5 s without a packet the RAVEN disengages, and its arm may be moved from its console: a
+move after such a pause takes its reference afresh. This check goes beyond upstream.
 
 Every increment passes ``gate.check(current, next, now)`` before it is encoded; a refusal
 stops the motion (:class:`MotionRefused`, logged with the gate's reason). So does a tracker
@@ -76,6 +81,8 @@ __all__ = ["RavenItpRobot", "cavity_workspace"]
 
 GAIN_MIN_MM = 2.0  # commanded motion at rest checks before the cell trusts its link gain
 GAIN_DECAY = 0.7  # per leg: the gain follows a link that changes within a few legs
+CONFIRM_SHARE = 1.5  # a misfit at rest stops the motion when it holds over this many times its motion
+IDLE_S = 5.0  # RAVEN drops to "surgeon disengaged" after 5 s without a packet: the arm may be moved then
 
 RUNLEVEL_NAMES = {E_STOP: "E_STOP", INIT: "INIT", PEDAL_UP: "PEDAL_UP", PEDAL_DN: "PEDAL_DN"}
 
@@ -284,7 +291,8 @@ class RavenItpRobot(Robot):
     follow_check_mm, follow_share, follow_noise_mm, moving_noise_mm, verify_frames : float
         The check that the arm follows the commands (see the module notes): checked at rest
         after every ``follow_check_mm`` commanded, against ``follow_share`` of it plus
-        ``follow_noise_mm``; on every moving frame against ``moving_noise_mm`` instead; the first
+        ``follow_noise_mm`` (a misfit stops the motion when it holds over 1.5 times its
+        motion); on every moving frame against ``moving_noise_mm`` instead; the first
         motion after arming goes at most ``verify_speed_mm_s``, and is stopped and settled over
         ``verify_frames`` frames to check it.
     frame_noise_mm, offset_drift_mm : float
@@ -380,6 +388,7 @@ class RavenItpRobot(Robot):
         self._cmd: np.ndarray | None = None  # the command point: where the increments sent so far aim
         self._commanded = _Commanded()
         self._rest_ref = None  # (tracked tip at rest, commanded sum then): what the follow check measures from
+        self._suspect_mm = 0.0  # the commanded motion over which the last check at rest misfitted (0: none)
         self._verified = False  # the first motion since arming was checked at rest
         self._verify_count = 0  # settles of that check so far (the first one is the reference)
         self._offset = _Offset(self.frame_noise_mm, self.offset_drift_mm, self.follow_share)
@@ -507,6 +516,7 @@ class RavenItpRobot(Robot):
         self._armed = True
         self._stop.clear()
         self._pose, self._cmd, self._rest_ref, self._verified, self._verify_count = None, None, None, False, 0
+        self._suspect_mm = 0.0
         self._gain_sums = np.zeros(2)  # a new session measures its link afresh
         self.log.write(self._now(), event, session=None if self._nonce is None else self._nonce.hex()[:8])
 
@@ -773,16 +783,28 @@ class RavenItpRobot(Robot):
     # ---------------------------------------------------------------- the follow check
 
     def _misfit(self, tip0, c0, tip, c1, noise_mm: float, kind: str, *, still: bool = False) -> None:
-        """Fault when the tracked displacement ``tip - tip0`` does not follow the commanded one
-        ``c1 - c0``: off its direction by more than ``follow_share`` of it plus ``noise_mm``,
-        backwards, or more than ``1 + follow_share`` times as long; with ``still``, also when
-        the tool did not move at all over 3.6 times ``follow_check_mm`` (the cables' dead band and
-        lost packets can swallow the first millimetre). Falling short is allowed
-        (lost packets), short of not moving at all (see the module notes)."""
+        """Fault (:class:`MotionRefused`) on :meth:`_misfit_of`'s misfit."""
+        misfit = self._misfit_of(tip0, c0, tip, c1, noise_mm, kind, still=still)
+        if misfit is not None:
+            self._refuse_misfit(misfit[0])
+
+    def _refuse_misfit(self, why: str) -> None:
+        self._rest_ref = None
+        self._suspect_mm = 0.0
+        self._moving = False
+        raise MotionRefused(self._fault(why))
+
+    def _misfit_of(self, tip0, c0, tip, c1, noise_mm: float, kind: str, *, still: bool = False):
+        """Whether the tracked displacement ``tip - tip0`` misfits the commanded one ``c1 - c0``:
+        off its direction by more than ``follow_share`` of it plus ``noise_mm``, backwards, or
+        more than ``1 + follow_share`` times as long; with ``still``, also when the tool did not
+        move at all over 3.6 times ``follow_check_mm`` (the cables' dead band and lost packets can
+        swallow the first millimetre). Falling short is allowed (lost packets), short of not
+        moving at all (see the module notes). ``(why, not_moving)`` or None."""
         commanded = np.asarray(c1, float) - np.asarray(c0, float)
         size = float(np.linalg.norm(commanded))
         if size < 1e-9:
-            return
+            return None
         u = commanded / size
         tracked = np.asarray(tip, float) - np.asarray(tip0, float)
         along = float(tracked @ u)
@@ -799,13 +821,11 @@ class RavenItpRobot(Robot):
             why = "robot not responding: the tool did not move"
             hint = "the wrong arm, a robot not engaged, or a link that passes nothing"
         else:
-            return
+            return None
         angle = math.degrees(math.atan2(across, along))
-        self._rest_ref = None
-        self._moving = False
-        raise MotionRefused(self._fault(
-            f"{why} ({kind}): {size:.2f} mm commanded along {np.round(u, 2).tolist()}, {moved:.2f} mm tracked "
-            f"({along:.2f} along, {across:.2f} across, {angle:.0f} deg apart): {hint}; motion stopped"))
+        return (f"{why} ({kind}): {size:.2f} mm commanded along {np.round(u, 2).tolist()}, {moved:.2f} mm tracked "
+                f"({along:.2f} along, {across:.2f} across, {angle:.0f} deg apart): {hint}; motion stopped"), \
+            why.startswith("robot not responding")
 
     def _at_rest(self, stamp: float) -> bool:
         """A pose taken after the tool had stood still for ``verify_frames`` frames (the
@@ -828,9 +848,18 @@ class RavenItpRobot(Robot):
         if self._rest_ref is not None:
             tip0, c0 = self._rest_ref
             size = float(np.linalg.norm(c_now - c0))
-            if size < self.follow_check_mm:
-                return True  # too little commanded since: keep the older reference
-            self._misfit(tip0, c0, tip, c_now, self.follow_noise_mm, "at rest", still=True)
+            if size < max(self.follow_check_mm, CONFIRM_SHARE * self._suspect_mm):
+                return not self._suspect_mm  # too little commanded since: keep the older reference
+            misfit = self._misfit_of(tip0, c0, tip, c_now, self.follow_noise_mm, "at rest", still=True)
+            if misfit is not None:
+                why, not_moving = misfit
+                if not_moving or self._suspect_mm:
+                    self._refuse_misfit(why if not self._suspect_mm else
+                                        f"{why} (confirmed after {self._suspect_mm:.2f} mm)")
+                self._suspect_mm = size  # one noisy pose or the dead band taken up; a wrong frame misfits again
+                self.log.write(self._now(), "follow suspect", what=why.replace("; motion stopped", ""))
+                return False
+            self._suspect_mm = 0.0
             if float(np.linalg.norm(np.asarray(tip) - tip0)) < 0.5 * size and size < 3.6 * self.follow_check_mm:
                 return False
             along = float((np.asarray(tip, float) - tip0) @ (c_now - c0)) / size
@@ -850,6 +879,14 @@ class RavenItpRobot(Robot):
         self._take_rest(tip, stamp)
         self._offset.start(tip - self._commanded.at(stamp), self._rest_noise())
         return tip
+
+    def _verify_at(self) -> float:
+        """The commanded motion from the reference at which the first motion after arming is
+        settled and checked next: ``follow_check_mm``, then 1.8 and 3.6 times it (a tool that
+        did not move yet), or 1.5 times a misfit's motion (to confirm it)."""
+        if self._suspect_mm:
+            return CONFIRM_SHARE * self._suspect_mm
+        return self.follow_check_mm * ((1.0, 1.8, 3.6)[min(self._verify_count, 3) - 1] if self._verify_count else 1.0)
 
     def _take_rest(self, tip, stamp: float) -> None:
         """A pose at rest: the follow check's reference, or a check against it; the first motion
@@ -908,6 +945,11 @@ class RavenItpRobot(Robot):
         m.last_seen = None
         if self._armed:
             stamp = float(self._pose.timestamp)
+            if self._rest_ref is not None and math.isfinite(self._last_send_t) and stamp - self._last_send_t > IDLE_S:
+                # idle long enough to disengage: the arm may have been moved since (its console, a
+                # hand), so the follow check measures from here, not from before that
+                self._rest_ref, self._suspect_mm = None, 0.0
+                self.log.write(m.t0, "follow reference", why=f"idle {stamp - self._last_send_t:.1f} s")
             if self._at_rest(stamp):
                 self._take_rest(tip, stamp)
             elif self._rest_ref is None:  # the first reference must be a settled one
@@ -970,8 +1012,7 @@ class RavenItpRobot(Robot):
             while not self._stop.is_set():
                 now = self._now()
                 if self._armed and not self._verified and self._rest_ref is not None \
-                        and np.linalg.norm(c.sum - self._rest_ref[1]) >= self.follow_check_mm * (
-                            (1.0, 1.8, 3.6)[min(self._verify_count, 3) - 1] if self._verify_count else 1.0):
+                        and np.linalg.norm(c.sum - self._rest_ref[1]) >= self._verify_at():
                     self._verify_now()  # the first motion after arming, checked at rest
                     if self._verified:  # the rest of the move at its own speed
                         m.step = max(m.full_speed * m.period, m.step)
