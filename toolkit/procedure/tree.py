@@ -159,9 +159,10 @@ class ProcedureOptions:
         Each SFE look frame measures how far the tissue has moved since the scan, from the
         tumor's edge against the plan's outline, and the rest of the plan follows it
         (``execute_plan(follow_tissue=...)``); the round's next residue starts from the shift
-        the last one left (``tissue_shift_mm``), since the tissue drifts as a whole. False: the thesis' per-via-point correction alone,
-        which pulls a via-point in but never out, so a tumor that drifted outwards keeps a
-        sliver at its edge (8 of the 9 failures in seeds 100-277 of the 1000-trial run).
+        the last one left (``tissue_shift_mm``), since the tissue drifts as a whole. False: the
+        thesis' per-via-point correction alone, which pulls a via-point in but never out, so a
+        tumor that drifted outwards keeps a sliver at its edge (8 of the 9 failures in seeds
+        100-277 of the 1000-trial run).
     open_loop : bool
         Execute as the robot believes, with no stereo or SFE feedback
         (:func:`toolkit.control.execute_open_loop`): the ablation that shows what the feedback

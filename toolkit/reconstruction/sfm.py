@@ -299,8 +299,8 @@ def _within(a_cw, b_cw, max_move_mm: float, max_turn_rad: float) -> bool:
     of each other and turn it by at most ``max_turn_rad``."""
     R = a_cw[:3, :3] @ b_cw[:3, :3].T
     turn = np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
-    centre = lambda T: -T[:3, :3].T @ T[:3, 3]  # noqa: E731
-    return bool(np.linalg.norm(centre(a_cw) - centre(b_cw)) <= max_move_mm and turn <= max_turn_rad)
+    move = np.linalg.norm(invert_transform(a_cw)[:3, 3] - invert_transform(b_cw)[:3, 3])
+    return bool(move <= max_move_mm and turn <= max_turn_rad)
 
 
 # --------------------------------------------------------------------------- the stages
