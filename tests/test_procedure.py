@@ -265,6 +265,31 @@ def test_tumor_the_check_saw_and_the_rescan_missed_is_treated_next_round():
     assert 1.0 < left.area_mm2 < 1.8
 
 
+def test_a_spot_seen_as_a_fragment_does_not_move_its_plan_on_trial_770():
+    """Trial 770 (a 1.4 mm² spot 1-2 mm from a serrated blob, wet, no drift): the spot's look
+    frame saw 3 % of it, a fragment beside a vessel and glare, and its outline, fitted to the
+    fragment's edge, "moved" the tissue 0.98 mm; the disc landed beside the spot and left a
+    crescent (11.4 %) the check did not see. A look that sees under FOLLOW_MIN_SEEN of a
+    residue says nothing of where it went: the plan keeps the shift it had (the blob's, none)."""
+    import numpy as np
+    from threadpoolctl import threadpool_limits
+
+    from toolkit.trials import TrialSpec
+
+    spec = TrialSpec.from_seed(770)
+    assert spec.drift_mm_per_min == (0.0, 0.0)
+    with threadpool_limits(limits=1), spec.world() as world:
+        result = judged_procedure(world, surgeon=AutoSurgeon(), options=spec.procedure_options())
+        ph = world.phantom
+        rows, cols = np.nonzero(ph.labels == 2)
+        centre = np.column_stack(ph.texture_pixel_centre(rows, cols)).mean(axis=0)
+        spot = result.rounds[0]["execution"][2]
+        assert spot.unfollowed >= 1 and np.linalg.norm(spot.tissue_shift_mm) < 0.1  # its look was not followed
+        assert len(spot.via_points) == 1 and np.linalg.norm(np.asarray(spot.via_points[0].true[:2]) - centre) < 0.3
+        left = {r["id"]: r["left_pct"] for r in result.outcome.residues}
+        assert left[2] < 0.5  # cleared, as the trials count it
+
+
 def test_a_faint_spot_is_treated_where_the_tissue_drifted_as_the_round_last_measured():
     """Trial 411 (a 0.88 mm² spot beside two stars; the tissue drifts 0.24 mm/min): the spot is
     too faint in its look frame for its edge to be fitted, so its plan cannot follow the tissue

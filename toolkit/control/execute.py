@@ -38,6 +38,10 @@ __all__ = ["Execution", "ExecuteOptions", "ViaPoint", "PlanExecution", "execute_
 
 
 FOLLOW_STEP_MM = 0.3  # the most the tissue is taken to move between two looks at one residue
+#: the least share of a residue's unburnt outline a look must see as tumor, near it, to say where
+#: the tissue went: an edge fitted to a fragment lies anywhere along the fragment's arc (trial 770:
+#: a spot 3 % seen, under a vessel and glare, "moved" 0.98 mm; the fits kept on ten trials saw 79-104 %)
+FOLLOW_MIN_SEEN = 0.25
 
 
 @dataclass(frozen=True)
@@ -226,6 +230,24 @@ class ExecuteOptions:
         return options_with(cls, options, overrides, "execute_plan")
 
 
+def _seen_share(seen, outline_uv, where, reach_px: float) -> float:
+    """The tumor ``seen`` within ``reach_px`` of the outline ``outline_uv`` [px], as a share of the
+    outline's area, both counted only ``where`` (the field of view, less the burns).
+
+    >>> seen = np.zeros((40, 40), bool); seen[10:20, 10:15] = True   # half the square's area, 2 px off
+    >>> round(_seen_share(seen, [[12, 10], [21, 10], [21, 19], [12, 19]], np.ones((40, 40), bool), 3.0), 2)
+    0.5
+    """
+    s = np.asarray(seen).astype(bool)
+    inside = np.zeros(s.shape, np.uint8)
+    cv2.fillPoly(inside, [np.round(np.asarray(outline_uv, float)).astype(np.int32).reshape(-1, 1, 2)], 1)
+    r = max(int(round(reach_px)), 0)
+    near = cv2.dilate(inside, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))).astype(bool)
+    where = np.asarray(where).astype(bool)
+    expected = np.count_nonzero(inside.astype(bool) & where)
+    return float(np.count_nonzero(s & near & where) / expected) if expected else 0.0
+
+
 class PlanExecution:
     """A plan being executed; ``run()`` does it, ``stop()`` (any thread) ends it within a cycle.
 
@@ -385,8 +407,12 @@ class PlanExecution:
         uv = project_points(wall, pose, K, distort=False)
         # the burn reaches the tool's radius around where the tool truly was: the tracking error wider
         done = self._discs(np.asarray(self._ablated).reshape(-1, 3), look, grow_mm=0.5)
+        field = field_of_view(frame.image)
+        if _seen_share(look["seen"], uv, field & ~done, self.max_correction_mm * px_per_mm) < FOLLOW_MIN_SEEN:
+            self.unfollowed += 1  # a fragment of the residue: too little to say where it went
+            return self._shift.copy()
         known = self._size_mm is not None
-        common = dict(max_shift_px=self.max_correction_mm * px_per_mm, field=field_of_view(frame.image),
+        common = dict(max_shift_px=self.max_correction_mm * px_per_mm, field=field,
                       exclude=done, cap_px=max(3.0, 0.3 * px_per_mm))
         # once a fit is made, a later one needs more of the edge: what the burns leave of it is
         # short and often the burn's own
