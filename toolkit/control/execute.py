@@ -241,8 +241,7 @@ def _seen_share(seen, outline_uv, where, reach_px: float) -> float:
     s = np.asarray(seen).astype(bool)
     inside = np.zeros(s.shape, np.uint8)
     cv2.fillPoly(inside, [np.round(np.asarray(outline_uv, float)).astype(np.int32).reshape(-1, 1, 2)], 1)
-    r = max(int(round(reach_px)), 0)
-    near = cv2.dilate(inside, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))).astype(bool)
+    near = cv2.distanceTransform(1 - inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) <= max(float(reach_px), 0.0)
     where = np.asarray(where).astype(bool)
     expected = np.count_nonzero(inside.astype(bool) & where)
     return float(np.count_nonzero(s & near & where) / expected) if expected else 0.0

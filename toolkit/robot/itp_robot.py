@@ -811,6 +811,7 @@ class RavenItpRobot(Robot):
         across = float(np.linalg.norm(tracked - along * u))
         moved = float(np.linalg.norm(tracked))
         share = self.follow_share
+        not_moving = False
         if across > share * size + noise_mm or along < -noise_mm:
             why = "the arm does not follow the commands"
             hint = "a wrong ITP registration, the wrong arm, or a reversed axis"
@@ -818,14 +819,13 @@ class RavenItpRobot(Robot):
             why = "the arm moves farther than commanded"
             hint = "a wrong ITP registration's scale, or a robot that runs on"
         elif still and size >= 3.6 * self.follow_check_mm and moved < 0.5 * noise_mm + 0.05 * size:
-            why = "robot not responding: the tool did not move"
+            why, not_moving = "robot not responding: the tool did not move", True
             hint = "the wrong arm, a robot not engaged, or a link that passes nothing"
         else:
             return None
         angle = math.degrees(math.atan2(across, along))
         return (f"{why} ({kind}): {size:.2f} mm commanded along {np.round(u, 2).tolist()}, {moved:.2f} mm tracked "
-                f"({along:.2f} along, {across:.2f} across, {angle:.0f} deg apart): {hint}; motion stopped"), \
-            why.startswith("robot not responding")
+                f"({along:.2f} along, {across:.2f} across, {angle:.0f} deg apart): {hint}; motion stopped"), not_moving
 
     def _at_rest(self, stamp: float) -> bool:
         """A pose taken after the tool had stood still for ``verify_frames`` frames (the
