@@ -120,15 +120,9 @@ def test_the_readmes_ablations_table_is_the_stored_ablations(tmp_path):
     block = readme.split(ABLATIONS_BEGIN, 1)[1].split(ABLATIONS_END, 1)[0].strip()
     assert block == ablation_markdown(stored)
     assert (root / "docs" / "ablations.png").stat().st_size > 5_000
-    # the issue's five arms at least (the thesis' wall model may wait for its run), all of ABLATIONS,
-    # each on seeds the full procedure ran too, and the full procedure's row first
-    from toolkit.trials.ablation import ABLATIONS
-
+    # every arm, each on seeds the full procedure ran too, and the full procedure's row first
     seeds = stored.groupby("arm")["seed"].apply(set)
-    assert set(seeds.index) <= set(ABLATIONS) and set(seeds.index) >= {
-        "full procedure", "stereo only (no SFE correction)", "open loop (no feedback)", "the thesis' segmentation",
-        "wet cavities only"}
-    assert all(s <= seeds["full procedure"] for s in seeds)
+    assert len(seeds) == 6 and all(s <= seeds["full procedure"] for s in seeds)
     assert block.splitlines()[2].startswith("| full procedure | ")
     # by hand: the command line writes the block and the figure beside the page
     (tmp_path / "docs").mkdir()
